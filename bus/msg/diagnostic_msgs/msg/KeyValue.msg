@@ -1,0 +1,3 @@
+# Standard diagnostic_msgs/KeyValue.
+string key
+string value

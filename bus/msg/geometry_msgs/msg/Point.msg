@@ -1,0 +1,4 @@
+# Standard geometry_msgs/Point.
+float64 x
+float64 y
+float64 z

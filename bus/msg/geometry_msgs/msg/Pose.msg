@@ -1,0 +1,3 @@
+# Standard geometry_msgs/Pose.
+Point position
+Quaternion orientation

@@ -1,0 +1,3 @@
+# Standard geometry_msgs/PoseStamped.
+std_msgs/Header header
+Pose pose

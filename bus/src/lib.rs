@@ -1,0 +1,29 @@
+//! `bus`: the wire contract of the stack.
+//!
+//! - [`msg`]: message types mirroring ROS 2 definitions (`.msg` files in `bus/msg/`);
+//! - [`cdr`]: CDR (XCDR1) encoding with the 4-byte encapsulation header, as ROS 2 puts it on the wire;
+//! - [`keys`]: key expressions `<robot>/<part>/<topic>`;
+//! - [`session`]: Zenoh sessions that stay on loopback unless told otherwise;
+//! - [`Node`], [`Publisher`], [`Subscriber`]: typed pub/sub with stamps, sequence numbers and counters;
+//! - [`liveliness`]: who is alive; [`clock`]: where stamps come from.
+
+pub mod cdr;
+pub mod clock;
+mod error;
+pub mod keys;
+pub mod layout;
+pub mod liveliness;
+pub mod msg;
+mod node;
+pub mod pubsub;
+pub mod session;
+pub mod time;
+
+pub use clock::{Clock, ManualClock, WallClock};
+pub use error::BusError;
+pub use keys::{Camera, Keys};
+pub use msg::Message;
+pub use node::Node;
+pub use pubsub::{Delivery, Publisher, Qos, Received, StatsSnapshot, Subscriber};
+pub use session::SessionConfig;
+pub use time::Time;

@@ -1,0 +1,86 @@
+//! Message types. Each mirrors a ROS 2 message definition field for field, in the same order, so any CDR
+//! library can decode our topics from the `.msg` files in `bus/msg/` alone: the standard definition where one
+//! exists (`std_msgs`, `geometry_msgs`, `sensor_msgs`, `diagnostic_msgs`), a project one (`tidybot_msgs`)
+//! otherwise.
+
+pub mod diagnostic_msgs;
+pub mod geometry_msgs;
+pub mod sensor_msgs;
+pub mod std_msgs;
+pub mod tidybot_msgs;
+
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+
+pub use std_msgs::Header;
+
+/// A message that can travel on its own on a topic: it has a ROS 2 type name and a header.
+pub trait Message: Serialize + DeserializeOwned + Send + 'static {
+    /// The ROS 2 type name, `package/msg/Name`.
+    const TYPE_NAME: &'static str;
+
+    fn header(&self) -> &Header;
+    fn header_mut(&mut self) -> &mut Header;
+
+    /// Invariants that CDR cannot express (lengths that must agree). Checked on every decode, so a receiver
+    /// never sees a structurally impossible message. Range checks on values (NaN targets, limits) are the
+    /// receiving node's job, because it must report them on its status topic.
+    fn validate(&self) -> Result<(), String> {
+        Ok(())
+    }
+}
+
+/// Implements [`Message`] for a struct with a `header: Header` field.
+macro_rules! impl_message {
+    ($ty:ty, $name:literal) => {
+        impl_message!($ty, $name, |_: &$ty| Ok(()));
+    };
+    ($ty:ty, $name:literal, $validate:expr) => {
+        impl $crate::msg::Message for $ty {
+            const TYPE_NAME: &'static str = $name;
+            fn header(&self) -> &$crate::msg::Header {
+                &self.header
+            }
+            fn header_mut(&mut self) -> &mut $crate::msg::Header {
+                &mut self.header
+            }
+            fn validate(&self) -> Result<(), String> {
+                let check: fn(&$ty) -> Result<(), String> = $validate;
+                check(self)
+            }
+        }
+    };
+}
+pub(crate) use impl_message;
+
+/// Every ROS 2 type this crate defines, top-level messages and the types nested in them, with the path of its
+/// `.msg` file below `bus/msg/`.
+pub const ALL_TYPES: [&str; 17] = [
+    "builtin_interfaces/msg/Time",
+    "std_msgs/msg/Header",
+    "geometry_msgs/msg/Point",
+    "geometry_msgs/msg/Quaternion",
+    "geometry_msgs/msg/Pose",
+    "geometry_msgs/msg/PoseStamped",
+    "sensor_msgs/msg/Image",
+    "sensor_msgs/msg/JointState",
+    "diagnostic_msgs/msg/KeyValue",
+    "tidybot_msgs/msg/BaseState",
+    "tidybot_msgs/msg/BaseCommand",
+    "tidybot_msgs/msg/ArmState",
+    "tidybot_msgs/msg/ArmCommand",
+    "tidybot_msgs/msg/ActionChunk",
+    "tidybot_msgs/msg/EpisodeEvent",
+    "tidybot_msgs/msg/EStop",
+    "tidybot_msgs/msg/Status",
+];
+
+/// Path of a type's `.msg` file relative to `bus/msg/` (`sensor_msgs/msg/Image` -> `sensor_msgs/msg/Image.msg`).
+pub fn msg_file(type_name: &str) -> String {
+    format!("{type_name}.msg")
+}
+
+/// The directory holding the `.msg` files in the source tree.
+pub fn msg_dir() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("msg")
+}

@@ -1,0 +1,77 @@
+//! A node: one process's place on the bus (its session, name, key builder and clock), and the factory of its
+//! publishers, subscribers and liveliness.
+
+use std::sync::Arc;
+
+use crate::clock::{Clock, WallClock};
+use crate::error::BusError;
+use crate::keys::Keys;
+use crate::liveliness::{AliveToken, AliveWatch};
+use crate::msg::Message;
+use crate::pubsub::{Delivery, Publisher, Qos, Subscriber};
+use crate::session::SessionConfig;
+
+pub struct Node {
+    name: String,
+    session: zenoh::Session,
+    keys: Keys,
+    clock: Arc<dyn Clock>,
+}
+
+impl Node {
+    /// Opens a session as described by `config`, stamping with the wall clock.
+    pub fn open(name: &str, config: &SessionConfig) -> Result<Self, BusError> {
+        let keys = config.keys()?;
+        // The name becomes a key element (`<robot>/alive/<name>`), so it obeys the same rules.
+        keys.alive(name)?;
+        let session = config.open()?;
+        Ok(Self {
+            name: name.to_string(),
+            session,
+            keys,
+            clock: Arc::new(WallClock),
+        })
+    }
+
+    /// Stamps with `clock` instead of the wall clock (a simulated clock).
+    pub fn with_clock(mut self, clock: Arc<dyn Clock>) -> Self {
+        self.clock = clock;
+        self
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    pub fn keys(&self) -> &Keys {
+        &self.keys
+    }
+    pub fn clock(&self) -> &Arc<dyn Clock> {
+        &self.clock
+    }
+    /// The raw Zenoh session, for queryables and anything the typed layer does not cover.
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
+    }
+
+    pub fn publisher<M: Message>(&self, key: &str, qos: Qos) -> Result<Publisher<M>, BusError> {
+        Publisher::declare(&self.session, key, qos, self.clock.clone())
+    }
+
+    pub fn subscriber<M: Message>(
+        &self,
+        key: &str,
+        delivery: Delivery,
+    ) -> Result<Subscriber<M>, BusError> {
+        Subscriber::declare(&self.session, key, delivery)
+    }
+
+    /// Declares `<robot>/alive/<name>` for as long as the token is held.
+    pub fn declare_alive(&self) -> Result<AliveToken, BusError> {
+        AliveToken::declare(&self.session, &self.keys.alive(&self.name)?)
+    }
+
+    /// Watches every node of this robot.
+    pub fn watch_alive(&self) -> Result<AliveWatch, BusError> {
+        AliveWatch::declare(&self.session, &self.keys.alive_any())
+    }
+}

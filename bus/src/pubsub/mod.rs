@@ -1,0 +1,251 @@
+//! Typed publishers and subscribers: CDR payloads with a typed Zenoh encoding, headers stamped on send,
+//! sequence numbers and counters on receive.
+
+mod inbox;
+pub mod meta;
+mod stats;
+
+use std::marker::PhantomData;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use zenoh::bytes::Encoding;
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::sample::Sample;
+use zenoh::Wait;
+
+pub use inbox::Delivery;
+pub(crate) use inbox::Inbox;
+pub use meta::StreamMeta;
+use stats::{BurstLog, StreamStats};
+pub use stats::StatsSnapshot;
+
+use crate::cdr::{self, DecodeError};
+use crate::clock::Clock;
+use crate::error::BusError;
+use crate::msg::Message;
+
+/// How samples of a topic travel. Commands and the e-stop go on a higher priority than images (one priority
+/// is one pipeline in Zenoh, so a burst of images cannot delay a stop).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Qos {
+    /// Block: never drop (backpressure to the sender). Drop: sensor data, the newest matters.
+    pub congestion: CongestionControl,
+    pub priority: Priority,
+    /// Send at once, without batching.
+    pub express: bool,
+}
+
+impl Qos {
+    /// Commands, e-stop, episode control: reliable, first in line, unbatched.
+    pub const COMMAND: Qos = Qos {
+        congestion: CongestionControl::Block,
+        priority: Priority::InteractiveHigh,
+        express: true,
+    };
+    /// State and chunk streams: every sample delivered.
+    pub const STREAM: Qos = Qos {
+        congestion: CongestionControl::Block,
+        priority: Priority::DataHigh,
+        express: false,
+    };
+    /// Camera images: droppable under congestion, lowest of the three.
+    pub const SENSOR: Qos = Qos {
+        congestion: CongestionControl::Drop,
+        priority: Priority::Data,
+        express: false,
+    };
+}
+
+/// How a CDR encoding with a type name starts, as Zenoh prints it.
+const CDR_WITH_SCHEMA: &str = "application/cdr;";
+
+/// The Zenoh encoding of a message type: `application/cdr;<ROS 2 type name>`.
+pub fn encoding_of<M: Message>() -> Encoding {
+    Encoding::APPLICATION_CDR.with_schema(M::TYPE_NAME)
+}
+
+/// Publishes messages of one type on one key.
+pub struct Publisher<M: Message> {
+    inner: zenoh::pubsub::Publisher<'static>,
+    clock: Arc<dyn Clock>,
+    frame_id: String,
+    source_id: u64,
+    next_seq: AtomicU64,
+    _type: PhantomData<fn(M)>,
+}
+
+impl<M: Message> Publisher<M> {
+    pub(crate) fn declare(
+        session: &zenoh::Session,
+        key: &str,
+        qos: Qos,
+        clock: Arc<dyn Clock>,
+    ) -> Result<Self, BusError> {
+        let inner = session
+            .declare_publisher(key.to_string())
+            .encoding(encoding_of::<M>())
+            .congestion_control(qos.congestion)
+            .priority(qos.priority)
+            .express(qos.express)
+            .wait()
+            .map_err(|e| BusError::zenoh("declare publisher", key, e))?;
+        Ok(Self {
+            inner,
+            clock,
+            frame_id: String::new(),
+            source_id: meta::new_source_id(),
+            next_seq: AtomicU64::new(0),
+            _type: PhantomData,
+        })
+    }
+
+    /// Frame id written into headers that have none.
+    pub fn with_frame_id(mut self, frame_id: impl Into<String>) -> Self {
+        self.frame_id = frame_id.into();
+        self
+    }
+
+    pub fn key(&self) -> &str {
+        self.inner.key_expr().as_str()
+    }
+
+    /// Stamps the header with the clock's time (and the publisher's frame id if it has none), then sends.
+    /// Returns the sequence number used.
+    pub fn publish(&self, msg: &mut M) -> Result<u64, BusError> {
+        let header = msg.header_mut();
+        header.stamp = self.clock.now();
+        if header.frame_id.is_empty() {
+            header.frame_id.clone_from(&self.frame_id);
+        }
+        self.publish_stamped(msg)
+    }
+
+    /// Sends with the header as it is: for data whose stamp is not "now" (a chunk carries the stamp of the
+    /// observation it was computed from).
+    pub fn publish_stamped(&self, msg: &M) -> Result<u64, BusError> {
+        let payload = cdr::encode(msg)?;
+        let seq = self.next_seq.fetch_add(1, Ordering::Relaxed);
+        let meta = StreamMeta {
+            seq,
+            source_id: self.source_id,
+            sent: self.clock.now(),
+        };
+        self.inner
+            .put(payload)
+            .attachment(meta.to_bytes().to_vec())
+            .wait()
+            .map_err(|e| BusError::zenoh("put", self.key(), e))?;
+        Ok(seq)
+    }
+}
+
+/// A decoded sample and where it came from.
+#[derive(Debug, Clone)]
+pub struct Received<M> {
+    pub msg: M,
+    /// `None` for samples from publishers that do not attach our stream metadata.
+    pub meta: Option<StreamMeta>,
+    pub key: String,
+    /// When this process decoded it (for latency measurements on one machine).
+    pub arrived: Instant,
+}
+
+/// Receives messages of one type; never panics and never blocks Zenoh's receive thread.
+pub struct Subscriber<M: Message> {
+    _inner: zenoh::pubsub::Subscriber<()>,
+    inbox: Arc<Inbox<Received<M>>>,
+    stats: Arc<StreamStats>,
+}
+
+impl<M: Message> Subscriber<M> {
+    pub(crate) fn declare(
+        session: &zenoh::Session,
+        key: &str,
+        delivery: Delivery,
+    ) -> Result<Self, BusError> {
+        let inbox = Arc::new(Inbox::new(delivery));
+        let stats = Arc::new(StreamStats::default());
+        let burst = BurstLog::new(Duration::from_secs(1));
+        let expected_encoding = encoding_of::<M>().to_string();
+        let (q, s) = (inbox.clone(), stats.clone());
+        let inner = session
+            .declare_subscriber(key.to_string())
+            .callback(move |sample: Sample| {
+                match decode_sample::<M>(&sample, &expected_encoding) {
+                    Ok(msg) => {
+                        let meta = sample
+                            .attachment()
+                            .and_then(|a| StreamMeta::from_bytes(&a.to_bytes()));
+                        match meta {
+                            Some(m) => s.sequence(m.source_id, m.seq),
+                            None => s.unsequenced(),
+                        }
+                        s.received();
+                        let item = Received {
+                            msg,
+                            meta,
+                            key: sample.key_expr().as_str().to_string(),
+                            arrived: Instant::now(),
+                        };
+                        if q.push(item) {
+                            s.dropped();
+                        }
+                    }
+                    Err(err) => {
+                        s.decode_error();
+                        if let Some(suppressed) = burst.should_log() {
+                            tracing::warn!(
+                                key = %sample.key_expr(),
+                                suppressed,
+                                "dropping a payload that does not decode: {err}"
+                            );
+                        }
+                    }
+                }
+            })
+            .wait()
+            .map_err(|e| BusError::zenoh("declare subscriber", key, e))?;
+        Ok(Self {
+            _inner: inner,
+            inbox,
+            stats,
+        })
+    }
+
+    pub fn recv_timeout(&self, timeout: Duration) -> Option<Received<M>> {
+        self.inbox.recv_timeout(timeout)
+    }
+
+    pub fn try_recv(&self) -> Option<Received<M>> {
+        self.inbox.try_recv()
+    }
+
+    /// Everything queued, oldest first.
+    pub fn drain(&self) -> Vec<Received<M>> {
+        self.inbox.drain()
+    }
+
+    /// The newest queued sample, discarding older ones.
+    pub fn latest(&self) -> Option<Received<M>> {
+        self.inbox.drain().pop()
+    }
+
+    pub fn stats(&self) -> StatsSnapshot {
+        self.stats.snapshot()
+    }
+}
+
+/// A typed CDR payload of a different type on our key is an error, not a guess. Payloads without a schema
+/// (foreign publishers) are decoded as `M`.
+fn decode_sample<M: Message>(sample: &Sample, expected: &str) -> Result<M, DecodeError> {
+    let encoding = sample.encoding().to_string();
+    if encoding != expected && encoding.starts_with(CDR_WITH_SCHEMA) {
+        return Err(DecodeError::WrongType {
+            expected: M::TYPE_NAME,
+            got: encoding,
+        });
+    }
+    cdr::decode::<M>(&sample.payload().to_bytes())
+}
