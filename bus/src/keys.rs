@@ -127,13 +127,19 @@ impl Keys {
     pub fn estop(&self) -> String {
         format!("{}/estop", self.robot)
     }
+    /// `<part>/<name>` where `name` must be one key element (a node name, never a path).
+    fn named(&self, part: &str, name: &str) -> Result<String, KeyError> {
+        check_element(name)?;
+        Ok(self.fixed(part, name))
+    }
     /// `<robot>/status/<node>`.
     pub fn status(&self, node: &str) -> Result<String, KeyError> {
-        self.topic("status", node)
+        self.named("status", node)
     }
     /// `<robot>/<node>/config` queryable.
     pub fn config(&self, node: &str) -> Result<String, KeyError> {
-        self.topic(node, "config")
+        check_element(node)?;
+        Ok(self.fixed(node, "config"))
     }
     /// Low-level hardware topics served by the simulator or a driver: `<robot>/hw/<part>/<topic>`.
     pub fn hw(&self, part: &str, topic: &str) -> Result<String, KeyError> {
@@ -142,7 +148,7 @@ impl Keys {
     }
     /// Liveliness token of a node: `<robot>/alive/<node>`.
     pub fn alive(&self, node: &str) -> Result<String, KeyError> {
-        self.topic("alive", node)
+        self.named("alive", node)
     }
     /// Every node's liveliness token: `<robot>/alive/*`.
     pub fn alive_any(&self) -> String {
@@ -185,6 +191,8 @@ mod tests {
         let k = Keys::default();
         assert!(k.topic("arm", "a//b").is_err());
         assert!(k.alive("*").is_err());
+        assert!(k.alive("a/b").is_err(), "a node name is one element");
+        assert!(k.status("x/y").is_err());
         assert!(k.topic("ar*m", "state").is_err());
     }
 

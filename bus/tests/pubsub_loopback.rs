@@ -1,0 +1,135 @@
+//! Typed pub/sub, counters and liveliness over real Zenoh sessions on loopback.
+
+mod common;
+
+use std::time::Duration;
+
+use bus::msg::sensor_msgs::Image;
+use bus::msg::tidybot_msgs::{BaseCommand, EStop};
+use bus::{Delivery, ManualClock, Qos, Time};
+use zenoh::Wait;
+
+const WAIT: Duration = Duration::from_secs(10);
+
+#[test]
+fn typed_messages_arrive_stamped_and_sequenced() {
+    let (a, b) = common::node_pair("sender", "receiver");
+    let clock = ManualClock::starting_at(Time::from_secs_f64(100.0));
+    let a = a.with_clock(std::sync::Arc::new(clock.clone()));
+    let key = a.keys().base_cmd();
+    let sub = b.subscriber::<BaseCommand>(&key, Delivery::Fifo(64)).unwrap();
+    let _alive = b.declare_alive().unwrap();
+    common::wait_until_alive(&a, "receiver");
+
+    let publisher = a
+        .publisher::<BaseCommand>(&key, Qos::COMMAND)
+        .unwrap()
+        .with_frame_id("odom");
+    for i in 0..3 {
+        let mut cmd = common::base_command();
+        cmd.header = Default::default();
+        cmd.target[0] = i as f64;
+        assert_eq!(publisher.publish(&mut cmd).unwrap(), i);
+        clock.advance(Duration::from_millis(100));
+    }
+    for i in 0..3u64 {
+        let got = sub.recv_timeout(WAIT).expect("a command");
+        assert_eq!(got.msg.target[0], i as f64);
+        assert_eq!(got.msg.header.frame_id, "odom");
+        assert_eq!(got.msg.header.stamp, Time::from_secs_f64(100.0 + 0.1 * i as f64));
+        let meta = got.meta.expect("stream metadata");
+        assert_eq!(meta.seq, i);
+        assert_eq!(got.key, "tidybot/base/cmd");
+    }
+    let stats = sub.stats();
+    assert_eq!((stats.received, stats.lost, stats.decode_errors), (3, 0, 0));
+}
+
+#[test]
+fn publish_stamped_keeps_the_given_stamp() {
+    let (a, b) = common::node_pair("policy", "executor");
+    let key = a.keys().policy_chunk();
+    let sub = b
+        .subscriber::<bus::msg::tidybot_msgs::ActionChunk>(&key, Delivery::Latest(4))
+        .unwrap();
+    let _alive = b.declare_alive().unwrap();
+    common::wait_until_alive(&a, "executor");
+    let publisher = a.publisher(&key, Qos::STREAM).unwrap();
+    let chunk = common::action_chunk();
+    publisher.publish_stamped(&chunk).unwrap();
+    let got = sub.recv_timeout(WAIT).unwrap();
+    assert_eq!(got.msg, chunk);
+}
+
+#[test]
+fn garbage_and_wrong_types_are_counted_and_the_stream_goes_on() {
+    let (a, b) = common::node_pair("noisy", "camera-sink");
+    let key = a.keys().camera_image(bus::Camera::Wrist);
+    let sub = b.subscriber::<Image>(&key, Delivery::Fifo(16)).unwrap();
+    let _alive = b.declare_alive().unwrap();
+    common::wait_until_alive(&a, "camera-sink");
+
+    // 1. raw bytes that are not CDR at all
+    a.session().put(key.clone(), vec![0xffu8; 7]).wait().unwrap();
+    // 2. a valid CDR message of another type, announced as such
+    let wrong = a.publisher::<EStop>(&key, Qos::COMMAND).unwrap();
+    wrong.publish(&mut common::estop()).unwrap();
+    // 3. a good image
+    let images = a.publisher::<Image>(&key, Qos::SENSOR).unwrap();
+    images.publish(&mut common::image()).unwrap();
+
+    let got = sub.recv_timeout(WAIT).expect("the good image still arrives");
+    assert_eq!(got.msg.data, common::image().data);
+    let stats = sub.stats();
+    assert_eq!(stats.decode_errors, 2, "{stats:?}");
+    assert_eq!(stats.received, 1);
+    assert!(sub.try_recv().is_none());
+}
+
+#[test]
+fn unsequenced_samples_from_foreign_publishers_are_decoded_and_counted() {
+    let (a, b) = common::node_pair("foreign", "listener");
+    let key = a.keys().estop();
+    let sub = b.subscriber::<EStop>(&key, Delivery::Fifo(4)).unwrap();
+    let _alive = b.declare_alive().unwrap();
+    common::wait_until_alive(&a, "listener");
+    // What a plain ROS 2 tool would send: the CDR payload, no schema, no attachment.
+    let payload = bus::cdr::encode(&common::estop()).unwrap();
+    a.session().put(key.clone(), payload).wait().unwrap();
+    let got = sub.recv_timeout(WAIT).unwrap();
+    assert!(got.meta.is_none());
+    assert_eq!(got.msg, common::estop());
+    assert_eq!(sub.stats().unsequenced, 1);
+}
+
+#[test]
+fn liveliness_reports_joins_and_deaths() {
+    let (a, b) = common::node_pair("watcher", "commander");
+    let watch = a.watch_alive().unwrap();
+    let token = b.declare_alive().unwrap();
+    assert!(watch.wait_for("commander", true, WAIT));
+    assert_eq!(
+        watch.next_event(WAIT),
+        Some(bus::liveliness::AliveEvent {
+            node: "commander".into(),
+            alive: true
+        })
+    );
+    drop(token);
+    assert!(watch.wait_for("commander", false, WAIT), "token withdrawn");
+
+    // A session that goes away takes its token with it (what a crash looks like from outside).
+    let _again = b.declare_alive().unwrap();
+    assert!(watch.wait_for("commander", true, WAIT));
+    drop(_again);
+    drop(b);
+    assert!(watch.wait_for("commander", false, WAIT));
+}
+
+#[test]
+fn node_names_obey_key_rules() {
+    let err = bus::Node::open("bad/name", &bus::SessionConfig::default())
+        .err()
+        .expect("rejected");
+    assert!(err.to_string().contains("bad/name"));
+}
