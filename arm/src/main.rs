@@ -5,7 +5,10 @@ use clap::{Parser, Subcommand};
 use urdf::{ArmFrame, ArmKinematics, RobotModel};
 
 #[derive(Parser)]
-#[command(name = "arm", about = "Kinova Gen3 + Robotiq 2F-85 arm daemon and kinematics tools")]
+#[command(
+    name = "arm",
+    about = "Kinova Gen3 + Robotiq 2F-85 arm daemon and kinematics tools"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -16,7 +19,12 @@ enum Command {
     /// Forward kinematics: prints {"position":[x,y,z],"quaternion":[x,y,z,w]} in base_link (metres, w >= 0).
     Fk {
         /// Seven joint positions in radians, joint_1 first.
-        #[arg(num_args = 7, value_name = "Q", allow_negative_numbers = true, required = true)]
+        #[arg(
+            num_args = 7,
+            value_name = "Q",
+            allow_negative_numbers = true,
+            required = true
+        )]
         joints: Vec<f64>,
         /// End frame: the flange (end_effector_link) or the 2F-85 TCP (tool_frame).
         #[arg(long, default_value = "tool_frame")]

@@ -52,7 +52,10 @@ pub fn encode<M: Message>(msg: &M) -> Result<Vec<u8>, EncodeError> {
 }
 
 /// [`encode`] for a value that is not a top-level message (a nested type, in tests and tools).
-pub fn encode_value<T: Serialize>(value: &T, type_name: &'static str) -> Result<Vec<u8>, EncodeError> {
+pub fn encode_value<T: Serialize>(
+    value: &T,
+    type_name: &'static str,
+) -> Result<Vec<u8>, EncodeError> {
     let mut out = Vec::with_capacity(64);
     out.extend_from_slice(&CDR_LE_HEADER);
     cdr_encoding::to_writer::<T, LittleEndian, _>(&mut out, value).map_err(|e| EncodeError {

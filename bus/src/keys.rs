@@ -55,7 +55,9 @@ fn check_element(element: &str) -> Result<(), KeyError> {
         .chars()
         .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-' || c == '.')
     {
-        return Err(err("only ASCII letters, digits, '_', '-' and '.' are allowed"));
+        return Err(err(
+            "only ASCII letters, digits, '_', '-' and '.' are allowed",
+        ));
     }
     Ok(())
 }

@@ -13,6 +13,7 @@ mod error;
 pub mod keys;
 pub mod layout;
 pub mod liveliness;
+pub mod logging;
 pub mod msg;
 mod node;
 pub mod pubsub;

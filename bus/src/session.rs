@@ -149,7 +149,10 @@ impl SessionConfig {
             set("listen/endpoints", json_list(&self.listen))?;
         } else if !from_file {
             // Zenoh's default listens on every interface (tcp/[::]:0); ours is loopback only.
-            set("listen/endpoints", json_list(&[LOOPBACK_ANY_PORT.to_string()]))?;
+            set(
+                "listen/endpoints",
+                json_list(&[LOOPBACK_ANY_PORT.to_string()]),
+            )?;
         }
         if !self.connect.is_empty() {
             set("connect/endpoints", json_list(&self.connect))?;
@@ -201,8 +204,14 @@ mod tests {
         let mut cfg = SessionConfig::connecting_to(7501);
         cfg.listen = vec![loopback_endpoint(7502)];
         let c = cfg.zenoh_config().unwrap();
-        assert_eq!(get(&c, "connect/endpoints").to_string(), r#"["tcp/127.0.0.1:7501"]"#);
-        assert_eq!(get(&c, "listen/endpoints").to_string(), r#"["tcp/127.0.0.1:7502"]"#);
+        assert_eq!(
+            get(&c, "connect/endpoints").to_string(),
+            r#"["tcp/127.0.0.1:7501"]"#
+        );
+        assert_eq!(
+            get(&c, "listen/endpoints").to_string(),
+            r#"["tcp/127.0.0.1:7502"]"#
+        );
     }
 
     #[test]
@@ -223,7 +232,10 @@ mod tests {
         let c = cfg.zenoh_config().unwrap();
         assert_eq!(get(&c, "mode"), "client");
         assert_eq!(get(&c, "scouting/multicast/enabled"), false);
-        assert_eq!(get(&c, "connect/endpoints").to_string(), r#"["tcp/127.0.0.1:7447"]"#);
+        assert_eq!(
+            get(&c, "connect/endpoints").to_string(),
+            r#"["tcp/127.0.0.1:7447"]"#
+        );
         std::fs::remove_dir_all(dir).ok();
     }
 
@@ -233,11 +245,17 @@ mod tests {
             config_file: Some("/nonexistent/zenoh.json5".into()),
             ..SessionConfig::default()
         };
-        assert!(matches!(missing.zenoh_config(), Err(SessionError::ConfigFile { .. })));
+        assert!(matches!(
+            missing.zenoh_config(),
+            Err(SessionError::ConfigFile { .. })
+        ));
         let bad = SessionConfig {
             connect: vec!["localhost".into()],
             ..SessionConfig::default()
         };
-        assert!(matches!(bad.zenoh_config(), Err(SessionError::BadEndpoint(_))));
+        assert!(matches!(
+            bad.zenoh_config(),
+            Err(SessionError::BadEndpoint(_))
+        ));
     }
 }

@@ -4,7 +4,9 @@ use serde::{Deserialize, Serialize};
 
 /// Seconds and nanoseconds since the clock's epoch (UNIX epoch for the wall clock, 0 for a simulated clock).
 /// Mirrors `builtin_interfaces/msg/Time`: `int32 sec`, `uint32 nanosec` (always < 1e9).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize,
+)]
 pub struct Time {
     pub sec: i32,
     pub nanosec: u32,
@@ -69,12 +71,26 @@ mod tests {
 
     #[test]
     fn nanos_round_trip_including_negative_times() {
-        for n in [0, 1, 999_999_999, 1_000_000_000, -1, -1_500_000_000, 1_765_000_000_123_456_789] {
+        for n in [
+            0,
+            1,
+            999_999_999,
+            1_000_000_000,
+            -1,
+            -1_500_000_000,
+            1_765_000_000_123_456_789,
+        ] {
             let t = Time::from_nanos(n);
             assert!(t.is_valid());
             assert_eq!(t.as_nanos(), n);
         }
-        assert_eq!(Time::from_nanos(-1), Time { sec: -1, nanosec: 999_999_999 });
+        assert_eq!(
+            Time::from_nanos(-1),
+            Time {
+                sec: -1,
+                nanosec: 999_999_999
+            }
+        );
     }
 
     #[test]

@@ -48,7 +48,9 @@ fn header_bytes_follow_the_cdr_rules() {
         pose: Default::default(),
     };
     let bytes = cdr::encode(&h).unwrap();
-    let mut expected = vec![0, 1, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0, 3, 0, 0, 0, b'a', b'b', 0];
+    let mut expected = vec![
+        0, 1, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0, 3, 0, 0, 0, b'a', b'b', 0,
+    ];
     // geometry_msgs/Pose: 7 float64, the first aligned to 8 bytes counted from the end of the encapsulation
     // (body offset 15 -> 16: one padding byte).
     expected.push(0);

@@ -17,7 +17,9 @@ fn typed_messages_arrive_stamped_and_sequenced() {
     let clock = ManualClock::starting_at(Time::from_secs_f64(100.0));
     let a = a.with_clock(std::sync::Arc::new(clock.clone()));
     let key = a.keys().base_cmd();
-    let sub = b.subscriber::<BaseCommand>(&key, Delivery::Fifo(64)).unwrap();
+    let sub = b
+        .subscriber::<BaseCommand>(&key, Delivery::Fifo(64))
+        .unwrap();
     let _alive = b.declare_alive().unwrap();
     common::wait_until_alive(&a, "receiver");
 
@@ -36,7 +38,10 @@ fn typed_messages_arrive_stamped_and_sequenced() {
         let got = sub.recv_timeout(WAIT).expect("a command");
         assert_eq!(got.msg.target[0], i as f64);
         assert_eq!(got.msg.header.frame_id, "odom");
-        assert_eq!(got.msg.header.stamp, Time::from_secs_f64(100.0 + 0.1 * i as f64));
+        assert_eq!(
+            got.msg.header.stamp,
+            Time::from_secs_f64(100.0 + 0.1 * i as f64)
+        );
         let meta = got.meta.expect("stream metadata");
         assert_eq!(meta.seq, i);
         assert_eq!(got.key, "tidybot/base/cmd");
@@ -70,7 +75,10 @@ fn garbage_and_wrong_types_are_counted_and_the_stream_goes_on() {
     common::wait_until_alive(&a, "camera-sink");
 
     // 1. raw bytes that are not CDR at all
-    a.session().put(key.clone(), vec![0xffu8; 7]).wait().unwrap();
+    a.session()
+        .put(key.clone(), vec![0xffu8; 7])
+        .wait()
+        .unwrap();
     // 2. a valid CDR message of another type, announced as such
     let wrong = a.publisher::<EStop>(&key, Qos::COMMAND).unwrap();
     wrong.publish(&mut common::estop()).unwrap();
@@ -78,7 +86,9 @@ fn garbage_and_wrong_types_are_counted_and_the_stream_goes_on() {
     let images = a.publisher::<Image>(&key, Qos::SENSOR).unwrap();
     images.publish(&mut common::image()).unwrap();
 
-    let got = sub.recv_timeout(WAIT).expect("the good image still arrives");
+    let got = sub
+        .recv_timeout(WAIT)
+        .expect("the good image still arrives");
     assert_eq!(got.msg.data, common::image().data);
     let stats = sub.stats();
     assert_eq!(stats.decode_errors, 2, "{stats:?}");
@@ -132,4 +142,50 @@ fn node_names_obey_key_rules() {
         .err()
         .expect("rejected");
     assert!(err.to_string().contains("bad/name"));
+}
+
+#[test]
+fn clients_talk_through_a_router() {
+    // The laptop <-> robot set-up: a hub in router mode, every process a client of it.
+    let port = bus::session::free_loopback_port().unwrap();
+    let router = bus::SessionConfig {
+        mode: Some(bus::session::Mode::Router),
+        ..bus::SessionConfig::listening_on(port)
+    };
+    let client = bus::SessionConfig {
+        mode: Some(bus::session::Mode::Client),
+        ..bus::SessionConfig::connecting_to(port)
+    };
+    let _hub = bus::Node::open("hub", &router).unwrap();
+    let laptop = bus::Node::open("laptop", &client).unwrap();
+    let robot = bus::Node::open("robot", &client).unwrap();
+    let key = robot.keys().estop();
+    let sub = robot.subscriber::<EStop>(&key, Delivery::Fifo(4)).unwrap();
+    let _alive = robot.declare_alive().unwrap();
+    common::wait_until_alive(&laptop, "robot");
+    laptop
+        .publisher::<EStop>(&key, Qos::COMMAND)
+        .unwrap()
+        .publish(&mut common::estop())
+        .unwrap();
+    assert!(sub.recv_timeout(WAIT).unwrap().msg.engaged);
+}
+
+#[test]
+fn shipped_zenoh_config_files_load_and_never_scout() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/zenoh");
+    let mut n = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let cfg = bus::SessionConfig {
+            config_file: Some(path.clone()),
+            ..Default::default()
+        };
+        let z = cfg
+            .zenoh_config()
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert_eq!(z.get_json("scouting/multicast/enabled").unwrap(), "false");
+        n += 1;
+    }
+    assert!(n >= 2);
 }

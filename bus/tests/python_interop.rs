@@ -75,7 +75,8 @@ fn rosbags_decodes_what_we_publish_from_the_msg_files_alone() {
         std::fs::write(dir.join(format!("{i:02}.json")), spec.to_string()).unwrap();
     }
 
-    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/decode_with_rosbags.py");
+    let script =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/decode_with_rosbags.py");
     let out = std::process::Command::new(python())
         .arg(&script)
         .arg("--msg-dir")
@@ -99,7 +100,11 @@ fn rosbags_decodes_what_we_publish_from_the_msg_files_alone() {
         ActionChunk::TYPE_NAME,
         PoseStamped::TYPE_NAME,
     ] {
-        assert!(summary["types"].as_array().unwrap().iter().any(|t| t == required));
+        assert!(summary["types"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|t| t == required));
     }
     std::fs::remove_dir_all(dir).ok();
 }

@@ -78,7 +78,8 @@ impl RobotModel {
     }
 
     pub fn from_urdf_str(text: &str) -> Result<Self, ModelError> {
-        let robot = urdf_rs::read_from_string(text).map_err(|e| ModelError::Parse(e.to_string()))?;
+        let robot =
+            urdf_rs::read_from_string(text).map_err(|e| ModelError::Parse(e.to_string()))?;
         Ok(Self { robot })
     }
 

@@ -1,4 +1,6 @@
 //! FK against the reference poses of `shared/spec/robot.md` section 4 (0.05 mm, 0.01 deg).
+// The reference configurations are written as robot.md gives them (3.14 is the SRDF value, not pi).
+#![allow(clippy::approx_constant)]
 
 use urdf::kinematics::na;
 use urdf::links;
@@ -33,7 +35,13 @@ const REFERENCES: [Reference; 6] = [
     Reference {
         name: "home (factory degrees)",
         q: [
-            0.0, 0.26179939, 3.14159265, -2.26892803, 0.0, 0.95993109, 1.57079633,
+            0.0,
+            0.26179939,
+            3.14159265,
+            -2.26892803,
+            0.0,
+            0.95993109,
+            1.57079633,
         ],
         ee_position: [0.456665, 0.001347, 0.433724],
         ee_quaternion: [0.500001, 0.499999, 0.500001, 0.499999],
@@ -49,7 +57,13 @@ const REFERENCES: [Reference; 6] = [
     Reference {
         name: "retract (exact degrees)",
         q: [
-            0.0, -0.34906585, 3.14159265, -2.54818071, 0.0, -0.87266463, 1.57079633,
+            0.0,
+            -0.34906585,
+            3.14159265,
+            -2.54818071,
+            0.0,
+            -0.87266463,
+            1.57079633,
         ],
         ee_position: [0.122095, 0.001346, 0.328372],
         ee_quaternion: [0.706677, 0.706675, 0.024678, 0.024678],
@@ -122,11 +136,7 @@ fn reference_poses_are_not_met_by_a_wrong_configuration() {
 #[test]
 fn arm_chain_has_the_seven_gen3_joints_in_order() {
     let fk = ArmKinematics::new(&RobotModel::tidybot(), ArmFrame::Tool).unwrap();
-    let names: Vec<String> = fk
-        .chain()
-        .iter_joints()
-        .map(|j| j.name.clone())
-        .collect();
+    let names: Vec<String> = fk.chain().iter_joints().map(|j| j.name.clone()).collect();
     assert_eq!(names, urdf::ARM_JOINTS.map(String::from).to_vec());
 }
 
@@ -198,16 +208,25 @@ fn cameras_look_where_the_robot_works() {
     assert!((cam.translation.vector - na::Vector3::new(0.2525, 0.0, 0.335)).norm() < 1e-12);
     let forward = cam.rotation * na::Vector3::z();
     let h = std::f64::consts::FRAC_1_SQRT_2;
-    assert!((forward - na::Vector3::new(h, 0.0, -h)).norm() < 1e-9, "{forward:?}");
+    assert!(
+        (forward - na::Vector3::new(h, 0.0, -h)).norm() < 1e-9,
+        "{forward:?}"
+    );
     let right = cam.rotation * na::Vector3::x();
-    assert!((right - na::Vector3::new(0.0, -1.0, 0.0)).norm() < 1e-9, "{right:?}");
+    assert!(
+        (right - na::Vector3::new(0.0, -1.0, 0.0)).norm() < 1e-9,
+        "{right:?}"
+    );
 
     // Wrist camera: optical axis along the gripper's approach axis (tool z).
     let wrist = link_pose(&chain, links::WRIST_CAMERA);
     let tool = link_pose(&chain, links::TOOL);
     let wrist_axis = wrist.rotation * na::Vector3::z();
     let approach = tool.rotation * na::Vector3::z();
-    assert!((wrist_axis - approach).norm() < 1e-4, "{wrist_axis:?} vs {approach:?}");
+    assert!(
+        (wrist_axis - approach).norm() < 1e-4,
+        "{wrist_axis:?} vs {approach:?}"
+    );
 }
 
 #[test]

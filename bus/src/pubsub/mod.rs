@@ -18,8 +18,8 @@ use zenoh::Wait;
 pub use inbox::Delivery;
 pub(crate) use inbox::Inbox;
 pub use meta::StreamMeta;
-use stats::{BurstLog, StreamStats};
 pub use stats::StatsSnapshot;
+use stats::{BurstLog, StreamStats};
 
 use crate::cdr::{self, DecodeError};
 use crate::clock::Clock;
@@ -172,8 +172,8 @@ impl<M: Message> Subscriber<M> {
         let (q, s) = (inbox.clone(), stats.clone());
         let inner = session
             .declare_subscriber(key.to_string())
-            .callback(move |sample: Sample| {
-                match decode_sample::<M>(&sample, &expected_encoding) {
+            .callback(
+                move |sample: Sample| match decode_sample::<M>(&sample, &expected_encoding) {
                     Ok(msg) => {
                         let meta = sample
                             .attachment()
@@ -203,8 +203,8 @@ impl<M: Message> Subscriber<M> {
                             );
                         }
                     }
-                }
-            })
+                },
+            )
             .wait()
             .map_err(|e| BusError::zenoh("declare subscriber", key, e))?;
         Ok(Self {

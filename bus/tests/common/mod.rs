@@ -1,6 +1,8 @@
 //! Example messages of every type, with non-default values in every field so a field that is dropped,
 //! reordered or misaligned shows up.
 #![allow(dead_code)]
+// Joint values as a robot reports them (3.14 is not meant to be pi).
+#![allow(clippy::approx_constant)]
 
 use bus::msg::diagnostic_msgs::KeyValue;
 use bus::msg::geometry_msgs::{Pose, PoseStamped};
@@ -128,7 +130,10 @@ pub fn status() -> Status {
         node: "arm".into(),
         code: "nan_target".into(),
         message: "rejected an arm command with a NaN position".into(),
-        values: vec![KeyValue::new("rejected", 3), KeyValue::new("source", "policy")],
+        values: vec![
+            KeyValue::new("rejected", 3),
+            KeyValue::new("source", "policy"),
+        ],
     }
 }
 
