@@ -17,6 +17,7 @@ pub mod logging;
 pub mod msg;
 mod node;
 pub mod pubsub;
+pub mod rotation;
 pub mod session;
 pub mod time;
 

@@ -1,0 +1,6 @@
+//! Consistency Policy in candle (`shared/spec/policy.md`): the Diffusion Policy UNet, the EDM teacher and the
+//! CTM-local consistency student, with DDPM/DDIM baselines.
+
+pub mod nn;
+pub mod rng;
+pub mod schedule;

@@ -1,0 +1,11 @@
+//! Network building blocks, with the module tree and parameter names of the PyTorch reference (so state dicts
+//! converted to safetensors load by name).
+
+pub mod blocks;
+pub mod init;
+pub mod inventory;
+pub mod mode;
+pub mod unet;
+
+pub use mode::Mode;
+pub use unet::{ConditionalUnet1D, UnetConfig};
