@@ -5,6 +5,7 @@ pub mod blocks;
 pub mod init;
 pub mod inventory;
 pub mod mode;
+pub mod store;
 pub mod unet;
 
 pub use mode::Mode;

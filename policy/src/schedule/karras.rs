@@ -129,8 +129,9 @@ mod tests {
         ];
         for (i, s) in expected {
             let got = edm.sigma(i);
+            // policy.md gives 4-5 significant digits (sigma_77 = 0.0295746 is written 0.029570).
             assert!(
-                (got - s).abs() / s < 2e-5,
+                (got - s).abs() / s < 2e-4,
                 "sigma_{i} = {got}, expected {s}"
             );
         }

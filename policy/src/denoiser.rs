@@ -1,0 +1,73 @@
+//! The networks as denoisers: the EDM teacher D(x, sigma) and the consistency student G(x, t, s), both with
+//! the boundary preconditioning of `policy.md` 1.2 and 2.1.
+
+use candle_core::{Device, Result, Tensor};
+
+use crate::nn::{ConditionalUnet1D, Mode};
+use crate::schedule::karras::{c_noise, Edm};
+
+/// One value per sample, shaped (B, 1, 1) to broadcast over (B, T, D).
+pub fn per_sample(values: &[f64], device: &Device) -> Result<Tensor> {
+    let v: Vec<f32> = values.iter().map(|&x| x as f32).collect();
+    Tensor::from_vec(v, (values.len(), 1, 1), device)
+}
+
+/// The network's time input, (B,).
+fn noise_inputs(sigmas: &[f64], device: &Device) -> Result<Tensor> {
+    let v: Vec<f32> = sigmas.iter().map(|&s| c_noise(s) as f32).collect();
+    Tensor::from_vec(v, sigmas.len(), device)
+}
+
+/// The EDM teacher's denoiser: D(x, sigma) = c_skip x + c_out F(c_in x, c_noise(sigma); obs).
+pub fn teacher_denoise(
+    unet: &ConditionalUnet1D,
+    edm: &Edm,
+    x: &Tensor,
+    sigmas: &[f64],
+    obs: &Tensor,
+    mode: &mut Mode,
+) -> Result<Tensor> {
+    let dev = x.device();
+    let sc: Vec<_> = sigmas.iter().map(|&s| edm.scalings(s)).collect();
+    let c_in = per_sample(&sc.iter().map(|s| s.c_in).collect::<Vec<_>>(), dev)?;
+    let c_skip = per_sample(&sc.iter().map(|s| s.c_skip).collect::<Vec<_>>(), dev)?;
+    let c_out = per_sample(&sc.iter().map(|s| s.c_out).collect::<Vec<_>>(), dev)?;
+    let f = unet.forward(
+        &x.broadcast_mul(&c_in)?,
+        &noise_inputs(sigmas, dev)?,
+        None,
+        obs,
+        mode,
+    )?;
+    x.broadcast_mul(&c_skip)? + f.broadcast_mul(&c_out)?
+}
+
+/// The consistency student: G(x, t, s) = (s/t) x + (1 - s/t) g(x, t, s), with
+/// g = c_skip(t) x + c_out(t) F(c_in(t) x, c_noise(t), c_noise(s); obs). Requires s <= t per sample.
+pub fn student_jump(
+    unet: &ConditionalUnet1D,
+    edm: &Edm,
+    x: &Tensor,
+    t: &[f64],
+    s: &[f64],
+    obs: &Tensor,
+    mode: &mut Mode,
+) -> Result<Tensor> {
+    let dev = x.device();
+    let sc: Vec<_> = t.iter().map(|&v| edm.scalings(v)).collect();
+    let c_in = per_sample(&sc.iter().map(|s| s.c_in).collect::<Vec<_>>(), dev)?;
+    let c_skip = per_sample(&sc.iter().map(|s| s.c_skip).collect::<Vec<_>>(), dev)?;
+    let c_out = per_sample(&sc.iter().map(|s| s.c_out).collect::<Vec<_>>(), dev)?;
+    let f = unet.forward(
+        &x.broadcast_mul(&c_in)?,
+        &noise_inputs(t, dev)?,
+        Some(&noise_inputs(s, dev)?),
+        obs,
+        mode,
+    )?;
+    let g = (x.broadcast_mul(&c_skip)? + f.broadcast_mul(&c_out)?)?;
+    let ratio: Vec<f64> = t.iter().zip(s).map(|(t, s)| s / t).collect();
+    let keep = per_sample(&ratio, dev)?;
+    let mix = per_sample(&ratio.iter().map(|r| 1.0 - r).collect::<Vec<_>>(), dev)?;
+    x.broadcast_mul(&keep)? + g.broadcast_mul(&mix)?
+}

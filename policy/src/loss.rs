@@ -1,0 +1,229 @@
+//! Training objectives: the EDM teacher's weighted DSM, DDPM's epsilon MSE and the CTM-local consistency
+//! distillation loss with its DSM auxiliary term (`policy.md` 1.5, 3, 7.1).
+
+use candle_core::{Result, Tensor, D};
+use rand::rngs::StdRng;
+use rand::Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+
+use crate::ctm::{CtmIndices, Objective};
+use crate::denoiser::{per_sample, student_jump, teacher_denoise};
+use crate::nn::{ConditionalUnet1D, Mode};
+use crate::rng;
+use crate::schedule::ddpm::DdpmSchedule;
+use crate::schedule::karras::{Distance, Edm};
+
+/// Elementwise loss of the error `e` (B, T, D) under `distance`, same shape.
+pub fn distance(e: &Tensor, kind: Distance, c: f64) -> Result<Tensor> {
+    match kind {
+        Distance::ElementwiseSquaredHuber => (e.sqr()?.sqr()? + c * c)?.sqrt()? - c,
+        Distance::L2 => e.sqr(),
+        Distance::PseudoHuber => {
+            // per sample: sqrt(||e||^2 + c^2) - c, spread evenly over the sample's elements so that the mean
+            // over B x T x D is the mean over samples divided by T x D.
+            let (_, t, d) = e.dims3()?;
+            let norm2 = e.sqr()?.sum_keepdim(D::Minus1)?.sum_keepdim(1)?;
+            let per = ((norm2 + c * c)?.sqrt()? - c)?;
+            per.broadcast_as(e.shape())? / (t * d) as f64
+        }
+    }
+}
+
+/// Log-normal training sigmas: exp(p_mean + p_std z).
+pub fn lognormal_sigmas(rng: &mut StdRng, edm: &Edm, n: usize) -> Vec<f64> {
+    (0..n)
+        .map(|_| (edm.p_mean + edm.p_std * rng.sample::<f64, _>(StandardNormal)).exp())
+        .collect()
+}
+
+fn weighted_mean(elementwise: &Tensor, weights: &[f64]) -> Result<Tensor> {
+    elementwise
+        .broadcast_mul(&per_sample(weights, elementwise.device())?)?
+        .mean_all()
+}
+
+/// EDM teacher loss: mean of lambda(sigma) d(D(x0 + sigma eps, sigma) - x0).
+pub fn teacher_loss(
+    unet: &ConditionalUnet1D,
+    edm: &Edm,
+    x0: &Tensor,
+    obs: &Tensor,
+    distance_kind: Distance,
+    c: f64,
+    rng: &mut StdRng,
+) -> Result<Tensor> {
+    let b = x0.dim(0)?;
+    let sigmas = lognormal_sigmas(rng, edm, b);
+    let noise = rng::randn(rng, x0.shape(), x0.device())?;
+    let x = (x0 + noise.broadcast_mul(&per_sample(&sigmas, x0.device())?)?)?;
+    let pred = teacher_denoise(unet, edm, &x, &sigmas, obs, &mut Mode::Train(rng))?;
+    let weights: Vec<f64> = sigmas.iter().map(|&s| edm.loss_weight(s)).collect();
+    weighted_mean(&distance(&(pred - x0)?, distance_kind, c)?, &weights)
+}
+
+/// DDPM epsilon-prediction MSE with k ~ U{0..K-1}.
+pub fn ddpm_loss(
+    unet: &ConditionalUnet1D,
+    sched: &DdpmSchedule,
+    x0: &Tensor,
+    obs: &Tensor,
+    rng: &mut StdRng,
+) -> Result<Tensor> {
+    let b = x0.dim(0)?;
+    let dev = x0.device();
+    let ks: Vec<usize> = (0..b)
+        .map(|_| rng.random_range(0..sched.train_steps()))
+        .collect();
+    let ab: Vec<f64> = ks.iter().map(|&k| sched.alphas_cumprod[k]).collect();
+    let noise = rng::randn(rng, x0.shape(), dev)?;
+    let x = (x0.broadcast_mul(&per_sample(
+        &ab.iter().map(|a| a.sqrt()).collect::<Vec<_>>(),
+        dev,
+    )?)? + noise.broadcast_mul(&per_sample(
+        &ab.iter().map(|a| (1.0 - a).sqrt()).collect::<Vec<_>>(),
+        dev,
+    )?)?)?;
+    let steps = Tensor::from_vec(ks.iter().map(|&k| k as f32).collect::<Vec<_>>(), b, dev)?;
+    let eps = unet.forward(&x, &steps, None, obs, &mut Mode::Train(rng))?;
+    (eps - noise)?.sqr()?.mean_all()
+}
+
+/// Settings of the distillation loss.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CtmLossConfig {
+    pub objective: Objective,
+    pub distance: Distance,
+    /// Weight alpha of the consistency term.
+    pub ctm_weight: f64,
+    /// Weight beta of the DSM auxiliary term.
+    pub dsm_weight: f64,
+    /// Karras positions of the first half of the DSM sigmas: U[0, dsm_position_max].
+    pub dsm_position_max: f64,
+}
+
+impl Default for CtmLossConfig {
+    fn default() -> Self {
+        Self {
+            objective: Objective::CtmLocal,
+            distance: Distance::ElementwiseSquaredHuber,
+            ctm_weight: 1.0,
+            dsm_weight: 1.0,
+            dsm_position_max: 0.7,
+        }
+    }
+}
+
+/// The networks of one distillation step. `student` carries trainable variables; `target` (phi) and
+/// `teacher` must be built from plain tensors, so no gradient reaches their weights.
+pub struct Distillation<'a> {
+    pub student: &'a ConditionalUnet1D,
+    pub target: &'a ConditionalUnet1D,
+    pub teacher: &'a ConditionalUnet1D,
+    pub edm: Edm,
+}
+
+/// Both terms of the distillation loss and their weighted sum.
+pub struct CtmLoss {
+    pub total: Tensor,
+    pub ctm: Tensor,
+    pub dsm: Tensor,
+}
+
+impl Distillation<'_> {
+    /// One Heun step of the teacher's probability-flow ODE from t to u per sample (no clamp); samples with
+    /// u = t come back unchanged.
+    fn teacher_step(&self, x: &Tensor, t: &[f64], u: &[f64], obs: &Tensor) -> Result<Tensor> {
+        let dev = x.device();
+        let mode = &mut Mode::Eval;
+        let d1 = teacher_denoise(self.teacher, &self.edm, x, t, obs, mode)?;
+        let slope = (x - d1)?.broadcast_div(&per_sample(t, dev)?)?;
+        let h = per_sample(
+            &t.iter().zip(u).map(|(t, u)| u - t).collect::<Vec<_>>(),
+            dev,
+        )?;
+        let x_euler = (x + slope.broadcast_mul(&h)?)?;
+        let d2 = teacher_denoise(self.teacher, &self.edm, &x_euler, u, obs, mode)?;
+        let slope2 = (&x_euler - d2)?.broadcast_div(&per_sample(u, dev)?)?;
+        x + ((slope + slope2)? * 0.5)?.broadcast_mul(&h)?
+    }
+
+    pub fn loss(
+        &self,
+        x0: &Tensor,
+        obs: &Tensor,
+        cfg: &CtmLossConfig,
+        rng: &mut StdRng,
+    ) -> Result<CtmLoss> {
+        let (b, horizon, dim) = x0.dims3()?;
+        let c = crate::schedule::karras::huber_c(horizon, dim);
+        let dev = x0.device();
+        let edm = &self.edm;
+        let sigma_min = vec![edm.sigma_min; b];
+
+        // CTM term
+        let idx: Vec<CtmIndices> = (0..b)
+            .map(|_| CtmIndices::draw(rng, edm.bins, cfg.objective))
+            .collect();
+        let (t, u, s): (Vec<f64>, Vec<f64>, Vec<f64>) = {
+            let sig: Vec<_> = idx.iter().map(|i| i.sigmas(edm)).collect();
+            (
+                sig.iter().map(|v| v.0).collect(),
+                sig.iter().map(|v| v.1).collect(),
+                sig.iter().map(|v| v.2).collect(),
+            )
+        };
+        let noise = rng::randn(rng, x0.shape(), dev)?;
+        let x_t = (x0 + noise.broadcast_mul(&per_sample(&t, dev)?)?)?;
+        let x_u = self.teacher_step(&x_t, &t, &u, obs)?.detach();
+
+        let jumped = student_jump(self.student, edm, &x_t, &t, &s, obs, &mut Mode::Train(rng))?;
+        // phi's weights are constants, but the student's output flows through its input.
+        let pred = student_jump(
+            self.target,
+            edm,
+            &jumped,
+            &s,
+            &sigma_min,
+            obs,
+            &mut Mode::Train(rng),
+        )?;
+        let target = {
+            let mid = student_jump(self.target, edm, &x_u, &u, &s, obs, &mut Mode::Train(rng))?;
+            student_jump(
+                self.target,
+                edm,
+                &mid,
+                &s,
+                &sigma_min,
+                obs,
+                &mut Mode::Train(rng),
+            )?
+            .detach()
+        };
+        let ctm = distance(&(pred - target)?, cfg.distance, c)?.mean_all()?;
+
+        // DSM term: half Karras positions over the noisy part of the schedule, half log-normal.
+        let first = b.div_ceil(2);
+        let mut sigmas: Vec<f64> = (0..first)
+            .map(|_| edm.karras_position(rng.random_range(0.0..cfg.dsm_position_max)))
+            .collect();
+        sigmas.extend(lognormal_sigmas(rng, edm, b - first));
+        let noise = rng::randn(rng, x0.shape(), dev)?;
+        let x_sigma = (x0 + noise.broadcast_mul(&per_sample(&sigmas, dev)?)?)?;
+        let pred = student_jump(
+            self.student,
+            edm,
+            &x_sigma,
+            &sigmas,
+            &sigma_min,
+            obs,
+            &mut Mode::Train(rng),
+        )?;
+        let weights: Vec<f64> = sigmas.iter().map(|&s| edm.loss_weight(s)).collect();
+        let dsm = weighted_mean(&distance(&(pred - x0)?, cfg.distance, c)?, &weights)?;
+
+        let total = ((&ctm * cfg.ctm_weight)? + (&dsm * cfg.dsm_weight)?)?;
+        Ok(CtmLoss { total, ctm, dsm })
+    }
+}

@@ -1,0 +1,238 @@
+//! Inference: consistency 1- and 3-step, the EDM teacher's Heun sampler, DDPM and DDIM (`policy.md` 1.8, 4,
+//! 7). Every sampler returns a normalised chunk (B, T, D_a) in [-1, 1].
+
+use candle_core::{Device, Result, Tensor};
+use rand::rngs::StdRng;
+use serde::{Deserialize, Serialize};
+
+use crate::denoiser::{student_jump, teacher_denoise};
+use crate::nn::{ConditionalUnet1D, Mode};
+use crate::rng;
+use crate::schedule::ddpm::DdpmSchedule;
+use crate::schedule::karras::Edm;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SamplerKind {
+    Cp1,
+    Cp3,
+    Heun,
+    Ddpm,
+    Ddim,
+}
+
+/// The initial sample of the EDM/CP samplers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InitialNoise {
+    /// N(0, I): the reference code's "reduced variance" start (the default).
+    #[default]
+    Unit,
+    /// N(0, sigma_max^2 I): the textbook start.
+    SigmaMax,
+}
+
+/// Where the 3-step consistency sampler re-noises.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Chaining {
+    /// Mesh indices ceil(N/3) and ceil(2N/3): sigma 12.01 then 0.885 for N = 80 (the default).
+    #[default]
+    MeshIndices,
+    /// The reference code's literal sigma = 27 then 54.
+    LiteralSigmas,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SampleConfig {
+    pub horizon: usize,
+    pub action_dim: usize,
+    #[serde(default)]
+    pub initial: InitialNoise,
+    #[serde(default)]
+    pub chaining: Chaining,
+    /// Mesh size for Heun (default: the training mesh).
+    #[serde(default)]
+    pub heun_bins: Option<usize>,
+    #[serde(default = "default_ddim_steps")]
+    pub ddim_steps: usize,
+}
+
+fn default_ddim_steps() -> usize {
+    15
+}
+
+fn initial(
+    rng: &mut StdRng,
+    shape: (usize, usize, usize),
+    scale: f64,
+    dev: &Device,
+) -> Result<Tensor> {
+    rng::randn(rng, shape, dev)?.affine(scale, 0.0)
+}
+
+fn initial_scale(cfg: &SampleConfig, edm: &Edm) -> f64 {
+    match cfg.initial {
+        InitialNoise::Unit => 1.0,
+        InitialNoise::SigmaMax => edm.sigma_max,
+    }
+}
+
+/// The re-noising levels of the 3-step consistency sampler.
+pub fn chaining_sigmas(edm: &Edm, chaining: Chaining) -> [f64; 2] {
+    match chaining {
+        Chaining::MeshIndices => {
+            let n = edm.bins;
+            [edm.sigma(n.div_ceil(3)), edm.sigma((2 * n).div_ceil(3))]
+        }
+        Chaining::LiteralSigmas => [27.0, 54.0],
+    }
+}
+
+/// Consistency sampling with `steps` network evaluations (1, or 3 with chaining).
+pub fn sample_consistency(
+    student: &ConditionalUnet1D,
+    edm: &Edm,
+    obs: &Tensor,
+    cfg: &SampleConfig,
+    steps: usize,
+    rng: &mut StdRng,
+) -> Result<Tensor> {
+    let b = obs.dim(0)?;
+    let dev = obs.device();
+    let shape = (b, cfg.horizon, cfg.action_dim);
+    let x = initial(rng, shape, initial_scale(cfg, edm), dev)?;
+    let jump = |x: &Tensor, t: f64| -> Result<Tensor> {
+        student_jump(
+            student,
+            edm,
+            x,
+            &vec![t; b],
+            &vec![edm.sigma_min; b],
+            obs,
+            &mut Mode::Eval,
+        )?
+        .clamp(-1f32, 1f32)
+    };
+    let mut a = jump(&x, edm.sigma_max)?;
+    if steps > 1 {
+        for sigma in chaining_sigmas(edm, cfg.chaining)
+            .into_iter()
+            .take(steps - 1)
+        {
+            let noisy = (&a + rng::randn(rng, shape, dev)?.affine(sigma, 0.0)?)?;
+            a = jump(&noisy, sigma)?;
+        }
+    }
+    Ok(a)
+}
+
+/// The EDM teacher's Heun sampler: N - 1 steps down the mesh, 2 (N - 1) evaluations, each denoiser output
+/// clamped; returns x at sigma_min.
+pub fn sample_heun(
+    teacher: &ConditionalUnet1D,
+    edm: &Edm,
+    obs: &Tensor,
+    cfg: &SampleConfig,
+    rng: &mut StdRng,
+) -> Result<Tensor> {
+    let edm = Edm {
+        bins: cfg.heun_bins.unwrap_or(edm.bins),
+        ..*edm
+    };
+    let b = obs.dim(0)?;
+    let mut x = initial(
+        rng,
+        (b, cfg.horizon, cfg.action_dim),
+        initial_scale(cfg, &edm),
+        obs.device(),
+    )?;
+    let d = |x: &Tensor, sigma: f64| -> Result<Tensor> {
+        teacher_denoise(teacher, &edm, x, &vec![sigma; b], obs, &mut Mode::Eval)?.clamp(-1f32, 1f32)
+    };
+    let mesh = edm.mesh();
+    for w in mesh.windows(2) {
+        let (s, s_next) = (w[0], w[1]);
+        let slope = ((&x - d(&x, s)?)? / s)?;
+        let x_euler = (&x + (&slope * (s_next - s))?)?;
+        let slope_next = ((&x_euler - d(&x_euler, s_next)?)? / s_next)?;
+        x = (&x + ((slope + slope_next)? * (0.5 * (s_next - s)))?)?;
+    }
+    Ok(x)
+}
+
+fn epsilon(unet: &ConditionalUnet1D, x: &Tensor, k: usize, obs: &Tensor) -> Result<Tensor> {
+    let b = x.dim(0)?;
+    let steps = Tensor::from_vec(vec![k as f32; b], b, x.device())?;
+    unet.forward(x, &steps, None, obs, &mut Mode::Eval)
+}
+
+/// x_0 estimate from an epsilon prediction, clipped to [-1, 1] (clip_sample).
+fn clipped_x0(x: &Tensor, eps: &Tensor, alpha_bar: f64) -> Result<Tensor> {
+    ((x - (eps * (1.0 - alpha_bar).sqrt())?)? / alpha_bar.sqrt())?.clamp(-1f32, 1f32)
+}
+
+/// DDPM ancestral sampling over every training step (k = K-1 .. 0), "fixed_small" variance.
+pub fn sample_ddpm(
+    unet: &ConditionalUnet1D,
+    sched: &DdpmSchedule,
+    obs: &Tensor,
+    cfg: &SampleConfig,
+    rng: &mut StdRng,
+) -> Result<Tensor> {
+    let shape = (obs.dim(0)?, cfg.horizon, cfg.action_dim);
+    let mut x = rng::randn(rng, shape, obs.device())?;
+    for k in (0..sched.train_steps()).rev() {
+        let ab = sched.alphas_cumprod[k];
+        let ab_prev = if k == 0 {
+            1.0
+        } else {
+            sched.alphas_cumprod[k - 1]
+        };
+        let x0 = clipped_x0(&x, &epsilon(unet, &x, k, obs)?, ab)?;
+        let c0 = ab_prev.sqrt() * sched.betas[k] / (1.0 - ab);
+        let ct = sched.alphas[k].sqrt() * (1.0 - ab_prev) / (1.0 - ab);
+        x = ((x0 * c0)? + (&x * ct)?)?;
+        if k > 0 {
+            let noise = rng::randn(rng, shape, obs.device())?;
+            x = (x + (noise * sched.posterior_variance(k).sqrt())?)?;
+        }
+    }
+    Ok(x)
+}
+
+/// Deterministic DDIM (eta = 0) over `cfg.ddim_steps` steps, set_alpha_to_one.
+pub fn sample_ddim(
+    unet: &ConditionalUnet1D,
+    sched: &DdpmSchedule,
+    obs: &Tensor,
+    cfg: &SampleConfig,
+    rng: &mut StdRng,
+) -> Result<Tensor> {
+    let shape = (obs.dim(0)?, cfg.horizon, cfg.action_dim);
+    let mut x = rng::randn(rng, shape, obs.device())?;
+    let stride = sched.train_steps() / cfg.ddim_steps;
+    for k in sched.ddim_timesteps(cfg.ddim_steps) {
+        let ab = sched.alphas_cumprod[k];
+        let ab_prev = k
+            .checked_sub(stride)
+            .map_or(1.0, |p| sched.alphas_cumprod[p]);
+        let eps = epsilon(unet, &x, k, obs)?;
+        let x0 = clipped_x0(&x, &eps, ab)?;
+        x = ((x0 * ab_prev.sqrt())? + (eps * (1.0 - ab_prev).sqrt())?)?;
+    }
+    Ok(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chaining_at_mesh_thirds() {
+        let edm = Edm::default();
+        let [a, b] = chaining_sigmas(&edm, Chaining::MeshIndices);
+        assert!((a - 12.0148).abs() < 1e-3 && (b - 0.88502).abs() < 1e-4);
+        assert_eq!(chaining_sigmas(&edm, Chaining::LiteralSigmas), [27.0, 54.0]);
+    }
+}
