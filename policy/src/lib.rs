@@ -8,4 +8,5 @@ pub mod nn;
 pub mod rng;
 pub mod sampler;
 pub mod schedule;
+pub mod train;
 pub mod warm_start;

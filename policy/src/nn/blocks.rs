@@ -2,8 +2,9 @@
 //! the FiLM-conditioned residual block.
 
 use candle_core::{DType, Module, Result, Tensor, D};
-use candle_nn::{Conv1d, Conv1dConfig, GroupNorm, Linear, VarBuilder};
+use candle_nn::{GroupNorm, Linear, VarBuilder};
 
+use super::conv::{Conv1d, ConvTranspose1d};
 use super::Mode;
 
 /// Mish(x) = x tanh(softplus(x)) with a softplus that cannot overflow: relu(x) + ln(1 + e^-|x|).
@@ -27,11 +28,7 @@ impl Conv1dBlock {
         n_groups: usize,
         vb: VarBuilder,
     ) -> Result<Self> {
-        let cfg = Conv1dConfig {
-            padding: kernel / 2,
-            ..Default::default()
-        };
-        let conv = candle_nn::conv1d(c_in, c_out, kernel, cfg, vb.pp("block.0"))?;
+        let conv = Conv1d::new(c_in, c_out, kernel, 1, kernel / 2, vb.pp("block.0"))?;
         let norm = candle_nn::group_norm(n_groups, c_out, 1e-5, vb.pp("block.1"))?;
         Ok(Self { conv, norm })
     }
@@ -48,13 +45,8 @@ pub struct Downsample1d {
 
 impl Downsample1d {
     pub fn new(c: usize, vb: VarBuilder) -> Result<Self> {
-        let cfg = Conv1dConfig {
-            padding: 1,
-            stride: 2,
-            ..Default::default()
-        };
         Ok(Self {
-            conv: candle_nn::conv1d(c, c, 3, cfg, vb.pp("conv"))?,
+            conv: Conv1d::new(c, c, 3, 2, 1, vb.pp("conv"))?,
         })
     }
 
@@ -64,37 +56,19 @@ impl Downsample1d {
 }
 
 /// ConvTranspose1d(C, C, 4, stride 2, padding 1): T -> 2T. Name: `conv`, PyTorch weight layout (C_in, C_out, 4).
-///
-/// candle's conv_transpose1d has no backward, so this runs conv_transpose2d on (B, C, 1, T) without padding
-/// and crops the padding by hand, which is the same operation with correct gradients.
 pub struct Upsample1d {
-    weight: Tensor,
-    bias: Tensor,
+    conv: ConvTranspose1d,
 }
 
 impl Upsample1d {
-    const KERNEL: usize = 4;
-    const PADDING: usize = 1;
-
     pub fn new(c: usize, vb: VarBuilder) -> Result<Self> {
-        let vb = vb.pp("conv");
-        let bound = 1.0 / ((c * Self::KERNEL) as f64).sqrt();
-        let init = candle_nn::Init::Uniform {
-            lo: -bound,
-            up: bound,
-        };
-        let weight = vb.get_with_hints((c, c, Self::KERNEL), "weight", init)?;
-        let bias = vb.get_with_hints(c, "bias", init)?;
-        Ok(Self { weight, bias })
+        Ok(Self {
+            conv: ConvTranspose1d::new(c, c, 4, 2, 1, vb.pp("conv"))?,
+        })
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let (c_in, c_out, k) = self.weight.dims3()?;
-        let t = x.dim(2)?;
-        let kernel = self.weight.reshape((c_in, c_out, 1, k))?;
-        let full = x.unsqueeze(2)?.conv_transpose2d(&kernel, 0, 0, 2, 1)?; // (B, C, 1, 2T + 2)
-        let cropped = full.narrow(3, Self::PADDING, 2 * t)?.squeeze(2)?;
-        cropped.broadcast_add(&self.bias.reshape((1, c_out, 1))?)
+        self.conv.forward(x)
     }
 }
 
@@ -163,13 +137,7 @@ impl ResidualBlock {
         ];
         let cond_encoder = candle_nn::linear(cond_dim, 2 * c_out, vb.pp("cond_encoder.1"))?;
         let residual_conv = if c_in != c_out {
-            Some(candle_nn::conv1d(
-                c_in,
-                c_out,
-                1,
-                Default::default(),
-                vb.pp("residual_conv"),
-            )?)
+            Some(Conv1d::new(c_in, c_out, 1, 1, 0, vb.pp("residual_conv"))?)
         } else {
             None
         };

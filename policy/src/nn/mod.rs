@@ -2,6 +2,7 @@
 //! converted to safetensors load by name).
 
 pub mod blocks;
+pub mod conv;
 pub mod init;
 pub mod inventory;
 pub mod mode;

@@ -3,10 +3,11 @@
 //! [E(t), E(s), obs].
 
 use candle_core::{Result, Tensor};
-use candle_nn::{Conv1d, Module, VarBuilder};
+use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
 
 use super::blocks::{Conv1dBlock, Downsample1d, ResidualBlock, StepEncoder, Upsample1d};
+use super::conv::Conv1d;
 use super::Mode;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -122,13 +123,7 @@ impl ConditionalUnet1D {
             mid,
             up,
             final_block: Conv1dBlock::new(start, start, k, g, vb.pp("final_conv.0"))?,
-            final_conv: candle_nn::conv1d(
-                start,
-                c.input_dim,
-                1,
-                Default::default(),
-                vb.pp("final_conv.1"),
-            )?,
+            final_conv: Conv1d::new(start, c.input_dim, 1, 1, 0, vb.pp("final_conv.1"))?,
         })
     }
 

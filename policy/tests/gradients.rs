@@ -1,0 +1,75 @@
+//! Backprop through the whole UNet agrees with finite differences (guards against candle ops that drop or
+//! miscompute gradients, `dependencies.md`).
+
+use candle_core::{DType, Device, Tensor, Var};
+use candle_nn::VarMap;
+use policy::nn::init::SeededVarMap;
+use policy::nn::{ConditionalUnet1D, Mode, UnetConfig};
+use policy::rng;
+
+const DEV: Device = Device::Cpu;
+
+#[test]
+fn unet_gradients_match_finite_differences() {
+    let config = UnetConfig {
+        input_dim: 3,
+        obs_dim: 4,
+        down_dims: vec![8, 16],
+        kernel_size: 3,
+        n_groups: 4,
+        step_embed_dim: 8,
+        s_conditioning: true,
+        dropout_down_up: 0.0,
+        dropout_mid: 0.0,
+    };
+    let vars = VarMap::new();
+    let net = ConditionalUnet1D::new(&config, SeededVarMap::builder(&vars, 1, DType::F64, &DEV)).unwrap();
+    let mut r = rng::seeded(2);
+    let x = rng::randn(&mut r, (2, 8, 3), &DEV).unwrap().to_dtype(DType::F64).unwrap();
+    let obs = rng::randn(&mut r, (2, 4), &DEV).unwrap().to_dtype(DType::F64).unwrap();
+    let t = Tensor::new(&[-300.0f64, 100.0], &DEV).unwrap();
+    let s = Tensor::new(&[-900.0f64, 50.0], &DEV).unwrap();
+    let probe = rng::randn(&mut r, (2, 8, 3), &DEV).unwrap().to_dtype(DType::F64).unwrap();
+    let loss = |net: &ConditionalUnet1D| -> Tensor {
+        let y = net.forward(&x, &t, Some(&s), &obs, &mut Mode::Eval).unwrap();
+        (y * &probe).unwrap().sum_all().unwrap()
+    };
+    let grads = loss(&net).backward().unwrap();
+
+    let names = [
+        "diffusion_step_encoder.1.weight",
+        "down_modules.0.0.blocks.0.block.0.weight",
+        "down_modules.0.0.blocks.0.block.1.weight",
+        "down_modules.0.0.cond_encoder.1.weight",
+        "down_modules.0.0.residual_conv.weight",
+        "down_modules.0.2.conv.weight",
+        "mid_modules.0.blocks.1.block.0.bias",
+        "up_modules.0.0.blocks.0.block.0.weight",
+        "up_modules.0.2.conv.weight",
+        "up_modules.0.2.conv.bias",
+        "final_conv.1.weight",
+    ];
+    let data = vars.data().lock().unwrap();
+    for name in names {
+        let var: &Var = &data[name];
+        let analytic: Vec<f64> = grads.get(var.as_tensor()).unwrap_or_else(|| panic!("{name}: no grad"))
+            .flatten_all().unwrap().to_vec1().unwrap();
+        let base: Vec<f64> = var.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
+        let shape = var.as_tensor().shape().clone();
+        for i in [0, base.len() / 2, base.len() - 1] {
+            let eps = 1e-5;
+            let mut plus = base.clone();
+            plus[i] += eps;
+            var.set(&Tensor::from_vec(plus, shape.clone(), &DEV).unwrap()).unwrap();
+            let lp = loss(&net).to_scalar::<f64>().unwrap();
+            let mut minus = base.clone();
+            minus[i] -= eps;
+            var.set(&Tensor::from_vec(minus, shape.clone(), &DEV).unwrap()).unwrap();
+            let lm = loss(&net).to_scalar::<f64>().unwrap();
+            var.set(&Tensor::from_vec(base.clone(), shape.clone(), &DEV).unwrap()).unwrap();
+            let numeric = (lp - lm) / (2.0 * eps);
+            let tol = 1e-5 + 1e-4 * numeric.abs();
+            assert!((numeric - analytic[i]).abs() < tol, "{name}[{i}]: backprop {} vs numeric {numeric}", analytic[i]);
+        }
+    }
+}
