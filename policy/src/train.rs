@@ -61,7 +61,13 @@ pub fn lr_factor(step: usize, warmup: usize, total: usize) -> f64 {
 }
 
 /// One optimiser step at the scheduled learning rate.
-pub fn step(opt: &mut AdamW, cfg: &OptimConfig, step: usize, total: usize, loss: &Tensor) -> Result<()> {
+pub fn step(
+    opt: &mut AdamW,
+    cfg: &OptimConfig,
+    step: usize,
+    total: usize,
+    loss: &Tensor,
+) -> Result<()> {
     opt.set_learning_rate(cfg.lr * lr_factor(step, cfg.warmup_steps, total));
     opt.backward_step(loss)
 }

@@ -23,15 +23,27 @@ fn unet_gradients_match_finite_differences() {
         dropout_mid: 0.0,
     };
     let vars = VarMap::new();
-    let net = ConditionalUnet1D::new(&config, SeededVarMap::builder(&vars, 1, DType::F64, &DEV)).unwrap();
+    let net =
+        ConditionalUnet1D::new(&config, SeededVarMap::builder(&vars, 1, DType::F64, &DEV)).unwrap();
     let mut r = rng::seeded(2);
-    let x = rng::randn(&mut r, (2, 8, 3), &DEV).unwrap().to_dtype(DType::F64).unwrap();
-    let obs = rng::randn(&mut r, (2, 4), &DEV).unwrap().to_dtype(DType::F64).unwrap();
+    let x = rng::randn(&mut r, (2, 8, 3), &DEV)
+        .unwrap()
+        .to_dtype(DType::F64)
+        .unwrap();
+    let obs = rng::randn(&mut r, (2, 4), &DEV)
+        .unwrap()
+        .to_dtype(DType::F64)
+        .unwrap();
     let t = Tensor::new(&[-300.0f64, 100.0], &DEV).unwrap();
     let s = Tensor::new(&[-900.0f64, 50.0], &DEV).unwrap();
-    let probe = rng::randn(&mut r, (2, 8, 3), &DEV).unwrap().to_dtype(DType::F64).unwrap();
+    let probe = rng::randn(&mut r, (2, 8, 3), &DEV)
+        .unwrap()
+        .to_dtype(DType::F64)
+        .unwrap();
     let loss = |net: &ConditionalUnet1D| -> Tensor {
-        let y = net.forward(&x, &t, Some(&s), &obs, &mut Mode::Eval).unwrap();
+        let y = net
+            .forward(&x, &t, Some(&s), &obs, &mut Mode::Eval)
+            .unwrap();
         (y * &probe).unwrap().sum_all().unwrap()
     };
     let grads = loss(&net).backward().unwrap();
@@ -52,24 +64,84 @@ fn unet_gradients_match_finite_differences() {
     let data = vars.data().lock().unwrap();
     for name in names {
         let var: &Var = &data[name];
-        let analytic: Vec<f64> = grads.get(var.as_tensor()).unwrap_or_else(|| panic!("{name}: no grad"))
-            .flatten_all().unwrap().to_vec1().unwrap();
+        let analytic: Vec<f64> = grads
+            .get(var.as_tensor())
+            .unwrap_or_else(|| panic!("{name}: no grad"))
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
         let base: Vec<f64> = var.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
         let shape = var.as_tensor().shape().clone();
         for i in [0, base.len() / 2, base.len() - 1] {
             let eps = 1e-5;
             let mut plus = base.clone();
             plus[i] += eps;
-            var.set(&Tensor::from_vec(plus, shape.clone(), &DEV).unwrap()).unwrap();
+            var.set(&Tensor::from_vec(plus, shape.clone(), &DEV).unwrap())
+                .unwrap();
             let lp = loss(&net).to_scalar::<f64>().unwrap();
             let mut minus = base.clone();
             minus[i] -= eps;
-            var.set(&Tensor::from_vec(minus, shape.clone(), &DEV).unwrap()).unwrap();
+            var.set(&Tensor::from_vec(minus, shape.clone(), &DEV).unwrap())
+                .unwrap();
             let lm = loss(&net).to_scalar::<f64>().unwrap();
-            var.set(&Tensor::from_vec(base.clone(), shape.clone(), &DEV).unwrap()).unwrap();
+            var.set(&Tensor::from_vec(base.clone(), shape.clone(), &DEV).unwrap())
+                .unwrap();
             let numeric = (lp - lm) / (2.0 * eps);
             let tol = 1e-5 + 1e-4 * numeric.abs();
-            assert!((numeric - analytic[i]).abs() < tol, "{name}[{i}]: backprop {} vs numeric {numeric}", analytic[i]);
+            assert!(
+                (numeric - analytic[i]).abs() < tol,
+                "{name}[{i}]: backprop {} vs numeric {numeric}",
+                analytic[i]
+            );
         }
+    }
+}
+
+#[test]
+fn our_conv1d_computes_what_candles_forward_does() {
+    // candle's conv1d forward is right for contiguous kernels; ours must agree with it everywhere.
+    for (b, c_in, c_out, k, stride, padding, l) in [
+        (2, 3, 4, 1, 1, 0, 8),
+        (2, 3, 4, 3, 1, 1, 8),
+        (3, 8, 8, 3, 2, 1, 8),
+        (1, 4, 2, 5, 1, 2, 4),
+        (2, 4, 4, 3, 2, 1, 7),
+    ] {
+        let vars = VarMap::new();
+        let conv = policy::nn::conv::Conv1d::new(
+            c_in,
+            c_out,
+            k,
+            stride,
+            padding,
+            SeededVarMap::builder(&vars, 3, DType::F64, &DEV),
+        )
+        .unwrap();
+        let w = vars.data().lock().unwrap()["weight"].as_tensor().clone();
+        let bias = vars.data().lock().unwrap()["bias"].as_tensor().clone();
+        let x = rng::randn(&mut rng::seeded(4), (b, c_in, l), &DEV)
+            .unwrap()
+            .to_dtype(DType::F64)
+            .unwrap();
+        let ours = conv.forward(&x).unwrap();
+        let theirs = x
+            .conv1d(&w, padding, stride, 1, 1)
+            .unwrap()
+            .broadcast_add(&bias.reshape((1, c_out, 1)).unwrap())
+            .unwrap();
+        assert_eq!(ours.dims(), theirs.dims());
+        let diff = (ours - theirs)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f64>()
+            .unwrap();
+        assert!(
+            diff < 1e-12,
+            "k {k} stride {stride} padding {padding} l {l}: {diff}"
+        );
     }
 }

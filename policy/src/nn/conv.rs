@@ -3,7 +3,7 @@
 //! candle 0.11.1's `conv1d` computes wrong results when its *kernel* is not contiguous, and its backward
 //! pass feeds it a transposed gradient as the kernel, so the weight gradient of every conv1d is wrong for
 //! batch > 1 (reproduced in `tests/gradients.rs`); its `conv_transpose1d` has no backward at all. These
-//! versions use only index_select, matmul and reshapes, whose gradients are right, and keep PyTorch's weight
+//! versions use only slices, stacks, 2-D matmuls and reshapes, whose gradients are right, and keep PyTorch's weight
 //! layouts and names (`weight`, `bias`).
 
 use candle_core::{Result, Tensor};
@@ -23,8 +23,19 @@ pub struct Conv1d {
 }
 
 impl Conv1d {
-    pub fn new(c_in: usize, c_out: usize, kernel: usize, stride: usize, padding: usize, vb: VarBuilder) -> Result<Self> {
-        let weight = vb.get_with_hints((c_out, c_in, kernel), "weight", candle_nn::init::DEFAULT_KAIMING_NORMAL)?;
+    pub fn new(
+        c_in: usize,
+        c_out: usize,
+        kernel: usize,
+        stride: usize,
+        padding: usize,
+        vb: VarBuilder,
+    ) -> Result<Self> {
+        let weight = vb.get_with_hints(
+            (c_out, c_in, kernel),
+            "weight",
+            candle_nn::init::DEFAULT_KAIMING_NORMAL,
+        )?;
         let bias = vb.get_with_hints(c_out, "bias", uniform_bound(c_in * kernel))?;
         Ok(Self {
             weight,
@@ -38,29 +49,42 @@ impl Conv1d {
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let (c_out, c_in, k) = self.weight.dims3()?;
         let (b, _, l) = x.dims3()?;
-        let padded = if self.padding > 0 {
-            x.pad_with_zeros(2, self.padding, self.padding)?
+        let (p, s) = (self.padding, self.stride);
+        if l + 2 * p < k {
+            candle_core::bail!("conv1d: length {l} with padding {p} is shorter than kernel {k}");
+        }
+        let l_out = (l + 2 * p - k) / s + 1;
+        // Tap kk needs x_padded[kk + s j] for j < l_out: a contiguous run of s * l_out elements from kk, of which
+        // every s-th is used. Pad the end so every run fits.
+        let extra = (k - 1 + s * l_out).saturating_sub(l + 2 * p);
+        let padded = if p > 0 || extra > 0 {
+            x.pad_with_zeros(2, p, p + extra)?
         } else {
             x.clone()
         };
-        let l_padded = l + 2 * self.padding;
-        if l_padded < k {
-            candle_core::bail!("conv1d: length {l} with padding {} is shorter than kernel {k}", self.padding);
-        }
-        let l_out = (l_padded - k) / self.stride + 1;
-        let cols = if k == 1 && self.stride == 1 {
-            padded
-        } else {
-            // column (c, k, j) holds x[c, k + stride j]
-            let idx: Vec<u32> = (0..k)
-                .flat_map(|kk| (0..l_out).map(move |j| (kk + self.stride * j) as u32))
-                .collect();
-            let idx = Tensor::from_vec(idx, k * l_out, x.device())?;
-            padded.index_select(&idx, 2)?.reshape((b, c_in * k, l_out))?
-        };
-        let w = self.weight.reshape((c_out, c_in * k))?;
-        w.broadcast_matmul(&cols)?
-            .broadcast_add(&self.bias.reshape((1, c_out, 1))?)
+        let taps = (0..k)
+            .map(|kk| {
+                let run = padded.narrow(2, kk, s * l_out)?;
+                if s == 1 {
+                    Ok(run)
+                } else {
+                    run.reshape((b, c_in, l_out, s))?
+                        .narrow(3, 0, 1)?
+                        .squeeze(3)
+                }
+            })
+            .collect::<Result<Vec<_>>>()?;
+        // (B, C_in, K, L_out) -> rows (B L_out) x (C_in K), one 2-D matmul against W^T.
+        let cols = Tensor::stack(&taps, 2)?
+            .permute((0, 3, 1, 2))?
+            .contiguous()?
+            .reshape((b * l_out, c_in * k))?;
+        let w = self.weight.reshape((c_out, c_in * k))?.t()?;
+        cols.matmul(&w)?
+            .broadcast_add(&self.bias.reshape((1, c_out))?)?
+            .reshape((b, l_out, c_out))?
+            .transpose(1, 2)?
+            .contiguous()
     }
 }
 
@@ -74,9 +98,18 @@ pub struct ConvTranspose1d {
 }
 
 impl ConvTranspose1d {
-    pub fn new(c_in: usize, c_out: usize, kernel: usize, stride: usize, padding: usize, vb: VarBuilder) -> Result<Self> {
+    pub fn new(
+        c_in: usize,
+        c_out: usize,
+        kernel: usize,
+        stride: usize,
+        padding: usize,
+        vb: VarBuilder,
+    ) -> Result<Self> {
         if kernel % stride != 0 {
-            candle_core::bail!("conv_transpose1d: kernel {kernel} must be a multiple of stride {stride}");
+            candle_core::bail!(
+                "conv_transpose1d: kernel {kernel} must be a multiple of stride {stride}"
+            );
         }
         let init = uniform_bound(c_out * kernel);
         let weight = vb.get_with_hints((c_in, c_out, kernel), "weight", init)?;
@@ -95,11 +128,12 @@ impl ConvTranspose1d {
         let (b, _, l) = x.dims3()?;
         let s = self.stride;
         let q_n = k / s;
-        // z[b, l, o, kk] = sum_i x[b, i, l] w[i, o, kk]
+        // z[b, l, o, kk] = sum_i x[b, i, l] w[i, o, kk], as one 2-D matmul.
         let z = x
             .transpose(1, 2)?
             .contiguous()?
-            .broadcast_matmul(&self.weight.reshape((c_in, c_out * k))?)?
+            .reshape((b * l, c_in))?
+            .matmul(&self.weight.reshape((c_in, c_out * k))?)?
             .reshape((b, l, c_out, q_n, s))?;
         // Output position (l + q) s + r collects z[l, kk = q s + r]: shift each q by q rows and add.
         let rows = l + q_n - 1;
