@@ -1,10 +1,13 @@
 //! Consistency Policy in candle (`shared/spec/policy.md`): the Diffusion Policy UNet, the EDM teacher and the
 //! CTM-local consistency student, with DDPM/DDIM baselines.
 
+pub mod checkpoint;
+pub mod config;
 pub mod ctm;
 pub mod denoiser;
 pub mod loss;
 pub mod nn;
+pub mod normalizer;
 pub mod rng;
 pub mod sampler;
 pub mod schedule;

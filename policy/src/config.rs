@@ -1,0 +1,193 @@
+//! Policy configuration. The presets (`policy/presets/*.json`) are data: the same code builds `paper` and
+//! `lite`, and every ablation of `policy.md` is a field here.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::ctm::Objective;
+use crate::nn::UnetConfig;
+use crate::schedule::karras::{Distance, Edm};
+
+/// Per-camera image encoder.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum EncoderConfig {
+    /// robomimic's: ResNet-18 with GroupNorm (C/16 groups), SpatialSoftmax(num_keypoints), Linear, ReLU.
+    Resnet18SpatialSoftmax {
+        num_keypoints: usize,
+        feature_dim: usize,
+    },
+    /// A small CNN that trains on two CPU cores: stride-2 3x3 convs with GroupNorm and ReLU, SpatialSoftmax,
+    /// Linear, ReLU.
+    SmallCnn {
+        channels: Vec<usize>,
+        num_keypoints: usize,
+        feature_dim: usize,
+    },
+    /// No cameras: the observation is the proprio state alone (fast CPU benchmarks).
+    StateOnly,
+}
+
+impl EncoderConfig {
+    /// Features per camera.
+    pub fn feature_dim(&self) -> usize {
+        match self {
+            EncoderConfig::Resnet18SpatialSoftmax { feature_dim, .. }
+            | EncoderConfig::SmallCnn { feature_dim, .. } => *feature_dim,
+            EncoderConfig::StateOnly => 0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObservationConfig {
+    pub cameras: Vec<String>,
+    /// Image size as recorded (square).
+    pub image_size: usize,
+    /// Random crop at training, centre crop at inference.
+    pub crop_size: usize,
+    pub state_dim: usize,
+    pub encoder: EncoderConfig,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct UnetPreset {
+    pub down_dims: Vec<usize>,
+    pub kernel_size: usize,
+    pub n_groups: usize,
+    pub step_embed_dim: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DistillConfig {
+    pub objective: Objective,
+    pub distance: Distance,
+    pub ctm_weight: f64,
+    pub dsm_weight: f64,
+    /// Dropout at every residual block of the student.
+    pub dropout: f64,
+    /// Target network decay mu (0: a stop-gradient copy).
+    pub target_decay: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PolicyConfig {
+    pub name: String,
+    pub horizon: usize,
+    pub n_obs_steps: usize,
+    pub n_action_steps: usize,
+    pub action_dim: usize,
+    pub observation: ObservationConfig,
+    pub unet: UnetPreset,
+    /// Teacher mid-block dropout (the reference trains its teacher with 0.2 there).
+    pub teacher_mid_dropout: f64,
+    pub edm: Edm,
+    pub distill: DistillConfig,
+    pub ddpm_train_steps: usize,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: {reason}")]
+    Read { path: String, reason: String },
+    #[error("invalid policy config: {0}")]
+    Invalid(String),
+}
+
+impl PolicyConfig {
+    pub fn from_json(text: &str) -> Result<Self, ConfigError> {
+        let cfg: Self =
+            serde_json::from_str(text).map_err(|e| ConfigError::Invalid(e.to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        Self::from_json(&text).map_err(|e| ConfigError::Read {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })
+    }
+
+    /// A shipped preset by name (`paper`, `lite`).
+    pub fn preset(name: &str) -> Result<Self, ConfigError> {
+        match name {
+            "paper" => Self::from_json(include_str!("../presets/paper.json")),
+            "lite" => Self::from_json(include_str!("../presets/lite.json")),
+            other => Err(ConfigError::Invalid(format!(
+                "no preset `{other}` (paper, lite)"
+            ))),
+        }
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |m: String| Err(ConfigError::Invalid(m));
+        let levels = self.unet.down_dims.len();
+        if levels == 0 {
+            return bad("unet.down_dims is empty".into());
+        }
+        let divisor = 1 << (levels - 1);
+        if self.horizon % divisor != 0 {
+            return bad(format!(
+                "horizon {} must be divisible by {divisor} for {levels} UNet levels",
+                self.horizon
+            ));
+        }
+        if let Some(d) = self
+            .unet
+            .down_dims
+            .iter()
+            .find(|d| *d % self.unet.n_groups != 0)
+        {
+            return bad(format!(
+                "channel count {d} is not divisible by {} groups",
+                self.unet.n_groups
+            ));
+        }
+        if self.n_obs_steps == 0 || self.n_obs_steps + self.n_action_steps > self.horizon + 1 {
+            return bad(format!(
+                "n_obs_steps {} and n_action_steps {} do not fit horizon {}",
+                self.n_obs_steps, self.n_action_steps, self.horizon
+            ));
+        }
+        if self.observation.crop_size > self.observation.image_size {
+            return bad("crop_size is larger than image_size".into());
+        }
+        Ok(())
+    }
+
+    /// Features per observation frame: one block per camera plus the proprio state.
+    pub fn frame_features(&self) -> usize {
+        self.observation.cameras.len() * self.observation.encoder.feature_dim()
+            + self.observation.state_dim
+    }
+
+    fn unet(&self, s_conditioning: bool, dropout_down_up: f64, dropout_mid: f64) -> UnetConfig {
+        UnetConfig {
+            input_dim: self.action_dim,
+            obs_dim: self.n_obs_steps * self.frame_features(),
+            down_dims: self.unet.down_dims.clone(),
+            kernel_size: self.unet.kernel_size,
+            n_groups: self.unet.n_groups,
+            step_embed_dim: self.unet.step_embed_dim,
+            s_conditioning,
+            dropout_down_up,
+            dropout_mid,
+        }
+    }
+
+    /// The EDM teacher's (and the DDPM baseline's) UNet.
+    pub fn teacher_unet(&self) -> UnetConfig {
+        self.unet(false, 0.0, self.teacher_mid_dropout)
+    }
+
+    /// The consistency student's UNet: s-conditioned, dropout at every block.
+    pub fn student_unet(&self) -> UnetConfig {
+        self.unet(true, self.distill.dropout, self.distill.dropout)
+    }
+}
