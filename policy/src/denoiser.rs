@@ -6,10 +6,15 @@ use candle_core::{Device, Result, Tensor};
 use crate::nn::{ConditionalUnet1D, Mode};
 use crate::schedule::karras::{c_noise, Edm};
 
-/// One value per sample, shaped (B, 1, 1) to broadcast over (B, T, D).
+/// One value per sample, shaped (B, 1, 1) to broadcast over (B, T, D), in f32.
 pub fn per_sample(values: &[f64], device: &Device) -> Result<Tensor> {
     let v: Vec<f32> = values.iter().map(|&x| x as f32).collect();
     Tensor::from_vec(v, (values.len(), 1, 1), device)
+}
+
+/// [`per_sample`] in the dtype of `like` (reduced-precision inference).
+fn per_sample_like(values: &[f64], like: &Tensor) -> Result<Tensor> {
+    per_sample(values, like.device())?.to_dtype(like.dtype())
 }
 
 /// The network's time input, (B,).
@@ -29,9 +34,9 @@ pub fn teacher_denoise(
 ) -> Result<Tensor> {
     let dev = x.device();
     let sc: Vec<_> = sigmas.iter().map(|&s| edm.scalings(s)).collect();
-    let c_in = per_sample(&sc.iter().map(|s| s.c_in).collect::<Vec<_>>(), dev)?;
-    let c_skip = per_sample(&sc.iter().map(|s| s.c_skip).collect::<Vec<_>>(), dev)?;
-    let c_out = per_sample(&sc.iter().map(|s| s.c_out).collect::<Vec<_>>(), dev)?;
+    let c_in = per_sample_like(&sc.iter().map(|s| s.c_in).collect::<Vec<_>>(), x)?;
+    let c_skip = per_sample_like(&sc.iter().map(|s| s.c_skip).collect::<Vec<_>>(), x)?;
+    let c_out = per_sample_like(&sc.iter().map(|s| s.c_out).collect::<Vec<_>>(), x)?;
     let f = unet.forward(
         &x.broadcast_mul(&c_in)?,
         &noise_inputs(sigmas, dev)?,
@@ -55,9 +60,9 @@ pub fn student_jump(
 ) -> Result<Tensor> {
     let dev = x.device();
     let sc: Vec<_> = t.iter().map(|&v| edm.scalings(v)).collect();
-    let c_in = per_sample(&sc.iter().map(|s| s.c_in).collect::<Vec<_>>(), dev)?;
-    let c_skip = per_sample(&sc.iter().map(|s| s.c_skip).collect::<Vec<_>>(), dev)?;
-    let c_out = per_sample(&sc.iter().map(|s| s.c_out).collect::<Vec<_>>(), dev)?;
+    let c_in = per_sample_like(&sc.iter().map(|s| s.c_in).collect::<Vec<_>>(), x)?;
+    let c_skip = per_sample_like(&sc.iter().map(|s| s.c_skip).collect::<Vec<_>>(), x)?;
+    let c_out = per_sample_like(&sc.iter().map(|s| s.c_out).collect::<Vec<_>>(), x)?;
     let f = unet.forward(
         &x.broadcast_mul(&c_in)?,
         &noise_inputs(t, dev)?,
@@ -67,7 +72,7 @@ pub fn student_jump(
     )?;
     let g = (x.broadcast_mul(&c_skip)? + f.broadcast_mul(&c_out)?)?;
     let ratio: Vec<f64> = t.iter().zip(s).map(|(t, s)| s / t).collect();
-    let keep = per_sample(&ratio, dev)?;
-    let mix = per_sample(&ratio.iter().map(|r| 1.0 - r).collect::<Vec<_>>(), dev)?;
+    let keep = per_sample_like(&ratio, x)?;
+    let mix = per_sample_like(&ratio.iter().map(|r| 1.0 - r).collect::<Vec<_>>(), x)?;
     x.broadcast_mul(&keep)? + g.broadcast_mul(&mix)?
 }

@@ -1,7 +1,7 @@
 //! Inference: consistency 1- and 3-step, the EDM teacher's Heun sampler, DDPM and DDIM (`policy.md` 1.8, 4,
 //! 7). Every sampler returns a normalised chunk (B, T, D_a) in [-1, 1].
 
-use candle_core::{Device, Result, Tensor};
+use candle_core::{Result, Tensor};
 use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
@@ -62,13 +62,18 @@ fn default_ddim_steps() -> usize {
     15
 }
 
+/// Standard normal noise in the dtype of `like` (the observation features, whose dtype the network runs in).
+fn noise_like(rng: &mut StdRng, shape: (usize, usize, usize), like: &Tensor) -> Result<Tensor> {
+    rng::randn(rng, shape, like.device())?.to_dtype(like.dtype())
+}
+
 fn initial(
     rng: &mut StdRng,
     shape: (usize, usize, usize),
     scale: f64,
-    dev: &Device,
+    like: &Tensor,
 ) -> Result<Tensor> {
-    rng::randn(rng, shape, dev)?.affine(scale, 0.0)
+    noise_like(rng, shape, like)?.affine(scale, 0.0)
 }
 
 fn initial_scale(cfg: &SampleConfig, edm: &Edm) -> f64 {
@@ -99,9 +104,8 @@ pub fn sample_consistency(
     rng: &mut StdRng,
 ) -> Result<Tensor> {
     let b = obs.dim(0)?;
-    let dev = obs.device();
     let shape = (b, cfg.horizon, cfg.action_dim);
-    let x = initial(rng, shape, initial_scale(cfg, edm), dev)?;
+    let x = initial(rng, shape, initial_scale(cfg, edm), obs)?;
     let jump = |x: &Tensor, t: f64| -> Result<Tensor> {
         student_jump(
             student,
@@ -120,7 +124,7 @@ pub fn sample_consistency(
             .into_iter()
             .take(steps - 1)
         {
-            let noisy = (&a + rng::randn(rng, shape, dev)?.affine(sigma, 0.0)?)?;
+            let noisy = (&a + noise_like(rng, shape, obs)?.affine(sigma, 0.0)?)?;
             a = jump(&noisy, sigma)?;
         }
     }
@@ -145,7 +149,7 @@ pub fn sample_heun(
         rng,
         (b, cfg.horizon, cfg.action_dim),
         initial_scale(cfg, &edm),
-        obs.device(),
+        obs,
     )?;
     let d = |x: &Tensor, sigma: f64| -> Result<Tensor> {
         teacher_denoise(teacher, &edm, x, &vec![sigma; b], obs, &mut Mode::Eval)?.clamp(-1f32, 1f32)
@@ -181,7 +185,7 @@ pub fn sample_ddpm(
     rng: &mut StdRng,
 ) -> Result<Tensor> {
     let shape = (obs.dim(0)?, cfg.horizon, cfg.action_dim);
-    let mut x = rng::randn(rng, shape, obs.device())?;
+    let mut x = noise_like(rng, shape, obs)?;
     for k in (0..sched.train_steps()).rev() {
         let ab = sched.alphas_cumprod[k];
         let ab_prev = if k == 0 {
@@ -194,7 +198,7 @@ pub fn sample_ddpm(
         let ct = sched.alphas[k].sqrt() * (1.0 - ab_prev) / (1.0 - ab);
         x = ((x0 * c0)? + (&x * ct)?)?;
         if k > 0 {
-            let noise = rng::randn(rng, shape, obs.device())?;
+            let noise = noise_like(rng, shape, obs)?;
             x = (x + (noise * sched.posterior_variance(k).sqrt())?)?;
         }
     }
@@ -210,7 +214,7 @@ pub fn sample_ddim(
     rng: &mut StdRng,
 ) -> Result<Tensor> {
     let shape = (obs.dim(0)?, cfg.horizon, cfg.action_dim);
-    let mut x = rng::randn(rng, shape, obs.device())?;
+    let mut x = noise_like(rng, shape, obs)?;
     let stride = sched.train_steps() / cfg.ddim_steps;
     for k in sched.ddim_timesteps(cfg.ddim_steps) {
         let ab = sched.alphas_cumprod[k];

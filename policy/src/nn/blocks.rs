@@ -72,7 +72,7 @@ impl Upsample1d {
     }
 }
 
-/// SinusoidalPosEmb(dim): [sin(x f_j), cos(x f_j)], f_j = exp(-j ln(10000) / (dim/2 - 1)).
+/// SinusoidalPosEmb(dim): [sin(x f_j), cos(x f_j)], f_j = exp(-j ln(10000) / (dim/2 - 1)), in f32.
 pub fn sinusoidal_embedding(x: &Tensor, dim: usize) -> Result<Tensor> {
     let half = dim / 2;
     let scale = (10000f64).ln() / (half - 1) as f64;
@@ -104,9 +104,12 @@ impl StepEncoder {
         })
     }
 
-    /// `steps`: (B,) timestep inputs (the integer DDPM step, or c_noise for EDM/CTM).
+    /// `steps`: (B,) timestep inputs (the integer DDPM step, or c_noise for EDM/CTM). The sinusoids are
+    /// computed in f32 whatever the weights' dtype: c_noise reaches +-1000, where bf16 cannot even tell
+    /// neighbouring integers apart.
     pub fn forward(&self, steps: &Tensor) -> Result<Tensor> {
-        let e = sinusoidal_embedding(steps, self.dim)?;
+        let e = sinusoidal_embedding(&steps.to_dtype(DType::F32)?, self.dim)?
+            .to_dtype(self.l1.weight().dtype())?;
         self.l2.forward(&mish(&self.l1.forward(&e)?)?)
     }
 }

@@ -1,0 +1,266 @@
+//! `policy bench`: batch-1 latency of every sampler's network work, parameter counts, peak memory, training
+//! throughput and reduced-precision inference, per preset. Weights are seeded random: latency does not depend
+//! on their values. Observation features are given (the image encoders are not built yet), so these are the
+//! UNet parts of the end-to-end figures.
+
+use std::time::Instant;
+
+use anyhow::Result;
+use candle_core::{DType, Device};
+use candle_nn::VarMap;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+
+use crate::config::PolicyConfig;
+use crate::loss::teacher_loss;
+use crate::nn::init::SeededVarMap;
+use crate::nn::inventory::ParamInventory;
+use crate::nn::store::{frozen_builder, frozen_tensors};
+use crate::nn::ConditionalUnet1D;
+use crate::rng;
+use crate::sampler::{sample_consistency, sample_ddim, sample_ddpm, sample_heun, SampleConfig};
+use crate::schedule::ddpm::DdpmSchedule;
+use crate::schedule::karras::huber_c;
+use crate::train::OptimConfig;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Timing {
+    pub median_ms: f64,
+    pub p90_ms: f64,
+    pub runs: usize,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct PresetReport {
+    pub preset: String,
+    pub teacher_params: usize,
+    pub student_params: usize,
+    /// sampler -> network time per chunk
+    pub samplers: Vec<(String, usize, Timing)>,
+    pub cp1_bf16: Timing,
+    /// Largest change of the CP-1 chunk (normalised units) from f32 to bf16 weights and activations.
+    pub cp1_bf16_max_abs_change: f32,
+    pub teacher_train_steps_per_s: f64,
+    pub train_batch: usize,
+}
+
+fn time_runs(runs: usize, bar: &ProgressBar, mut f: impl FnMut() -> Result<()>) -> Result<Timing> {
+    f()?; // warm-up: first-touch allocations and thread pools
+    let mut ms = Vec::with_capacity(runs);
+    for _ in 0..runs {
+        let t = Instant::now();
+        f()?;
+        ms.push(t.elapsed().as_secs_f64() * 1e3);
+        bar.inc(1);
+    }
+    ms.sort_by(f64::total_cmp);
+    let at = |q: f64| ms[((q * ms.len() as f64).ceil() as usize).clamp(1, ms.len()) - 1];
+    Ok(Timing {
+        median_ms: at(0.5),
+        p90_ms: at(0.9),
+        runs,
+    })
+}
+
+fn count(config: &crate::nn::UnetConfig) -> Result<usize> {
+    let inv = ParamInventory::default();
+    ConditionalUnet1D::new(config, inv.builder())?;
+    Ok(inv.count())
+}
+
+pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Result<PresetReport> {
+    let dev = Device::Cpu;
+    let (tcfg, scfg) = (cfg.teacher_unet(), cfg.student_unet());
+    let teacher_vars = VarMap::new();
+    let teacher = ConditionalUnet1D::new(
+        &tcfg,
+        SeededVarMap::builder(&teacher_vars, 1, DType::F32, &dev),
+    )?;
+    let student_vars = VarMap::new();
+    let student = ConditionalUnet1D::new(
+        &scfg,
+        SeededVarMap::builder(&student_vars, 2, DType::F32, &dev),
+    )?;
+    let obs = rng::randn(&mut rng::seeded(3), (1, tcfg.obs_dim), &dev)?;
+    let sample_cfg = SampleConfig {
+        horizon: cfg.horizon,
+        action_dim: cfg.action_dim,
+        initial: Default::default(),
+        chaining: Default::default(),
+        heun_bins: None,
+        ddim_steps: 15,
+    };
+    let edm = cfg.edm;
+    let sched = DdpmSchedule::squaredcos_cap_v2(cfg.ddpm_train_steps);
+    let mut r = rng::seeded(4);
+    let mut samplers = Vec::new();
+    bar.set_message(format!("{} cp1", cfg.name));
+    samplers.push((
+        "cp1".into(),
+        1,
+        time_runs(runs, bar, || {
+            sample_consistency(&student, &edm, &obs, &sample_cfg, 1, &mut r)?;
+            Ok(())
+        })?,
+    ));
+    bar.set_message(format!("{} cp3", cfg.name));
+    samplers.push((
+        "cp3".into(),
+        3,
+        time_runs(runs, bar, || {
+            sample_consistency(&student, &edm, &obs, &sample_cfg, 3, &mut r)?;
+            Ok(())
+        })?,
+    ));
+    bar.set_message(format!("{} ddim15", cfg.name));
+    samplers.push((
+        "ddim15".into(),
+        15,
+        time_runs(runs, bar, || {
+            sample_ddim(&teacher, &sched, &obs, &sample_cfg, &mut r)?;
+            Ok(())
+        })?,
+    ));
+    let slow_runs = (runs / 4).max(3);
+    bar.set_message(format!("{} ddpm100", cfg.name));
+    samplers.push((
+        "ddpm100".into(),
+        cfg.ddpm_train_steps,
+        time_runs(slow_runs, bar, || {
+            sample_ddpm(&teacher, &sched, &obs, &sample_cfg, &mut r)?;
+            Ok(())
+        })?,
+    ));
+    bar.set_message(format!("{} heun", cfg.name));
+    samplers.push((
+        "heun".into(),
+        2 * (edm.bins - 1),
+        time_runs(slow_runs, bar, || {
+            sample_heun(&teacher, &edm, &obs, &sample_cfg, &mut r)?;
+            Ok(())
+        })?,
+    ));
+
+    // Reduced precision: the same student in bf16.
+    bar.set_message(format!("{} cp1 bf16", cfg.name));
+    let low = ConditionalUnet1D::new(
+        &scfg,
+        frozen_builder(frozen_tensors(&student_vars), DType::BF16, &dev),
+    )?;
+    let obs_low = obs.to_dtype(DType::BF16)?;
+    let cp1_bf16 = time_runs(runs, bar, || {
+        sample_consistency(&low, &edm, &obs_low, &sample_cfg, 1, &mut r)?;
+        Ok(())
+    })?;
+    // Same initial noise for both precisions.
+    let full = sample_consistency(&student, &edm, &obs, &sample_cfg, 1, &mut rng::seeded(9))?;
+    let half = sample_consistency(&low, &edm, &obs_low, &sample_cfg, 1, &mut rng::seeded(9))?
+        .to_dtype(DType::F32)?;
+    let change = (full - half)?.abs()?.max_all()?.to_scalar::<f32>()?;
+
+    // Teacher training throughput at batch 64.
+    bar.set_message(format!("{} train", cfg.name));
+    let batch = 64;
+    let ocfg = OptimConfig::default();
+    let mut opt = ocfg.adamw(&teacher_vars)?;
+    let x0 = rng::randn(&mut r, (batch, cfg.horizon, cfg.action_dim), &dev)?.clamp(-1f32, 1f32)?;
+    let obs_b = rng::randn(&mut r, (batch, tcfg.obs_dim), &dev)?;
+    let c = huber_c(cfg.horizon, cfg.action_dim);
+    let train_runs = (runs / 4).max(3);
+    let train = time_runs(train_runs, bar, || {
+        let loss = teacher_loss(&teacher, &edm, &x0, &obs_b, cfg.distill.distance, c, &mut r)?;
+        crate::train::step(&mut opt, &ocfg, 1000, 10_000, &loss)?;
+        Ok(())
+    })?;
+    Ok(PresetReport {
+        preset: cfg.name.clone(),
+        teacher_params: count(&tcfg)?,
+        student_params: count(&scfg)?,
+        samplers,
+        cp1_bf16,
+        cp1_bf16_max_abs_change: change,
+        teacher_train_steps_per_s: 1e3 / train.median_ms,
+        train_batch: batch,
+    })
+}
+
+/// Peak resident memory of this process (Linux `VmHWM`), in MiB.
+pub fn peak_memory_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
+}
+
+pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
+    let configs: Vec<PolicyConfig> = presets
+        .iter()
+        .map(|p| PolicyConfig::preset(p))
+        .collect::<Result<_, _>>()?;
+    let per_preset = 3 * runs + 3 * (runs / 4).max(3) + runs;
+    let bar = ProgressBar::new((per_preset * configs.len()) as u64).with_style(
+        ProgressStyle::with_template("{msg:>16} [{bar:30}] {pos}/{len}").expect("valid template"),
+    );
+    let reports: Vec<PresetReport> = configs
+        .iter()
+        .map(|c| bench_preset(c, runs, &bar))
+        .collect::<Result<_>>()?;
+    bar.finish_and_clear();
+    let peak = peak_memory_mib();
+
+    println!("Consistency Policy networks, batch 1, CPU ({} threads), observation features given (no image encoder yet)\n",
+        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    println!("| preset | sampler | network evals | median ms | p90 ms |");
+    println!("|---|---|---:|---:|---:|");
+    for r in &reports {
+        for (name, evals, t) in &r.samplers {
+            println!(
+                "| {} | {name} | {evals} | {:.2} | {:.2} |",
+                r.preset, t.median_ms, t.p90_ms
+            );
+        }
+        println!(
+            "| {} | cp1 bf16 | 1 | {:.2} | {:.2} |",
+            r.preset, r.cp1_bf16.median_ms, r.cp1_bf16.p90_ms
+        );
+    }
+    println!("\n| preset | teacher params | student params | DDIM-15 / CP-1 | bf16 CP-1 max change | teacher train steps/s (batch 64) |");
+    println!("|---|---:|---:|---:|---:|---:|");
+    for r in &reports {
+        let ms = |n: &str| {
+            r.samplers
+                .iter()
+                .find(|s| s.0 == n)
+                .map(|s| s.2.median_ms)
+                .unwrap_or(f64::NAN)
+        };
+        println!(
+            "| {} | {} | {} | {:.1}x | {:.4} | {:.2} |",
+            r.preset,
+            r.teacher_params,
+            r.student_params,
+            ms("ddim15") / ms("cp1"),
+            r.cp1_bf16_max_abs_change,
+            r.teacher_train_steps_per_s
+        );
+    }
+    if let Some(p) = peak {
+        println!("\npeak memory: {p:.0} MiB");
+    }
+    if json {
+        let keyed: serde_json::Map<String, serde_json::Value> = reports
+            .iter()
+            .map(|r| {
+                (
+                    r.preset.clone(),
+                    serde_json::to_value(r).expect("report serialises"),
+                )
+            })
+            .collect();
+        println!(
+            "{}",
+            serde_json::json!({"bench": keyed, "peak_memory_mib": peak})
+        );
+    }
+    Ok(())
+}
