@@ -8,6 +8,7 @@ pub mod inventory;
 pub mod mode;
 pub mod store;
 pub mod unet;
+pub mod vision;
 
 pub use mode::Mode;
 pub use unet::{ConditionalUnet1D, UnetConfig};

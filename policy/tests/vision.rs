@@ -1,0 +1,184 @@
+//! Image encoder pieces: crops, input scaling, SpatialSoftmax's closed form, and backprop through the whole
+//! camera encoder against finite differences (conv2d's input gradient included).
+
+use std::collections::HashMap;
+
+use candle_core::{DType, Device, Tensor, Var};
+use candle_nn::VarMap;
+use policy::nn::init::SeededVarMap;
+use policy::nn::store::frozen_builder;
+use policy::nn::vision::{crop, images_to_input, CameraEncoder, Crop, SpatialSoftmax};
+use policy::rng;
+
+const DEV: Device = Device::Cpu;
+
+#[test]
+fn centre_and_random_crops() {
+    let img = Tensor::arange(0f32, (2 * 84 * 84) as f32, &DEV)
+        .unwrap()
+        .reshape((2, 1, 84, 84))
+        .unwrap();
+    let c = crop(&img, 76, Crop::Center).unwrap();
+    assert_eq!(c.dims(), &[2, 1, 76, 76]);
+    let v: f32 = c
+        .get(0)
+        .unwrap()
+        .get(0)
+        .unwrap()
+        .get(0)
+        .unwrap()
+        .get(0)
+        .unwrap()
+        .to_scalar()
+        .unwrap();
+    assert_eq!(v, (4 * 84 + 4) as f32, "centre offset is 4");
+    // random offsets are 0..=7 (8 is never drawn), seeded, and differ per sample
+    let mut offsets = std::collections::BTreeSet::new();
+    for seed in 0..50 {
+        let r = crop(&img, 76, Crop::Random(&mut rng::seeded(seed))).unwrap();
+        for b in 0..2 {
+            let v: f32 = r
+                .get(b)
+                .unwrap()
+                .get(0)
+                .unwrap()
+                .get(0)
+                .unwrap()
+                .get(0)
+                .unwrap()
+                .to_scalar()
+                .unwrap();
+            let local = v as usize - b * 84 * 84;
+            offsets.insert((local / 84, local % 84));
+        }
+    }
+    assert!(offsets.iter().all(|&(t, l)| t <= 7 && l <= 7));
+    assert!(offsets.len() > 20, "offsets vary: {}", offsets.len());
+    let a = crop(&img, 76, Crop::Random(&mut rng::seeded(3))).unwrap();
+    let b = crop(&img, 76, Crop::Random(&mut rng::seeded(3))).unwrap();
+    assert_eq!(
+        (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap(),
+        0.0
+    );
+    assert!(crop(&img, 90, Crop::Center).is_err());
+}
+
+#[test]
+fn uint8_images_become_chw_in_minus_one_to_one() {
+    // one 1x2 image: pixel 0 = (0, 128, 255), pixel 1 = (255, 0, 0)
+    let rgb = Tensor::from_vec(vec![0u8, 128, 255, 255, 0, 0], (1, 1, 2, 3), &DEV).unwrap();
+    let x: Vec<Vec<Vec<f32>>> = images_to_input(&rgb)
+        .unwrap()
+        .get(0)
+        .unwrap()
+        .to_vec3()
+        .unwrap();
+    assert_eq!(x[0], vec![vec![-1.0, 1.0]], "red channel");
+    assert!((x[1][0][0] - (128.0 * 2.0 / 255.0 - 1.0)).abs() < 1e-6);
+    assert_eq!(x[2], vec![vec![1.0, -1.0]], "blue channel");
+}
+
+#[test]
+fn spatial_softmax_finds_a_peak() {
+    // identity 1x1 conv over 2 channels: keypoint k is the soft-argmax of channel k
+    let mut t = HashMap::new();
+    t.insert(
+        "nets.weight".to_string(),
+        Tensor::eye(2, DType::F32, &DEV)
+            .unwrap()
+            .reshape((2, 2, 1, 1))
+            .unwrap(),
+    );
+    t.insert(
+        "nets.bias".to_string(),
+        Tensor::zeros(2, DType::F32, &DEV).unwrap(),
+    );
+    let ss = SpatialSoftmax::new(2, 2, frozen_builder(t, DType::F32, &DEV)).unwrap();
+    let (h, w) = (5, 9);
+    let mut f = vec![0f32; 2 * h * w];
+    f[2 * w + 6] = 50.0; // channel 0: row 2, col 6
+    f[h * w + (4 * w)] = 50.0; // channel 1: row 4, col 0
+    let feats = Tensor::from_vec(f, (1, 2, h, w), &DEV).unwrap();
+    let kp: Vec<f32> = ss
+        .forward(&feats)
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    let x = |col: usize| -1.0 + 2.0 * col as f32 / (w - 1) as f32;
+    let y = |row: usize| -1.0 + 2.0 * row as f32 / (h - 1) as f32;
+    let want = [x(6), y(2), x(0), y(4)];
+    for (g, e) in kp.iter().zip(want) {
+        assert!((g - e).abs() < 1e-4, "{kp:?} vs {want:?}");
+    }
+}
+
+#[test]
+fn camera_encoder_gradients_match_finite_differences() {
+    let vars = VarMap::new();
+    let enc = CameraEncoder::small_cnn(
+        &[8, 16],
+        4,
+        6,
+        SeededVarMap::builder(&vars, 2, DType::F64, &DEV),
+    )
+    .unwrap();
+    let x = rng::randn(&mut rng::seeded(1), (2, 3, 12, 12), &DEV)
+        .unwrap()
+        .to_dtype(DType::F64)
+        .unwrap();
+    let probe = rng::randn(&mut rng::seeded(2), (2, 6), &DEV)
+        .unwrap()
+        .to_dtype(DType::F64)
+        .unwrap();
+    let loss = || {
+        (enc.forward(&x).unwrap() * &probe)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+    };
+    let grads = loss().backward().unwrap();
+    let data = vars.data().lock().unwrap();
+    for name in [
+        "backbone.layers.0.conv.weight",
+        "backbone.layers.1.norm.weight",
+        "pool.nets.weight",
+        "linear.weight",
+    ] {
+        let var: &Var = &data[name];
+        let analytic: Vec<f64> = grads
+            .get(var.as_tensor())
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        let base: Vec<f64> = var.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
+        let shape = var.as_tensor().shape().clone();
+        for i in [0, base.len() / 3, base.len() - 1] {
+            let eval = |delta: f64| {
+                let mut v = base.clone();
+                v[i] += delta;
+                var.set(&Tensor::from_vec(v, shape.clone(), &DEV).unwrap())
+                    .unwrap();
+                loss().to_scalar::<f64>().unwrap()
+            };
+            let numeric = (eval(1e-5) - eval(-1e-5)) / 2e-5;
+            var.set(&Tensor::from_vec(base.clone(), shape.clone(), &DEV).unwrap())
+                .unwrap();
+            assert!(
+                (numeric - analytic[i]).abs() < 1e-5 + 1e-4 * numeric.abs(),
+                "{name}[{i}]: {} vs {numeric}",
+                analytic[i]
+            );
+        }
+    }
+}
