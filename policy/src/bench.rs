@@ -1,7 +1,7 @@
 //! `policy bench`: batch-1 latency of every sampler's network work, parameter counts, peak memory, training
 //! throughput and reduced-precision inference, per preset. Weights are seeded random: latency does not depend
-//! on their values. Observation features are given (the image encoders are not built yet), so these are the
-//! UNet parts of the end-to-end figures.
+//! on their values. The UNet rows take observation features as given; the encoder row measures the `lite` camera
+//! encoder (the `paper` ResNet-18 is not built yet).
 
 use std::time::Instant;
 
@@ -15,7 +15,9 @@ use crate::config::PolicyConfig;
 use crate::loss::teacher_loss;
 use crate::nn::init::SeededVarMap;
 use crate::nn::inventory::ParamInventory;
+use crate::nn::observation::ObservationEncoder;
 use crate::nn::store::{frozen_builder, frozen_tensors};
+use crate::nn::vision::Crop;
 use crate::nn::ConditionalUnet1D;
 use crate::rng;
 use crate::sampler::{sample_consistency, sample_ddim, sample_ddpm, sample_heun, SampleConfig};
@@ -42,6 +44,9 @@ pub struct PresetReport {
     pub cp1_bf16_max_abs_change: f32,
     pub teacher_train_steps_per_s: f64,
     pub train_batch: usize,
+    /// Encoding one new frame of every camera (what a server does per request; the older frame is cached).
+    /// None where the preset's encoder is not built yet.
+    pub encoder_new_frame: Option<Timing>,
 }
 
 fn time_runs(runs: usize, bar: &ProgressBar, mut f: impl FnMut() -> Result<()>) -> Result<Timing> {
@@ -172,7 +177,28 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
         crate::train::step(&mut opt, &ocfg, 1000, 10_000, &loss)?;
         Ok(())
     })?;
+    // Encoder: one new frame per camera, centre crop, batch 1.
+    bar.set_message(format!("{} encoder", cfg.name));
+    let enc_vars = VarMap::new();
+    let encoder_new_frame =
+        match ObservationEncoder::new(cfg, SeededVarMap::builder(&enc_vars, 5, DType::F32, &dev)) {
+            Ok(enc) => {
+                let size = cfg.observation.image_size;
+                let frame = rng::randn(&mut r, (1, 3, size, size), &dev)?;
+                Some(time_runs(runs, bar, || {
+                    for c in 0..cfg.observation.cameras.len() {
+                        enc.encode_camera(c, &frame, Crop::Center)?;
+                    }
+                    Ok(())
+                })?)
+            }
+            Err(_) => {
+                bar.inc(runs as u64);
+                None
+            }
+        };
     Ok(PresetReport {
+        encoder_new_frame,
         preset: cfg.name.clone(),
         teacher_params: count(&tcfg)?,
         student_params: count(&scfg)?,
@@ -197,7 +223,7 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
         .iter()
         .map(|p| PolicyConfig::preset(p))
         .collect::<Result<_, _>>()?;
-    let per_preset = 3 * runs + 3 * (runs / 4).max(3) + runs;
+    let per_preset = 4 * runs + 3 * (runs / 4).max(3) + runs;
     let bar = ProgressBar::new((per_preset * configs.len()) as u64).with_style(
         ProgressStyle::with_template("{msg:>16} [{bar:30}] {pos}/{len}").expect("valid template"),
     );
@@ -208,7 +234,7 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
     bar.finish_and_clear();
     let peak = peak_memory_mib();
 
-    println!("Consistency Policy networks, batch 1, CPU ({} threads), observation features given (no image encoder yet)\n",
+    println!("Consistency Policy networks, batch 1, CPU ({} threads); sampler rows are UNet work with observation features given\n",
         std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
     println!("| preset | sampler | network evals | median ms | p90 ms |");
     println!("|---|---|---:|---:|---:|");
@@ -223,6 +249,13 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
             "| {} | cp1 bf16 | 1 | {:.2} | {:.2} |",
             r.preset, r.cp1_bf16.median_ms, r.cp1_bf16.p90_ms
         );
+        match &r.encoder_new_frame {
+            Some(t) => println!(
+                "| {} | encoder: one new frame of each camera | - | {:.2} | {:.2} |",
+                r.preset, t.median_ms, t.p90_ms
+            ),
+            None => println!("| {} | encoder | - | not built yet | |", r.preset),
+        }
     }
     println!("\n| preset | teacher params | student params | DDIM-15 / CP-1 | bf16 CP-1 max change | teacher train steps/s (batch 64) |");
     println!("|---|---:|---:|---:|---:|---:|");

@@ -182,3 +182,47 @@ fn camera_encoder_gradients_match_finite_differences() {
         }
     }
 }
+
+#[test]
+fn observation_window_is_frame_major_and_fits_the_unet() {
+    let cfg = policy::config::PolicyConfig::preset("lite").unwrap();
+    let vars = VarMap::new();
+    let enc = policy::nn::observation::ObservationEncoder::new(
+        &cfg,
+        SeededVarMap::builder(&vars, 1, DType::F32, &DEV),
+    )
+    .unwrap();
+    assert!(vars
+        .data()
+        .lock()
+        .unwrap()
+        .contains_key("obs_encoder.wrist.backbone.layers.0.conv.weight"));
+    let b = 3;
+    let mut r = rng::seeded(4);
+    let images: Vec<Vec<Tensor>> = (0..2)
+        .map(|_| {
+            (0..2)
+                .map(|_| rng::randn(&mut r, (b, 3, 84, 84), &DEV).unwrap())
+                .collect()
+        })
+        .collect();
+    let states: Vec<Tensor> = (0..2)
+        .map(|f| Tensor::full(f as f32 + 10.0, (b, 11), &DEV).unwrap())
+        .collect();
+    let window = enc.encode_window(&images, &states, Crop::Center).unwrap();
+    assert_eq!(window.dims(), &[b, cfg.teacher_unet().obs_dim]);
+    let per_frame = cfg.frame_features();
+    let row: Vec<f32> = window.get(0).unwrap().to_vec1().unwrap();
+    // [frame 0: cams (64) | state (11)] [frame 1: cams | state]
+    assert!(row[per_frame - 11..per_frame].iter().all(|&v| v == 10.0));
+    assert!(row[2 * per_frame - 11..].iter().all(|&v| v == 11.0));
+    // the paper encoder is not built yet: a clear error, not a silent fallback
+    let paper = policy::config::PolicyConfig::preset("paper").unwrap();
+    let err = policy::nn::observation::ObservationEncoder::new(
+        &paper,
+        SeededVarMap::builder(&VarMap::new(), 1, DType::F32, &DEV),
+    )
+    .err()
+    .unwrap();
+    assert!(err.to_string().contains("ResNet-18"), "{err}");
+}

@@ -6,6 +6,7 @@ pub mod conv;
 pub mod init;
 pub mod inventory;
 pub mod mode;
+pub mod observation;
 pub mod store;
 pub mod unet;
 pub mod vision;
