@@ -148,3 +148,82 @@ mod tests {
         assert!((ema.decay() - (1.0 - 2f64.powf(-0.75))).abs() < 1e-12);
     }
 }
+
+/// How long and how to train.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunConfig {
+    pub steps: usize,
+    pub seed: u64,
+    pub optim: OptimConfig,
+    /// Evaluation-weight EMA (power, max decay); None for no EMA (the student uses its raw weights).
+    pub ema: Option<(f64, f64)>,
+    /// Validation every this many steps (0: never).
+    pub validate_every: usize,
+}
+
+/// What a run produced.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrainReport {
+    /// Mean training loss per validation interval (or over the whole run).
+    pub train_losses: Vec<f64>,
+    /// (step, validation loss).
+    pub validation: Vec<(usize, f64)>,
+    pub steps_per_s: f64,
+    pub seconds: f64,
+}
+
+/// The loop shared by every method: seeded per-step randomness, AdamW on the cosine schedule, optional EMA,
+/// periodic validation, a progress bar with loss and steps/s. The method supplies the loss of one step.
+pub fn run_training(
+    vars: &VarMap,
+    run: &RunConfig,
+    bar: &indicatif::ProgressBar,
+    mut step_loss: impl FnMut(usize, &mut rand::rngs::StdRng) -> Result<Tensor>,
+    mut validate: impl FnMut() -> Result<Option<f64>>,
+) -> Result<(TrainReport, Option<Ema>)> {
+    let mut opt = run.optim.adamw(vars)?;
+    let mut ema = run.ema.map(|(power, max)| Ema::new(power, max));
+    let mut rng = crate::rng::seeded(run.seed);
+    let start = std::time::Instant::now();
+    let mut report = TrainReport::default();
+    let (mut acc, mut n) = (0.0, 0usize);
+    bar.set_length(run.steps as u64);
+    for k in 0..run.steps {
+        let loss = step_loss(k, &mut rng)?;
+        let value = loss.to_scalar::<f32>()? as f64;
+        if !value.is_finite() {
+            candle_core::bail!("training diverged at step {k}: loss {value}");
+        }
+        step(&mut opt, &run.optim, k, run.steps, &loss)?;
+        if let Some(e) = ema.as_mut() {
+            e.update(vars)?;
+        }
+        acc += value;
+        n += 1;
+        bar.inc(1);
+        let rate = (k + 1) as f64 / start.elapsed().as_secs_f64();
+        bar.set_message(format!("loss {:.4} | {rate:.1} steps/s", acc / n as f64));
+        let last = k + 1 == run.steps;
+        if (run.validate_every > 0 && (k + 1) % run.validate_every == 0) || last {
+            report.train_losses.push(acc / n as f64);
+            (acc, n) = (0.0, 0);
+            if let Some(v) = validate()? {
+                report.validation.push((k + 1, v));
+            }
+        }
+    }
+    report.seconds = start.elapsed().as_secs_f64();
+    report.steps_per_s = run.steps as f64 / report.seconds.max(1e-9);
+    Ok((report, ema))
+}
+
+/// A progress bar for training runs (hidden when stderr is not a terminal).
+pub fn progress_bar(label: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {msg}")
+            .expect("valid template"),
+    );
+    bar.set_prefix(label.to_string());
+    bar
+}

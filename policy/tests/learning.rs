@@ -12,7 +12,7 @@ use policy::nn::{ConditionalUnet1D, UnetConfig};
 use policy::rng;
 use policy::sampler::{sample_consistency, sample_heun, InitialNoise, SampleConfig};
 use policy::schedule::karras::{huber_c, Distance, Edm};
-use policy::train::{step, OptimConfig};
+use policy::train::{run_training, OptimConfig, RunConfig};
 use policy::warm_start::student_from_teacher;
 use rand::Rng;
 
@@ -134,6 +134,20 @@ struct Teacher {
     net: ConditionalUnet1D,
 }
 
+fn run(steps: usize, seed: u64, lr: f64, warmup_steps: usize) -> RunConfig {
+    RunConfig {
+        steps,
+        seed,
+        optim: OptimConfig {
+            lr,
+            warmup_steps,
+            ..Default::default()
+        },
+        ema: None,
+        validate_every: 0,
+    }
+}
+
 fn train_teacher(steps: usize, seed: u64) -> Teacher {
     let vars = VarMap::new();
     let net = ConditionalUnet1D::new(
@@ -141,29 +155,55 @@ fn train_teacher(steps: usize, seed: u64) -> Teacher {
         SeededVarMap::builder(&vars, seed, DType::F32, &DEV),
     )
     .unwrap();
-    let cfg = OptimConfig {
-        lr: 2e-3,
-        warmup_steps: 50,
-        ..Default::default()
-    };
-    let mut opt = cfg.adamw(&vars).unwrap();
-    let mut r = rng::seeded(seed + 1);
     let c = huber_c(HORIZON, DIM);
-    for k in 0..steps {
-        let (x0, obs) = batch(&mut r, 64);
-        let loss = teacher_loss(
+    let bar = indicatif::ProgressBar::hidden();
+    let loss = |_: usize, r: &mut rand::rngs::StdRng| {
+        let (x0, obs) = batch(r, 64);
+        teacher_loss(
             &net,
             &Edm::default(),
             &x0,
             &obs,
             Distance::ElementwiseSquaredHuber,
             c,
-            &mut r,
+            r,
         )
-        .unwrap();
-        step(&mut opt, &cfg, k, steps, &loss).unwrap();
-    }
+    };
+    run_training(&vars, &run(steps, seed + 1, 2e-3, 50), &bar, loss, || {
+        Ok(None)
+    })
+    .unwrap();
     Teacher { vars, net }
+}
+
+#[test]
+fn the_same_seed_gives_the_same_training_run() {
+    let a = train_teacher(5, 42);
+    let b = train_teacher(5, 42);
+    let c = train_teacher(5, 43);
+    let (ta, tb, tc) = (
+        frozen_tensors(&a.vars),
+        frozen_tensors(&b.vars),
+        frozen_tensors(&c.vars),
+    );
+    let diff = |x: &Tensor, y: &Tensor| {
+        (x - y)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+    };
+    for (name, t) in &ta {
+        assert_eq!(
+            diff(t, &tb[name]),
+            0.0,
+            "{name} differs between identical runs"
+        );
+    }
+    assert!(ta.iter().any(|(name, t)| diff(t, &tc[name]) > 0.0));
 }
 
 fn context_obs(context: usize, n: usize) -> Tensor {
@@ -247,43 +287,33 @@ fn teacher_learns_both_modes_and_the_student_matches_it() {
         SeededVarMap::builder(&student_vars, 0, DType::F32, &DEV),
     )
     .unwrap();
-    let cfg = OptimConfig {
-        lr: 5e-4,
-        warmup_steps: 20,
-        ..Default::default()
-    };
-    let mut opt = cfg.adamw(&student_vars).unwrap();
-    let mut r = rng::seeded(17);
     let steps: usize = std::env::var("LEARNING_DISTILL_STEPS")
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(200);
-    for k in 0..steps {
+    let bar = indicatif::ProgressBar::hidden();
+    let loss = |_: usize, r: &mut rand::rngs::StdRng| {
         let target = ConditionalUnet1D::new(
             &config(true),
             frozen_builder(frozen_tensors(&student_vars), DType::F32, &DEV),
-        )
-        .unwrap();
+        )?;
         let distill = Distillation {
             student: &student,
             target: &target,
             teacher: &frozen_teacher,
             edm,
         };
-        let (x0, obs) = batch(&mut r, 64);
-        let loss = distill
-            .loss(&x0, &obs, &CtmLossConfig::default(), &mut r)
-            .unwrap();
-        step(&mut opt, &cfg, k, steps, &loss.total).unwrap();
-        if std::env::var("LEARNING_TRACE").is_ok() && (k + 1) % 50 == 0 {
-            eprintln!(
-                "step {} ctm {:.4} dsm {:.4}",
-                k + 1,
-                loss.ctm.to_scalar::<f32>().unwrap(),
-                loss.dsm.to_scalar::<f32>().unwrap()
-            );
-        }
-    }
+        let (x0, obs) = batch(r, 64);
+        Ok(distill.loss(&x0, &obs, &CtmLossConfig::default(), r)?.total)
+    };
+    let (report, _) = run_training(&student_vars, &run(steps, 17, 5e-4, 20), &bar, loss, || {
+        Ok(None)
+    })
+    .unwrap();
+    eprintln!(
+        "distillation: {steps} steps, {:.1} steps/s, mean loss {:?}",
+        report.steps_per_s, report.train_losses
+    );
     for steps in [1, 3] {
         for context in 0..2 {
             let obs = context_obs(context, n);
@@ -333,20 +363,13 @@ fn ddpm_baseline_learns_the_modes_and_ddim_follows() {
     )
     .unwrap();
     let sched = policy::schedule::ddpm::DdpmSchedule::squaredcos_cap_v2(100);
-    let cfg = OptimConfig {
-        lr: 2e-3,
-        warmup_steps: 50,
-        ..Default::default()
-    };
-    let mut opt = cfg.adamw(&vars).unwrap();
-    let mut r = rng::seeded(9);
     // Epsilon prediction learns the observation's say slower than the EDM teacher does.
-    let steps = 1200;
-    for k in 0..steps {
-        let (x0, obs) = batch(&mut r, 64);
-        let loss = policy::loss::ddpm_loss(&net, &sched, &x0, &obs, &mut r).unwrap();
-        step(&mut opt, &cfg, k, steps, &loss).unwrap();
-    }
+    let bar = indicatif::ProgressBar::hidden();
+    let loss = |_: usize, r: &mut rand::rngs::StdRng| {
+        let (x0, obs) = batch(r, 64);
+        policy::loss::ddpm_loss(&net, &sched, &x0, &obs, r)
+    };
+    run_training(&vars, &run(1200, 9, 2e-3, 50), &bar, loss, || Ok(None)).unwrap();
     let n = 256;
     let sample = sample_cfg(InitialNoise::Unit);
     // DDPM's ancestral noise keeps both modes in the ambiguous context.
