@@ -170,40 +170,7 @@ impl Checkpoint {
         &self,
         config: &UnetConfig,
     ) -> Result<HashMap<String, Tensor>, CheckpointError> {
-        let inventory = ParamInventory::default();
-        ConditionalUnet1D::new(config, inventory.builder())
-            .map_err(|e| CheckpointError::Build(e.to_string()))?;
-        let expected = inventory.shapes();
-        let mut out = HashMap::new();
-        for (name, shape) in &expected {
-            let full = format!("{UNET_PREFIX}{name}");
-            let t = self
-                .tensors
-                .get(&full)
-                .ok_or_else(|| CheckpointError::Missing(full.clone()))?;
-            if t.dims() != shape.as_slice() {
-                return Err(CheckpointError::Shape {
-                    name: full,
-                    got: t.dims().to_vec(),
-                    expected: shape.clone(),
-                });
-            }
-            out.insert(name.clone(), t.clone());
-        }
-        let mut unexpected: Vec<String> = self
-            .tensors
-            .keys()
-            .filter(|k| {
-                k.strip_prefix(UNET_PREFIX)
-                    .is_some_and(|n| !expected.contains_key(n))
-            })
-            .cloned()
-            .collect();
-        if !unexpected.is_empty() {
-            unexpected.sort();
-            return Err(CheckpointError::Unexpected(unexpected));
-        }
-        Ok(out)
+        checked_unet_tensors(&self.tensors, config)
     }
 
     /// The UNet with frozen weights, in `dtype` (inference; f16/bf16 for reduced precision).
@@ -236,4 +203,44 @@ impl Checkpoint {
 /// Pretty JSON for the small serde types stored beside the tensors.
 fn pretty<T: Serialize>(value: &T) -> String {
     serde_json::to_string_pretty(value).expect("plain data serialises")
+}
+
+/// The UNet's tensors out of a full state dict (`model.` + names), checked against the network `config`
+/// would build: every expected tensor present with its shape, nothing unexpected under the prefix.
+pub fn checked_unet_tensors(
+    tensors: &HashMap<String, Tensor>,
+    config: &UnetConfig,
+) -> Result<HashMap<String, Tensor>, CheckpointError> {
+    let inventory = ParamInventory::default();
+    ConditionalUnet1D::new(config, inventory.builder())
+        .map_err(|e| CheckpointError::Build(e.to_string()))?;
+    let expected = inventory.shapes();
+    let mut out = HashMap::new();
+    for (name, shape) in &expected {
+        let full = format!("{UNET_PREFIX}{name}");
+        let t = tensors
+            .get(&full)
+            .ok_or_else(|| CheckpointError::Missing(full.clone()))?;
+        if t.dims() != shape.as_slice() {
+            return Err(CheckpointError::Shape {
+                name: full,
+                got: t.dims().to_vec(),
+                expected: shape.clone(),
+            });
+        }
+        out.insert(name.clone(), t.clone());
+    }
+    let mut unexpected: Vec<String> = tensors
+        .keys()
+        .filter(|k| {
+            k.strip_prefix(UNET_PREFIX)
+                .is_some_and(|n| !expected.contains_key(n))
+        })
+        .cloned()
+        .collect();
+    if !unexpected.is_empty() {
+        unexpected.sort();
+        return Err(CheckpointError::Unexpected(unexpected));
+    }
+    Ok(out)
 }
