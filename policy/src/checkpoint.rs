@@ -113,6 +113,13 @@ impl Checkpoint {
         }
     }
 
+    /// Adds the observation encoder's variables (their names already start with `obs_encoder.`).
+    pub fn with_encoder(mut self, encoder_vars: &VarMap) -> Self {
+        self.tensors
+            .extend(crate::nn::store::frozen_tensors(encoder_vars));
+        self
+    }
+
     pub fn save(&self, dir: &Path) -> Result<(), CheckpointError> {
         std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
         write_atomically(&dir.join("model.safetensors"), |p| {

@@ -6,6 +6,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod ctm;
 pub mod denoiser;
+pub mod inference;
 pub mod loss;
 pub mod nn;
 pub mod normalizer;

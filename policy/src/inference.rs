@@ -1,0 +1,166 @@
+//! Inference for a robot: observation frames are encoded once, when they arrive, and kept (the newest
+//! n_obs_steps); a request samples a chunk from the cached window and returns it unnormalised.
+
+use std::collections::VecDeque;
+
+use candle_core::{DType, Device, Result, Tensor};
+use rand::rngs::StdRng;
+
+use crate::checkpoint::{Checkpoint, NetworkKind, Normalizers};
+use crate::config::PolicyConfig;
+use crate::nn::observation::ObservationEncoder;
+use crate::nn::store::frozen_builder;
+use crate::nn::vision::Crop;
+use crate::nn::ConditionalUnet1D;
+use crate::sampler::{
+    sample_consistency, sample_ddim, sample_ddpm, sample_heun, SampleConfig, SamplerKind,
+};
+use crate::schedule::ddpm::DdpmSchedule;
+
+/// One encoded observation frame.
+struct Frame {
+    stamp_s: f64,
+    features: Tensor,
+}
+
+/// A chunk of unnormalised actions, stamped with the newest observation used.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Chunk {
+    pub stamp_s: f64,
+    /// horizon x action_dim, row-major.
+    pub actions: Vec<Vec<f32>>,
+}
+
+pub struct Policy {
+    config: PolicyConfig,
+    kind: NetworkKind,
+    net: ConditionalUnet1D,
+    encoder: ObservationEncoder,
+    normalizers: Normalizers,
+    frames: VecDeque<Frame>,
+    frames_encoded: u64,
+    device: Device,
+    dtype: DType,
+}
+
+impl Policy {
+    /// Builds the network and the encoder from a checkpoint (encoder tensors under `obs_encoder.`).
+    pub fn from_checkpoint(
+        ckpt: &Checkpoint,
+        dtype: DType,
+        device: &Device,
+    ) -> anyhow::Result<Self> {
+        let net = ckpt.frozen_unet(dtype, device)?;
+        let vb = frozen_builder(ckpt.tensors.clone(), dtype, device);
+        let encoder = ObservationEncoder::new(&ckpt.meta.config, vb)?;
+        Ok(Self {
+            config: ckpt.meta.config.clone(),
+            kind: ckpt.meta.kind,
+            net,
+            encoder,
+            normalizers: ckpt.normalizers.clone(),
+            frames: VecDeque::new(),
+            frames_encoded: 0,
+            device: device.clone(),
+            dtype,
+        })
+    }
+
+    /// How many frames have been encoded (each exactly once).
+    pub fn frames_encoded(&self) -> u64 {
+        self.frames_encoded
+    }
+
+    /// Forgets the cached frames (episode start).
+    pub fn reset(&mut self) {
+        self.frames.clear();
+    }
+
+    /// Encodes a new frame: one (1, 3, H, W) image in [-1, 1] per camera, in config order, and the raw state.
+    pub fn push_frame(&mut self, stamp_s: f64, images: &[Tensor], state: &[f64]) -> Result<()> {
+        if state.iter().any(|v| !v.is_finite()) {
+            candle_core::bail!("state has a non-finite value: {state:?}");
+        }
+        let raw = Tensor::from_vec(
+            state.iter().map(|&v| v as f32).collect::<Vec<_>>(),
+            (1, state.len()),
+            &self.device,
+        )?;
+        let state = self
+            .normalizers
+            .state
+            .normalize(&raw)?
+            .to_dtype(self.dtype)?;
+        let cams = images
+            .iter()
+            .enumerate()
+            .map(|(c, img)| {
+                self.encoder
+                    .encode_camera(c, &img.to_dtype(self.dtype)?, Crop::Center)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let features = self.encoder.frame(&cams, &state)?;
+        self.frames.push_back(Frame { stamp_s, features });
+        while self.frames.len() > self.config.n_obs_steps {
+            self.frames.pop_front();
+        }
+        self.frames_encoded += 1;
+        Ok(())
+    }
+
+    /// The condition from the cached frames; before n_obs_steps frames exist the oldest is repeated (as the
+    /// dataset pads episode starts).
+    fn window(&self) -> Result<(f64, Tensor)> {
+        let newest = self
+            .frames
+            .back()
+            .ok_or_else(|| candle_core::Error::Msg("no observation frame yet".into()))?;
+        let n = self.config.n_obs_steps;
+        let missing = n - self.frames.len();
+        let oldest = &self.frames[0];
+        let parts: Vec<&Tensor> = std::iter::repeat_n(&oldest.features, missing)
+            .chain(self.frames.iter().map(|f| &f.features))
+            .collect();
+        Ok((newest.stamp_s, Tensor::cat(&parts, 1)?))
+    }
+
+    /// Samples one chunk with `sampler` (which must suit the checkpoint's network kind).
+    pub fn sample(
+        &self,
+        sampler: SamplerKind,
+        cfg: &SampleConfig,
+        rng: &mut StdRng,
+    ) -> Result<Chunk> {
+        let (stamp_s, obs) = self.window()?;
+        let edm = self.config.edm;
+        let normalised = match (self.kind, sampler) {
+            (NetworkKind::ConsistencyStudent, SamplerKind::Cp1) => {
+                sample_consistency(&self.net, &edm, &obs, cfg, 1, rng)?
+            }
+            (NetworkKind::ConsistencyStudent, SamplerKind::Cp3) => {
+                sample_consistency(&self.net, &edm, &obs, cfg, 3, rng)?
+            }
+            (NetworkKind::EdmTeacher, SamplerKind::Heun) => {
+                sample_heun(&self.net, &edm, &obs, cfg, rng)?
+            }
+            (NetworkKind::Ddpm, SamplerKind::Ddpm) | (NetworkKind::Ddpm, SamplerKind::Ddim) => {
+                let sched = DdpmSchedule::squaredcos_cap_v2(self.config.ddpm_train_steps);
+                if sampler == SamplerKind::Ddpm {
+                    sample_ddpm(&self.net, &sched, &obs, cfg, rng)?
+                } else {
+                    sample_ddim(&self.net, &sched, &obs, cfg, rng)?
+                }
+            }
+            (kind, s) => {
+                candle_core::bail!("sampler {s:?} does not apply to a {kind:?} checkpoint")
+            }
+        };
+        let actions = self
+            .normalizers
+            .action
+            .unnormalize(&normalised.to_dtype(DType::F32)?)?
+            .squeeze(0)?
+            .to_vec2::<f32>()?;
+        Ok(Chunk { stamp_s, actions })
+    }
+}

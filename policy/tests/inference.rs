@@ -1,0 +1,144 @@
+//! Robot-side inference: frames encoded once on arrival, the cached window sampled, chunks unnormalised.
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::VarMap;
+use policy::checkpoint::{Checkpoint, CheckpointMeta, NetworkKind, Normalizers, FORMAT_VERSION};
+use policy::config::PolicyConfig;
+use policy::inference::Policy;
+use policy::nn::init::SeededVarMap;
+use policy::nn::observation::ObservationEncoder;
+use policy::nn::ConditionalUnet1D;
+use policy::normalizer::Normalizer;
+use policy::rng;
+use policy::sampler::{SampleConfig, SamplerKind};
+
+const DEV: Device = Device::Cpu;
+
+fn student_policy() -> (Policy, Normalizers, PolicyConfig) {
+    let mut config = PolicyConfig::preset("lite").unwrap();
+    config.unet.down_dims = vec![16, 32];
+    config.unet.step_embed_dim = 16;
+    let meta = CheckpointMeta {
+        format_version: FORMAT_VERSION,
+        kind: NetworkKind::ConsistencyStudent,
+        step: 0,
+        seed: 0,
+        config: config.clone(),
+    };
+    let unet_vars = VarMap::new();
+    ConditionalUnet1D::new(
+        &meta.unet_config(),
+        SeededVarMap::builder(&unet_vars, 1, DType::F32, &DEV),
+    )
+    .unwrap();
+    let enc_vars = VarMap::new();
+    ObservationEncoder::new(
+        &config,
+        SeededVarMap::builder(&enc_vars, 2, DType::F32, &DEV),
+    )
+    .unwrap();
+    let lo: Vec<f64> = (0..13).map(|i| -1.0 - i as f64).collect();
+    let hi: Vec<f64> = (0..13).map(|i| 2.0 + i as f64).collect();
+    let normalizers = Normalizers {
+        state: Normalizer::fit(&bus::layout::STATE_NAMES, &[vec![-1.0; 11], vec![1.0; 11]])
+            .unwrap(),
+        action: Normalizer::fit(&bus::layout::ACTION_NAMES, &[lo, hi]).unwrap(),
+    };
+    let dir = std::env::temp_dir().join(format!("policy-inference-{}", std::process::id()));
+    Checkpoint::from_varmap(meta, normalizers.clone(), &unet_vars)
+        .with_encoder(&enc_vars)
+        .save(&dir)
+        .unwrap();
+    let ckpt = Checkpoint::load(&dir, &DEV).unwrap();
+    std::fs::remove_dir_all(&dir).ok();
+    (
+        Policy::from_checkpoint(&ckpt, DType::F32, &DEV).unwrap(),
+        normalizers,
+        config,
+    )
+}
+
+fn frame(seed: u64) -> Vec<Tensor> {
+    let mut r = rng::seeded(seed);
+    (0..2)
+        .map(|_| rng::uniform(&mut r, -1.0, 1.0, (1, 3, 84, 84), &DEV).unwrap())
+        .collect()
+}
+
+#[test]
+fn frames_are_encoded_once_and_chunks_come_back_unnormalised() {
+    let (mut policy, normalizers, config) = student_policy();
+    let cfg = SampleConfig {
+        horizon: config.horizon,
+        action_dim: 13,
+        initial: Default::default(),
+        chaining: Default::default(),
+        heun_bins: None,
+        ddim_steps: 15,
+    };
+    assert!(
+        policy
+            .sample(SamplerKind::Cp1, &cfg, &mut rng::seeded(0))
+            .is_err(),
+        "no frame yet"
+    );
+    policy.push_frame(10.0, &frame(1), &[0.1; 11]).unwrap();
+    // one frame: the window repeats it, as the dataset pads episode starts
+    let first = policy
+        .sample(SamplerKind::Cp1, &cfg, &mut rng::seeded(0))
+        .unwrap();
+    assert_eq!(first.stamp_s, 10.0);
+    for (k, t) in [(2, 10.1), (3, 10.2)] {
+        policy.push_frame(t, &frame(k), &[0.2; 11]).unwrap();
+    }
+    assert_eq!(
+        policy.frames_encoded(),
+        3,
+        "each frame encoded exactly once"
+    );
+    for sampler in [SamplerKind::Cp1, SamplerKind::Cp3] {
+        let chunk = policy.sample(sampler, &cfg, &mut rng::seeded(4)).unwrap();
+        assert_eq!(chunk.stamp_s, 10.2, "stamped with the newest observation");
+        assert_eq!(chunk.actions.len(), 16);
+        for row in &chunk.actions {
+            assert_eq!(row.len(), 13);
+            for (i, v) in row.iter().enumerate() {
+                // clamped to [-1, 1] before unnormalising: inside the fitted range (identity dims in [-1, 1])
+                let (lo, hi) = if normalizers.action.scale[i] == 1.0 {
+                    (-1.0, 1.0)
+                } else {
+                    (normalizers.action.min[i], normalizers.action.max[i])
+                };
+                assert!(
+                    v.is_finite() && (*v as f64) >= lo - 1e-4 && (*v as f64) <= hi + 1e-4,
+                    "action {i} = {v}"
+                );
+            }
+        }
+    }
+    // the same seed gives the same chunk
+    let a = policy
+        .sample(SamplerKind::Cp1, &cfg, &mut rng::seeded(9))
+        .unwrap();
+    let b = policy
+        .sample(SamplerKind::Cp1, &cfg, &mut rng::seeded(9))
+        .unwrap();
+    assert_eq!(a, b);
+    assert!(
+        policy
+            .sample(SamplerKind::Heun, &cfg, &mut rng::seeded(0))
+            .is_err(),
+        "a student has no Heun sampler"
+    );
+    assert!(
+        policy.push_frame(10.3, &frame(4), &[f64::NAN; 11]).is_err(),
+        "NaN state rejected"
+    );
+    policy.reset();
+    assert!(
+        policy
+            .sample(SamplerKind::Cp1, &cfg, &mut rng::seeded(0))
+            .is_err(),
+        "reset forgets frames"
+    );
+}
