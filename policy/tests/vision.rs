@@ -216,13 +216,34 @@ fn observation_window_is_frame_major_and_fits_the_unet() {
     // [frame 0: cams (64) | state (11)] [frame 1: cams | state]
     assert!(row[per_frame - 11..per_frame].iter().all(|&v| v == 10.0));
     assert!(row[2 * per_frame - 11..].iter().all(|&v| v == 11.0));
-    // the paper encoder is not built yet: a clear error, not a silent fallback
+}
+
+#[test]
+fn paper_encoder_is_robomimic_sized() {
+    // policy.md 5.5: ResNet-18 trunk 11,176,512 + SpatialSoftmax 1x1 conv 16,416 + Linear 4,160 per camera.
     let paper = policy::config::PolicyConfig::preset("paper").unwrap();
-    let err = policy::nn::observation::ObservationEncoder::new(
-        &paper,
-        SeededVarMap::builder(&VarMap::new(), 1, DType::F32, &DEV),
-    )
-    .err()
-    .unwrap();
-    assert!(err.to_string().contains("ResNet-18"), "{err}");
+    let inv = policy::nn::inventory::ParamInventory::default();
+    let enc = policy::nn::observation::ObservationEncoder::new(&paper, inv.builder()).unwrap();
+    assert_eq!(inv.count(), 22_394_176);
+    let shapes = inv.shapes();
+    assert_eq!(
+        shapes["obs_encoder.base.backbone.nets.0.weight"],
+        vec![64, 3, 7, 7]
+    );
+    assert_eq!(
+        shapes["obs_encoder.base.backbone.nets.7.0.downsample.0.weight"],
+        vec![512, 256, 1, 1]
+    );
+    assert_eq!(
+        shapes["obs_encoder.wrist.backbone.nets.4.1.bn2.weight"],
+        vec![64]
+    );
+    assert_eq!(
+        shapes["obs_encoder.base.pool.nets.weight"],
+        vec![32, 512, 1, 1]
+    );
+    // 84x84 -> centre crop 76 -> 512 x 3 x 3 -> 32 keypoints -> 64 features
+    let img = Tensor::zeros((1, 3, 84, 84), DType::F32, &DEV).unwrap();
+    let f = enc.encode_camera(0, &img, Crop::Center).unwrap();
+    assert_eq!(f.dims(), &[1, 64]);
 }

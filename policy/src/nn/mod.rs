@@ -7,6 +7,7 @@ pub mod init;
 pub mod inventory;
 pub mod mode;
 pub mod observation;
+pub mod resnet;
 pub mod store;
 pub mod unet;
 pub mod vision;

@@ -34,11 +34,10 @@ impl ObservationEncoder {
                         *feature_dim,
                         vb.pp(name),
                     )?,
-                    EncoderConfig::Resnet18SpatialSoftmax { .. } => {
-                        candle_core::bail!(
-                            "the ResNet-18 encoder (preset `paper`) is not built yet; use `lite`"
-                        )
-                    }
+                    EncoderConfig::Resnet18SpatialSoftmax {
+                        num_keypoints,
+                        feature_dim,
+                    } => CameraEncoder::resnet18(*num_keypoints, *feature_dim, vb.pp(name))?,
                     EncoderConfig::StateOnly => {
                         candle_core::bail!("a state-only config has no cameras to encode")
                     }

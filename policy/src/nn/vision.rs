@@ -143,14 +143,42 @@ impl SmallCnn {
     }
 }
 
+/// A camera encoder's convolutional trunk.
+enum Backbone {
+    SmallCnn(SmallCnn),
+    ResNet18(super::resnet::ResNet18),
+}
+
+impl Backbone {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        match self {
+            Backbone::SmallCnn(b) => b.forward(x),
+            Backbone::ResNet18(b) => b.forward(x),
+        }
+    }
+}
+
 /// One camera's encoder: trunk -> SpatialSoftmax -> Linear -> ReLU. Names: `backbone.*`, `pool.*`, `linear.*`.
 pub struct CameraEncoder {
-    backbone: SmallCnn,
+    backbone: Backbone,
     pool: SpatialSoftmax,
     linear: Linear,
 }
 
 impl CameraEncoder {
+    /// The `paper` encoder: ResNet-18 (GroupNorm) -> SpatialSoftmax(keypoints) -> Linear -> ReLU.
+    pub fn resnet18(keypoints: usize, feature_dim: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(Self {
+            backbone: Backbone::ResNet18(super::resnet::ResNet18::new(vb.pp("backbone"))?),
+            pool: SpatialSoftmax::new(
+                super::resnet::ResNet18::OUT_CHANNELS,
+                keypoints,
+                vb.pp("pool"),
+            )?,
+            linear: candle_nn::linear(2 * keypoints, feature_dim, vb.pp("linear"))?,
+        })
+    }
+
     pub fn small_cnn(
         channels: &[usize],
         keypoints: usize,
@@ -161,7 +189,7 @@ impl CameraEncoder {
             .last()
             .ok_or_else(|| candle_core::Error::Msg("no CNN channels".into()))?;
         Ok(Self {
-            backbone: SmallCnn::new(channels, vb.pp("backbone"))?,
+            backbone: Backbone::SmallCnn(SmallCnn::new(channels, vb.pp("backbone"))?),
             pool: SpatialSoftmax::new(last, keypoints, vb.pp("pool"))?,
             linear: candle_nn::linear(2 * keypoints, feature_dim, vb.pp("linear"))?,
         })
