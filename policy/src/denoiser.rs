@@ -23,6 +23,33 @@ fn noise_inputs(sigmas: &[f64], device: &Device) -> Result<Tensor> {
     Tensor::from_vec(v, sigmas.len(), device)
 }
 
+/// c_skip(sigma) x + c_out(sigma) F(c_in(sigma) x, c_noise(sigma), [c_noise(s)]; obs): the boundary-
+/// preconditioned network output shared by the teacher's D and the student's g.
+fn preconditioned(
+    unet: &ConditionalUnet1D,
+    edm: &Edm,
+    x: &Tensor,
+    sigmas: &[f64],
+    s: Option<&[f64]>,
+    obs: &Tensor,
+    mode: &mut Mode,
+) -> Result<Tensor> {
+    let sc: Vec<_> = sigmas.iter().map(|&v| edm.scalings(v)).collect();
+    let coef = |f: fn(&crate::schedule::karras::Scalings) -> f64| {
+        per_sample_like(&sc.iter().map(f).collect::<Vec<_>>(), x)
+    };
+    let (c_in, c_skip, c_out) = (coef(|s| s.c_in)?, coef(|s| s.c_skip)?, coef(|s| s.c_out)?);
+    let s_in = s.map(|s| noise_inputs(s, x.device())).transpose()?;
+    let f = unet.forward(
+        &x.broadcast_mul(&c_in)?,
+        &noise_inputs(sigmas, x.device())?,
+        s_in.as_ref(),
+        obs,
+        mode,
+    )?;
+    x.broadcast_mul(&c_skip)? + f.broadcast_mul(&c_out)?
+}
+
 /// The EDM teacher's denoiser: D(x, sigma) = c_skip x + c_out F(c_in x, c_noise(sigma); obs).
 pub fn teacher_denoise(
     unet: &ConditionalUnet1D,
@@ -32,19 +59,7 @@ pub fn teacher_denoise(
     obs: &Tensor,
     mode: &mut Mode,
 ) -> Result<Tensor> {
-    let dev = x.device();
-    let sc: Vec<_> = sigmas.iter().map(|&s| edm.scalings(s)).collect();
-    let c_in = per_sample_like(&sc.iter().map(|s| s.c_in).collect::<Vec<_>>(), x)?;
-    let c_skip = per_sample_like(&sc.iter().map(|s| s.c_skip).collect::<Vec<_>>(), x)?;
-    let c_out = per_sample_like(&sc.iter().map(|s| s.c_out).collect::<Vec<_>>(), x)?;
-    let f = unet.forward(
-        &x.broadcast_mul(&c_in)?,
-        &noise_inputs(sigmas, dev)?,
-        None,
-        obs,
-        mode,
-    )?;
-    x.broadcast_mul(&c_skip)? + f.broadcast_mul(&c_out)?
+    preconditioned(unet, edm, x, sigmas, None, obs, mode)
 }
 
 /// The consistency student: G(x, t, s) = (s/t) x + (1 - s/t) g(x, t, s), with
@@ -58,19 +73,7 @@ pub fn student_jump(
     obs: &Tensor,
     mode: &mut Mode,
 ) -> Result<Tensor> {
-    let dev = x.device();
-    let sc: Vec<_> = t.iter().map(|&v| edm.scalings(v)).collect();
-    let c_in = per_sample_like(&sc.iter().map(|s| s.c_in).collect::<Vec<_>>(), x)?;
-    let c_skip = per_sample_like(&sc.iter().map(|s| s.c_skip).collect::<Vec<_>>(), x)?;
-    let c_out = per_sample_like(&sc.iter().map(|s| s.c_out).collect::<Vec<_>>(), x)?;
-    let f = unet.forward(
-        &x.broadcast_mul(&c_in)?,
-        &noise_inputs(t, dev)?,
-        Some(&noise_inputs(s, dev)?),
-        obs,
-        mode,
-    )?;
-    let g = (x.broadcast_mul(&c_skip)? + f.broadcast_mul(&c_out)?)?;
+    let g = preconditioned(unet, edm, x, t, Some(s), obs, mode)?;
     let ratio: Vec<f64> = t.iter().zip(s).map(|(t, s)| s / t).collect();
     let keep = per_sample_like(&ratio, x)?;
     let mix = per_sample_like(&ratio.iter().map(|r| 1.0 - r).collect::<Vec<_>>(), x)?;

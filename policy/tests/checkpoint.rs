@@ -1,6 +1,8 @@
 //! Checkpoints: presets load, a saved network comes back identical, and corrupt or mismatched checkpoints are
 //! errors that name the file or the tensor.
 
+mod common;
+
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarMap;
 use policy::checkpoint::{
@@ -97,17 +99,7 @@ fn a_saved_network_loads_with_identical_outputs() {
     let t = Tensor::new(&[10.0f32, -200.0], &DEV).unwrap();
     let a = net.forward(&x, &t, None, &obs, &mut Mode::Eval).unwrap();
     let b = loaded.forward(&x, &t, None, &obs, &mut Mode::Eval).unwrap();
-    assert_eq!(
-        (a - b)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap(),
-        0.0
-    );
+    assert_eq!(common::max_abs_diff(&a, &b), 0.0);
     std::fs::remove_dir_all(dir).ok();
 }
 
@@ -183,14 +175,7 @@ fn reduced_precision_weights_load() {
         .unwrap()
         .to_dtype(DType::F32)
         .unwrap();
-    let diff = (full - low)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .max_all()
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap();
+    let diff = common::max_abs_diff(&full, &low);
     assert!(diff < 0.1, "bf16 output differs by {diff}");
     std::fs::remove_dir_all(dir).ok();
 }

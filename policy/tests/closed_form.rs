@@ -1,7 +1,10 @@
 //! Closed-form properties of the networks and denoisers (`policy.md` sections 1.2, 2.4, 3.3, 5.1).
 
+mod common;
+
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::VarMap;
+use common::max_abs_diff;
 use policy::denoiser::{student_jump, teacher_denoise};
 use policy::loss::{CtmLossConfig, Distillation};
 use policy::nn::blocks::{mish, sinusoidal_embedding, Upsample1d};
@@ -36,17 +39,6 @@ fn seeded_unet(config: &UnetConfig, seed: u64) -> (VarMap, ConditionalUnet1D) {
     )
     .unwrap();
     (varmap, unet)
-}
-
-fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
-    (a - b)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .max_all()
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap()
 }
 
 fn batch(seed: u64, b: usize) -> (Tensor, Tensor) {

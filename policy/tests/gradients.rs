@@ -1,7 +1,9 @@
 //! Backprop through the whole UNet agrees with finite differences (guards against candle ops that drop or
 //! miscompute gradients, `dependencies.md`).
 
-use candle_core::{DType, Device, Tensor, Var};
+mod common;
+
+use candle_core::{DType, Device, Tensor};
 use candle_nn::VarMap;
 use policy::nn::init::SeededVarMap;
 use policy::nn::{ConditionalUnet1D, Mode, UnetConfig};
@@ -46,8 +48,6 @@ fn unet_gradients_match_finite_differences() {
             .unwrap();
         (y * &probe).unwrap().sum_all().unwrap()
     };
-    let grads = loss(&net).backward().unwrap();
-
     let names = [
         "diffusion_step_encoder.1.weight",
         "down_modules.0.0.blocks.0.block.0.weight",
@@ -61,41 +61,7 @@ fn unet_gradients_match_finite_differences() {
         "up_modules.0.2.conv.bias",
         "final_conv.1.weight",
     ];
-    let data = vars.data().lock().unwrap();
-    for name in names {
-        let var: &Var = &data[name];
-        let analytic: Vec<f64> = grads
-            .get(var.as_tensor())
-            .unwrap_or_else(|| panic!("{name}: no grad"))
-            .flatten_all()
-            .unwrap()
-            .to_vec1()
-            .unwrap();
-        let base: Vec<f64> = var.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
-        let shape = var.as_tensor().shape().clone();
-        for i in [0, base.len() / 2, base.len() - 1] {
-            let eps = 1e-5;
-            let mut plus = base.clone();
-            plus[i] += eps;
-            var.set(&Tensor::from_vec(plus, shape.clone(), &DEV).unwrap())
-                .unwrap();
-            let lp = loss(&net).to_scalar::<f64>().unwrap();
-            let mut minus = base.clone();
-            minus[i] -= eps;
-            var.set(&Tensor::from_vec(minus, shape.clone(), &DEV).unwrap())
-                .unwrap();
-            let lm = loss(&net).to_scalar::<f64>().unwrap();
-            var.set(&Tensor::from_vec(base.clone(), shape.clone(), &DEV).unwrap())
-                .unwrap();
-            let numeric = (lp - lm) / (2.0 * eps);
-            let tol = 1e-5 + 1e-4 * numeric.abs();
-            assert!(
-                (numeric - analytic[i]).abs() < tol,
-                "{name}[{i}]: backprop {} vs numeric {numeric}",
-                analytic[i]
-            );
-        }
-    }
+    common::assert_gradients_match_finite_differences(&vars, &names, || loss(&net));
 }
 
 #[test]
@@ -131,14 +97,7 @@ fn our_conv1d_computes_what_candles_forward_does() {
             .broadcast_add(&bias.reshape((1, c_out, 1)).unwrap())
             .unwrap();
         assert_eq!(ours.dims(), theirs.dims());
-        let diff = (ours - theirs)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f64>()
-            .unwrap();
+        let diff = common::max_abs_diff(&ours, &theirs);
         assert!(
             diff < 1e-12,
             "k {k} stride {stride} padding {padding} l {l}: {diff}"

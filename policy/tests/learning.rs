@@ -1,6 +1,8 @@
 //! Learning on generated data: a two-mode action distribution. The EDM teacher must reproduce it (both modes,
 //! small MMD), and the distilled consistency student must match the teacher in 1 and 3 steps.
 
+mod common;
+
 use std::time::Instant;
 
 use candle_core::{DType, Device, Tensor, Var};
@@ -186,24 +188,16 @@ fn the_same_seed_gives_the_same_training_run() {
         frozen_tensors(&b.vars),
         frozen_tensors(&c.vars),
     );
-    let diff = |x: &Tensor, y: &Tensor| {
-        (x - y)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap()
-    };
     for (name, t) in &ta {
         assert_eq!(
-            diff(t, &tb[name]),
+            common::max_abs_diff(t, &tb[name]),
             0.0,
             "{name} differs between identical runs"
         );
     }
-    assert!(ta.iter().any(|(name, t)| diff(t, &tc[name]) > 0.0));
+    assert!(ta
+        .iter()
+        .any(|(name, t)| common::max_abs_diff(t, &tc[name]) > 0.0));
 }
 
 fn context_obs(context: usize, n: usize) -> Tensor {

@@ -2,6 +2,8 @@
 //! (`tests/fixtures/make_unet_fixture.py` documents how), load through our checkpoint checks and give the
 //! same outputs to 1e-4.
 
+mod common;
+
 use std::path::Path;
 
 use candle_core::{DType, Device};
@@ -42,21 +44,8 @@ fn check(file: &str, s_conditioning: bool) {
         .unwrap();
     let want = &tensors["output"];
     assert_eq!(out.dims(), want.dims());
-    let diff = (out - want)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .max_all()
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap();
-    let scale = want
-        .abs()
-        .unwrap()
-        .max_all()
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap();
+    let diff = common::max_abs_diff(&out, want);
+    let scale = common::max_abs(want);
     assert!(
         diff <= 1e-4 * scale.max(1.0),
         "{file}: max difference {diff} (outputs up to {scale})"

@@ -1,9 +1,11 @@
 //! Image encoder pieces: crops, input scaling, SpatialSoftmax's closed form, and backprop through the whole
 //! camera encoder against finite differences (conv2d's input gradient included).
 
+mod common;
+
 use std::collections::HashMap;
 
-use candle_core::{DType, Device, Tensor, Var};
+use candle_core::{DType, Device, Tensor};
 use candle_nn::VarMap;
 use policy::nn::init::SeededVarMap;
 use policy::nn::store::frozen_builder;
@@ -145,42 +147,13 @@ fn camera_encoder_gradients_match_finite_differences() {
             .sum_all()
             .unwrap()
     };
-    let grads = loss().backward().unwrap();
-    let data = vars.data().lock().unwrap();
-    for name in [
+    let names = [
         "backbone.layers.0.conv.weight",
         "backbone.layers.1.norm.weight",
         "pool.nets.weight",
         "linear.weight",
-    ] {
-        let var: &Var = &data[name];
-        let analytic: Vec<f64> = grads
-            .get(var.as_tensor())
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1()
-            .unwrap();
-        let base: Vec<f64> = var.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
-        let shape = var.as_tensor().shape().clone();
-        for i in [0, base.len() / 3, base.len() - 1] {
-            let eval = |delta: f64| {
-                let mut v = base.clone();
-                v[i] += delta;
-                var.set(&Tensor::from_vec(v, shape.clone(), &DEV).unwrap())
-                    .unwrap();
-                loss().to_scalar::<f64>().unwrap()
-            };
-            let numeric = (eval(1e-5) - eval(-1e-5)) / 2e-5;
-            var.set(&Tensor::from_vec(base.clone(), shape.clone(), &DEV).unwrap())
-                .unwrap();
-            assert!(
-                (numeric - analytic[i]).abs() < 1e-5 + 1e-4 * numeric.abs(),
-                "{name}[{i}]: {} vs {numeric}",
-                analytic[i]
-            );
-        }
-    }
+    ];
+    common::assert_gradients_match_finite_differences(&vars, &names, loss);
 }
 
 #[test]

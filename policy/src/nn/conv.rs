@@ -14,13 +14,40 @@ fn uniform_bound(fan_in: usize) -> Init {
     Init::Uniform { lo: -b, up: b }
 }
 
-/// Conv1d(C_in -> C_out, K, stride, padding) with bias; weight (C_out, C_in, K).
-pub struct Conv1d {
+/// What both convolutions hold: a weight, a bias per output channel, stride and padding.
+struct ConvParams {
     weight: Tensor,
     bias: Tensor,
     padding: usize,
     stride: usize,
 }
+
+impl ConvParams {
+    fn load(
+        vb: &VarBuilder,
+        weight_shape: (usize, usize, usize),
+        weight_init: Init,
+        c_out: usize,
+        bias_init: Init,
+        stride: usize,
+        padding: usize,
+    ) -> Result<Self> {
+        Ok(Self {
+            weight: vb.get_with_hints(weight_shape, "weight", weight_init)?,
+            bias: vb.get_with_hints(c_out, "bias", bias_init)?,
+            padding,
+            stride,
+        })
+    }
+
+    /// y (B, C_out, L) + bias per channel.
+    fn add_bias(&self, y: &Tensor) -> Result<Tensor> {
+        y.broadcast_add(&self.bias.reshape((1, self.bias.dim(0)?, 1))?)
+    }
+}
+
+/// Conv1d(C_in -> C_out, K, stride, padding) with bias; weight (C_out, C_in, K).
+pub struct Conv1d(ConvParams);
 
 impl Conv1d {
     pub fn new(
@@ -31,25 +58,22 @@ impl Conv1d {
         padding: usize,
         vb: VarBuilder,
     ) -> Result<Self> {
-        let weight = vb.get_with_hints(
+        Ok(Self(ConvParams::load(
+            &vb,
             (c_out, c_in, kernel),
-            "weight",
             candle_nn::init::DEFAULT_KAIMING_NORMAL,
-        )?;
-        let bias = vb.get_with_hints(c_out, "bias", uniform_bound(c_in * kernel))?;
-        Ok(Self {
-            weight,
-            bias,
-            padding,
+            c_out,
+            uniform_bound(c_in * kernel),
             stride,
-        })
+            padding,
+        )?))
     }
 
     /// x: (B, C_in, L) -> (B, C_out, L_out), L_out = (L + 2 padding - K) / stride + 1.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let (c_out, c_in, k) = self.weight.dims3()?;
+        let (c_out, c_in, k) = self.0.weight.dims3()?;
         let (b, _, l) = x.dims3()?;
-        let (p, s) = (self.padding, self.stride);
+        let (p, s) = (self.0.padding, self.0.stride);
         if l + 2 * p < k {
             candle_core::bail!("conv1d: length {l} with padding {p} is shorter than kernel {k}");
         }
@@ -79,23 +103,19 @@ impl Conv1d {
             .permute((0, 3, 1, 2))?
             .contiguous()?
             .reshape((b * l_out, c_in * k))?;
-        let w = self.weight.reshape((c_out, c_in * k))?.t()?;
-        cols.matmul(&w)?
-            .broadcast_add(&self.bias.reshape((1, c_out))?)?
+        let w = self.0.weight.reshape((c_out, c_in * k))?.t()?;
+        let y = cols
+            .matmul(&w)?
             .reshape((b, l_out, c_out))?
             .transpose(1, 2)?
-            .contiguous()
+            .contiguous()?;
+        self.0.add_bias(&y)
     }
 }
 
 /// ConvTranspose1d(C_in -> C_out, K, stride, padding) with bias; weight (C_in, C_out, K), K a multiple of
 /// the stride.
-pub struct ConvTranspose1d {
-    weight: Tensor,
-    bias: Tensor,
-    padding: usize,
-    stride: usize,
-}
+pub struct ConvTranspose1d(ConvParams);
 
 impl ConvTranspose1d {
     pub fn new(
@@ -112,28 +132,29 @@ impl ConvTranspose1d {
             );
         }
         let init = uniform_bound(c_out * kernel);
-        let weight = vb.get_with_hints((c_in, c_out, kernel), "weight", init)?;
-        let bias = vb.get_with_hints(c_out, "bias", init)?;
-        Ok(Self {
-            weight,
-            bias,
-            padding,
+        Ok(Self(ConvParams::load(
+            &vb,
+            (c_in, c_out, kernel),
+            init,
+            c_out,
+            init,
             stride,
-        })
+            padding,
+        )?))
     }
 
     /// x: (B, C_in, L) -> (B, C_out, (L - 1) stride - 2 padding + K).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let (c_in, c_out, k) = self.weight.dims3()?;
+        let (c_in, c_out, k) = self.0.weight.dims3()?;
         let (b, _, l) = x.dims3()?;
-        let s = self.stride;
+        let s = self.0.stride;
         let q_n = k / s;
         // z[b, l, o, kk] = sum_i x[b, i, l] w[i, o, kk], as one 2-D matmul.
         let z = x
             .transpose(1, 2)?
             .contiguous()?
             .reshape((b * l, c_in))?
-            .matmul(&self.weight.reshape((c_in, c_out * k))?)?
+            .matmul(&self.0.weight.reshape((c_in, c_out * k))?)?
             .reshape((b, l, c_out, q_n, s))?;
         // Output position (l + q) s + r collects z[l, kk = q s + r]: shift each q by q rows and add.
         let rows = l + q_n - 1;
@@ -150,8 +171,7 @@ impl ConvTranspose1d {
             .expect("kernel >= stride")
             .permute((0, 2, 1, 3))? // (B, C_out, rows, s)
             .reshape((b, c_out, rows * s))?;
-        let len = (l - 1) * s + k - 2 * self.padding;
-        full.narrow(2, self.padding, len)?
-            .broadcast_add(&self.bias.reshape((1, c_out, 1))?)
+        let len = (l - 1) * s + k - 2 * self.0.padding;
+        self.0.add_bias(&full.narrow(2, self.0.padding, len)?)
     }
 }
