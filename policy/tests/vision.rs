@@ -14,16 +14,10 @@ use policy::rng;
 
 const DEV: Device = Device::Cpu;
 
-#[test]
-fn centre_and_random_crops() {
-    let img = Tensor::arange(0f32, (2 * 84 * 84) as f32, &DEV)
-        .unwrap()
-        .reshape((2, 1, 84, 84))
-        .unwrap();
-    let c = crop(&img, 76, Crop::Center).unwrap();
-    assert_eq!(c.dims(), &[2, 1, 76, 76]);
-    let v: f32 = c
-        .get(0)
+/// Value of the top-left pixel of sample `b`'s first channel.
+fn top_left(images: &Tensor, b: usize) -> f32 {
+    images
+        .get(b)
         .unwrap()
         .get(0)
         .unwrap()
@@ -32,24 +26,25 @@ fn centre_and_random_crops() {
         .get(0)
         .unwrap()
         .to_scalar()
+        .unwrap()
+}
+
+#[test]
+fn centre_and_random_crops() {
+    let img = Tensor::arange(0f32, (2 * 84 * 84) as f32, &DEV)
+        .unwrap()
+        .reshape((2, 1, 84, 84))
         .unwrap();
+    let c = crop(&img, 76, Crop::Center).unwrap();
+    assert_eq!(c.dims(), &[2, 1, 76, 76]);
+    let v: f32 = top_left(&c, 0);
     assert_eq!(v, (4 * 84 + 4) as f32, "centre offset is 4");
     // random offsets are 0..=7 (8 is never drawn), seeded, and differ per sample
     let mut offsets = std::collections::BTreeSet::new();
     for seed in 0..50 {
         let r = crop(&img, 76, Crop::Random(&mut rng::seeded(seed))).unwrap();
         for b in 0..2 {
-            let v: f32 = r
-                .get(b)
-                .unwrap()
-                .get(0)
-                .unwrap()
-                .get(0)
-                .unwrap()
-                .get(0)
-                .unwrap()
-                .to_scalar()
-                .unwrap();
+            let v: f32 = top_left(&r, b);
             let local = v as usize - b * 84 * 84;
             offsets.insert((local / 84, local % 84));
         }
