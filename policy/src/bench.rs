@@ -9,6 +9,7 @@ use anyhow::Result;
 use candle_core::{DType, Device};
 use candle_nn::VarMap;
 use indicatif::{ProgressBar, ProgressStyle};
+use rand::rngs::StdRng;
 use serde::Serialize;
 
 use crate::config::PolicyConfig;
@@ -99,52 +100,35 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
     let sched = DdpmSchedule::squaredcos_cap_v2(cfg.ddpm_train_steps);
     let mut r = rng::seeded(4);
     let mut samplers = Vec::new();
-    bar.set_message(format!("{} cp1", cfg.name));
-    samplers.push((
-        "cp1".into(),
-        1,
-        time_runs(runs, bar, || {
-            sample_consistency(&student, &edm, &obs, &sample_cfg, 1, &mut r)?;
-            Ok(())
-        })?,
-    ));
-    bar.set_message(format!("{} cp3", cfg.name));
-    samplers.push((
-        "cp3".into(),
-        3,
-        time_runs(runs, bar, || {
-            sample_consistency(&student, &edm, &obs, &sample_cfg, 3, &mut r)?;
-            Ok(())
-        })?,
-    ));
-    bar.set_message(format!("{} ddim15", cfg.name));
-    samplers.push((
-        "ddim15".into(),
-        15,
-        time_runs(runs, bar, || {
-            sample_ddim(&teacher, &sched, &obs, &sample_cfg, &mut r)?;
-            Ok(())
-        })?,
-    ));
     let slow_runs = (runs / 4).max(3);
-    bar.set_message(format!("{} ddpm100", cfg.name));
-    samplers.push((
-        "ddpm100".into(),
-        cfg.ddpm_train_steps,
-        time_runs(slow_runs, bar, || {
-            sample_ddpm(&teacher, &sched, &obs, &sample_cfg, &mut r)?;
-            Ok(())
-        })?,
-    ));
-    bar.set_message(format!("{} heun", cfg.name));
-    samplers.push((
-        "heun".into(),
-        2 * (edm.bins - 1),
-        time_runs(slow_runs, bar, || {
-            sample_heun(&teacher, &edm, &obs, &sample_cfg, &mut r)?;
-            Ok(())
-        })?,
-    ));
+    let mut timed = |name: &str,
+                     evals: usize,
+                     n: usize,
+                     f: &mut dyn FnMut(&mut StdRng) -> candle_core::Result<()>|
+     -> Result<()> {
+        bar.set_message(format!("{} {name}", cfg.name));
+        samplers.push((
+            name.to_string(),
+            evals,
+            time_runs(n, bar, || Ok(f(&mut r)?))?,
+        ));
+        Ok(())
+    };
+    timed("cp1", 1, runs, &mut |r| {
+        sample_consistency(&student, &edm, &obs, &sample_cfg, 1, r).map(drop)
+    })?;
+    timed("cp3", 3, runs, &mut |r| {
+        sample_consistency(&student, &edm, &obs, &sample_cfg, 3, r).map(drop)
+    })?;
+    timed("ddim15", 15, runs, &mut |r| {
+        sample_ddim(&teacher, &sched, &obs, &sample_cfg, r).map(drop)
+    })?;
+    timed("ddpm100", cfg.ddpm_train_steps, slow_runs, &mut |r| {
+        sample_ddpm(&teacher, &sched, &obs, &sample_cfg, r).map(drop)
+    })?;
+    timed("heun", 2 * (edm.bins - 1), slow_runs, &mut |r| {
+        sample_heun(&teacher, &edm, &obs, &sample_cfg, r).map(drop)
+    })?;
 
     // Reduced precision: the same student in bf16.
     bar.set_message(format!("{} cp1 bf16", cfg.name));
@@ -171,8 +155,7 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
     let x0 = rng::randn(&mut r, (batch, cfg.horizon, cfg.action_dim), &dev)?.clamp(-1f32, 1f32)?;
     let obs_b = rng::randn(&mut r, (batch, tcfg.obs_dim), &dev)?;
     let c = huber_c(cfg.horizon, cfg.action_dim);
-    let train_runs = (runs / 4).max(3);
-    let train = time_runs(train_runs, bar, || {
+    let train = time_runs(slow_runs, bar, || {
         let loss = teacher_loss(&teacher, &edm, &x0, &obs_b, cfg.distill.distance, c, &mut r)?;
         crate::train::step(&mut opt, &ocfg, 1000, 10_000, &loss)?;
         Ok(())

@@ -6,7 +6,7 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use candle_core::{DType, Device, Tensor, Var};
+use candle_core::{DType, Device, Tensor};
 use candle_nn::VarMap;
 use serde::{Deserialize, Serialize};
 
@@ -190,20 +190,6 @@ impl Checkpoint {
         let tensors = self.unet_tensors(&config)?;
         ConditionalUnet1D::new(&config, frozen_builder(tensors, dtype, device))
             .map_err(|e| CheckpointError::Build(e.to_string()))
-    }
-
-    /// The UNet's tensors as trainable variables (resuming training, or warm-starting from them).
-    pub fn trainable(&self, config: &UnetConfig) -> Result<VarMap, CheckpointError> {
-        let varmap = VarMap::new();
-        {
-            let mut data = varmap.data().lock().unwrap_or_else(|p| p.into_inner());
-            for (name, t) in self.unet_tensors(config)? {
-                let var =
-                    Var::from_tensor(&t).map_err(|e| CheckpointError::Build(e.to_string()))?;
-                data.insert(name, var);
-            }
-        }
-        Ok(varmap)
     }
 }
 

@@ -13,7 +13,7 @@ pub fn per_sample(values: &[f64], device: &Device) -> Result<Tensor> {
 }
 
 /// [`per_sample`] in the dtype of `like` (reduced-precision inference).
-fn per_sample_like(values: &[f64], like: &Tensor) -> Result<Tensor> {
+pub(crate) fn per_sample_like(values: &[f64], like: &Tensor) -> Result<Tensor> {
     per_sample(values, like.device())?.to_dtype(like.dtype())
 }
 

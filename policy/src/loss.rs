@@ -131,21 +131,11 @@ pub struct CtmLoss {
 }
 
 impl Distillation<'_> {
-    /// One Heun step of the teacher's probability-flow ODE from t to u per sample (no clamp); samples with
-    /// u = t come back unchanged.
+    /// One Heun step of the teacher's probability-flow ODE from t to u per sample (no clamp).
     fn teacher_step(&self, x: &Tensor, t: &[f64], u: &[f64], obs: &Tensor) -> Result<Tensor> {
-        let dev = x.device();
-        let mode = &mut Mode::Eval;
-        let d1 = teacher_denoise(self.teacher, &self.edm, x, t, obs, mode)?;
-        let slope = (x - d1)?.broadcast_div(&per_sample(t, dev)?)?;
-        let h = per_sample(
-            &t.iter().zip(u).map(|(t, u)| u - t).collect::<Vec<_>>(),
-            dev,
-        )?;
-        let x_euler = (x + slope.broadcast_mul(&h)?)?;
-        let d2 = teacher_denoise(self.teacher, &self.edm, &x_euler, u, obs, mode)?;
-        let slope2 = (&x_euler - d2)?.broadcast_div(&per_sample(u, dev)?)?;
-        x + ((slope + slope2)? * 0.5)?.broadcast_mul(&h)?
+        crate::sampler::heun_step(x, t, u, |x, sigma| {
+            teacher_denoise(self.teacher, &self.edm, x, sigma, obs, &mut Mode::Eval)
+        })
     }
 
     pub fn loss(

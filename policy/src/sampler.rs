@@ -5,7 +5,7 @@ use candle_core::{Result, Tensor};
 use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
-use crate::denoiser::{student_jump, teacher_denoise};
+use crate::denoiser::{per_sample_like, student_jump, teacher_denoise};
 use crate::nn::{ConditionalUnet1D, Mode};
 use crate::rng;
 use crate::schedule::ddpm::DdpmSchedule;
@@ -151,18 +151,30 @@ pub fn sample_heun(
         initial_scale(cfg, &edm),
         obs,
     )?;
-    let d = |x: &Tensor, sigma: f64| -> Result<Tensor> {
-        teacher_denoise(teacher, &edm, x, &vec![sigma; b], obs, &mut Mode::Eval)?.clamp(-1f32, 1f32)
-    };
     let mesh = edm.mesh();
     for w in mesh.windows(2) {
-        let (s, s_next) = (w[0], w[1]);
-        let slope = ((&x - d(&x, s)?)? / s)?;
-        let x_euler = (&x + (&slope * (s_next - s))?)?;
-        let slope_next = ((&x_euler - d(&x_euler, s_next)?)? / s_next)?;
-        x = (&x + ((slope + slope_next)? * (0.5 * (s_next - s)))?)?;
+        let (t, u) = (vec![w[0]; b], vec![w[1]; b]);
+        x = heun_step(&x, &t, &u, |x, sigma| {
+            teacher_denoise(teacher, &edm, x, sigma, obs, &mut Mode::Eval)?.clamp(-1f32, 1f32)
+        })?;
     }
     Ok(x)
+}
+
+/// One Heun step of the probability-flow ODE dx/dsigma = (x - D(x, sigma)) / sigma from t to u, per sample;
+/// samples with u = t come back unchanged. Shared by the Heun sampler (clamped D) and the distillation
+/// target's teacher step (unclamped D).
+pub fn heun_step(
+    x: &Tensor,
+    t: &[f64],
+    u: &[f64],
+    mut denoise: impl FnMut(&Tensor, &[f64]) -> Result<Tensor>,
+) -> Result<Tensor> {
+    let h = per_sample_like(&t.iter().zip(u).map(|(t, u)| u - t).collect::<Vec<_>>(), x)?;
+    let slope = (x - denoise(x, t)?)?.broadcast_div(&per_sample_like(t, x)?)?;
+    let x_euler = (x + slope.broadcast_mul(&h)?)?;
+    let slope_next = (&x_euler - denoise(&x_euler, u)?)?.broadcast_div(&per_sample_like(u, x)?)?;
+    x + ((slope + slope_next)? * 0.5)?.broadcast_mul(&h)?
 }
 
 fn epsilon(unet: &ConditionalUnet1D, x: &Tensor, k: usize, obs: &Tensor) -> Result<Tensor> {
