@@ -5,6 +5,8 @@
 //! of the workspace sees plain arrays ([`Pose`]) or goes through that module.
 
 pub mod kinematics;
+/// The URDF parser the model is read with (its types appear in [`RobotModel::urdf`]).
+pub use urdf_rs;
 mod model;
 
 pub use kinematics::{ArmKinematics, Pose};
