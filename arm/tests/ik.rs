@@ -65,9 +65,9 @@ fn nearby_targets_keep_continuous_joints_near_the_seed() {
     };
     let solution = solver.solve(&target, &seed);
     assert!(solution.converged, "{solution:?}");
-    for i in 0..7 {
+    for (i, (after, before)) in solution.joints.iter().zip(&seed).enumerate() {
         assert!(
-            (solution.joints[i] - seed[i]).abs() < 0.5,
+            (after - before).abs() < 0.5,
             "joint {i} jumped: {solution:?}"
         );
     }
