@@ -12,7 +12,9 @@
     mobile_base_link  centre of the base footprint at floor level, +x forward
     base_link         the Gen3's base (arm mounting face), at (0, 0, 0.335) on the mobile base
     end_effector_link the Gen3 flange (tool interface), +z out of the flange
-    gripper_base_link the 2F-85 base (coincides with end_effector_link; fingers close along its y axis)
+    gripper_base_link the 2F-85 base (coincides with end_effector_link). The fingers close along its x axis: Kinova
+                      mounts the gripper a quarter turn about the flange so the wrist camera (+y) looks between
+                      the fingers (the simulator draws them so)
     tool_frame        the 2F-85 TCP at +0.120 m along the approach axis (the Kortex API's tool frame)
     base_camera_link, wrist_camera_link
                       camera OPTICAL frames (ROS convention): +z forward along the view ray, +x image right,

@@ -1,0 +1,199 @@
+//! The robot's body in the world: link poses from the URDF (`k` full chain: base joints, then the arm), the
+//! frames the simulator needs (tool, cameras) and the boxes the cameras draw it with.
+
+use std::collections::HashMap;
+
+use urdf::{links, RobotModel, ARM_JOINTS, BASE_JOINTS};
+
+use crate::math::{pose_from_na, Pose, Quat, Vec3};
+use crate::render::{palette, SolidBox};
+use crate::robot::{finger_gap, RobotState};
+
+/// A box fixed to a link.
+#[derive(Debug, Clone)]
+struct LinkBox {
+    link: String,
+    local: Pose,
+    half: Vec3,
+    colour: Vec3,
+}
+
+/// World poses of the frames the simulator uses, for one robot state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Frames {
+    /// The arm's base_link (the frame arm targets are given in).
+    pub arm_base: Pose,
+    pub tool: Pose,
+    pub gripper_base: Pose,
+    pub base_camera: Pose,
+    pub wrist_camera: Pose,
+}
+
+pub struct RobotBody {
+    chain: k::Chain<f64>,
+    /// Position in the chain's joint vector of base x, y, theta and joints 1-7.
+    joint_slots: [usize; 10],
+    boxes: Vec<LinkBox>,
+}
+
+/// The arm's links, base to flange, each drawn as a box along the segment to the next joint.
+const ARM_LINKS: [(&str, f32); 8] = [
+    ("base_link", 0.050),
+    ("shoulder_link", 0.050),
+    ("half_arm_1_link", 0.045),
+    ("half_arm_2_link", 0.045),
+    ("forearm_link", 0.042),
+    ("spherical_wrist_1_link", 0.038),
+    ("spherical_wrist_2_link", 0.038),
+    ("bracelet_link", 0.040),
+];
+
+impl RobotBody {
+    pub fn new(model: &RobotModel) -> Self {
+        let chain = model.full_chain();
+        let names: Vec<String> = chain.iter_joints().map(|j| j.name.clone()).collect();
+        let slot = |name: &str| {
+            names
+                .iter()
+                .position(|n| n == name)
+                .unwrap_or_else(|| panic!("the URDF has joint {name}"))
+        };
+        let joint_slots = std::array::from_fn(|i| {
+            if i < 3 {
+                slot(BASE_JOINTS[i])
+            } else {
+                slot(ARM_JOINTS[i - 3])
+            }
+        });
+        Self {
+            chain,
+            joint_slots,
+            boxes: Self::link_boxes(model),
+        }
+    }
+
+    /// Base and arm boxes; the fingers move with the gripper and are added per state.
+    fn link_boxes(model: &RobotModel) -> Vec<LinkBox> {
+        let fixed = |link: &str, centre: [f32; 3], half: [f32; 3], colour: Vec3| LinkBox {
+            link: link.to_string(),
+            local: Pose::from_translation(Vec3::from(centre)),
+            half: Vec3::from(half),
+            colour,
+        };
+        let mut boxes = vec![
+            fixed(
+                links::MOBILE_BASE,
+                [0.0, 0.0, 0.203],
+                [0.23, 0.23, 0.115],
+                palette::BASE_BODY,
+            ),
+            fixed(
+                links::MOBILE_BASE,
+                [0.0, 0.0, 0.0545],
+                [0.2405, 0.2405, 0.0275],
+                palette::BUMPER,
+            ),
+            fixed(
+                links::MOBILE_BASE,
+                [0.0, 0.0, 0.33],
+                [0.075, 0.175, 0.005],
+                palette::BUMPER,
+            ),
+            fixed(
+                "gripper_base_link",
+                [0.0, 0.0, 0.05],
+                [0.042, 0.03, 0.037],
+                palette::GRIPPER_PALM,
+            ),
+        ];
+        // Each arm link spans from its origin to its child joint's origin (URDF numbers, so the drawing follows
+        // the model if it changes).
+        let joints = &model.urdf().joints;
+        for (link, radius) in ARM_LINKS {
+            let Some(joint) = joints.iter().find(|j| {
+                j.parent.link == link
+                    && !j.child.link.contains("camera")
+                    && j.child.link != "gripper_base_link"
+            }) else {
+                continue;
+            };
+            let [x, y, z] = joint.origin.xyz.0;
+            let segment = Vec3::new(x as f32, y as f32, z as f32);
+            let length = segment.length();
+            let rotation = Quat::from_rotation_arc(Vec3::Z, segment / length);
+            boxes.push(LinkBox {
+                link: link.to_string(),
+                local: Pose::from_parts(segment * 0.5, rotation),
+                half: Vec3::new(radius, radius, 0.5 * length + 0.5 * radius),
+                colour: palette::ARM,
+            });
+        }
+        boxes
+    }
+
+    fn set_state(&self, state: &RobotState) {
+        let mut q = vec![0.0; self.chain.dof()];
+        for (i, &slot) in self.joint_slots.iter().enumerate() {
+            q[slot] = if i < 3 {
+                state.base_pose[i]
+            } else {
+                state.joints[i - 3]
+            };
+        }
+        self.chain.set_joint_positions_unchecked(&q);
+        self.chain.update_transforms();
+    }
+
+    fn link_pose(&self, link: &str) -> Pose {
+        let node = self
+            .chain
+            .find_link(link)
+            .unwrap_or_else(|| panic!("the URDF has link {link}"));
+        pose_from_na(&node.world_transform().expect("transforms are updated"))
+    }
+
+    pub fn frames(&self, state: &RobotState) -> Frames {
+        self.set_state(state);
+        Frames {
+            arm_base: self.link_pose(links::ARM_BASE),
+            tool: self.link_pose(links::TOOL),
+            gripper_base: self.link_pose("gripper_base_link"),
+            base_camera: self.link_pose(links::BASE_CAMERA),
+            wrist_camera: self.link_pose(links::WRIST_CAMERA),
+        }
+    }
+
+    /// The robot's boxes in the world for `state`, fingers included.
+    pub fn solids(&self, state: &RobotState) -> Vec<SolidBox> {
+        self.set_state(state);
+        let mut poses: HashMap<&str, Pose> = HashMap::new();
+        let mut solids: Vec<SolidBox> = self
+            .boxes
+            .iter()
+            .map(|b| {
+                let link_pose = *poses
+                    .entry(b.link.as_str())
+                    .or_insert_with(|| self.link_pose(&b.link));
+                SolidBox {
+                    pose: link_pose * b.local,
+                    half: b.half,
+                    colour: b.colour,
+                    casts_shadow: b.link == "gripper_base_link",
+                }
+            })
+            .collect();
+        let gripper = self.link_pose("gripper_base_link");
+        let half_gap = 0.5 * finger_gap(state.gripper) as f32;
+        for side in [-1.0f32, 1.0] {
+            // Fingers close along the gripper base's x axis; inner faces are the pads.
+            let local = Pose::from_translation(Vec3::new(side * (half_gap + 0.008), 0.0, 0.118));
+            solids.push(SolidBox {
+                pose: gripper * local,
+                half: Vec3::new(0.008, 0.011, 0.032),
+                colour: palette::FINGERS,
+                casts_shadow: false,
+            });
+        }
+        solids
+    }
+}

@@ -1,0 +1,195 @@
+//! `sim`: the simulator's command line. `expert` scores the scripted expert, `sheet` writes a contact sheet of
+//! an expert episode, `bench` measures physics and rendering speed.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use sim::digest::EpisodeDigest;
+use sim::episode::{run_expert_episode, EpisodeOptions};
+use sim::render::Image;
+use sim::robot::LowLevelCommand;
+use sim::world::{CameraId, World};
+use sim::Task;
+
+#[derive(Parser)]
+#[command(
+    name = "sim",
+    about = "Simulator of the TidyBot++-class mobile manipulator"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Runs the scripted expert over N seeds; the last line is a JSON summary with a digest of every state
+    /// and image.
+    Expert {
+        #[arg(long, default_value = "cube_to_bin")]
+        task: Task,
+        #[arg(long, default_value_t = 100)]
+        episodes: u64,
+        /// First seed; episode k uses seed + k.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Skip rendering (faster; the digest then covers states only).
+        #[arg(long)]
+        no_images: bool,
+    },
+    /// Writes a PNG contact sheet of both cameras over one expert episode.
+    Sheet {
+        #[arg(long, default_value = "cube_to_bin")]
+        task: Task,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, default_value = "sim_sheet.png")]
+        out: PathBuf,
+        /// Image size of each tile.
+        #[arg(long, default_value_t = 168)]
+        size: u32,
+        /// One row every this many policy steps (0.1 s each).
+        #[arg(long, default_value_t = 15)]
+        every: usize,
+    },
+    /// Prints physics steps per second and frames per second per camera (one core).
+    Bench {
+        #[arg(long, default_value_t = 2.0)]
+        seconds: f64,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn main() -> Result<()> {
+    match Cli::parse().command {
+        Command::Expert {
+            task,
+            episodes,
+            seed,
+            no_images,
+        } => expert(task, episodes, seed, no_images),
+        Command::Sheet {
+            task,
+            seed,
+            out,
+            size,
+            every,
+        } => sheet(task, seed, &out, size, every.max(1)),
+        Command::Bench { seconds, json } => bench(seconds, json),
+    }
+}
+
+fn expert(task: Task, episodes: u64, seed: u64, no_images: bool) -> Result<()> {
+    let bar = ProgressBar::new(episodes).with_style(ProgressStyle::with_template(
+        "{prefix} {bar:30} {pos}/{len} {msg} [{elapsed}]",
+    )?);
+    bar.set_prefix(format!("expert {task}"));
+    let options = EpisodeOptions {
+        image_size: (!no_images).then_some(sim::world::POLICY_IMAGE),
+    };
+    let mut digest = EpisodeDigest::new();
+    let (mut successes, mut total_time) = (0u64, 0.0);
+    let mut failed = Vec::new();
+    for k in 0..episodes {
+        let outcome = run_expert_episode(task, seed + k, options, |_| {});
+        digest.add_digest(&outcome.digest);
+        if outcome.metrics.success {
+            successes += 1;
+            total_time += outcome.metrics.success_time_s.unwrap_or(0.0);
+        } else {
+            failed.push(seed + k);
+        }
+        bar.inc(1);
+        bar.set_message(format!("{successes} ok"));
+        eprintln!("{}", serde_json::to_string(&outcome.metrics)?);
+    }
+    bar.finish_and_clear();
+    let summary = serde_json::json!({
+        "task": task,
+        "episodes": episodes,
+        "first_seed": seed,
+        "successes": successes,
+        "success_rate": if episodes > 0 { successes as f64 / episodes as f64 } else { 0.0 },
+        "mean_success_time_s": if successes > 0 { total_time / successes as f64 } else { 0.0 },
+        "failed_seeds": failed,
+        "images": !no_images,
+        "digest": digest.hex(),
+    });
+    println!("{summary}");
+    Ok(())
+}
+
+fn sheet(task: Task, seed: u64, out: &std::path::Path, size: u32, every: usize) -> Result<()> {
+    let mut tiles: Vec<Image> = Vec::new();
+    let outcome = run_expert_episode(
+        task,
+        seed,
+        EpisodeOptions {
+            image_size: Some((size, size)),
+        },
+        |record| {
+            if let Some(images) = record.images {
+                if record.step % every == 0 {
+                    tiles.extend(images.iter().cloned());
+                }
+            }
+        },
+    );
+    sim::sheet::write_png(&sim::sheet::tile(&tiles, 2, 4), out)?;
+    println!(
+        "{}",
+        serde_json::json!({"sheet": out, "rows": tiles.len() / 2, "columns": ["base", "wrist"],
+            "success": outcome.metrics.success, "steps": outcome.steps})
+    );
+    Ok(())
+}
+
+fn bench(seconds: f64, json: bool) -> Result<()> {
+    // Physics: the world stepped under a hold command (robot still, cube resting, judge running).
+    let mut world = World::new(Task::CubeToBin, 0);
+    let hold = LowLevelCommand::hold(world.robot());
+    let start = Instant::now();
+    let mut ticks = 0u64;
+    while start.elapsed().as_secs_f64() < seconds {
+        world.step(&hold);
+        ticks += 1;
+    }
+    let control_hz = ticks as f64 / start.elapsed().as_secs_f64();
+    let physics_hz = control_hz * (sim::world::CONTROL_DT / sim::physics::PHYSICS_DT);
+    let mut rows = vec![(
+        "control ticks / s (10 ms, 2 physics steps)".to_string(),
+        control_hz,
+    )];
+    rows.push(("physics steps / s".to_string(), physics_hz));
+    for camera in CameraId::ALL {
+        for (w, h) in [(84, 84), (320, 240)] {
+            let start = Instant::now();
+            let mut frames = 0u64;
+            while start.elapsed().as_secs_f64() < seconds / 2.0 {
+                std::hint::black_box(world.render(camera, w, h));
+                frames += 1;
+            }
+            rows.push((
+                format!("{} camera {w}x{h} frames / s", camera.name()),
+                frames as f64 / start.elapsed().as_secs_f64(),
+            ));
+        }
+    }
+    if json {
+        let map: serde_json::Map<String, serde_json::Value> = rows
+            .iter()
+            .map(|(k, v)| (k.clone(), serde_json::json!(v)))
+            .collect();
+        println!("{}", serde_json::Value::Object(map));
+    } else {
+        println!("| measurement | rate |\n|---|---|");
+        for (name, value) in rows {
+            println!("| {name} | {value:.0} |");
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,139 @@
+//! The in-process stand-in for the base and arm daemons: teleop-level targets (base pose in odom, tool pose in
+//! the arm's base_link, gripper) turned into the low-level commands the hardware takes. The expert and tests
+//! drive the simulator through it; over the bus the daemons of the `base` and `arm` crates do this job.
+
+use arm::IkSolver;
+use bus::rotation::{matrix_to_rotation_6d, quaternion_to_matrix, rotation_6d_to_quaternion};
+use urdf::Pose;
+
+use crate::robot::{BaseLimits, LowLevelCommand, RobotState};
+use crate::world::CONTROL_DT;
+
+/// What a teleoperator (or the policy, one action at a time) asks for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TeleopCommand {
+    /// Base target pose in the odometry frame: x, y (m), theta (rad).
+    pub base_target: [f64; 3],
+    /// Tool-frame target in the arm's base_link.
+    pub arm_target: Pose,
+    /// 0 open .. 1 closed.
+    pub gripper: f64,
+}
+
+impl TeleopCommand {
+    /// The 13-D action vector (`bus::layout::ACTION_NAMES`).
+    pub fn to_action(&self) -> [f32; 13] {
+        let r6 = matrix_to_rotation_6d(&quaternion_to_matrix(self.arm_target.quaternion));
+        let p = self.arm_target.position;
+        let b = self.base_target;
+        [
+            b[0],
+            b[1],
+            b[2],
+            p[0],
+            p[1],
+            p[2],
+            r6[0],
+            r6[1],
+            r6[2],
+            r6[3],
+            r6[4],
+            r6[5],
+            self.gripper,
+        ]
+        .map(|v| v as f32)
+    }
+
+    /// The command an action vector stands for (the rotation rows are re-orthonormalised).
+    pub fn from_action(a: &[f32; 13]) -> Self {
+        let v = a.map(f64::from);
+        Self {
+            base_target: [v[0], v[1], v[2]],
+            arm_target: Pose {
+                position: [v[3], v[4], v[5]],
+                quaternion: rotation_6d_to_quaternion(&[v[6], v[7], v[8], v[9], v[10], v[11]]),
+            },
+            gripper: v[12],
+        }
+    }
+}
+
+/// Per-axis speed toward a target that can still stop on it: the braking curve sqrt(2 a d), limited by the
+/// velocity limit, and linear near the target so the base settles instead of chattering.
+fn approach_speed(error: f64, v_max: f64, a_max: f64) -> f64 {
+    const SETTLE_GAIN: f64 = 3.0;
+    let d = error.abs();
+    error.signum()
+        * v_max
+            .min((2.0 * a_max * d).sqrt() * 0.95)
+            .min(SETTLE_GAIN * d)
+}
+
+pub struct InProcessStack {
+    ik: IkSolver,
+    base_limits: BaseLimits,
+    /// The last IK answer and its target, reused while the target does not move.
+    last: Option<(Pose, [f64; 7])>,
+}
+
+impl Default for InProcessStack {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl InProcessStack {
+    pub fn new() -> Self {
+        Self {
+            ik: IkSolver::gen3(),
+            base_limits: BaseLimits::default(),
+            last: None,
+        }
+    }
+
+    pub fn ik(&self) -> &IkSolver {
+        &self.ik
+    }
+
+    /// The low-level command for this control tick.
+    pub fn command(&mut self, state: &RobotState, target: &TeleopCommand) -> LowLevelCommand {
+        LowLevelCommand {
+            base_velocity: self.base_velocity(state, &target.base_target),
+            joint_targets: self.joint_targets(state, &target.arm_target),
+            gripper: target.gripper.clamp(0.0, 1.0),
+        }
+    }
+
+    fn base_velocity(&self, state: &RobotState, target: &[f64; 3]) -> [f64; 3] {
+        let [x, y, theta] = state.base_pose;
+        let error = [
+            target[0] - x,
+            target[1] - y,
+            arm::joints::wrap_angle(target[2] - theta),
+        ];
+        let l = &self.base_limits;
+        let world: [f64; 3] =
+            std::array::from_fn(|i| approach_speed(error[i], l.velocity[i], l.acceleration[i]));
+        let (s, c) = theta.sin_cos();
+        [
+            c * world[0] + s * world[1],
+            -s * world[0] + c * world[1],
+            world[2],
+        ]
+    }
+
+    fn joint_targets(&mut self, state: &RobotState, target: &Pose) -> [f64; 7] {
+        if let Some((last_target, joints)) = &self.last {
+            if last_target == target {
+                return *joints;
+            }
+        }
+        let seed = self.last.map(|(_, q)| q).unwrap_or(state.joints);
+        let solution = self.ik.solve(target, &seed);
+        self.last = Some((*target, solution.joints));
+        solution.joints
+    }
+}
+
+/// Control ticks per teleop/policy step (10 Hz commands over a 100 Hz control loop).
+pub const TICKS_PER_STEP: usize = (0.1 / CONTROL_DT + 0.5) as usize;

@@ -1,0 +1,232 @@
+//! The world stepped as one: robot, objects, grasping, judge; and what the cameras see.
+
+use crate::body::{Frames, RobotBody};
+use crate::math::{Pose, Vec3};
+use crate::physics::{bin_boxes, table_boxes, Physics, PHYSICS_DT};
+use crate::render::{self, palette, Drawables, Image, Intrinsics, SolidBox};
+use crate::robot::{finger_gap, gripper_for_gap, LowLevelCommand, RobotLimits, RobotState};
+use crate::scene::{props, SceneSpec, Task};
+use crate::task::{EpisodeMetrics, Judge, Snapshot};
+
+/// The control period: commands are applied and the judge looks every 10 ms (100 Hz, stack.md section 3).
+pub const CONTROL_DT: f64 = 0.01;
+const SUBSTEPS: usize = (CONTROL_DT / PHYSICS_DT + 0.5) as usize;
+
+/// The policy's image size (policy.md): both cameras render 84x84 unless asked otherwise.
+pub const POLICY_IMAGE: (u32, u32) = (84, 84);
+
+/// The two cameras.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CameraId {
+    Base,
+    Wrist,
+}
+
+impl CameraId {
+    pub const ALL: [CameraId; 2] = [CameraId::Base, CameraId::Wrist];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            CameraId::Base => "base",
+            CameraId::Wrist => "wrist",
+        }
+    }
+
+    /// Vertical field of view (degrees): the base camera sees the floor from 7 to 83 degrees below the
+    /// horizon, the wrist camera the space between and beyond the fingers.
+    pub fn fov_y_deg(self) -> f64 {
+        match self {
+            CameraId::Base => 76.0,
+            CameraId::Wrist => 70.0,
+        }
+    }
+
+    pub fn intrinsics(self, width: u32, height: u32) -> Intrinsics {
+        Intrinsics {
+            width,
+            height,
+            fov_y_deg: self.fov_y_deg(),
+        }
+    }
+}
+
+pub struct World {
+    spec: SceneSpec,
+    robot: RobotState,
+    limits: RobotLimits,
+    body: RobotBody,
+    physics: Physics,
+    judge: Judge,
+    time_s: f64,
+    ticks: u64,
+    tool: Pose,
+}
+
+impl World {
+    pub fn new(task: Task, seed: u64) -> Self {
+        Self::from_spec(SceneSpec::generate(task, seed))
+    }
+
+    pub fn from_spec(spec: SceneSpec) -> Self {
+        let robot = RobotState::at_home();
+        let body = RobotBody::new(&urdf::RobotModel::tidybot());
+        let physics = Physics::new(&spec);
+        let judge = Judge::new(&spec, physics.cube_pose().translation);
+        let tool = body.frames(&robot).tool;
+        Self {
+            spec,
+            robot,
+            limits: RobotLimits::default(),
+            body,
+            physics,
+            judge,
+            time_s: 0.0,
+            ticks: 0,
+            tool,
+        }
+    }
+
+    pub fn spec(&self) -> &SceneSpec {
+        &self.spec
+    }
+
+    pub fn robot(&self) -> &RobotState {
+        &self.robot
+    }
+
+    pub fn limits(&self) -> &RobotLimits {
+        &self.limits
+    }
+
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    pub fn ticks(&self) -> u64 {
+        self.ticks
+    }
+
+    pub fn cube_pose(&self) -> Pose {
+        self.physics.cube_pose()
+    }
+
+    pub fn is_holding(&self) -> bool {
+        self.physics.is_holding()
+    }
+
+    pub fn frames(&self) -> Frames {
+        self.body.frames(&self.robot)
+    }
+
+    pub fn metrics(&self) -> &EpisodeMetrics {
+        self.judge.metrics()
+    }
+
+    pub fn success(&self) -> bool {
+        self.judge.metrics().success
+    }
+
+    pub fn done(&self) -> bool {
+        self.judge.done()
+    }
+
+    /// One control tick (10 ms) under `command`.
+    pub fn step(&mut self, command: &LowLevelCommand) {
+        for _ in 0..SUBSTEPS {
+            self.robot.step(command, &self.limits, PHYSICS_DT);
+            let previous_tool = self.tool;
+            self.tool = self.body.frames(&self.robot).tool;
+            self.update_grasp(&previous_tool);
+            self.physics.step(&self.tool, &self.robot.base_pose);
+        }
+        self.ticks += 1;
+        self.time_s = self.ticks as f64 * CONTROL_DT;
+        let cube = self.physics.cube_pose().translation;
+        self.judge.update(&Snapshot {
+            time_s: self.time_s,
+            cube,
+            cube_speed: self.physics.cube_velocity().length(),
+            holding: self.physics.is_holding(),
+            base_pose: self.robot.base_pose,
+        });
+    }
+
+    /// Grasp when closing fingers reach a cube that sits between the pads; release when the fingers open
+    /// from it.
+    fn update_grasp(&mut self, previous_tool: &Pose) {
+        if self.physics.is_holding() {
+            let stop = self.robot.gripper_stop.unwrap_or(1.0);
+            if self.robot.gripper_target < stop - 0.05 {
+                let velocity =
+                    (self.tool.translation - previous_tool.translation) / PHYSICS_DT as f32;
+                self.physics.release(velocity);
+                self.robot.gripper_stop = None;
+            }
+            return;
+        }
+        if self.robot.gripper_target <= self.robot.gripper {
+            return; // not closing
+        }
+        let cube = self.physics.cube_pose();
+        let in_tool = self.tool.inverse() * cube;
+        let local = in_tool.translation;
+        // Half-width of the (possibly turned) cube along the closing axis (tool x).
+        let h = props::CUBE_HALF as f32;
+        let rotation = in_tool.rotation;
+        let extent = h
+            * ((rotation * Vec3::X).x.abs()
+                + (rotation * Vec3::Y).x.abs()
+                + (rotation * Vec3::Z).x.abs());
+        let half_gap = 0.5 * finger_gap(self.robot.gripper) as f32;
+        let between_pads =
+            local.x.abs() < 0.02 && local.y.abs() < 0.03 && (-0.03..0.05).contains(&local.z);
+        if between_pads && half_gap <= extent + 0.002 {
+            self.physics.attach(&self.tool);
+            let stop = gripper_for_gap(2.0 * extent as f64);
+            self.robot.gripper_stop = Some(stop);
+            self.robot.gripper = self.robot.gripper.min(stop);
+        }
+    }
+
+    /// Everything the cameras can see.
+    pub fn drawables(&self) -> Drawables {
+        let solid = |(pose, half): (Pose, [f64; 3]), colour| SolidBox {
+            pose,
+            half: Vec3::new(half[0] as f32, half[1] as f32, half[2] as f32),
+            colour,
+            casts_shadow: false,
+        };
+        let mut boxes: Vec<SolidBox> = table_boxes(&self.spec.table)
+            .into_iter()
+            .map(|b| solid(b, palette::TABLE))
+            .chain(
+                bin_boxes(&self.spec.bin)
+                    .into_iter()
+                    .map(|b| solid(b, palette::BIN)),
+            )
+            .collect();
+        let h = props::CUBE_HALF as f32;
+        boxes.push(SolidBox {
+            pose: self.physics.cube_pose(),
+            half: Vec3::splat(h),
+            colour: palette::CUBE,
+            casts_shadow: true,
+        });
+        boxes.extend(self.body.solids(&self.robot));
+        Drawables { boxes }
+    }
+
+    pub fn render(&self, camera: CameraId, width: u32, height: u32) -> Image {
+        let frames = self.frames();
+        let pose = match camera {
+            CameraId::Base => frames.base_camera,
+            CameraId::Wrist => frames.wrist_camera,
+        };
+        render::render(&self.drawables(), &pose, &camera.intrinsics(width, height))
+    }
+
+    /// Moves the cube (tests and scene edits): teleports it and lets it settle from there.
+    pub fn place_cube(&mut self, pose: Pose) {
+        self.physics.set_cube_pose(pose);
+    }
+}
