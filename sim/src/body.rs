@@ -99,10 +99,11 @@ impl RobotBody {
                 [0.075, 0.175, 0.005],
                 palette::BUMPER,
             ),
+            // The 2F-85 body up to the knuckles, narrow across the fingers' plane so the wrist camera sees past it.
             fixed(
                 "gripper_base_link",
-                [0.0, 0.0, 0.05],
-                [0.042, 0.03, 0.037],
+                [0.0, 0.0, 0.0365],
+                [0.042, 0.025, 0.0235],
                 palette::GRIPPER_PALM,
             ),
         ];
@@ -123,8 +124,9 @@ impl RobotBody {
             let rotation = Quat::from_rotation_arc(Vec3::Z, segment / length);
             boxes.push(LinkBox {
                 link: link.to_string(),
-                local: Pose::from_parts(segment * 0.5, rotation),
-                half: Vec3::new(radius, radius, 0.5 * length + 0.5 * radius),
+                local: Pose::from_parts(segment * 0.5 - segment / length * 0.25 * radius, rotation),
+                // Overlap the next link a little at the joint so the arm reads as one piece.
+                half: Vec3::new(radius, radius, 0.5 * length + 0.25 * radius),
                 colour: palette::ARM,
             });
         }
@@ -186,10 +188,11 @@ impl RobotBody {
         let half_gap = 0.5 * finger_gap(state.gripper) as f32;
         for side in [-1.0f32, 1.0] {
             // Fingers close along the gripper base's x axis; inner faces are the pads.
-            let local = Pose::from_translation(Vec3::new(side * (half_gap + 0.008), 0.0, 0.118));
+            // Knuckle (z 0.055) to fingertip (z 0.15).
+            let local = Pose::from_translation(Vec3::new(side * (half_gap + 0.008), 0.0, 0.1025));
             solids.push(SolidBox {
                 pose: gripper * local,
-                half: Vec3::new(0.008, 0.011, 0.032),
+                half: Vec3::new(0.008, 0.011, 0.0475),
                 colour: palette::FINGERS,
                 casts_shadow: false,
             });

@@ -13,8 +13,8 @@ pub const BASE_BODY: Vec3 = Vec3::new(0.28, 0.30, 0.34);
 pub const BUMPER: Vec3 = Vec3::new(0.08, 0.08, 0.08);
 pub const ARM: Vec3 = Vec3::new(0.80, 0.80, 0.82);
 pub const GRIPPER_PALM: Vec3 = Vec3::new(0.22, 0.22, 0.24);
-/// The 2F-85's fingers, what the wrist camera sees of the robot: a green-tinted dark grey, apart from all else.
-pub const FINGERS: Vec3 = Vec3::new(0.18, 0.40, 0.20);
+/// The 2F-85's fingers, what the wrist camera sees of the robot: a green unlike anything else in the scene.
+pub const FINGERS: Vec3 = Vec3::new(0.24, 0.56, 0.28);
 
 /// Whether an 8-bit pixel is the cube's red under any of the renderer's shading (lit, shadowed, side faces).
 pub fn is_cube_pixel(p: [u8; 3]) -> bool {

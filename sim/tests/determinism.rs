@@ -1,0 +1,79 @@
+//! Same seed, same task: bit-identical states and images, in-process and across two processes.
+
+use std::process::Command;
+
+use sim::digest::EpisodeDigest;
+use sim::stack::{InProcessStack, TICKS_PER_STEP};
+use sim::world::{CameraId, World};
+use sim::{expert::Expert, Task};
+
+/// 200 control ticks of the expert with both cameras rendered every policy step; the digest of it all.
+fn run_200_ticks(task: Task, seed: u64) -> String {
+    let mut world = World::new(task, seed);
+    let mut expert = Expert::new(task, seed);
+    let mut stack = InProcessStack::new();
+    let mut digest = EpisodeDigest::new();
+    let mut action = expert.act(&world);
+    for tick in 0..200 {
+        if tick % TICKS_PER_STEP == 0 {
+            for camera in CameraId::ALL {
+                digest.add_image(&world.render(camera, 84, 84));
+            }
+            action = expert.act(&world);
+        }
+        let command = stack.command(world.robot(), &action);
+        world.step(&command);
+        digest.add_world(&world);
+    }
+    digest.hex()
+}
+
+#[test]
+fn same_seed_gives_identical_states_and_images_in_process() {
+    for task in Task::ALL {
+        let a = run_200_ticks(task, 11);
+        assert_eq!(a, run_200_ticks(task, 11), "{task}");
+        assert_ne!(
+            a,
+            run_200_ticks(task, 12),
+            "{task}: different seeds, same episode"
+        );
+    }
+}
+
+fn cli_digest(seed: &str) -> String {
+    let output = Command::new(env!("CARGO_BIN_EXE_sim"))
+        .args([
+            "expert",
+            "--task",
+            "lift_cube",
+            "--episodes",
+            "2",
+            "--seed",
+            seed,
+        ])
+        .output()
+        .expect("sim runs");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let stdout = String::from_utf8(output.stdout).unwrap();
+    let last = stdout.lines().last().expect("a summary line");
+    let summary: serde_json::Value = serde_json::from_str(last).expect("the last line is JSON");
+    for key in ["task", "episodes", "successes", "success_rate", "digest"] {
+        assert!(summary.get(key).is_some(), "summary lacks {key}: {last}");
+    }
+    assert_eq!(summary["task"], "lift_cube");
+    assert_eq!(summary["episodes"], 2);
+    summary["digest"].as_str().unwrap().to_string()
+}
+
+#[test]
+fn two_runs_of_the_cli_give_the_same_digest() {
+    let a = cli_digest("5");
+    assert_eq!(a.len(), 64);
+    assert_eq!(a, cli_digest("5"));
+    assert_ne!(a, cli_digest("6"));
+}
