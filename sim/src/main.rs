@@ -160,11 +160,35 @@ fn bench(seconds: f64, json: bool) -> Result<()> {
     }
     let control_hz = ticks as f64 / start.elapsed().as_secs_f64();
     let physics_hz = control_hz * (sim::world::CONTROL_DT / sim::physics::PHYSICS_DT);
-    let mut rows = vec![(
-        "control ticks / s (10 ms, 2 physics steps)".to_string(),
-        control_hz,
-    )];
-    rows.push(("physics steps / s".to_string(), physics_hz));
+    let mut rows = vec![
+        (
+            "robot at rest: control ticks / s (10 ms each)".to_string(),
+            control_hz,
+        ),
+        ("robot at rest: physics steps / s".to_string(), physics_hz),
+    ];
+    // Busy worlds: expert episodes without rendering (robot moving, IK, cube carried, falling, settling).
+    let start = Instant::now();
+    let (mut ticks, mut seed) = (0.0, 0);
+    while start.elapsed().as_secs_f64() < seconds {
+        let outcome = run_expert_episode(
+            Task::CubeToBin,
+            seed,
+            EpisodeOptions { image_size: None },
+            |_| {},
+        );
+        ticks += outcome.metrics.elapsed_s / sim::world::CONTROL_DT;
+        seed += 1;
+    }
+    let busy_hz = ticks / start.elapsed().as_secs_f64();
+    rows.push((
+        "expert episodes (with IK): control ticks / s".to_string(),
+        busy_hz,
+    ));
+    rows.push((
+        "expert episodes: physics steps / s".to_string(),
+        busy_hz * (sim::world::CONTROL_DT / sim::physics::PHYSICS_DT),
+    ));
     for camera in CameraId::ALL {
         for (w, h) in [(84, 84), (320, 240)] {
             let start = Instant::now();
