@@ -18,6 +18,12 @@ pub enum BusError {
         key: String,
         reason: String,
     },
+    #[error("no reply from `{key}` within {timeout_ms} ms")]
+    NoReply { key: String, timeout_ms: u128 },
+    #[error("`{key}` refused the request: {reason}")]
+    Refused { key: String, reason: String },
+    #[error("the reply from `{key}` does not decode: {reason}")]
+    BadReply { key: String, reason: String },
 }
 
 impl BusError {

@@ -5,6 +5,7 @@
 //! - [`keys`]: key expressions `<robot>/<part>/<topic>`;
 //! - [`session`]: Zenoh sessions that stay on loopback unless told otherwise;
 //! - [`Node`], [`Publisher`], [`Subscriber`]: typed pub/sub with stamps, sequence numbers and counters;
+//! - [`service`]: typed request/response on queryables, always with a timeout;
 //! - [`liveliness`]: who is alive; [`clock`]: where stamps come from.
 
 pub mod cdr;
@@ -18,6 +19,7 @@ pub mod msg;
 mod node;
 pub mod pubsub;
 pub mod rotation;
+pub mod service;
 pub mod session;
 pub mod time;
 

@@ -9,6 +9,7 @@ use crate::keys::Keys;
 use crate::liveliness::{AliveToken, AliveWatch};
 use crate::msg::Message;
 use crate::pubsub::{Delivery, Publisher, Qos, Subscriber};
+use crate::service::Service;
 use crate::session::SessionConfig;
 
 pub struct Node {
@@ -63,6 +64,24 @@ impl Node {
         delivery: Delivery,
     ) -> Result<Subscriber<M>, BusError> {
         Subscriber::declare(&self.session, key, delivery)
+    }
+
+    /// Serves requests on `key` (poll it with [`Service::try_next`]).
+    pub fn service<Req: Message + Default, Rep: Message>(
+        &self,
+        key: &str,
+    ) -> Result<Service<Req, Rep>, BusError> {
+        Service::declare(&self.session, key)
+    }
+
+    /// Calls a service, waiting at most `timeout`.
+    pub fn call<Req: Message, Rep: Message>(
+        &self,
+        key: &str,
+        request: &Req,
+        timeout: std::time::Duration,
+    ) -> Result<Rep, BusError> {
+        crate::service::call(&self.session, key, request, timeout)
     }
 
     /// Declares `<robot>/alive/<name>` for as long as the token is held.

@@ -187,3 +187,42 @@ impl Status {
     pub const ERROR: u8 = 2;
 }
 impl_message!(Status, "tidybot_msgs/msg/Status");
+
+/// Request of `<robot>/sim/reset`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SimReset {
+    pub header: Header,
+    /// `cube_to_bin` or `lift_cube`.
+    pub task: String,
+    pub seed: u64,
+}
+impl_message!(SimReset, "tidybot_msgs/msg/SimReset");
+
+/// The simulator's judgement of the current episode (reply of `sim/reset` and `sim/judge`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SimEpisode {
+    pub header: Header,
+    pub task: String,
+    pub seed: u64,
+    pub success: bool,
+    pub timed_out: bool,
+    pub elapsed_s: f64,
+    /// -1 when the task is not done (yet).
+    pub success_time_s: f64,
+    pub base_distance_m: f64,
+    pub max_cube_lift_m: f64,
+    pub grasps: u32,
+    pub releases: u32,
+    pub cube_position: [f64; 3],
+}
+impl_message!(SimEpisode, "tidybot_msgs/msg/SimEpisode");
+
+/// One tick of the simulated clock.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SimTick {
+    pub header: Header,
+    pub tick: u64,
+    pub dt: f64,
+    pub lockstep: bool,
+}
+impl_message!(SimTick, "tidybot_msgs/msg/SimTick");

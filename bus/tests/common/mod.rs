@@ -137,6 +137,40 @@ pub fn status() -> Status {
     }
 }
 
+pub fn sim_reset() -> SimReset {
+    SimReset {
+        header: header("sim"),
+        task: "cube_to_bin".into(),
+        seed: u64::MAX - 3,
+    }
+}
+
+pub fn sim_episode() -> SimEpisode {
+    SimEpisode {
+        header: header("odom"),
+        task: "lift_cube".into(),
+        seed: 42,
+        success: true,
+        timed_out: false,
+        elapsed_s: 4.8,
+        success_time_s: 4.75,
+        base_distance_m: 0.08,
+        max_cube_lift_m: 0.101,
+        grasps: 1,
+        releases: 0,
+        cube_position: [0.6, -0.01, 0.126],
+    }
+}
+
+pub fn sim_tick() -> SimTick {
+    SimTick {
+        header: header("sim"),
+        tick: 1234,
+        dt: 0.01,
+        lockstep: true,
+    }
+}
+
 /// Applies `$f` to one example of every top-level message type: `$f!(TypeName, value)`.
 #[macro_export]
 macro_rules! for_each_example {
@@ -152,6 +186,9 @@ macro_rules! for_each_example {
         $f!(EpisodeEvent, common::episode_event());
         $f!(EStop, common::estop());
         $f!(Status, common::status());
+        $f!(SimReset, common::sim_reset());
+        $f!(SimEpisode, common::sim_episode());
+        $f!(SimTick, common::sim_tick());
     };
 }
 
