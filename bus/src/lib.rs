@@ -6,7 +6,7 @@
 //! - [`session`]: Zenoh sessions that stay on loopback unless told otherwise;
 //! - [`Node`], [`Publisher`], [`Subscriber`]: typed pub/sub with stamps, sequence numbers and counters;
 //! - [`service`]: typed request/response on queryables, always with a timeout;
-//! - [`liveliness`]: who is alive; [`clock`]: where stamps come from.
+//! - [`liveliness`]: who is alive; [`clock`]: where stamps come from ([`sim_clock`]: the simulator's).
 
 pub mod cdr;
 pub mod clock;
@@ -21,6 +21,7 @@ pub mod pubsub;
 pub mod rotation;
 pub mod service;
 pub mod session;
+pub mod sim_clock;
 pub mod time;
 
 pub use clock::{Clock, ManualClock, WallClock};

@@ -8,7 +8,11 @@ use bus::msg::tidybot_msgs::{SimEpisode, SimReset};
 use bus::BusError;
 
 /// Serves `key` on a thread until `requests` requests are handled: seed 0 is refused, others answered.
-fn serve(node: bus::Node, key: String, requests: usize) -> std::thread::JoinHandle<Vec<Result<SimReset, String>>> {
+fn serve(
+    node: bus::Node,
+    key: String,
+    requests: usize,
+) -> std::thread::JoinHandle<Vec<Result<SimReset, String>>> {
     std::thread::spawn(move || {
         let service = node.service::<SimReset, SimEpisode>(&key).unwrap();
         let mut seen = Vec::new();
@@ -56,7 +60,9 @@ fn services_reply_refuse_and_time_out() {
     // A payload of another type is refused with the reason, and the server keeps serving.
     let wrong = common::estop();
     match client.call::<_, SimEpisode>(&key, &wrong, timeout) {
-        Err(BusError::Refused { reason, .. }) => assert!(reason.starts_with("bad request"), "{reason}"),
+        Err(BusError::Refused { reason, .. }) => {
+            assert!(reason.starts_with("bad request"), "{reason}")
+        }
         other => panic!("expected a refusal, got {other:?}"),
     }
     let seen = handle.join().unwrap();
@@ -64,7 +70,11 @@ fn services_reply_refuse_and_time_out() {
     // Nobody serves this key: the call ends at its timeout with NoReply.
     let start = Instant::now();
     let err = client
-        .call::<_, SimEpisode>(&client.keys().sim_judge(), &request(1), Duration::from_millis(300))
+        .call::<_, SimEpisode>(
+            &client.keys().sim_judge(),
+            &request(1),
+            Duration::from_millis(300),
+        )
         .unwrap_err();
     assert!(matches!(err, BusError::NoReply { .. }), "{err:?}");
     assert!(start.elapsed() < Duration::from_secs(3));

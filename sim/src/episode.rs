@@ -7,7 +7,7 @@ use crate::render::Image;
 use crate::scene::Task;
 use crate::stack::{InProcessStack, TeleopCommand, TICKS_PER_STEP};
 use crate::task::EpisodeMetrics;
-use crate::world::{CameraId, World};
+use crate::world::{Camera, World};
 use bus::layout::STATE_DIM;
 
 /// One policy-rate step as a dataset or a contact sheet sees it.
@@ -79,7 +79,7 @@ pub fn run_expert_episode(
     while !world.done() {
         let images = options
             .image_size
-            .map(|(w, h)| CameraId::ALL.map(|c| world.render(c, w, h)));
+            .map(|(w, h)| Camera::ALL.map(|c| world.render(c, w, h)));
         if let Some(images) = &images {
             images.iter().for_each(|i| digest.add_image(i));
         }

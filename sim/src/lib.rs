@@ -17,6 +17,7 @@ pub mod physics;
 pub mod render;
 pub mod robot;
 pub mod scene;
+pub mod server;
 pub mod sheet;
 pub mod stack;
 pub mod task;

@@ -1,8 +1,10 @@
 //! `sim`: the simulator's command line. `expert` scores the scripted expert, `sheet` writes a contact sheet of
-//! an expert episode, `bench` measures physics and rendering speed.
+//! an expert episode, `bench` measures physics and rendering speed, `serve` runs it on the bus.
 
 use std::path::PathBuf;
-use std::time::Instant;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -11,7 +13,8 @@ use sim::digest::EpisodeDigest;
 use sim::episode::{run_expert_episode, EpisodeOptions};
 use sim::render::Image;
 use sim::robot::LowLevelCommand;
-use sim::world::{CameraId, World};
+use sim::server::{ServerConfig, SimServer, Timing};
+use sim::world::{Camera, World};
 use sim::Task;
 
 #[derive(Parser)]
@@ -55,6 +58,32 @@ enum Command {
         #[arg(long, default_value_t = 15)]
         every: usize,
     },
+    /// Runs the simulator on the bus, standing in for the hardware (see `sim::server`).
+    Serve {
+        #[command(flatten)]
+        session: bus::SessionConfig,
+        #[arg(long, default_value = "cube_to_bin")]
+        task: Task,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// `real`: one tick per 10 ms of wall time. `sim`: simulated time on <robot>/sim/clock, as fast as possible.
+        #[arg(long, default_value = "real", value_parser = ["real", "sim"])]
+        clock: String,
+        /// With `--clock sim`: wait each tick for a command from these nodes (by their `source`), while alive.
+        #[arg(long, value_delimiter = ',')]
+        lockstep: Vec<String>,
+        /// Longest wait for a lock-stepped client per tick (ms) before going on without it.
+        #[arg(long, default_value_t = 1000)]
+        lockstep_timeout_ms: u64,
+        #[arg(long, default_value_t = 10.0)]
+        camera_hz: f64,
+        /// Camera image size, WIDTHxHEIGHT.
+        #[arg(long, default_value = "84x84", value_parser = parse_size)]
+        image_size: (u32, u32),
+        /// Stop after this many seconds of wall time (0: run until killed).
+        #[arg(long, default_value_t = 0.0)]
+        max_wall_s: f64,
+    },
     /// Prints physics steps per second and frames per second per camera (one core).
     Bench {
         #[arg(long, default_value_t = 2.0)]
@@ -80,7 +109,59 @@ fn main() -> Result<()> {
             every,
         } => sheet(task, seed, &out, size, every.max(1)),
         Command::Bench { seconds, json } => bench(seconds, json),
+        Command::Serve {
+            session,
+            task,
+            seed,
+            clock,
+            lockstep,
+            lockstep_timeout_ms,
+            camera_hz,
+            image_size,
+            max_wall_s,
+        } => {
+            bus::logging::init();
+            let timing = if clock == "sim" {
+                Timing::Simulated {
+                    lockstep,
+                    lockstep_timeout: Duration::from_millis(lockstep_timeout_ms),
+                }
+            } else {
+                Timing::RealTime
+            };
+            let config = ServerConfig {
+                task,
+                seed,
+                timing,
+                camera_hz,
+                image_size,
+                ..ServerConfig::default()
+            };
+            let mut server = SimServer::new(&session, config)?;
+            let stop = Arc::new(AtomicBool::new(false));
+            if max_wall_s > 0.0 {
+                let stop = stop.clone();
+                std::thread::spawn(move || {
+                    std::thread::sleep(Duration::from_secs_f64(max_wall_s));
+                    stop.store(true, Ordering::Relaxed);
+                });
+            }
+            server.run(&stop)
+        }
     }
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once('x')
+        .ok_or_else(|| format!("expected WIDTHxHEIGHT, got `{s}`"))?;
+    let parse = |v: &str| {
+        v.parse::<u32>()
+            .ok()
+            .filter(|n| (8..=4096).contains(n))
+            .ok_or_else(|| format!("image sides are 8..4096 pixels, got `{v}`"))
+    };
+    Ok((parse(w)?, parse(h)?))
 }
 
 fn expert(task: Task, episodes: u64, seed: u64, no_images: bool) -> Result<()> {
@@ -189,7 +270,7 @@ fn bench(seconds: f64, json: bool) -> Result<()> {
         "expert episodes: physics steps / s".to_string(),
         busy_hz * (sim::world::CONTROL_DT / sim::physics::PHYSICS_DT),
     ));
-    for camera in CameraId::ALL {
+    for camera in Camera::ALL {
         for (w, h) in [(84, 84), (320, 240)] {
             let start = Instant::now();
             let mut frames = 0u64;

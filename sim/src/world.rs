@@ -15,38 +15,23 @@ const SUBSTEPS: usize = (CONTROL_DT / PHYSICS_DT + 0.5) as usize;
 /// The policy's image size (policy.md): both cameras render 84x84 unless asked otherwise.
 pub const POLICY_IMAGE: (u32, u32) = (84, 84);
 
-/// The two cameras.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum CameraId {
-    Base,
-    Wrist,
+pub use bus::Camera;
+
+/// Vertical field of view (degrees): the base camera sees the floor from 7 to 83 degrees below the horizon, the
+/// wrist camera the space between and beyond the fingers.
+pub fn fov_y_deg(camera: Camera) -> f64 {
+    match camera {
+        Camera::Base => 76.0,
+        Camera::Wrist => 70.0,
+    }
 }
 
-impl CameraId {
-    pub const ALL: [CameraId; 2] = [CameraId::Base, CameraId::Wrist];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            CameraId::Base => "base",
-            CameraId::Wrist => "wrist",
-        }
-    }
-
-    /// Vertical field of view (degrees): the base camera sees the floor from 7 to 83 degrees below the
-    /// horizon, the wrist camera the space between and beyond the fingers.
-    pub fn fov_y_deg(self) -> f64 {
-        match self {
-            CameraId::Base => 76.0,
-            CameraId::Wrist => 70.0,
-        }
-    }
-
-    pub fn intrinsics(self, width: u32, height: u32) -> Intrinsics {
-        Intrinsics {
-            width,
-            height,
-            fov_y_deg: self.fov_y_deg(),
-        }
+/// The pinhole model of `camera` at an image size.
+pub fn intrinsics(camera: Camera, width: u32, height: u32) -> Intrinsics {
+    Intrinsics {
+        width,
+        height,
+        fov_y_deg: fov_y_deg(camera),
     }
 }
 
@@ -216,13 +201,13 @@ impl World {
         Drawables { boxes }
     }
 
-    pub fn render(&self, camera: CameraId, width: u32, height: u32) -> Image {
+    pub fn render(&self, camera: Camera, width: u32, height: u32) -> Image {
         let frames = self.frames();
         let pose = match camera {
-            CameraId::Base => frames.base_camera,
-            CameraId::Wrist => frames.wrist_camera,
+            Camera::Base => frames.base_camera,
+            Camera::Wrist => frames.wrist_camera,
         };
-        render::render(&self.drawables(), &pose, &camera.intrinsics(width, height))
+        render::render(&self.drawables(), &pose, &intrinsics(camera, width, height))
     }
 
     /// Moves the cube (tests and scene edits): teleports it and lets it settle from there.

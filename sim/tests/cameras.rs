@@ -5,14 +5,14 @@ use sim::expert::{Expert, Phase};
 use sim::math::{Pose, Quat, Vec3};
 use sim::render::palette::{is_bin_pixel, is_cube_pixel, is_finger_pixel};
 use sim::stack::{InProcessStack, TICKS_PER_STEP};
-use sim::world::{CameraId, World};
+use sim::world::{Camera, World};
 use sim::Task;
 
 #[test]
 fn cube_is_visible_in_the_base_camera_at_episode_start() {
     for seed in 0..30 {
         let world = World::new(Task::CubeToBin, seed);
-        let image = world.render(CameraId::Base, 84, 84);
+        let image = world.render(Camera::Base, 84, 84);
         let cube = image.count(is_cube_pixel);
         assert!(
             cube >= 2,
@@ -35,7 +35,7 @@ fn cube_fills_the_wrist_camera_just_before_the_grasp() {
         for _ in 0..200 {
             let action = expert.act(&world);
             if expert.phase() == Phase::Close {
-                seen = Some(world.render(CameraId::Wrist, 84, 84));
+                seen = Some(world.render(Camera::Wrist, 84, 84));
                 break;
             }
             for _ in 0..TICKS_PER_STEP {
@@ -60,7 +60,7 @@ fn cube_fills_the_wrist_camera_just_before_the_grasp() {
 fn moving_the_cube_moves_it_in_the_image() {
     let mut world = World::new(Task::LiftCube, 3);
     let before = world
-        .render(CameraId::Base, 84, 84)
+        .render(Camera::Base, 84, 84)
         .centroid(is_cube_pixel)
         .expect("cube in view");
     let cube = world.cube_pose();
@@ -74,7 +74,7 @@ fn moving_the_cube_moves_it_in_the_image() {
         world.step(&hold);
     }
     let after = world
-        .render(CameraId::Base, 84, 84)
+        .render(Camera::Base, 84, 84)
         .centroid(is_cube_pixel)
         .expect("cube still in view");
     assert!(after.0 < before.0 - 3.0, "centroid {before:?} -> {after:?}");
@@ -83,7 +83,7 @@ fn moving_the_cube_moves_it_in_the_image() {
 #[test]
 fn any_image_size_renders() {
     let world = World::new(Task::CubeToBin, 0);
-    let image = world.render(CameraId::Base, 320, 240);
+    let image = world.render(Camera::Base, 320, 240);
     assert_eq!(
         (image.width, image.height, image.rgb.len()),
         (320, 240, 320 * 240 * 3)

@@ -4,7 +4,7 @@ use std::process::Command;
 
 use sim::digest::EpisodeDigest;
 use sim::stack::{InProcessStack, TICKS_PER_STEP};
-use sim::world::{CameraId, World};
+use sim::world::{Camera, World};
 use sim::{expert::Expert, Task};
 
 /// 200 control ticks of the expert with both cameras rendered every policy step; the digest of it all.
@@ -16,7 +16,7 @@ fn run_200_ticks(task: Task, seed: u64) -> String {
     let mut action = expert.act(&world);
     for tick in 0..200 {
         if tick % TICKS_PER_STEP == 0 {
-            for camera in CameraId::ALL {
+            for camera in Camera::ALL {
                 digest.add_image(&world.render(camera, 84, 84));
             }
             action = expert.act(&world);
