@@ -12,8 +12,8 @@ use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::bus_tools::{Probe, ECHO_NODE};
-use crate::percentiles::Percentiles;
 use crate::processes::ChildProcess;
+use bus::percentiles::Percentiles;
 
 pub const BENCH_NODE: &str = "bus-bench";
 

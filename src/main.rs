@@ -3,7 +3,6 @@
 
 mod bench;
 mod bus_tools;
-mod percentiles;
 mod processes;
 
 use anyhow::Result;

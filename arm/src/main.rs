@@ -51,6 +51,16 @@ enum Command {
         #[arg(long, default_value_t = 16)]
         restarts: usize,
     },
+    /// IK benchmark: random reachable targets (FK of random in-limit joints) solved from home; prints the
+    /// convergence rate and solve-time percentiles.
+    Bench {
+        #[arg(long, default_value_t = 1000)]
+        targets: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// Seven finite numbers, or a clear error.
@@ -96,6 +106,68 @@ fn main() -> Result<()> {
             let solver = IkSolver::new(&RobotModel::tidybot(), frame, IkConfig::default())?;
             let solution = solver.solve_with_restarts(&target, &seed, restarts);
             println!("{}", serde_json::to_string(&solution)?);
+        }
+        Command::Bench {
+            targets,
+            seed,
+            json,
+        } => bench_ik(targets, seed, json)?,
+    }
+    Ok(())
+}
+
+/// Solves `n` random reachable targets twice: from home (first attempt only, as the daemon does from its
+/// current joints) and with restarts (as `arm ik` does), timing each solve.
+fn bench_ik(n: usize, seed: u64, json: bool) -> Result<()> {
+    use bus::percentiles::Percentiles;
+    use rand::{Rng, SeedableRng};
+    let solver = IkSolver::gen3();
+    let limits = solver.limits().clone();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let targets: Vec<Pose> = (0..n)
+        .map(|_| {
+            let q: [f64; 7] = std::array::from_fn(|i| {
+                let (lo, hi) =
+                    limits.position[i].unwrap_or((-std::f64::consts::PI, std::f64::consts::PI));
+                rng.random_range(lo..hi)
+            });
+            solver.fk(&q)
+        })
+        .collect();
+    let mut rows = Vec::new();
+    for (name, restarts) in [
+        ("single start from home", 0),
+        ("with up to 16 restarts", 16),
+    ] {
+        let mut times_ms = Vec::with_capacity(n);
+        let mut converged = 0;
+        for target in &targets {
+            let start = std::time::Instant::now();
+            let s = solver.solve_with_restarts(target, &arm::joints::HOME, restarts);
+            times_ms.push(start.elapsed().as_secs_f64() * 1e3);
+            converged += usize::from(s.converged);
+        }
+        let p = Percentiles::of(&times_ms).ok_or_else(|| anyhow::anyhow!("no targets"))?;
+        rows.push(serde_json::json!({
+            "solver": name, "targets": n, "converged": converged,
+            "converged_rate": converged as f64 / n as f64,
+            "median_ms": p.p50, "p99_ms": p.p99, "max_ms": p.max,
+        }));
+    }
+    if json {
+        println!("{}", serde_json::Value::Array(rows));
+    } else {
+        println!("| solver | targets | converged | median ms | p99 ms | max ms |\n|---|---:|---:|---:|---:|---:|");
+        for r in &rows {
+            println!(
+                "| {} | {} | {} | {:.3} | {:.3} | {:.3} |",
+                r["solver"].as_str().unwrap_or(""),
+                r["targets"],
+                r["converged"],
+                r["median_ms"].as_f64().unwrap_or(0.0),
+                r["p99_ms"].as_f64().unwrap_or(0.0),
+                r["max_ms"].as_f64().unwrap_or(0.0)
+            );
         }
     }
     Ok(())

@@ -5,6 +5,7 @@
 //! - [`keys`]: key expressions `<robot>/<part>/<topic>`;
 //! - [`session`]: Zenoh sessions that stay on loopback unless told otherwise;
 //! - [`Node`], [`Publisher`], [`Subscriber`]: typed pub/sub with stamps, sequence numbers and counters;
+//! - [`percentiles`]: nearest-rank percentiles for benchmark tables;
 //! - [`service`]: typed request/response on queryables, always with a timeout;
 //! - [`liveliness`]: who is alive; [`clock`]: where stamps come from ([`sim_clock`]: the simulator's).
 
@@ -17,6 +18,7 @@ pub mod liveliness;
 pub mod logging;
 pub mod msg;
 mod node;
+pub mod percentiles;
 pub mod pubsub;
 pub mod rotation;
 pub mod service;
