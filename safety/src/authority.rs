@@ -1,0 +1,59 @@
+use bus::liveliness::AliveWatch;
+use bus::msg::tidybot_msgs::EpisodeEvent;
+use bus::{BusError, Delivery, Node, Subscriber};
+
+/// The one controller whose commands count. It changes only with an episode event (a HANDOVER, START, ...
+/// naming the controller in charge); `none` accepts nobody.
+pub struct Authority {
+    controller: String,
+    events: Subscriber<EpisodeEvent>,
+    alive: AliveWatch,
+    ignored: u64,
+}
+
+/// The controller name that accepts no commands.
+pub const NOBODY: &str = "none";
+
+impl Authority {
+    pub fn new(node: &Node, initial: &str) -> Result<Self, BusError> {
+        Ok(Self {
+            controller: initial.to_string(),
+            events: node.subscriber(&node.keys().episode_event(), Delivery::Fifo(32))?,
+            alive: node.watch_alive()?,
+            ignored: 0,
+        })
+    }
+
+    /// Applies pending episode events; returns the controller now in charge.
+    pub fn poll(&mut self) -> &str {
+        for event in self.events.drain() {
+            if event.msg.controller != self.controller {
+                tracing::info!(from = %self.controller, to = %event.msg.controller, "control handed over");
+                self.controller = event.msg.controller;
+            }
+        }
+        &self.controller
+    }
+
+    pub fn controller(&self) -> &str {
+        &self.controller
+    }
+
+    /// Whether a command from `source` counts; others are counted as ignored.
+    pub fn accepts(&mut self, source: &str) -> bool {
+        let ok = self.controller != NOBODY && source == self.controller;
+        if !ok {
+            self.ignored += 1;
+        }
+        ok
+    }
+
+    pub fn ignored(&self) -> u64 {
+        self.ignored
+    }
+
+    /// Whether the controlling process is alive (its `<robot>/alive/<name>` token is there).
+    pub fn controller_alive(&self) -> bool {
+        self.controller != NOBODY && self.alive.is_alive(&self.controller)
+    }
+}

@@ -1,0 +1,22 @@
+//! The safety layer shared by the base and arm daemons (stack.md section 5). Each piece has one job:
+//!
+//! - [`Authority`]: who is in control (from `<robot>/episode/event`), whether they are alive, and how many
+//!   commands from anyone else were ignored;
+//! - [`EStopLatch`]: `<robot>/estop`, latched until an explicit reset;
+//! - [`Watchdog`]: how long since the last accepted command;
+//! - [`StatusReporter`]: why something was refused, on `<robot>/status/<node>`, rate-limited per reason.
+//!
+//! Times are on the node's clock (the wall clock, or the simulator's), so the same code runs lock-stepped.
+
+mod authority;
+mod estop;
+mod status;
+mod watchdog;
+
+pub use authority::Authority;
+pub use estop::EStopLatch;
+pub use status::StatusReporter;
+pub use watchdog::Watchdog;
+
+/// The watchdog period of stack.md: 2.5 policy periods.
+pub const COMMAND_TIMEOUT_S: f64 = 0.25;
