@@ -99,8 +99,8 @@ proptest! {
             let (state, progress) = otg.step_to_position(&target).unwrap();
             ticks += 1;
             if progress == Progress::Arrived {
-                for i in 0..3 {
-                    prop_assert!((state.position[i] - target[i]).abs() < 1e-6);
+                for (reached, wanted) in state.position.iter().zip(&target) {
+                    prop_assert!((reached - wanted).abs() < 1e-6);
                 }
                 break;
             }
