@@ -24,15 +24,17 @@ impl Authority {
         })
     }
 
-    /// Applies pending episode events; returns the controller now in charge.
-    pub fn poll(&mut self) -> &str {
-        for event in self.events.drain() {
-            if event.msg.controller != self.controller {
-                tracing::info!(from = %self.controller, to = %event.msg.controller, "control handed over");
-                self.controller = event.msg.controller;
+    /// Applies pending episode events (the controller they name takes over) and returns them, oldest first,
+    /// for the daemon's own reactions (a START resets odometry).
+    pub fn poll(&mut self) -> Vec<EpisodeEvent> {
+        let events: Vec<EpisodeEvent> = self.events.drain().into_iter().map(|r| r.msg).collect();
+        for event in &events {
+            if event.controller != self.controller {
+                tracing::info!(from = %self.controller, to = %event.controller, "control handed over");
+                self.controller.clone_from(&event.controller);
             }
         }
-        &self.controller
+        events
     }
 
     pub fn controller(&self) -> &str {

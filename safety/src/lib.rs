@@ -4,17 +4,20 @@
 //!   commands from anyone else were ignored;
 //! - [`EStopLatch`]: `<robot>/estop`, latched until an explicit reset;
 //! - [`Watchdog`]: how long since the last accepted command;
-//! - [`StatusReporter`]: why something was refused, on `<robot>/status/<node>`, rate-limited per reason.
+//! - [`StatusReporter`]: why something was refused, on `<robot>/status/<node>`, rate-limited per reason;
+//! - [`Guard`]: all of them, as the two questions a daemon asks each step (admit this command? stop now?).
 //!
 //! Times are on the node's clock (the wall clock, or the simulator's), so the same code runs lock-stepped.
 
 mod authority;
 mod estop;
+mod guard;
 mod status;
 mod watchdog;
 
 pub use authority::Authority;
 pub use estop::EStopLatch;
+pub use guard::{Guard, Stop};
 pub use status::StatusReporter;
 pub use watchdog::Watchdog;
 

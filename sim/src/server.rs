@@ -20,11 +20,12 @@ use bus::liveliness::AliveWatch;
 use bus::msg::geometry_msgs::Pose as PoseMsg;
 use bus::msg::sensor_msgs::Image as ImageMsg;
 use bus::msg::tidybot_msgs::{
-    ArmCommand, ArmState, BaseCommand, BaseState, SimEpisode, SimReset, SimTick, Status,
+    ArmCommand, ArmState, BaseCommand, BaseState, SimEpisode, SimReset, SimTick,
 };
 use bus::msg::Header;
 use bus::service::Service;
 use bus::{Camera, Delivery, ManualClock, Node, Publisher, Qos, SessionConfig, Subscriber, Time};
+use safety::StatusReporter;
 
 use crate::robot::LowLevelCommand;
 use crate::scene::Task;
@@ -90,7 +91,7 @@ pub struct SimServer {
     arm_state: Publisher<ArmState>,
     images: [Publisher<ImageMsg>; 2],
     sim_clock: Publisher<SimTick>,
-    status: Publisher<Status>,
+    status: StatusReporter,
     reset: Service<SimReset, SimEpisode>,
     judge: Service<SimReset, SimEpisode>,
     alive: AliveWatch,
@@ -99,7 +100,6 @@ pub struct SimServer {
     arm_held: Option<Held<ArmCommand>>,
     /// Newest command stamp seen from each lock-stepped client.
     answered: std::collections::BTreeMap<String, Time>,
-    rejected: u64,
 }
 
 fn episode_reply(world: &World, stamp: Time) -> SimEpisode {
@@ -148,7 +148,7 @@ impl SimServer {
                     .with_frame_id(urdf::links::WRIST_CAMERA),
             ],
             sim_clock: node.publisher::<SimTick>(&keys.topic("sim", "clock")?, Qos::STREAM)?,
-            status: node.publisher::<Status>(&keys.status(NODE_NAME)?, Qos::COMMAND)?,
+            status: StatusReporter::new(&node, 1.0)?,
             reset: node.service(&keys.sim_reset())?,
             judge: node.service(&keys.sim_judge())?,
             alive: node.watch_alive()?,
@@ -160,7 +160,6 @@ impl SimServer {
             base_held: None,
             arm_held: None,
             answered: Default::default(),
-            rejected: 0,
             node,
             config,
         };
@@ -296,23 +295,10 @@ impl SimServer {
         }
     }
 
-    /// Counts a refused command and says why on `<robot>/status/sim`.
+    /// Says why a command was refused on `<robot>/status/sim` (counted per reason).
     fn reject(&mut self, code: &str, message: &str) {
-        self.rejected += 1;
-        let mut status = Status {
-            header: Header::new(self.now(), ""),
-            level: Status::WARN,
-            node: NODE_NAME.to_string(),
-            code: code.to_string(),
-            message: message.to_string(),
-            values: vec![bus::msg::diagnostic_msgs::KeyValue {
-                key: "rejected_total".into(),
-                value: self.rejected.to_string(),
-            }],
-        };
-        if let Err(err) = self.status.publish(&mut status) {
-            tracing::warn!("cannot publish status: {err}");
-        }
+        let now = self.now();
+        self.status.warn(now, code, message);
     }
 
     fn low_level_command(&self) -> LowLevelCommand {
@@ -409,5 +395,53 @@ impl SimServer {
             publisher.publish_stamped(&msg)?;
         }
         Ok(())
+    }
+}
+
+/// A server on its own thread (tests, and tools that want the simulator in-process): it stops when this is
+/// dropped.
+pub struct BackgroundServer {
+    stop: Arc<AtomicBool>,
+    handle: Option<std::thread::JoinHandle<Result<()>>>,
+}
+
+impl BackgroundServer {
+    /// Starts a server with `session` and `config`; returns once it serves (its liveliness token is declared).
+    pub fn spawn(session: SessionConfig, config: ServerConfig) -> Result<Self> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+        let handle = std::thread::spawn(move || {
+            let mut server = match SimServer::new(&session, config) {
+                Ok(server) => {
+                    ready_tx.send(Ok(())).ok();
+                    server
+                }
+                Err(err) => {
+                    ready_tx.send(Err(err.to_string())).ok();
+                    return Err(err);
+                }
+            };
+            server.run(&flag)
+        });
+        match ready_rx.recv() {
+            Ok(Ok(())) => Ok(Self {
+                stop,
+                handle: Some(handle),
+            }),
+            Ok(Err(reason)) => anyhow::bail!("the simulator did not start: {reason}"),
+            Err(_) => anyhow::bail!("the simulator thread ended before starting"),
+        }
+    }
+}
+
+impl Drop for BackgroundServer {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(handle) = self.handle.take() {
+            if let Ok(Err(err)) = handle.join() {
+                tracing::warn!("simulator stopped with: {err}");
+            }
+        }
     }
 }

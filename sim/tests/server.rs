@@ -1,8 +1,5 @@
 //! `sim serve` over real Zenoh sessions on loopback: the drivers' far side, cameras, reset/judge, lockstep.
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use bus::msg::sensor_msgs::Image as ImageMsg;
@@ -12,50 +9,19 @@ use bus::msg::tidybot_msgs::{
 use bus::msg::Header;
 use bus::{BusError, Camera, Delivery, Node, Qos, SessionConfig};
 use sim::render::palette::is_cube_pixel;
-use sim::server::{ServerConfig, SimServer, Timing};
+use sim::server::{BackgroundServer, ServerConfig, Timing};
 
-/// A server on its own thread; it stops when the guard drops (and by itself after a minute).
-struct Running {
-    stop: Arc<AtomicBool>,
-    handle: Option<JoinHandle<()>>,
-}
-
-impl Drop for Running {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(h) = self.handle.take() {
-            h.join().ok();
-        }
-    }
-}
-
-fn start(config: ServerConfig) -> (Running, Node) {
+/// A simulator on a thread listening on a free port, and a client node `ctl` connected to it.
+fn start(config: ServerConfig) -> (BackgroundServer, Node) {
     let port = bus::session::free_loopback_port().unwrap();
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    let handle = std::thread::spawn(move || {
-        let mut server = SimServer::new(&SessionConfig::listening_on(port), config).unwrap();
-        let deadline = Instant::now() + Duration::from_secs(60);
-        let watchdog = flag.clone();
-        std::thread::spawn(move || {
-            while Instant::now() < deadline && !watchdog.load(Ordering::Relaxed) {
-                std::thread::sleep(Duration::from_millis(50));
-            }
-            watchdog.store(true, Ordering::Relaxed);
-        });
-        server.run(&flag).unwrap();
-    });
+    let server = BackgroundServer::spawn(SessionConfig::listening_on(port), config).unwrap();
     let client = Node::open("ctl", &SessionConfig::connecting_to(port)).unwrap();
     let watch = client.watch_alive().unwrap();
     assert!(
         watch.wait_for("sim", true, Duration::from_secs(10)),
         "sim never came up"
     );
-    let running = Running {
-        stop,
-        handle: Some(handle),
-    };
-    (running, client)
+    (server, client)
 }
 
 fn arm_command(joints: [f64; 7], gripper: f64) -> ArmCommand {

@@ -1,0 +1,278 @@
+//! The base controller without I/O: checks commands, keeps the episode's odometry frame, runs the trajectory
+//! generator toward the goal, brakes when told to, and turns the result into a body-frame twist.
+
+use bus::msg::tidybot_msgs::{BaseCommand, BaseState};
+use motion::{Limits, MotionState, Otg, Progress};
+
+use crate::driver::BaseFeedback;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct BaseConfig {
+    pub limits: Limits<3>,
+    /// Control period (s): one step per driver report.
+    pub dt: f64,
+    /// Pose targets must lie within this distance of the odometry origin (m).
+    pub workspace_radius_m: f64,
+    /// A pose target farther than this from where the base is now is refused (m): a typo or a corrupt
+    /// command, not a plan.
+    pub max_step_m: f64,
+    /// Gain pulling the trajectory back onto the measured pose (1/s): absorbs tracking error.
+    pub tracking_gain: f64,
+    pub command_timeout_s: f64,
+}
+
+impl Default for BaseConfig {
+    fn default() -> Self {
+        Self {
+            limits: Limits {
+                velocity: [0.5, 0.5, 1.57],
+                acceleration: [0.5, 0.5, 1.57],
+            },
+            dt: 0.01,
+            workspace_radius_m: 5.0,
+            max_step_m: 3.0,
+            tracking_gain: 2.0,
+            command_timeout_s: safety::COMMAND_TIMEOUT_S,
+        }
+    }
+}
+
+/// Why a command was refused: a machine-readable code and a sentence.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rejection {
+    pub code: &'static str,
+    pub message: String,
+}
+
+fn reject(code: &'static str, message: impl Into<String>) -> Rejection {
+    Rejection {
+        code,
+        message: message.into(),
+    }
+}
+
+/// What the base is asked to do.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Goal {
+    Hold,
+    /// x, y, theta in odom (theta unwrapped near the current heading).
+    Pose([f64; 3]),
+    /// vx, vy, omega in the base frame.
+    Velocity([f64; 3]),
+}
+
+pub struct BaseController {
+    config: BaseConfig,
+    otg: Otg<3>,
+    goal: Goal,
+    /// The driver pose that is the odometry origin of this episode.
+    origin: Option<[f64; 3]>,
+    /// The newest measured pose and velocity in odom.
+    measured: MotionState<3>,
+    /// Whether the trajectory starts from a measured state yet.
+    anchored: bool,
+    mode: u8,
+}
+
+fn wrap(a: f64) -> f64 {
+    let two_pi = std::f64::consts::TAU;
+    let mut w = a.rem_euclid(two_pi);
+    if w > std::f64::consts::PI {
+        w -= two_pi;
+    }
+    w
+}
+
+impl BaseController {
+    pub fn new(config: BaseConfig) -> Self {
+        Self {
+            otg: Otg::new(config.limits, config.dt, [0.0; 3]),
+            config,
+            goal: Goal::Hold,
+            origin: None,
+            measured: MotionState::at_rest([0.0; 3]),
+            anchored: false,
+            mode: BaseState::MODE_IDLE,
+        }
+    }
+
+    pub fn config(&self) -> &BaseConfig {
+        &self.config
+    }
+
+    pub fn goal(&self) -> Goal {
+        self.goal
+    }
+
+    /// Pose and velocity in the episode's odometry frame.
+    pub fn measured(&self) -> &MotionState<3> {
+        &self.measured
+    }
+
+    pub fn mode(&self) -> u8 {
+        self.mode
+    }
+
+    /// Makes the current pose the odometry origin (episode start).
+    pub fn reset_odometry(&mut self) {
+        self.origin = None;
+        self.anchored = false;
+        self.goal = Goal::Hold;
+    }
+
+    /// Takes a driver report into the odometry frame.
+    pub fn observe(&mut self, feedback: &BaseFeedback) {
+        let origin = *self.origin.get_or_insert(feedback.pose);
+        let (s, c) = origin[2].sin_cos();
+        let (dx, dy) = (feedback.pose[0] - origin[0], feedback.pose[1] - origin[1]);
+        let [vx, vy, w] = feedback.velocity;
+        self.measured = MotionState {
+            position: [
+                c * dx + s * dy,
+                -s * dx + c * dy,
+                feedback.pose[2] - origin[2],
+            ],
+            velocity: [c * vx + s * vy, -s * vx + c * vy, w],
+            acceleration: [0.0; 3],
+        };
+        if !self.anchored {
+            self.otg.reset(self.measured);
+            self.anchored = true;
+        }
+    }
+
+    /// Checks a command against the limits; the goal it stands for, or why not.
+    pub fn check(&self, cmd: &BaseCommand) -> Result<Goal, Rejection> {
+        if !cmd.target.iter().all(|v| v.is_finite()) {
+            return Err(reject(
+                "non_finite",
+                "base command with a NaN or infinite value",
+            ));
+        }
+        match cmd.mode {
+            BaseCommand::MODE_POSE => {
+                let [x, y, theta] = cmd.target;
+                let here = self.measured.position;
+                if x.hypot(y) > self.config.workspace_radius_m {
+                    return Err(reject(
+                        "outside_workspace",
+                        format!(
+                            "target ({x:.2}, {y:.2}) is more than {} m from the odometry origin",
+                            self.config.workspace_radius_m
+                        ),
+                    ));
+                }
+                let step = (x - here[0]).hypot(y - here[1]);
+                if step > self.config.max_step_m {
+                    return Err(reject(
+                        "step_too_large",
+                        format!(
+                            "target is {step:.2} m away (at most {} m)",
+                            self.config.max_step_m
+                        ),
+                    ));
+                }
+                // Turn the short way: the heading target nearest the current (unwrapped) heading.
+                Ok(Goal::Pose([x, y, here[2] + wrap(theta - here[2])]))
+            }
+            BaseCommand::MODE_VELOCITY => {
+                let l = &self.config.limits.velocity;
+                Ok(Goal::Velocity(std::array::from_fn(|i| {
+                    cmd.target[i].clamp(-l[i], l[i])
+                })))
+            }
+            other => Err(reject(
+                "bad_mode",
+                format!("unknown base command mode {other}"),
+            )),
+        }
+    }
+
+    pub fn set_goal(&mut self, goal: Goal) {
+        self.goal = goal;
+    }
+
+    /// One control period. `stop` names why the base must brake (e-stop, watchdog, controller gone), if it
+    /// must. Returns the body-frame twist for the driver.
+    pub fn step(&mut self, stop: Option<u8>) -> [f64; 3] {
+        // Re-anchor the trajectory on the measured state when they part (pushed, blocked, after an e-stop).
+        let drift = (0..2)
+            .map(|i| (self.otg.state().position[i] - self.measured.position[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        if drift > 0.10 {
+            self.otg.reset(self.measured);
+        }
+        let result = match (stop, self.goal) {
+            (Some(mode), _) => {
+                self.goal = Goal::Hold;
+                self.mode = mode;
+                self.otg.step_to_velocity(&[0.0; 3])
+            }
+            (None, Goal::Hold) => {
+                self.mode = BaseState::MODE_IDLE;
+                self.otg.step_to_velocity(&[0.0; 3])
+            }
+            (None, Goal::Pose(target)) => {
+                self.mode = BaseState::MODE_POSE;
+                self.otg.step_to_position(&target)
+            }
+            (None, Goal::Velocity(body)) => {
+                self.mode = BaseState::MODE_VELOCITY;
+                let (s, c) = self.measured.position[2].sin_cos();
+                let odom = [
+                    c * body[0] - s * body[1],
+                    s * body[0] + c * body[1],
+                    body[2],
+                ];
+                self.otg.step_to_velocity(&odom)
+            }
+        };
+        let planned = match result {
+            Ok((state, progress)) => {
+                if progress == Progress::Arrived && stop.is_some() {
+                    self.mode = stop.unwrap_or(self.mode);
+                }
+                state
+            }
+            // Unreachable with finite, checked inputs; brake rather than trust anything.
+            Err(_) => {
+                self.otg.reset(MotionState::at_rest(self.measured.position));
+                return [0.0; 3];
+            }
+        };
+        self.twist_for(
+            &planned,
+            stop.is_none() && matches!(self.goal, Goal::Pose(_)),
+        )
+    }
+
+    /// The planned odom velocity (plus a pull onto the plan when tracking a pose), in the base frame and
+    /// within the velocity limits.
+    fn twist_for(&self, planned: &MotionState<3>, track: bool) -> [f64; 3] {
+        let k = if track {
+            self.config.tracking_gain
+        } else {
+            0.0
+        };
+        let l = &self.config.limits.velocity;
+        let odom: [f64; 3] = std::array::from_fn(|i| {
+            let error = planned.position[i] - self.measured.position[i];
+            (planned.velocity[i] + k * error).clamp(-l[i], l[i])
+        });
+        let (s, c) = self.measured.position[2].sin_cos();
+        [
+            c * odom[0] + s * odom[1],
+            -s * odom[0] + c * odom[1],
+            odom[2],
+        ]
+    }
+
+    /// The pose being tracked (the current pose when not tracking one).
+    pub fn target(&self) -> [f64; 3] {
+        match self.goal {
+            Goal::Pose(t) => t,
+            _ => self.measured.position,
+        }
+    }
+}

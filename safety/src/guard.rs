@@ -1,0 +1,113 @@
+//! The safety decisions a daemon makes every control step, in one place so both daemons make them the same
+//! way: is this command from the controller, and must the robot stop now (and why).
+
+use bus::msg::tidybot_msgs::EpisodeEvent;
+use bus::{BusError, Node, Time};
+
+use crate::{Authority, EStopLatch, StatusReporter, Watchdog};
+
+/// Why the robot must stop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stop {
+    /// The e-stop is engaged (until an explicit reset).
+    EStop,
+    /// The controlling process is gone.
+    ControllerLost,
+    /// No accepted command for the watchdog period.
+    Watchdog,
+}
+
+pub struct Guard {
+    authority: Authority,
+    estop: EStopLatch,
+    watchdog: Watchdog,
+    status: StatusReporter,
+}
+
+impl Guard {
+    /// `controller`: who is in control until an episode event hands control over.
+    pub fn new(node: &Node, controller: &str, command_timeout_s: f64) -> Result<Self, BusError> {
+        Ok(Self {
+            authority: Authority::new(node, controller)?,
+            estop: EStopLatch::new(node)?,
+            watchdog: Watchdog::new(command_timeout_s),
+            status: StatusReporter::new(node, 1.0)?,
+        })
+    }
+
+    /// Applies episode events (handovers) and returns them; a START or RESET also clears the watchdog, so
+    /// nothing moves in a new episode before its first command.
+    pub fn poll_events(&mut self) -> Vec<EpisodeEvent> {
+        let events = self.authority.poll();
+        if events
+            .iter()
+            .any(|e| e.kind == EpisodeEvent::START || e.kind == EpisodeEvent::RESET)
+        {
+            self.watchdog.clear();
+        }
+        events
+    }
+
+    /// Whether a command from `source` counts; if not, says so on the status topic.
+    pub fn admit(&mut self, now: Time, source: &str) -> bool {
+        if self.authority.accepts(source) {
+            return true;
+        }
+        let message = format!(
+            "command from `{source}` ignored: `{}` is in control",
+            self.authority.controller()
+        );
+        self.status.warn(now, "not_controller", &message);
+        false
+    }
+
+    /// A command passed every check.
+    pub fn accepted(&mut self, now: Time) {
+        self.watchdog.feed(now);
+    }
+
+    /// A command failed a check: say why.
+    pub fn refused(&mut self, now: Time, code: &str, message: &str) {
+        self.status.warn(now, code, message);
+    }
+
+    /// Whether the robot must stop now. `moving`: whether it has a goal other than holding still (a robot at
+    /// rest needs no watchdog).
+    pub fn stop(&mut self, now: Time, moving: bool) -> Option<Stop> {
+        if self.estop.poll() {
+            return Some(Stop::EStop);
+        }
+        if !moving {
+            return None;
+        }
+        if !self.authority.controller_alive() {
+            self.status.warn(
+                now,
+                "controller_lost",
+                "the controlling process is gone: stopping",
+            );
+            return Some(Stop::ControllerLost);
+        }
+        if self.watchdog.expired(now) {
+            self.status.warn(
+                now,
+                "watchdog",
+                "no command within the watchdog period: stopping",
+            );
+            return Some(Stop::Watchdog);
+        }
+        None
+    }
+
+    pub fn command_age_s(&self, now: Time) -> f64 {
+        self.watchdog.age_s(now)
+    }
+
+    pub fn status(&mut self) -> &mut StatusReporter {
+        &mut self.status
+    }
+
+    pub fn ignored(&self) -> u64 {
+        self.authority.ignored()
+    }
+}
