@@ -25,8 +25,10 @@ impl Residual {
             && self.rotation.norm() <= cfg.rotation_tolerance
     }
 
+    /// The squared weighted error: the quantity each least-squares step minimises (rotation rows scaled by
+    /// `rotation_weight`), so accepting a step and computing it agree on what "better" means.
     fn score(&self, cfg: &IkConfig) -> f64 {
-        self.position.norm() + cfg.rotation_weight * self.rotation.norm()
+        self.position.norm_squared() + (cfg.rotation_weight * self.rotation.norm()).powi(2)
     }
 }
 
@@ -136,8 +138,8 @@ impl IkSolver {
                 current = next;
                 damping = (damping * 0.5).max(cfg.damping * 0.01);
             } else {
-                damping = (damping * 4.0).min(1.0);
-                if damping >= 1.0 && next.score(cfg) >= current.score(cfg) {
+                damping *= 4.0;
+                if damping > 100.0 {
                     // Even tiny steps do not help: a local minimum (or the target is out of reach).
                     break;
                 }
@@ -167,7 +169,9 @@ impl IkSolver {
             }
             let candidate = self.solve(target, &self.restart_seed(seed, k));
             let w = self.config.rotation_weight;
-            let score = |s: &IkSolution| s.position_error_m + s.rotation_error_deg.to_radians() * w;
+            let score = |s: &IkSolution| {
+                s.position_error_m.powi(2) + (s.rotation_error_deg.to_radians() * w).powi(2)
+            };
             if candidate.converged || score(&candidate) < score(&best) {
                 best = candidate;
             }
@@ -200,9 +204,12 @@ impl IkSolver {
         error.fixed_rows_mut::<3>(3).copy_from(
             &(residual.rotation * (cfg.max_rotation_step / er.max(cfg.max_rotation_step))),
         );
-        let full: na::SMatrix<f64, 6, 7> = k::jacobian(self.kinematics.chain())
+        let w = cfg.rotation_weight;
+        error.fixed_rows_mut::<3>(3).scale_mut(w);
+        let mut full: na::SMatrix<f64, 6, 7> = k::jacobian(self.kinematics.chain())
             .fixed_slice::<6, 7>(0, 0)
             .into();
+        full.fixed_rows_mut::<3>(3).scale_mut(w);
         let rest = self.limits.unwrap_near(&cfg.rest, q);
         let pull = na::SVector::<f64, 7>::from_fn(|i, _| cfg.nullspace_gain * (rest[i] - q[i]));
         let mut jacobian = full;

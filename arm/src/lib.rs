@@ -1,6 +1,10 @@
-//! The Kinova Gen3 arm daemon's control code: inverse kinematics on the URDF chain (and, later, the joint-space
-//! trajectory generator, the driver trait and the safety layer).
+//! The Kinova Gen3 arm daemon: inverse kinematics on the URDF chain ([`ik`]), joint limits ([`joints`]), the
+//! hardware boundary ([`driver`]), command checks and the joint-space trajectory ([`controller`]), and the loop
+//! that ties them to the bus and the safety layer ([`daemon`]).
 
+pub mod controller;
+pub mod daemon;
+pub mod driver;
 pub mod ik;
 pub mod joints;
 

@@ -1,4 +1,4 @@
-//! `arm`: the Kinova Gen3 arm daemon. So far: its kinematics commands.
+//! `arm`: the Kinova Gen3 arm daemon (`arm run`) and its kinematics tools (`fk`, `ik`, `bench`).
 
 use anyhow::Result;
 use arm::{IkConfig, IkSolver};
@@ -17,6 +17,20 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Runs the daemon: <robot>/arm/cmd in, <robot>/arm/state out, the driver below (today: the simulator's).
+    Run {
+        #[command(flatten)]
+        session: bus::SessionConfig,
+        /// Who is in control until an episode event hands control over (`none`: nobody).
+        #[arg(long, default_value = "none")]
+        controller: String,
+        /// Tool targets farther than this from the current tool pose are refused (m).
+        #[arg(long, default_value_t = 0.5)]
+        max_tool_step_m: f64,
+        /// Control period (s); the loop runs once per driver report, which should come at this rate.
+        #[arg(long, default_value_t = 0.01)]
+        dt: f64,
+    },
     /// Forward kinematics: prints {"position":[x,y,z],"quaternion":[x,y,z,w]} in base_link (metres, w >= 0).
     Fk {
         /// Seven joint positions in radians, joint_1 first.
@@ -76,6 +90,24 @@ fn finite_array<const N: usize>(values: &[f64], what: &str) -> Result<[f64; N]> 
 
 fn main() -> Result<()> {
     match Cli::parse().command {
+        Command::Run {
+            session,
+            controller,
+            max_tool_step_m,
+            dt,
+        } => {
+            anyhow::ensure!(dt > 0.0 && dt <= 0.1, "--dt must be in (0, 0.1] s");
+            bus::logging::init();
+            let node = bus::Node::open(arm::daemon::NODE_NAME, &session)?;
+            let driver = arm::driver::SimArmDriver::new(&node)?;
+            let config = arm::controller::ArmConfig {
+                max_tool_step_m,
+                dt,
+                ..Default::default()
+            };
+            let mut daemon = arm::daemon::ArmDaemon::new(node, driver, config, &controller)?;
+            daemon.run(&std::sync::atomic::AtomicBool::new(false));
+        }
         Command::Fk { joints, frame } => {
             let q: [f64; 7] = finite_array(&joints, "joint positions")?;
             let pose = ArmKinematics::new(&RobotModel::tidybot(), frame)?.fk(&q);

@@ -9,7 +9,6 @@ use std::time::{Duration, Instant};
 use base::controller::BaseConfig;
 use base::{BaseDaemon, SimBaseDriver};
 use bus::msg::tidybot_msgs::{BaseCommand, BaseState, EStop, Status};
-use bus::session::Mode;
 use bus::{Delivery, Node, Publisher, Qos, SessionConfig, Subscriber};
 use sim::server::{BackgroundServer, ServerConfig};
 
@@ -33,32 +32,22 @@ impl Drop for Rig {
     }
 }
 
-/// Everyone is a client of the simulator's session, which routes (peers behind one hub would not see each
-/// other with gossip off; this is the robot's set-up with a router on board).
-fn client(port: u16) -> SessionConfig {
-    SessionConfig {
-        mode: Some(Mode::Client),
-        ..SessionConfig::connecting_to(port)
-    }
-}
-
 fn rig(controller: &str) -> Rig {
     let port = bus::session::free_loopback_port().unwrap();
-    let router = SessionConfig {
-        mode: Some(Mode::Router),
-        ..SessionConfig::listening_on(port)
-    };
-    let sim = BackgroundServer::spawn(router, ServerConfig::default()).unwrap();
+    // Everyone is a client of the simulator's session, which routes: the robot's set-up with a router on
+    // board (peers behind one hub would not see each other with gossip off).
+    let sim =
+        BackgroundServer::spawn(SessionConfig::router_on(port), ServerConfig::default()).unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
     let controller = controller.to_string();
     let daemon = std::thread::spawn(move || {
-        let node = Node::open("base", &client(port)).unwrap();
+        let node = Node::open("base", &SessionConfig::client_of(port)).unwrap();
         let driver = SimBaseDriver::new(&node).unwrap();
         let mut daemon = BaseDaemon::new(node, driver, BaseConfig::default(), &controller).unwrap();
         daemon.run(&flag);
     });
-    let observer = Node::open("observer", &client(port)).unwrap();
+    let observer = Node::open("observer", &SessionConfig::client_of(port)).unwrap();
     let keys = observer.keys().clone();
     let state = observer
         .subscriber(&keys.base_state(), Delivery::Latest(1))
@@ -91,7 +80,7 @@ impl Rig {
         &self,
         name: &str,
     ) -> (Node, Publisher<BaseCommand>, bus::liveliness::AliveToken) {
-        let node = Node::open(name, &client(self.port)).unwrap();
+        let node = Node::open(name, &SessionConfig::client_of(self.port)).unwrap();
         let publisher = node
             .publisher(&node.keys().base_cmd(), Qos::COMMAND)
             .unwrap();

@@ -117,6 +117,22 @@ impl SessionConfig {
         }
     }
 
+    /// A router on `tcp/127.0.0.1:port`: the robot's hub, routing between its clients.
+    pub fn router_on(port: u16) -> Self {
+        Self {
+            mode: Some(Mode::Router),
+            ..Self::listening_on(port)
+        }
+    }
+
+    /// A client of the router on `tcp/127.0.0.1:port`.
+    pub fn client_of(port: u16) -> Self {
+        Self {
+            mode: Some(Mode::Client),
+            ..Self::connecting_to(port)
+        }
+    }
+
     pub fn keys(&self) -> Result<Keys, crate::keys::KeyError> {
         Keys::new(&self.robot)
     }

@@ -148,14 +148,8 @@ fn node_names_obey_key_rules() {
 fn clients_talk_through_a_router() {
     // The laptop <-> robot set-up: a hub in router mode, every process a client of it.
     let port = bus::session::free_loopback_port().unwrap();
-    let router = bus::SessionConfig {
-        mode: Some(bus::session::Mode::Router),
-        ..bus::SessionConfig::listening_on(port)
-    };
-    let client = bus::SessionConfig {
-        mode: Some(bus::session::Mode::Client),
-        ..bus::SessionConfig::connecting_to(port)
-    };
+    let router = bus::SessionConfig::router_on(port);
+    let client = bus::SessionConfig::client_of(port);
     let _hub = bus::Node::open("hub", &router).unwrap();
     let laptop = bus::Node::open("laptop", &client).unwrap();
     let robot = bus::Node::open("robot", &client).unwrap();

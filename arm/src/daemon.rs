@@ -1,0 +1,124 @@
+//! The arm daemon's loop: one step per driver report, the safety layer deciding whether the arm may move.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use bus::liveliness::AliveToken;
+use bus::msg::geometry_msgs::Pose as PoseMsg;
+use bus::msg::tidybot_msgs::{ArmCommand, ArmState};
+use bus::msg::Header;
+use bus::{BusError, Delivery, Node, Publisher, Qos, Subscriber, Time};
+use safety::{Guard, Stop};
+
+use crate::controller::{ArmConfig, ArmController};
+use crate::driver::{ArmDriver, ArmFeedback, DriverError};
+
+/// The name the daemon runs under (`<robot>/alive/arm`, `<robot>/status/arm`).
+pub const NODE_NAME: &str = "arm";
+
+pub struct ArmDaemon<D: ArmDriver> {
+    node: Node,
+    driver: D,
+    controller: ArmController,
+    guard: Guard,
+    commands: Subscriber<ArmCommand>,
+    state: Publisher<ArmState>,
+    _alive: AliveToken,
+}
+
+impl<D: ArmDriver> ArmDaemon<D> {
+    /// `controller`: who is in control until an episode event says otherwise (`none`: nobody).
+    pub fn new(
+        node: Node,
+        driver: D,
+        config: ArmConfig,
+        controller: &str,
+    ) -> Result<Self, BusError> {
+        let keys = node.keys().clone();
+        Ok(Self {
+            guard: Guard::new(&node, controller, config.command_timeout_s)?,
+            commands: node.subscriber(&keys.arm_cmd(), Delivery::Fifo(64))?,
+            state: node.publisher(&keys.arm_state(), Qos::STREAM)?,
+            controller: ArmController::new(config),
+            _alive: node.declare_alive()?,
+            driver,
+            node,
+        })
+    }
+
+    pub fn run(&mut self, stop: &AtomicBool) {
+        while !stop.load(Ordering::Relaxed) {
+            self.step();
+        }
+    }
+
+    fn driver_report(&mut self) -> Option<ArmFeedback> {
+        let problem = match self.driver.next_feedback(Duration::from_millis(200)) {
+            Ok(Some(f)) => return Some(f),
+            Ok(None) => ("driver_silent", "no report from the arm driver"),
+            Err(DriverError::NotFinite) => ("driver_not_finite", "the arm driver reported NaN"),
+            Err(err) => {
+                tracing::warn!("arm driver: {err}");
+                return None;
+            }
+        };
+        let now = self.node.clock().now();
+        self.guard.status().warn(now, problem.0, problem.1);
+        None
+    }
+
+    /// Waits for one driver report and answers it. Never fails: problems become status reasons.
+    pub fn step(&mut self) {
+        let Some(feedback) = self.driver_report() else {
+            return;
+        };
+        let now = feedback.stamp;
+        self.guard.poll_events();
+        self.controller.observe(&feedback);
+        for received in self.commands.drain() {
+            let cmd = received.msg;
+            if !self.guard.admit(now, &cmd.source) {
+                continue;
+            }
+            match self.controller.check(&cmd) {
+                Ok((goal, remark)) => {
+                    self.controller.set_goal(goal);
+                    self.guard.accepted(now);
+                    if let Some(r) = remark {
+                        self.guard.refused(now, r.code, &r.message);
+                    }
+                }
+                Err(refusal) => self.guard.refused(now, refusal.code, &refusal.message),
+            }
+        }
+        let moving = self.controller.goal().is_some();
+        let stop = self.guard.stop(now, moving).map(|reason| match reason {
+            Stop::EStop => ArmState::MODE_ESTOP,
+            Stop::ControllerLost | Stop::Watchdog => ArmState::MODE_HOLDING,
+        });
+        let (joints, gripper) = self.controller.step(stop);
+        if let Err(err) = self.driver.command(joints, gripper, feedback.stamp) {
+            tracing::warn!("arm driver: {err}");
+        }
+        self.publish_state(now, &feedback);
+    }
+
+    fn publish_state(&mut self, now: Time, feedback: &ArmFeedback) {
+        let tool = self.controller.measured_tool().unwrap_or(urdf::Pose {
+            position: [0.0; 3],
+            quaternion: [0.0, 0.0, 0.0, 1.0],
+        });
+        let state = ArmState {
+            header: Header::new(now, "base_link"),
+            position: feedback.joints,
+            velocity: feedback.velocities,
+            tool_pose: PoseMsg::new(tool.position, tool.quaternion),
+            gripper: feedback.gripper,
+            command_age_s: self.guard.command_age_s(now).min(1e9),
+            mode: self.controller.mode(),
+        };
+        if let Err(err) = self.state.publish_stamped(&state) {
+            tracing::warn!("cannot publish arm state: {err}");
+        }
+    }
+}
