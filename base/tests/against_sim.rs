@@ -33,18 +33,30 @@ impl Drop for Rig {
 }
 
 fn rig(controller: &str) -> Rig {
+    rig_at(controller, sim::world::CONTROL_DT)
+}
+
+/// The rig with the simulated hardware and the daemon at a control period of `dt`.
+fn rig_at(controller: &str, dt: f64) -> Rig {
     let port = bus::session::free_loopback_port().unwrap();
+    let sim_config = ServerConfig {
+        control_dt: dt,
+        ..ServerConfig::default()
+    };
     // Everyone is a client of the simulator's session, which routes: the robot's set-up with a router on
     // board (peers behind one hub would not see each other with gossip off).
-    let sim =
-        BackgroundServer::spawn(SessionConfig::router_on(port), ServerConfig::default()).unwrap();
+    let sim = BackgroundServer::spawn(SessionConfig::router_on(port), sim_config).unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
     let controller = controller.to_string();
     let daemon = std::thread::spawn(move || {
         let node = Node::open("base", &SessionConfig::client_of(port)).unwrap();
         let driver = SimBaseDriver::new(&node).unwrap();
-        let mut daemon = BaseDaemon::new(node, driver, BaseConfig::default(), &controller).unwrap();
+        let config = BaseConfig {
+            dt,
+            ..BaseConfig::default()
+        };
+        let mut daemon = BaseDaemon::new(node, driver, config, &controller).unwrap();
         daemon.run(&flag);
     });
     let observer = Node::open("observer", &SessionConfig::client_of(port)).unwrap();
@@ -140,6 +152,35 @@ fn a_pose_target_one_metre_away_is_reached_within_a_centimetre() {
     assert!(error < 0.01, "pose {:?}, error {error}", state.pose);
     assert!((state.pose[2] - target[2]).abs() < 0.01);
     assert_eq!(state.mode, BaseState::MODE_POSE);
+}
+
+#[test]
+fn the_loop_runs_at_250_hz_when_the_driver_does() {
+    let rig = rig_at("teleop", 1.0 / 250.0);
+    let (_node, cmd, _alive) = rig.controller("teleop");
+    let counter = rig
+        .observer
+        .subscriber::<BaseState>(&rig.observer.keys().base_state(), Delivery::Fifo(1024))
+        .unwrap();
+    let target = [0.6, -0.4, -0.5];
+    stream(
+        &cmd,
+        &command(BaseCommand::MODE_POSE, "teleop", target),
+        Duration::from_millis(3500),
+    );
+    let states = counter.drain();
+    let span = states
+        .last()
+        .unwrap()
+        .msg
+        .header
+        .stamp
+        .seconds_since(states[0].msg.header.stamp);
+    let rate = (states.len() - 1) as f64 / span;
+    assert!(rate > 200.0, "base state at {rate:.0} Hz");
+    let state = rig.latest();
+    let error = (state.pose[0] - target[0]).hypot(state.pose[1] - target[1]);
+    assert!(error < 0.01, "pose {:?}, error {error}", state.pose);
 }
 
 #[test]

@@ -80,6 +80,9 @@ enum Command {
         /// Camera image size, WIDTHxHEIGHT.
         #[arg(long, default_value = "84x84", value_parser = parse_size)]
         image_size: (u32, u32),
+        /// Control rate of the simulated hardware (Hz): 100 by default, 250 for a base loop like TidyBot++'s.
+        #[arg(long, default_value_t = 100.0)]
+        control_hz: f64,
         /// Stop after this many seconds of wall time (0: run until killed).
         #[arg(long, default_value_t = 0.0)]
         max_wall_s: f64,
@@ -118,8 +121,13 @@ fn main() -> Result<()> {
             lockstep_timeout_ms,
             camera_hz,
             image_size,
+            control_hz,
             max_wall_s,
         } => {
+            anyhow::ensure!(
+                (10.0..=1000.0).contains(&control_hz),
+                "--control-hz must be in 10..1000"
+            );
             bus::logging::init();
             let timing = if clock == "sim" {
                 Timing::Simulated {
@@ -135,6 +143,7 @@ fn main() -> Result<()> {
                 timing,
                 camera_hz,
                 image_size,
+                control_dt: 1.0 / control_hz,
                 ..ServerConfig::default()
             };
             let mut server = SimServer::new(&session, config)?;

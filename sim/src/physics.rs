@@ -8,7 +8,7 @@ use rapier3d::prelude::*;
 use crate::math::{planar_pose, Pose, Vec3};
 use crate::scene::{props, Placement, SceneSpec};
 
-/// Fixed physics step (s); the control loop runs at a multiple of it.
+/// Longest physics step (s): a control tick is split into equal steps no longer than this.
 pub const PHYSICS_DT: f64 = 0.005;
 
 /// Half-extents of the base's collision box and the height of its centre.
@@ -124,9 +124,10 @@ impl Physics {
         }
     }
 
-    /// Advances one physics step with the hand at `tool` and the base at `base` (both world poses at the end
-    /// of the step).
-    pub fn step(&mut self, tool: &Pose, base: &[f64; 3]) {
+    /// Advances one physics step of `dt` with the hand at `tool` and the base at `base` (both world poses at
+    /// the end of the step).
+    pub fn step(&mut self, tool: &Pose, base: &[f64; 3], dt: f64) {
+        self.world.integration_parameters.dt = dt as f32;
         if let Some(relative) = self.held {
             let target = *tool * relative;
             self.world.bodies[self.cube].set_next_kinematic_position(target);

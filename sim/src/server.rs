@@ -53,6 +53,8 @@ pub struct ServerConfig {
     pub camera_hz: f64,
     pub image_size: (u32, u32),
     pub command_timeout: Duration,
+    /// Control period (s): hardware feedback goes out and commands are applied once per period.
+    pub control_dt: f64,
 }
 
 impl Default for ServerConfig {
@@ -64,6 +66,7 @@ impl Default for ServerConfig {
             camera_hz: 10.0,
             image_size: crate::world::POLICY_IMAGE,
             command_timeout: Duration::from_millis(250),
+            control_dt: CONTROL_DT,
         }
     }
 }
@@ -178,7 +181,8 @@ impl SimServer {
             self.tick()?;
             ticks_since_start += 1;
             if self.config.timing == Timing::RealTime {
-                let due = start + Duration::from_secs_f64(ticks_since_start as f64 * CONTROL_DT);
+                let due = start
+                    + Duration::from_secs_f64(ticks_since_start as f64 * self.config.control_dt);
                 if let Some(wait) = due.checked_duration_since(Instant::now()) {
                     std::thread::sleep(wait);
                 }
@@ -196,14 +200,15 @@ impl SimServer {
         self.take_commands();
         self.serve_requests()?;
         let command = self.low_level_command();
-        self.world.step(&command);
+        let dt = self.config.control_dt;
+        self.world.step_for(&command, dt);
         self.tick += 1;
-        self.elapsed_s += CONTROL_DT;
+        self.elapsed_s += dt;
         if let Some(clock) = &self.clock {
             clock.set(Time::from_nanos((self.elapsed_s * 1e9).round() as i64));
         }
         self.publish_state()?;
-        let every = (1.0 / (self.config.camera_hz.max(0.1) * CONTROL_DT))
+        let every = (1.0 / (self.config.camera_hz.max(0.1) * dt))
             .round()
             .max(1.0) as u64;
         if self.tick % every == 0 {
@@ -217,7 +222,7 @@ impl SimServer {
             let tick = SimTick {
                 header: Header::new(self.now(), "sim"),
                 tick: self.tick,
-                dt: CONTROL_DT,
+                dt,
                 lockstep: !lockstep.is_empty(),
             };
             self.sim_clock.publish_stamped(&tick)?;

@@ -8,9 +8,9 @@ use crate::robot::{finger_gap, gripper_for_gap, LowLevelCommand, RobotLimits, Ro
 use crate::scene::{props, SceneSpec, Task};
 use crate::task::{EpisodeMetrics, Judge, Snapshot};
 
-/// The control period: commands are applied and the judge looks every 10 ms (100 Hz, stack.md section 3).
+/// The default control period: commands are applied and the judge looks every 10 ms (100 Hz, stack.md
+/// section 3). [`World::step_for`] takes any other period (250 Hz for a base loop like TidyBot++'s).
 pub const CONTROL_DT: f64 = 0.01;
-const SUBSTEPS: usize = (CONTROL_DT / PHYSICS_DT + 0.5) as usize;
 
 /// The policy's image size (policy.md): both cameras render 84x84 unless asked otherwise.
 pub const POLICY_IMAGE: (u32, u32) = (84, 84);
@@ -42,7 +42,8 @@ pub struct World {
     body: RobotBody,
     physics: Physics,
     judge: Judge,
-    time_s: f64,
+    /// Simulated time in whole nanoseconds, so any mix of periods adds up exactly.
+    elapsed_ns: i64,
     ticks: u64,
     tool: Pose,
 }
@@ -65,7 +66,7 @@ impl World {
             body,
             physics,
             judge,
-            time_s: 0.0,
+            elapsed_ns: 0,
             ticks: 0,
             tool,
         }
@@ -84,7 +85,7 @@ impl World {
     }
 
     pub fn time_s(&self) -> f64 {
-        self.time_s
+        self.elapsed_ns as f64 * 1e-9
     }
 
     pub fn ticks(&self) -> u64 {
@@ -115,20 +116,27 @@ impl World {
         self.judge.done()
     }
 
-    /// One control tick (10 ms) under `command`.
+    /// One control tick of the default period ([`CONTROL_DT`]) under `command`.
     pub fn step(&mut self, command: &LowLevelCommand) {
-        for _ in 0..SUBSTEPS {
-            self.robot.step(command, &self.limits, PHYSICS_DT);
+        self.step_for(command, CONTROL_DT);
+    }
+
+    /// One control tick of `dt` seconds under `command`, in physics steps of at most [`PHYSICS_DT`].
+    pub fn step_for(&mut self, command: &LowLevelCommand, dt: f64) {
+        let substeps = (dt / PHYSICS_DT).ceil().max(1.0) as usize;
+        let h = dt / substeps as f64;
+        for _ in 0..substeps {
+            self.robot.step(command, &self.limits, h);
             let previous_tool = self.tool;
             self.tool = self.body.frames(&self.robot).tool;
-            self.update_grasp(&previous_tool);
-            self.physics.step(&self.tool, &self.robot.base_pose);
+            self.update_grasp(&previous_tool, h);
+            self.physics.step(&self.tool, &self.robot.base_pose, h);
         }
         self.ticks += 1;
-        self.time_s = self.ticks as f64 * CONTROL_DT;
+        self.elapsed_ns += (dt * 1e9).round() as i64;
         let cube = self.physics.cube_pose().translation;
         self.judge.update(&Snapshot {
-            time_s: self.time_s,
+            time_s: self.time_s(),
             cube,
             cube_speed: self.physics.cube_velocity().length(),
             holding: self.physics.is_holding(),
@@ -138,12 +146,11 @@ impl World {
 
     /// Grasp when closing fingers reach a cube that sits between the pads; release when the fingers open
     /// from it.
-    fn update_grasp(&mut self, previous_tool: &Pose) {
+    fn update_grasp(&mut self, previous_tool: &Pose, dt: f64) {
         if self.physics.is_holding() {
             let stop = self.robot.gripper_stop.unwrap_or(1.0);
             if self.robot.gripper_target < stop - 0.05 {
-                let velocity =
-                    (self.tool.translation - previous_tool.translation) / PHYSICS_DT as f32;
+                let velocity = (self.tool.translation - previous_tool.translation) / dt as f32;
                 self.physics.release(velocity);
                 self.robot.gripper_stop = None;
             }
