@@ -1,0 +1,89 @@
+//! Helpers of the cross-process tests: the workspace's binaries as child processes that never outlive a test.
+
+#![allow(dead_code)] // each test file uses its own subset
+
+use std::io::Read;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// A workspace binary built next to `stack` (`cargo test --workspace` builds them all).
+pub fn binary(name: &str) -> PathBuf {
+    let stack = PathBuf::from(env!("CARGO_BIN_EXE_stack"));
+    let path = stack.with_file_name(name);
+    assert!(
+        path.is_file(),
+        "{} is missing: build the workspace's binaries (cargo test --workspace)",
+        path.display()
+    );
+    path
+}
+
+/// A child process that is killed if the test ends before it exits.
+pub struct Proc(Child);
+
+impl Proc {
+    pub fn spawn(program: &std::path::Path, args: &[&str]) -> Self {
+        let child = Command::new(program)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap_or_else(|e| panic!("{} starts: {e}", program.display()));
+        Proc(child)
+    }
+
+    /// The `stack` launcher with `args`.
+    pub fn stack(args: &[&str]) -> Self {
+        Self::spawn(std::path::Path::new(env!("CARGO_BIN_EXE_stack")), args)
+    }
+
+    pub fn child(&mut self) -> &mut Child {
+        &mut self.0
+    }
+
+    /// Waits (bounded) for exit and parses the last stdout line as JSON.
+    pub fn finish(mut self, limit: Duration) -> (bool, serde_json::Value) {
+        let deadline = Instant::now() + limit;
+        let status = loop {
+            if let Some(status) = self.0.try_wait().unwrap() {
+                break status;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "process did not finish in {limit:?}"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let mut out = String::new();
+        self.0
+            .stdout
+            .take()
+            .unwrap()
+            .read_to_string(&mut out)
+            .unwrap();
+        let last = out.lines().last().unwrap_or_default();
+        let json = serde_json::from_str(last).unwrap_or_else(|e| panic!("{e}: {out}"));
+        (status.success(), json)
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// A client session of the router on `port`, retried until the router (a process just started) listens.
+pub fn client_when_up(name: &str, port: u16, limit: Duration) -> bus::Node {
+    let deadline = Instant::now() + limit;
+    loop {
+        match bus::Node::open(name, &bus::SessionConfig::client_of(port)) {
+            Ok(node) => return node,
+            Err(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(100)),
+            Err(err) => panic!("no router on port {port} after {limit:?}: {err}"),
+        }
+    }
+}
