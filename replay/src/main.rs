@@ -1,0 +1,99 @@
+//! `replay`: tools for recorded datasets. `list` prints the episodes, `stats` the feature statistics, `verify`
+//! checks a dataset with our reader and with pyarrow.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use replay::Dataset;
+
+#[derive(Parser)]
+#[command(
+    name = "replay",
+    about = "Recorded datasets (LeRobot v3 layout): list, stats, verify"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// One line per episode (index, frames, task); a JSON summary last.
+    List { dataset: PathBuf },
+    /// Loads every episode with our reader and checks the layout independently with pyarrow.
+    Verify {
+        dataset: PathBuf,
+        /// Python with pyarrow (default: $TIDYBOT_PYTHON, the repository's .venv, python3).
+        #[arg(long)]
+        python: Option<PathBuf>,
+    },
+    /// meta/stats.json as a table (mean and std per component); `--json` prints it whole.
+    Stats {
+        dataset: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn main() -> Result<()> {
+    match Cli::parse().command {
+        Command::List { dataset } => {
+            let d = Dataset::open(&dataset)?;
+            for e in d.episodes() {
+                println!(
+                    "episode {:>6}  {:>5} frames  {}",
+                    e.episode_index, e.length, e.task
+                );
+            }
+            println!(
+                "{}",
+                serde_json::json!({"episodes": d.episodes().len(), "frames": d.num_frames(),
+                    "tasks": d.tasks(), "fps": d.info().fps})
+            );
+        }
+        Command::Verify { dataset, python } => {
+            let (episodes, frames) = replay::verify::with_our_reader(&dataset)?;
+            let python = python.unwrap_or_else(replay::verify::default_python);
+            let report = replay::verify::with_pyarrow(&dataset, &python)?;
+            println!(
+                "{}",
+                serde_json::json!({"episodes": episodes, "frames": frames, "pyarrow": report})
+            );
+        }
+        Command::Stats { dataset, json } => {
+            let d = Dataset::open(&dataset)?;
+            let text = std::fs::read_to_string(replay::layout::stats_path(d.root()))?;
+            let stats: serde_json::Map<String, serde_json::Value> = serde_json::from_str(&text)?;
+            if json {
+                println!("{}", serde_json::Value::Object(stats));
+            } else {
+                println!("| feature | count | mean | std |\n|---|---:|---|---|");
+                for (name, s) in &stats {
+                    let fmt = |v: &serde_json::Value| {
+                        let mut out = Vec::new();
+                        flatten(v, &mut out);
+                        out.iter()
+                            .map(|x| format!("{x:.3}"))
+                            .collect::<Vec<_>>()
+                            .join(" ")
+                    };
+                    println!(
+                        "| {name} | {} | {} | {} |",
+                        s["count"][0],
+                        fmt(&s["mean"]),
+                        fmt(&s["std"])
+                    );
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+fn flatten(v: &serde_json::Value, out: &mut Vec<f64>) {
+    match v {
+        serde_json::Value::Array(a) => a.iter().for_each(|x| flatten(x, out)),
+        other => out.extend(other.as_f64()),
+    }
+}

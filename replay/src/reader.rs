@@ -1,0 +1,142 @@
+//! Opening a dataset: `meta/info.json` is the commit point, so rows of a last episode whose info.json never
+//! got written are ignored, and everything the totals name must be there.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+
+use crate::layout::{self, Info};
+use crate::tables::{self, EpisodeRow, StoredFrame};
+use crate::writer::RgbImage;
+
+pub struct Dataset {
+    root: PathBuf,
+    info: Info,
+    episodes: Vec<EpisodeRow>,
+    tasks: Vec<String>,
+}
+
+impl Dataset {
+    pub fn open(root: &Path) -> Result<Self> {
+        let info_path = layout::info_path(root);
+        let info: Info = serde_json::from_slice(&std::fs::read(&info_path).with_context(|| {
+            format!(
+                "{} is not a dataset: no {}",
+                root.display(),
+                info_path.display()
+            )
+        })?)
+        .with_context(|| format!("{} does not parse", info_path.display()))?;
+        if info.codebase_version != layout::CODEBASE_VERSION {
+            bail!(
+                "{}: codebase_version {} (this reader knows {})",
+                root.display(),
+                info.codebase_version,
+                layout::CODEBASE_VERSION
+            );
+        }
+        let (mut episodes, mut tasks) = (Vec::new(), Vec::new());
+        if info.total_episodes > 0 {
+            episodes = tables::read_episodes(&layout::episodes_path(root))?;
+            tasks = tables::read_tasks(&layout::tasks_path(root))?;
+        }
+        if episodes.len() < info.total_episodes {
+            bail!(
+                "{}: info.json counts {} episodes, meta/episodes has {}",
+                root.display(),
+                info.total_episodes,
+                episodes.len()
+            );
+        }
+        // Rows past the committed total belong to an append that did not finish.
+        episodes.truncate(info.total_episodes);
+        let mut next = 0i64;
+        for (i, e) in episodes.iter().enumerate() {
+            if e.episode_index != i as i64
+                || e.dataset_from_index != next
+                || e.dataset_to_index != next + e.length
+            {
+                bail!("{}: episode {i} has inconsistent indices", root.display());
+            }
+            next = e.dataset_to_index;
+        }
+        if next as usize != info.total_frames {
+            bail!(
+                "{}: episodes hold {next} frames, info.json says {}",
+                root.display(),
+                info.total_frames
+            );
+        }
+        Ok(Self {
+            root: root.to_path_buf(),
+            info,
+            episodes,
+            tasks,
+        })
+    }
+
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+    pub fn info(&self) -> &Info {
+        &self.info
+    }
+    pub fn episodes(&self) -> &[EpisodeRow] {
+        &self.episodes
+    }
+    pub fn tasks(&self) -> &[String] {
+        &self.tasks
+    }
+    pub fn num_frames(&self) -> usize {
+        self.info.total_frames
+    }
+
+    /// Every frame of episode `i`, checked against its metadata row.
+    pub fn load_episode(&self, i: usize) -> Result<Vec<StoredFrame>> {
+        let row = self
+            .episodes
+            .get(i)
+            .with_context(|| format!("no episode {i} (the dataset has {})", self.episodes.len()))?;
+        let path = layout::data_path(&self.root, i);
+        let frames = tables::read_data(&path)?;
+        if frames.len() as i64 != row.length {
+            bail!(
+                "{}: {} frames, meta/episodes says {}",
+                path.display(),
+                frames.len(),
+                row.length
+            );
+        }
+        for (k, f) in frames.iter().enumerate() {
+            if f.episode_index != i as i64
+                || f.frame_index != k as i64
+                || f.index != row.dataset_from_index + k as i64
+            {
+                bail!("{}: frame {k} has inconsistent indices", path.display());
+            }
+        }
+        Ok(frames)
+    }
+}
+
+/// Decodes a stored PNG.
+pub fn decode_png(bytes: &[u8]) -> Result<RgbImage> {
+    let mut decoder = png::Decoder::new(std::io::Cursor::new(bytes));
+    decoder.set_transformations(png::Transformations::EXPAND);
+    let mut reader = decoder.read_info().context("not a PNG")?;
+    let mut buf = vec![0; reader.output_buffer_size().context("PNG too large")?];
+    let info = reader.next_frame(&mut buf).context("corrupt PNG")?;
+    if info.color_type != png::ColorType::Rgb || info.bit_depth != png::BitDepth::Eight {
+        bail!(
+            "PNG is {:?} {:?}, expected 8-bit RGB",
+            info.color_type,
+            info.bit_depth
+        );
+    }
+    buf.truncate(info.buffer_size());
+    Ok(RgbImage {
+        width: info.width,
+        height: info.height,
+        rgb: buf,
+    })
+}

@@ -1,0 +1,319 @@
+//! The three parquet tables of the dataset (frames, episodes, tasks) as arrow record batches, both ways.
+//! Column types follow what LeRobot's Hugging Face `datasets` features become in arrow: fixed-size float32
+//! lists for vectors, `struct<bytes: binary, path: string>` for images.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use anyhow::{bail, Context, Result};
+use arrow_array::builder::{ListBuilder, StringBuilder};
+use arrow_array::cast::AsArray;
+use arrow_array::types::{Float32Type, Int64Type};
+use arrow_array::{
+    Array, ArrayRef, BinaryArray, FixedSizeListArray, Float32Array, Int64Array, RecordBatch,
+    StringArray, StructArray,
+};
+use arrow_schema::{DataType, Field, Fields, Schema};
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use parquet::arrow::ArrowWriter;
+
+use crate::files::write_atomic;
+use crate::layout::{ACTION, IMAGES, STATE};
+
+/// One frame as stored: vectors, PNG bytes of both cameras, and its indices.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoredFrame {
+    pub state: Vec<f32>,
+    pub action: Vec<f32>,
+    pub png: [Vec<u8>; 2],
+    pub timestamp: f32,
+    pub frame_index: i64,
+    pub episode_index: i64,
+    pub index: i64,
+    pub task_index: i64,
+}
+
+/// One row of `meta/episodes`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeRow {
+    pub episode_index: i64,
+    pub task: String,
+    pub length: i64,
+    pub data_chunk_index: i64,
+    pub data_file_index: i64,
+    pub dataset_from_index: i64,
+    pub dataset_to_index: i64,
+}
+
+fn vector_type(n: usize) -> DataType {
+    DataType::FixedSizeList(
+        Arc::new(Field::new("item", DataType::Float32, true)),
+        n as i32,
+    )
+}
+
+fn image_fields() -> Fields {
+    Fields::from(vec![
+        Field::new("bytes", DataType::Binary, true),
+        Field::new("path", DataType::Utf8, true),
+    ])
+}
+
+pub fn data_schema(state_dim: usize, action_dim: usize) -> Schema {
+    let mut fields = vec![Field::new(STATE, vector_type(state_dim), false)];
+    for image in IMAGES {
+        fields.push(Field::new(image, DataType::Struct(image_fields()), false));
+    }
+    fields.push(Field::new(ACTION, vector_type(action_dim), false));
+    fields.push(Field::new("timestamp", DataType::Float32, false));
+    for index in ["frame_index", "episode_index", "index", "task_index"] {
+        fields.push(Field::new(index, DataType::Int64, false));
+    }
+    Schema::new(fields)
+}
+
+fn vectors(rows: impl Iterator<Item = Vec<f32>>, n: usize) -> Result<ArrayRef> {
+    let flat: Vec<f32> = rows
+        .map(|r| {
+            if r.len() == n {
+                Ok(r)
+            } else {
+                bail!("a vector has {} values, expected {n}", r.len())
+            }
+        })
+        .collect::<Result<Vec<_>>>()?
+        .concat();
+    let values = Arc::new(Float32Array::from(flat));
+    let field = Arc::new(Field::new("item", DataType::Float32, true));
+    Ok(Arc::new(FixedSizeListArray::try_new(
+        field, n as i32, values, None,
+    )?))
+}
+
+fn images(pngs: Vec<&[u8]>) -> Result<ArrayRef> {
+    let n = pngs.len();
+    let bytes: ArrayRef = Arc::new(BinaryArray::from_vec(pngs));
+    let paths: ArrayRef = Arc::new(StringArray::from(vec![None::<&str>; n]));
+    Ok(Arc::new(StructArray::try_new(
+        image_fields(),
+        vec![bytes, paths],
+        None,
+    )?))
+}
+
+pub fn data_batch(
+    frames: &[StoredFrame],
+    state_dim: usize,
+    action_dim: usize,
+) -> Result<RecordBatch> {
+    let schema = Arc::new(data_schema(state_dim, action_dim));
+    let ints = |f: fn(&StoredFrame) -> i64| -> ArrayRef {
+        Arc::new(Int64Array::from_iter_values(frames.iter().map(f)))
+    };
+    let columns: Vec<ArrayRef> = vec![
+        vectors(frames.iter().map(|f| f.state.clone()), state_dim)?,
+        images(frames.iter().map(|f| f.png[0].as_slice()).collect())?,
+        images(frames.iter().map(|f| f.png[1].as_slice()).collect())?,
+        vectors(frames.iter().map(|f| f.action.clone()), action_dim)?,
+        Arc::new(Float32Array::from_iter_values(
+            frames.iter().map(|f| f.timestamp),
+        )),
+        ints(|f| f.frame_index),
+        ints(|f| f.episode_index),
+        ints(|f| f.index),
+        ints(|f| f.task_index),
+    ];
+    Ok(RecordBatch::try_new(schema, columns)?)
+}
+
+pub fn write_parquet(path: &Path, batch: &RecordBatch) -> Result<()> {
+    let mut writer = ArrowWriter::try_new(Vec::new(), batch.schema(), None)?;
+    writer.write(batch)?;
+    let bytes = writer.into_inner()?;
+    write_atomic(path, &bytes)
+}
+
+/// Every row of a parquet file as record batches.
+pub fn read_parquet(path: &Path) -> Result<Vec<RecordBatch>> {
+    let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let reader = ParquetRecordBatchReaderBuilder::try_new(file)
+        .with_context(|| format!("{} is not a readable parquet file", path.display()))?
+        .build()?;
+    reader
+        .collect::<Result<Vec<_>, _>>()
+        .with_context(|| format!("reading {}", path.display()))
+}
+
+fn column<'a>(batch: &'a RecordBatch, name: &str) -> Result<&'a ArrayRef> {
+    batch
+        .column_by_name(name)
+        .with_context(|| format!("column `{name}` is missing"))
+}
+
+fn int_column(batch: &RecordBatch, name: &str) -> Result<Vec<i64>> {
+    let array = column(batch, name)?
+        .as_primitive_opt::<Int64Type>()
+        .with_context(|| format!("column `{name}` is not int64"))?;
+    Ok(array.values().to_vec())
+}
+
+fn vector_column(batch: &RecordBatch, name: &str) -> Result<Vec<Vec<f32>>> {
+    let list = column(batch, name)?
+        .as_fixed_size_list_opt()
+        .with_context(|| format!("column `{name}` is not a fixed-size list"))?;
+    let values = list
+        .values()
+        .as_primitive_opt::<Float32Type>()
+        .with_context(|| format!("column `{name}` does not hold float32"))?;
+    let n = list.value_length() as usize;
+    Ok(values.values().chunks(n).map(|c| c.to_vec()).collect())
+}
+
+fn image_column(batch: &RecordBatch, name: &str) -> Result<Vec<Vec<u8>>> {
+    let s = column(batch, name)?
+        .as_struct_opt()
+        .with_context(|| format!("column `{name}` is not an image struct"))?;
+    let bytes = s
+        .column_by_name("bytes")
+        .and_then(|b| b.as_binary_opt::<i32>())
+        .with_context(|| format!("column `{name}` has no binary `bytes`"))?;
+    Ok((0..bytes.len()).map(|i| bytes.value(i).to_vec()).collect())
+}
+
+pub fn read_data(path: &Path) -> Result<Vec<StoredFrame>> {
+    let mut frames = Vec::new();
+    for batch in read_parquet(path)? {
+        let state = vector_column(&batch, STATE)?;
+        let action = vector_column(&batch, ACTION)?;
+        let base = image_column(&batch, IMAGES[0])?;
+        let wrist = image_column(&batch, IMAGES[1])?;
+        let timestamp = column(&batch, "timestamp")?
+            .as_primitive_opt::<Float32Type>()
+            .context("`timestamp` is not float32")?
+            .values()
+            .to_vec();
+        let (fi, ei, ii, ti) = (
+            int_column(&batch, "frame_index")?,
+            int_column(&batch, "episode_index")?,
+            int_column(&batch, "index")?,
+            int_column(&batch, "task_index")?,
+        );
+        let rows = batch.num_rows();
+        if [
+            state.len(),
+            action.len(),
+            base.len(),
+            wrist.len(),
+            timestamp.len(),
+        ]
+        .iter()
+        .any(|&n| n != rows)
+        {
+            bail!("{}: columns of different lengths", path.display());
+        }
+        for (r, ((state, action), (base, wrist))) in state
+            .into_iter()
+            .zip(action)
+            .zip(base.into_iter().zip(wrist))
+            .enumerate()
+        {
+            frames.push(StoredFrame {
+                state,
+                action,
+                png: [base, wrist],
+                timestamp: timestamp[r],
+                frame_index: fi[r],
+                episode_index: ei[r],
+                index: ii[r],
+                task_index: ti[r],
+            });
+        }
+    }
+    Ok(frames)
+}
+
+pub fn episodes_batch(rows: &[EpisodeRow]) -> Result<RecordBatch> {
+    let mut tasks = ListBuilder::new(StringBuilder::new());
+    for r in rows {
+        tasks.values().append_value(&r.task);
+        tasks.append(true);
+    }
+    let ints = |f: fn(&EpisodeRow) -> i64| -> ArrayRef {
+        Arc::new(Int64Array::from_iter_values(rows.iter().map(f)))
+    };
+    let zeros = || -> ArrayRef { Arc::new(Int64Array::from(vec![0i64; rows.len()])) };
+    let tasks: ArrayRef = Arc::new(tasks.finish());
+    let columns: Vec<(&str, ArrayRef)> = vec![
+        ("episode_index", ints(|r| r.episode_index)),
+        ("tasks", tasks),
+        ("length", ints(|r| r.length)),
+        ("data/chunk_index", ints(|r| r.data_chunk_index)),
+        ("data/file_index", ints(|r| r.data_file_index)),
+        ("dataset_from_index", ints(|r| r.dataset_from_index)),
+        ("dataset_to_index", ints(|r| r.dataset_to_index)),
+        ("meta/episodes/chunk_index", zeros()),
+        ("meta/episodes/file_index", zeros()),
+    ];
+    Ok(RecordBatch::try_from_iter(columns)?)
+}
+
+pub fn read_episodes(path: &Path) -> Result<Vec<EpisodeRow>> {
+    let mut rows = Vec::new();
+    for batch in read_parquet(path)? {
+        let tasks = column(&batch, "tasks")?
+            .as_list_opt::<i32>()
+            .context("`tasks` is not a list")?;
+        let (ep, len, chunk, file, from, to) = (
+            int_column(&batch, "episode_index")?,
+            int_column(&batch, "length")?,
+            int_column(&batch, "data/chunk_index")?,
+            int_column(&batch, "data/file_index")?,
+            int_column(&batch, "dataset_from_index")?,
+            int_column(&batch, "dataset_to_index")?,
+        );
+        for r in 0..batch.num_rows() {
+            let task = tasks.value(r);
+            let task = task
+                .as_string_opt::<i32>()
+                .filter(|t| !t.is_empty())
+                .map(|t| t.value(0).to_string())
+                .context("an episode without a task")?;
+            rows.push(EpisodeRow {
+                episode_index: ep[r],
+                task,
+                length: len[r],
+                data_chunk_index: chunk[r],
+                data_file_index: file[r],
+                dataset_from_index: from[r],
+                dataset_to_index: to[r],
+            });
+        }
+    }
+    Ok(rows)
+}
+
+pub fn tasks_batch(tasks: &[String]) -> Result<RecordBatch> {
+    let index: ArrayRef = Arc::new(Int64Array::from_iter_values(0..tasks.len() as i64));
+    let names: ArrayRef = Arc::new(StringArray::from_iter_values(tasks.iter()));
+    Ok(RecordBatch::try_from_iter(vec![
+        ("task_index", index),
+        ("task", names),
+    ])?)
+}
+
+pub fn read_tasks(path: &Path) -> Result<Vec<String>> {
+    let mut tasks = Vec::new();
+    for batch in read_parquet(path)? {
+        let names = column(&batch, "task")?
+            .as_string_opt::<i32>()
+            .context("`task` is not a string")?;
+        let index = int_column(&batch, "task_index")?;
+        for (r, &i) in index.iter().enumerate() {
+            if i as usize != tasks.len() {
+                bail!("tasks.parquet is not in task_index order");
+            }
+            tasks.push(names.value(r).to_string());
+        }
+    }
+    Ok(tasks)
+}

@@ -1,0 +1,70 @@
+//! Checking a dataset: with our reader (every episode loads, indices line up) and independently with pyarrow
+//! against the LeRobot v3 layout (the script in `tests/python/check_lerobot.py`, embedded here).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{bail, Context, Result};
+
+use crate::reader::{decode_png, Dataset};
+
+const PYARROW_CHECK: &str = include_str!("../tests/python/check_lerobot.py");
+
+/// Opens the dataset and loads every episode and image; returns (episodes, frames).
+pub fn with_our_reader(root: &Path) -> Result<(usize, usize)> {
+    let dataset = Dataset::open(root)?;
+    let (w, h) = dataset.info().image_size()?;
+    let mut frames = 0;
+    for i in 0..dataset.episodes().len() {
+        for f in dataset.load_episode(i)? {
+            for png in &f.png {
+                let image = decode_png(png)?;
+                if (image.width, image.height) != (w, h) {
+                    bail!(
+                        "episode {i}: a {}x{} image in a {w}x{h} dataset",
+                        image.width,
+                        image.height
+                    );
+                }
+            }
+            frames += 1;
+        }
+    }
+    Ok((dataset.episodes().len(), frames))
+}
+
+/// The Python with pyarrow: `TIDYBOT_PYTHON`, else the repository's `.venv` (made by
+/// `scripts/setup-python.sh`), else `python3`.
+pub fn default_python() -> PathBuf {
+    if let Ok(p) = std::env::var("TIDYBOT_PYTHON") {
+        return p.into();
+    }
+    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
+    if venv.exists() {
+        venv
+    } else {
+        "python3".into()
+    }
+}
+
+/// Runs the independent pyarrow check; its JSON report on success.
+pub fn with_pyarrow(root: &Path, python: &Path) -> Result<serde_json::Value> {
+    let output = Command::new(python)
+        .arg("-c")
+        .arg(PYARROW_CHECK)
+        .arg(root)
+        .output()
+        .with_context(|| format!("running {}", python.display()))?;
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let last = stdout.lines().last().unwrap_or_default();
+    let report: serde_json::Value = serde_json::from_str(last).with_context(|| {
+        format!(
+            "pyarrow check printed no report: {stdout}{}",
+            String::from_utf8_lossy(&output.stderr)
+        )
+    })?;
+    if !output.status.success() || report["ok"] != true {
+        bail!("pyarrow check failed: {report}");
+    }
+    Ok(report)
+}

@@ -1,0 +1,211 @@
+//! Appending episodes to a dataset. Each episode becomes its own data file, written whole (temporary file +
+//! rename); the metadata follows, `meta/info.json` last: its totals are the commit point the reader trusts.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+
+use crate::files::write_atomic;
+use crate::layout::{self, Info, IMAGES};
+use crate::reader::Dataset;
+use crate::stats::Stats;
+use crate::tables::{self, EpisodeRow, StoredFrame};
+
+/// An 8-bit RGB image, rows top to bottom.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RgbImage {
+    pub width: u32,
+    pub height: u32,
+    pub rgb: Vec<u8>,
+}
+
+/// One recorded step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    pub state: Vec<f32>,
+    pub action: Vec<f32>,
+    /// Base camera, wrist camera.
+    pub images: [RgbImage; 2],
+}
+
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Episode {
+    pub task: String,
+    pub frames: Vec<Frame>,
+}
+
+pub struct DatasetWriter {
+    root: PathBuf,
+    info: Info,
+    episodes: Vec<EpisodeRow>,
+    tasks: Vec<String>,
+    stats: Stats,
+}
+
+pub fn encode_png(image: &RgbImage) -> Result<Vec<u8>> {
+    if image.rgb.len() != (image.width * image.height * 3) as usize {
+        bail!(
+            "an image of {}x{} has {} bytes",
+            image.width,
+            image.height,
+            image.rgb.len()
+        );
+    }
+    let mut out = Vec::new();
+    let mut encoder = png::Encoder::new(&mut out, image.width, image.height);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    let mut writer = encoder.write_header()?;
+    writer.write_image_data(&image.rgb)?;
+    writer.finish()?;
+    Ok(out)
+}
+
+impl DatasetWriter {
+    /// Opens the dataset at `root` for appending, or creates it (recording at `fps`, images of `image_size`).
+    pub fn create_or_append(root: &Path, fps: f64, image_size: (u32, u32)) -> Result<Self> {
+        if layout::info_path(root).exists() {
+            let dataset = Dataset::open(root)?;
+            let info = dataset.info().clone();
+            if (info.fps - fps).abs() > 1e-9 || info.image_size()? != image_size {
+                bail!(
+                    "{} records at {} fps with {:?} images, not {fps} fps with {image_size:?}",
+                    root.display(),
+                    info.fps,
+                    info.image_size()?
+                );
+            }
+            let stats = match std::fs::read(layout::stats_path(root)) {
+                Ok(bytes) => Stats::from_json(
+                    &serde_json::from_slice(&bytes).context("meta/stats.json does not parse")?,
+                ),
+                Err(_) => Stats::default(),
+            };
+            return Ok(Self {
+                root: root.to_path_buf(),
+                episodes: dataset.episodes().to_vec(),
+                tasks: dataset.tasks().to_vec(),
+                info,
+                stats,
+            });
+        }
+        std::fs::create_dir_all(root).with_context(|| format!("creating {}", root.display()))?;
+        Ok(Self {
+            root: root.to_path_buf(),
+            info: Info::new(fps, image_size.0, image_size.1),
+            episodes: Vec::new(),
+            tasks: Vec::new(),
+            stats: Stats::default(),
+        })
+    }
+
+    pub fn info(&self) -> &Info {
+        &self.info
+    }
+
+    /// Appends one episode; returns its index. Nothing of it is visible until this returns.
+    pub fn append(&mut self, episode: &Episode) -> Result<usize> {
+        if episode.frames.is_empty() {
+            bail!("an episode needs at least one frame");
+        }
+        let (w, h) = self.info.image_size()?;
+        let index = self.info.total_episodes;
+        let task_index = match self.tasks.iter().position(|t| *t == episode.task) {
+            Some(i) => i,
+            None => {
+                self.tasks.push(episode.task.clone());
+                self.tasks.len() - 1
+            }
+        };
+        let first = self.info.total_frames as i64;
+        let mut stats = Stats::default();
+        let mut stored = Vec::with_capacity(episode.frames.len());
+        for (k, frame) in episode.frames.iter().enumerate() {
+            if frame.state.len() != bus::layout::STATE_DIM
+                || frame.action.len() != bus::layout::ACTION_DIM
+            {
+                bail!(
+                    "frame {k}: state/action of {} and {} values",
+                    frame.state.len(),
+                    frame.action.len()
+                );
+            }
+            if !frame
+                .state
+                .iter()
+                .chain(&frame.action)
+                .all(|v| v.is_finite())
+            {
+                bail!("frame {k}: a NaN or infinite value in the state or action");
+            }
+            for (image, name) in frame.images.iter().zip(IMAGES) {
+                if (image.width, image.height) != (w, h) {
+                    bail!(
+                        "frame {k}: {name} is {}x{}, the dataset's images are {w}x{h}",
+                        image.width,
+                        image.height
+                    );
+                }
+                stats.push_image(name, &image.rgb);
+            }
+            let timestamp = (k as f64 / self.info.fps) as f32;
+            let f64s = |v: &[f32]| v.iter().map(|x| *x as f64).collect::<Vec<_>>();
+            stats.push(layout::STATE, &f64s(&frame.state), false);
+            stats.push(layout::ACTION, &f64s(&frame.action), false);
+            stats.push("timestamp", &[timestamp as f64], false);
+            stats.push("frame_index", &[k as f64], false);
+            stats.push("episode_index", &[index as f64], false);
+            stats.push("index", &[(first + k as i64) as f64], false);
+            stats.push("task_index", &[task_index as f64], false);
+            stored.push(StoredFrame {
+                state: frame.state.clone(),
+                action: frame.action.clone(),
+                png: [encode_png(&frame.images[0])?, encode_png(&frame.images[1])?],
+                timestamp,
+                frame_index: k as i64,
+                episode_index: index as i64,
+                index: first + k as i64,
+                task_index: task_index as i64,
+            });
+        }
+        let batch = tables::data_batch(&stored, bus::layout::STATE_DIM, bus::layout::ACTION_DIM)?;
+        tables::write_parquet(&layout::data_path(&self.root, index), &batch)?;
+
+        let (chunk, file) = layout::data_location(index);
+        let len = episode.frames.len() as i64;
+        self.episodes.push(EpisodeRow {
+            episode_index: index as i64,
+            task: episode.task.clone(),
+            length: len,
+            data_chunk_index: chunk as i64,
+            data_file_index: file as i64,
+            dataset_from_index: first,
+            dataset_to_index: first + len,
+        });
+        self.stats.merge(&stats);
+        write_atomic(
+            &layout::stats_path(&self.root),
+            &serde_json::to_vec_pretty(&self.stats.to_json())?,
+        )?;
+        tables::write_parquet(
+            &layout::tasks_path(&self.root),
+            &tables::tasks_batch(&self.tasks)?,
+        )?;
+        tables::write_parquet(
+            &layout::episodes_path(&self.root),
+            &tables::episodes_batch(&self.episodes)?,
+        )?;
+        self.info.total_episodes = index + 1;
+        self.info.total_frames = (first + len) as usize;
+        self.info.total_tasks = self.tasks.len();
+        self.info
+            .splits
+            .insert("train".into(), format!("0:{}", index + 1));
+        // The commit point: readers trust these totals.
+        write_atomic(
+            &layout::info_path(&self.root),
+            &serde_json::to_vec_pretty(&self.info)?,
+        )?;
+        Ok(index)
+    }
+}

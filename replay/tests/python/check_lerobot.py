@@ -1,0 +1,106 @@
+"""Independent check of a dataset against the LeRobot v3 layout, with pyarrow only.
+
+Usage: check_lerobot.py DATASET
+Prints one JSON line with what it found; exits non-zero with the reason on the first violation.
+"""
+import io
+import json
+import sys
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+
+def fail(reason):
+    print(json.dumps({"ok": False, "reason": reason}))
+    sys.exit(1)
+
+
+def main(root):
+    root = Path(root)
+    info = json.loads((root / "meta/info.json").read_text())
+    for key in ["codebase_version", "fps", "total_episodes", "total_frames", "total_tasks", "features",
+                "data_path", "chunks_size", "splits"]:
+        if key not in info:
+            fail(f"info.json lacks {key}")
+    if info["codebase_version"] != "v3.0":
+        fail("codebase_version is not v3.0")
+    features = info["features"]
+    expected = {
+        "observation.state": ("float32", [11]),
+        "action": ("float32", [13]),
+        "observation.images.base": ("image", None),
+        "observation.images.wrist": ("image", None),
+        "timestamp": ("float32", [1]),
+        "frame_index": ("int64", [1]),
+        "episode_index": ("int64", [1]),
+        "index": ("int64", [1]),
+        "task_index": ("int64", [1]),
+    }
+    for name, (dtype, shape) in expected.items():
+        f = features.get(name)
+        if f is None or f["dtype"] != dtype or (shape is not None and f["shape"] != shape):
+            fail(f"feature {name}: {f}")
+    if len(features["observation.state"]["names"]) != 11 or len(features["action"]["names"]) != 13:
+        fail("state/action names")
+    height, width, channels = features["observation.images.base"]["shape"]
+
+    tasks = pq.read_table(root / "meta/tasks.parquet")
+    if set(tasks.column_names) < {"task_index", "task"} or tasks.num_rows != info["total_tasks"]:
+        fail(f"tasks.parquet: {tasks.schema}, {tasks.num_rows} rows")
+
+    episodes = pq.read_table(root / "meta/episodes/chunk-000/file-000.parquet").to_pylist()
+    if len(episodes) != info["total_episodes"]:
+        fail(f"{len(episodes)} episode rows, info.json says {info['total_episodes']}")
+    frames = 0
+    for i, ep in enumerate(episodes):
+        if ep["episode_index"] != i or ep["dataset_from_index"] != frames:
+            fail(f"episode {i} index range {ep}")
+        if ep["dataset_to_index"] - ep["dataset_from_index"] != ep["length"]:
+            fail(f"episode {i} length {ep}")
+        path = root / info["data_path"].format(chunk_index=ep["data/chunk_index"], file_index=ep["data/file_index"])
+        data = pq.read_table(path)
+        schema = data.schema
+        for name in ["observation.state", "action"]:
+            t = schema.field(name).type
+            if not (pa.types.is_fixed_size_list(t) or pa.types.is_list(t)) or t.value_type != pa.float32():
+                fail(f"{path}: {name} is {t}")
+        for name in ["observation.images.base", "observation.images.wrist"]:
+            t = schema.field(name).type
+            if not pa.types.is_struct(t) or t.field("bytes").type != pa.binary():
+                fail(f"{path}: {name} is {t}")
+        rows = data.to_pydict()
+        n = data.num_rows
+        if n != ep["length"]:
+            fail(f"{path}: {n} rows for an episode of {ep['length']}")
+        if rows["episode_index"] != [i] * n or rows["frame_index"] != list(range(n)):
+            fail(f"{path}: episode/frame indices")
+        if rows["index"] != list(range(frames, frames + n)):
+            fail(f"{path}: global index")
+        if any(len(s) != 11 for s in rows["observation.state"]) or any(len(a) != 13 for a in rows["action"]):
+            fail(f"{path}: vector lengths")
+        png = rows["observation.images.base"][0]["bytes"]
+        if png[:8] != b"\x89PNG\r\n\x1a\n":
+            fail(f"{path}: image bytes are not PNG")
+        # PNG IHDR: width and height as big-endian u32 at bytes 16..24.
+        w, h = int.from_bytes(png[16:20], "big"), int.from_bytes(png[20:24], "big")
+        if (w, h) != (width, height):
+            fail(f"{path}: PNG is {w}x{h}, info.json says {width}x{height}")
+        frames += n
+    if frames != info["total_frames"]:
+        fail(f"{frames} frames in the data, info.json says {info['total_frames']}")
+    stats = json.loads((root / "meta/stats.json").read_text())
+    for name in ["observation.state", "action"]:
+        for key in ["min", "max", "mean", "std", "count"]:
+            if key not in stats.get(name, {}):
+                fail(f"stats.json: {name}.{key} missing")
+        if len(stats[name]["mean"]) != expected[name][1][0]:
+            fail(f"stats.json: {name} mean length")
+    if len(stats["observation.images.base"]["mean"]) != 3:
+        fail("stats.json: image stats are not per channel")
+    print(json.dumps({"ok": True, "episodes": len(episodes), "frames": frames, "tasks": tasks.num_rows}))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])

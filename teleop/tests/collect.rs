@@ -1,0 +1,112 @@
+//! `teleop collect --expert` as a process: a dataset that pyarrow accepts, appends, and a SIGKILL mid-run that
+//! leaves every earlier episode intact and the totals consistent.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const TELEOP: &str = env!("CARGO_BIN_EXE_teleop");
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("teleop-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn collect(out: &Path, episodes: u32, seed: u32) -> serde_json::Value {
+    let output = Command::new(TELEOP)
+        .args(["collect", "--expert", "--task", "lift_cube"])
+        .args([
+            "--episodes",
+            &episodes.to_string(),
+            "--seed",
+            &seed.to_string(),
+        ])
+        .arg("--out")
+        .arg(out)
+        .output()
+        .expect("teleop runs");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let stdout = String::from_utf8(output.stdout).unwrap();
+    serde_json::from_str(stdout.lines().last().expect("a summary")).unwrap()
+}
+
+fn verify(out: &Path) -> (usize, usize) {
+    replay::verify::with_pyarrow(out, &replay::verify::default_python()).unwrap();
+    replay::verify::with_our_reader(out).unwrap()
+}
+
+#[test]
+fn expert_demonstrations_fill_and_extend_a_lerobot_dataset() {
+    let out = scratch("collect");
+    let first = collect(&out, 2, 0);
+    assert_eq!(first["collected"], 2);
+    let more = collect(&out, 1, 2);
+    assert_eq!(more["total_episodes"], 3);
+    let (episodes, frames) = verify(&out);
+    assert_eq!(episodes, 3);
+    assert_eq!(frames as u64, more["total_frames"].as_u64().unwrap());
+    // The recorded actions are the expert's teleop commands: the gripper closes in every episode.
+    let d = replay::Dataset::open(&out).unwrap();
+    for i in 0..3 {
+        let frames = d.load_episode(i).unwrap();
+        assert!(
+            frames.iter().any(|f| f.action[12] > 0.9),
+            "episode {i} never closes the gripper"
+        );
+    }
+    std::fs::remove_dir_all(&out).ok();
+}
+
+#[test]
+fn sigkill_mid_collection_keeps_every_finished_episode() {
+    let out = scratch("sigkill");
+    let mut child = Command::new(TELEOP)
+        .args([
+            "collect",
+            "--expert",
+            "--task",
+            "lift_cube",
+            "--episodes",
+            "500",
+            "--out",
+        ])
+        .arg(&out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("teleop runs");
+    let info = out.join("meta/info.json");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let committed = || {
+        std::fs::read(&info)
+            .ok()
+            .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+            .and_then(|v| v["total_episodes"].as_u64())
+            .unwrap_or(0)
+    };
+    while committed() < 3 && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // Somewhere inside the next episode (or its writes).
+    std::thread::sleep(Duration::from_millis(37));
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    assert!(committed() >= 3, "the collector never committed 3 episodes");
+    let (episodes, frames) = verify(&out);
+    assert!((3..500).contains(&episodes));
+    let d = replay::Dataset::open(&out).unwrap();
+    assert_eq!(d.num_frames(), frames);
+    // And it goes on from there.
+    let resumed = collect(&out, 1, 1000);
+    assert_eq!(
+        resumed["total_episodes"].as_u64().unwrap() as usize,
+        episodes + 1
+    );
+    verify(&out);
+    std::fs::remove_dir_all(&out).ok();
+}
