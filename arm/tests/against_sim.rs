@@ -3,7 +3,7 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use arm::controller::ArmConfig;
 use arm::daemon::ArmDaemon;
@@ -86,11 +86,9 @@ impl Setup {
     }
 
     fn stream(&self, cmd: &ArmCommand, duration: Duration) {
-        let start = Instant::now();
-        while start.elapsed() < duration {
-            self.cmd.publish(&mut cmd.clone()).unwrap();
-            std::thread::sleep(Duration::from_millis(50));
-        }
+        self.cmd
+            .repeat(cmd, Duration::from_millis(50), duration)
+            .unwrap();
     }
 
     fn codes(&self) -> Vec<String> {

@@ -130,11 +130,9 @@ fn command(mode: u8, source: &str, target: [f64; 3]) -> BaseCommand {
 
 /// Sends `cmd` at 20 Hz for `duration`.
 fn stream(publisher: &Publisher<BaseCommand>, cmd: &BaseCommand, duration: Duration) {
-    let start = Instant::now();
-    while start.elapsed() < duration {
-        publisher.publish(&mut cmd.clone()).unwrap();
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    publisher
+        .repeat(cmd, Duration::from_millis(50), duration)
+        .unwrap();
 }
 
 #[test]

@@ -1,8 +1,10 @@
-//! Recording and replay. Today: the demonstration dataset in the LeRobot v3 layout (stack.md section 6).
+//! Recording and replay: the demonstration dataset in the LeRobot v3 layout and the per-episode rerun
+//! recordings (stack.md section 6).
 //!
 //! - [`layout`]: paths, feature names and `meta/info.json`;
 //! - [`writer`]: appends whole episodes atomically (a crash never corrupts earlier ones);
 //! - [`reader`]: opens a dataset, reconciles a partly written last episode away, loads episodes;
+//! - [`rrd`]: one rerun `.rrd` per episode (cameras, state, actions, paths, events);
 //! - [`stats`]: `meta/stats.json`, merged episode by episode;
 //! - [`windows`]: the training windows of policy.md section 6.4 (observation pairs and 16-action chunks);
 //! - [`verify`]: our reader over every episode, and an independent pyarrow check of the layout.
@@ -10,6 +12,7 @@
 mod files;
 pub mod layout;
 pub mod reader;
+pub mod rrd;
 pub mod stats;
 mod tables;
 pub mod verify;

@@ -68,3 +68,40 @@ pub fn with_pyarrow(root: &Path, python: &Path) -> Result<serde_json::Value> {
     }
     Ok(report)
 }
+
+/// The rerun CLI of the same version as our SDK (PyPI `rerun-sdk`, installed beside the checker Python).
+pub fn default_rerun() -> PathBuf {
+    let python = default_python();
+    match python.parent() {
+        Some(dir) if dir.join("rerun").exists() => dir.join("rerun"),
+        _ => "rerun".into(),
+    }
+}
+
+/// Checks an `.rrd` with the official CLI (`rerun rrd verify`, which must count one verified file) and returns
+/// what `rerun rrd print -v` (entities and components) and `rerun rrd stats` (timelines, as "indexes") list.
+pub fn rrd_with_rerun_cli(path: &Path, rerun: &Path) -> Result<String> {
+    let run = |args: &[&str]| -> Result<String> {
+        let output = Command::new(rerun)
+            .env("CI", "1")
+            .args(args)
+            .arg(path)
+            .output()
+            .with_context(|| format!("running {}", rerun.display()))?;
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&output.stdout),
+            String::from_utf8_lossy(&output.stderr)
+        );
+        if !output.status.success() {
+            bail!("rerun {} {} failed: {text}", args.join(" "), path.display());
+        }
+        Ok(text)
+    };
+    let verified = run(&["rrd", "verify"])?;
+    // An empty or garbage file also exits 0, with "0 files verified": read the count.
+    if !verified.contains("1 file verified") {
+        bail!("rerun rrd verify {}: {verified}", path.display());
+    }
+    Ok(run(&["rrd", "print", "-v"])? + &run(&["rrd", "stats"])?)
+}

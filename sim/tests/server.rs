@@ -49,11 +49,12 @@ fn arm_follows_joint_targets_and_cameras_publish() {
         .unwrap();
     let mut target = arm::joints::HOME;
     target[0] += 0.3;
-    let start = Instant::now();
-    while start.elapsed() < Duration::from_millis(1500) {
-        cmd.publish(&mut arm_command(target, 0.5)).unwrap();
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    cmd.repeat(
+        &arm_command(target, 0.5),
+        Duration::from_millis(50),
+        Duration::from_millis(1500),
+    )
+    .unwrap();
     std::thread::sleep(Duration::from_millis(100));
     let state = arm_state.latest().expect("arm state flows").msg;
     assert!(
@@ -88,17 +89,18 @@ fn base_brakes_when_velocity_commands_stop() {
     let cmd = client
         .publisher::<BaseCommand>(&keys.hw("base", "cmd").unwrap(), Qos::COMMAND)
         .unwrap();
-    let start = Instant::now();
-    while start.elapsed() < Duration::from_millis(1000) {
-        let mut c = BaseCommand {
-            mode: BaseCommand::MODE_VELOCITY,
-            source: "ctl".into(),
-            target: [0.3, 0.0, 0.0],
-            ..Default::default()
-        };
-        cmd.publish(&mut c).unwrap();
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let forward = BaseCommand {
+        mode: BaseCommand::MODE_VELOCITY,
+        source: "ctl".into(),
+        target: [0.3, 0.0, 0.0],
+        ..Default::default()
+    };
+    cmd.repeat(
+        &forward,
+        Duration::from_millis(20),
+        Duration::from_millis(1000),
+    )
+    .unwrap();
     // Silence: after the driver timeout (250 ms) and the braking (0.3 m/s at 0.5 m/s^2: 0.6 s) it stands.
     std::thread::sleep(Duration::from_millis(1200));
     let a = state.latest().unwrap().msg;

@@ -1,11 +1,13 @@
 //! `teleop`: the operator station. Today: `teleop collect --expert`, unattended demonstrations from the
-//! simulator's scripted expert into a LeRobot v3 dataset (appending when the dataset exists).
+//! simulator's scripted expert into a LeRobot v3 dataset (appending when the dataset exists), with one rerun
+//! recording per episode in `DIR/rrd/`.
 
 use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
+use replay::rrd::EpisodeRecorder;
 use replay::{DatasetWriter, Episode, Frame, RgbImage};
 use sim::episode::{run_expert_episode, EpisodeOptions};
 use sim::Task;
@@ -65,29 +67,56 @@ fn collect(task: Task, episodes: u64, seed: u64, out: &std::path::Path) -> Resul
     )?);
     bar.set_prefix(format!("collect {task}"));
     let (mut kept, mut failed) = (Vec::new(), Vec::new());
+    let rrd_dir = out.join("rrd");
     for k in 0..episodes {
+        let episode_seed = seed + k;
         let mut episode = Episode {
             task: task.instruction().to_string(),
             frames: Vec::new(),
         };
-        let outcome = run_expert_episode(task, seed + k, EpisodeOptions::default(), |record| {
-            if let Some(images) = record.images {
-                episode.frames.push(Frame {
-                    state: record.state.to_vec(),
-                    action: record.action.to_action().to_vec(),
-                    images: images.clone().map(|i| RgbImage {
-                        width: i.width,
-                        height: i.height,
-                        rgb: i.rgb,
-                    }),
-                });
+        let mut recording =
+            EpisodeRecorder::create(&rrd_dir, &format!("{task}-seed-{episode_seed}"))?;
+        recording.event(0, 0.0, &format!("start {task} seed {episode_seed}"))?;
+        let mut recorded: Result<()> = Ok(());
+        let outcome = run_expert_episode(task, episode_seed, EpisodeOptions::default(), |record| {
+            let Some(images) = record.images else { return };
+            let frame = Frame {
+                state: record.state.to_vec(),
+                action: record.action.to_action().to_vec(),
+                images: images.clone().map(|i| RgbImage {
+                    width: i.width,
+                    height: i.height,
+                    rgb: i.rgb,
+                }),
+            };
+            if recorded.is_ok() {
+                recorded = recording.step(
+                    record.step as i64,
+                    record.time_s,
+                    [&frame.images[0], &frame.images[1]],
+                    &frame.state,
+                    &frame.action,
+                );
             }
+            episode.frames.push(frame);
         });
-        // A demonstration that failed teaches the wrong thing: it is left out (and reported).
-        if outcome.metrics.success {
-            kept.push(writer.append(&episode)?);
+        recorded?;
+        let m = &outcome.metrics;
+        let verdict = if m.success { "success" } else { "failure" };
+        recording.event(
+            outcome.steps as i64,
+            m.elapsed_s,
+            &format!("end: {verdict} after {:.1} s", m.elapsed_s),
+        )?;
+        // A demonstration that failed teaches the wrong thing: it stays out of the dataset (its recording is
+        // kept for review under another name).
+        if m.success {
+            let index = writer.append(&episode)?;
+            recording.finish(&rrd_dir.join(format!("episode_{index:06}.rrd")))?;
+            kept.push(index);
         } else {
-            failed.push(seed + k);
+            recording.finish(&rrd_dir.join(format!("failed_seed_{episode_seed}.rrd")))?;
+            failed.push(episode_seed);
         }
         bar.inc(1);
         bar.set_message(format!("{} kept", kept.len()));
@@ -96,7 +125,8 @@ fn collect(task: Task, episodes: u64, seed: u64, out: &std::path::Path) -> Resul
     let info = writer.info();
     println!(
         "{}",
-        serde_json::json!({"dataset": out, "task": task, "collected": kept.len(), "failed_seeds": failed,
+        serde_json::json!({"dataset": out, "recordings": rrd_dir, "task": task, "collected": kept.len(),
+            "failed_seeds": failed,
             "total_episodes": info.total_episodes, "total_frames": info.total_frames})
     );
     Ok(())

@@ -50,6 +50,28 @@ fn expert_demonstrations_fill_and_extend_a_lerobot_dataset() {
     let (episodes, frames) = verify(&out);
     assert_eq!(episodes, 3);
     assert_eq!(frames as u64, more["total_frames"].as_u64().unwrap());
+    // Every kept episode has its recording, which the official rerun CLI opens.
+    let rerun = replay::verify::default_rerun();
+    for i in 0..3 {
+        let rrd = out.join(format!("rrd/episode_{i:06}.rrd"));
+        let listing = replay::verify::rrd_with_rerun_cli(&rrd, &rerun).unwrap();
+        for needle in [
+            "camera/base",
+            "camera/wrist",
+            "state/base_x",
+            "action/gripper",
+            "world/tool_path",
+            "events",
+            "step: ",
+            "robot_time: ",
+        ] {
+            assert!(
+                listing.contains(needle),
+                "{}: no `{needle}` in\n{listing}",
+                rrd.display()
+            );
+        }
+    }
     // The recorded actions are the expert's teleop commands: the gripper closes in every episode.
     let d = replay::Dataset::open(&out).unwrap();
     for i in 0..3 {
@@ -99,6 +121,13 @@ fn sigkill_mid_collection_keeps_every_finished_episode() {
     assert!(committed() >= 3, "the collector never committed 3 episodes");
     let (episodes, frames) = verify(&out);
     assert!((3..500).contains(&episodes));
+    // Recordings of finished episodes are complete; the interrupted one left no file under a final name.
+    let rerun = replay::verify::default_rerun();
+    for i in 0..episodes {
+        replay::verify::rrd_with_rerun_cli(&out.join(format!("rrd/episode_{i:06}.rrd")), &rerun)
+            .unwrap();
+    }
+    assert!(!out.join(format!("rrd/episode_{episodes:06}.rrd")).exists());
     let d = replay::Dataset::open(&out).unwrap();
     assert_eq!(d.num_frames(), frames);
     // And it goes on from there.

@@ -122,6 +122,27 @@ impl<M: Message> Publisher<M> {
         self.publish_stamped(msg)
     }
 
+    /// Publishes `msg` (stamped anew each time) every `period` for `duration`, as a teleoperator or a test
+    /// streams a held command; returns how many were sent.
+    pub fn repeat(
+        &self,
+        msg: &M,
+        period: std::time::Duration,
+        duration: std::time::Duration,
+    ) -> Result<u64, BusError>
+    where
+        M: Clone,
+    {
+        let start = Instant::now();
+        let mut sent = 0;
+        while start.elapsed() < duration {
+            self.publish(&mut msg.clone())?;
+            sent += 1;
+            std::thread::sleep(period);
+        }
+        Ok(sent)
+    }
+
     /// Sends with the header as it is: for data whose stamp is not "now" (a chunk carries the stamp of the
     /// observation it was computed from).
     pub fn publish_stamped(&self, msg: &M) -> Result<u64, BusError> {

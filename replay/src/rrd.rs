@@ -1,0 +1,128 @@
+//! One rerun recording (`.rrd`) per episode: both cameras, the state and the commanded action as scalars,
+//! base and tool paths in 3-D, and episode events, on two explicit timelines (`step` and `robot_time`). The
+//! file appears under its name only once complete (rerun writes its footer when the stream is dropped), so a
+//! killed process leaves no half-written recording behind a real name.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use bus::layout::{ACTION_NAMES, STATE_NAMES};
+
+use crate::writer::RgbImage;
+
+/// Height of the arm's base_link above the floor on the mobile base (the URDF's arm mount).
+const ARM_MOUNT_Z: f32 = 0.335;
+
+pub struct EpisodeRecorder {
+    stream: Option<rerun::RecordingStream>,
+    partial: PathBuf,
+    base_path: Vec<[f32; 3]>,
+    tool_path: Vec<[f32; 3]>,
+}
+
+/// The tool position in the world from an 11-D state (base pose in odom, tool position in base_link).
+fn tool_in_world(state: &[f32]) -> [f32; 3] {
+    let (s, c) = state[2].sin_cos();
+    let (px, py, pz) = (state[3], state[4], state[5]);
+    [
+        state[0] + c * px - s * py,
+        state[1] + s * px + c * py,
+        ARM_MOUNT_Z + pz,
+    ]
+}
+
+impl EpisodeRecorder {
+    /// Starts a recording that [`EpisodeRecorder::finish`] will put at a final path.
+    pub fn create(dir: &Path, recording_id: &str) -> Result<Self> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let partial = dir.join(format!(".{recording_id}.partial.rrd"));
+        let stream = rerun::RecordingStreamBuilder::new("tidybot")
+            .recording_id(recording_id)
+            .save(&partial)
+            .with_context(|| format!("creating {}", partial.display()))?;
+        // Only our explicit timelines: a wall-clock one would differ between identical runs.
+        stream.set_log_time_enabled(false);
+        Ok(Self {
+            stream: Some(stream),
+            partial,
+            base_path: Vec::new(),
+            tool_path: Vec::new(),
+        })
+    }
+
+    fn stream(&self) -> &rerun::RecordingStream {
+        self.stream.as_ref().expect("the stream lives until finish")
+    }
+
+    fn at(&self, step: i64, robot_time_s: f64) {
+        self.stream().set_time_sequence("step", step);
+        self.stream().set_duration_secs("robot_time", robot_time_s);
+    }
+
+    /// One step: both camera images, the state and action, the paths so far.
+    pub fn step(
+        &mut self,
+        step: i64,
+        robot_time_s: f64,
+        images: [&RgbImage; 2],
+        state: &[f32],
+        action: &[f32],
+    ) -> Result<()> {
+        self.at(step, robot_time_s);
+        let rec = self.stream();
+        for (name, image) in ["camera/base", "camera/wrist"].iter().zip(images) {
+            rec.log(
+                *name,
+                &rerun::Image::from_rgb24(image.rgb.clone(), [image.width, image.height]),
+            )?;
+        }
+        for (name, v) in STATE_NAMES.iter().zip(state) {
+            rec.log(format!("state/{name}"), &rerun::Scalars::single(*v as f64))?;
+        }
+        for (name, v) in ACTION_NAMES.iter().zip(action) {
+            rec.log(format!("action/{name}"), &rerun::Scalars::single(*v as f64))?;
+        }
+        if state.len() >= 6 {
+            self.base_path.push([state[0], state[1], 0.0]);
+            self.tool_path.push(tool_in_world(state));
+            let rec = self.stream();
+            rec.log(
+                "world/base_path",
+                &rerun::LineStrips3D::new([self.base_path.clone()]),
+            )?;
+            rec.log(
+                "world/tool_path",
+                &rerun::LineStrips3D::new([self.tool_path.clone()]),
+            )?;
+        }
+        Ok(())
+    }
+
+    /// An episode event (start, end, success, ...).
+    pub fn event(&mut self, step: i64, robot_time_s: f64, text: &str) -> Result<()> {
+        self.at(step, robot_time_s);
+        self.stream()
+            .log("events", &rerun::TextLog::new(text.to_string()))?;
+        Ok(())
+    }
+
+    /// Completes the file (its footer is written when the stream drops) and moves it to `path`.
+    pub fn finish(mut self, path: &Path) -> Result<PathBuf> {
+        if let Some(stream) = self.stream.take() {
+            stream.flush_blocking()?;
+            drop(stream);
+        }
+        std::fs::rename(&self.partial, path)
+            .with_context(|| format!("moving {} to {}", self.partial.display(), path.display()))?;
+        Ok(path.to_path_buf())
+    }
+}
+
+impl Drop for EpisodeRecorder {
+    fn drop(&mut self) {
+        // Abandoned (an error, or a crash unwinding): no partial file stays behind.
+        if self.stream.take().is_some() {
+            let _ = std::fs::remove_file(&self.partial);
+        }
+    }
+}
