@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # The main job, end to end, on what exists so far: build the stack in release mode, print the arm's FK and IK
 # from our URDF, score the simulator's scripted expert on both tasks (with both cameras rendered), write a
-# contact sheet of an episode, and measure bus round trips between two processes over Zenoh on loopback.
+# contact sheet of an episode, collect three demonstrations into a LeRobot v3 dataset (with rerun recordings)
+# and verify it, and measure bus round trips between two processes over Zenoh on loopback.
 set -euo pipefail
 source "$(dirname "$0")/env.sh"
+"$(dirname "$0")/setup-python.sh"   # pyarrow and the rerun CLI for `replay verify` and the viewer
 cd "$REPO_ROOT"
 cargo build --release --locked --workspace --bins
 bin="$CARGO_TARGET_DIR/release"
@@ -16,6 +18,9 @@ for task in lift_cube cube_to_bin; do
   "$bin/sim" expert --task "$task" --episodes 20 --seed 0 2>/dev/null | tail -1
 done
 "$bin/sim" sheet --task cube_to_bin --seed 3 --out "$REPO_ROOT/target-demo/sim_sheet.png"
+rm -rf "$REPO_ROOT/target-demo/dataset"
+"$bin/teleop" collect --expert --episodes 3 --task cube_to_bin --seed 0 --out "$REPO_ROOT/target-demo/dataset"
+"$bin/replay" verify "$REPO_ROOT/target-demo/dataset"
 "$bin/sim" bench --seconds 1
 echo
 "$bin/stack" bench bus "$@"
