@@ -119,7 +119,7 @@ impl SceneSpec {
                     yaw: rng.random_range(-PI..PI),
                 }
             };
-        match task {
+        let (cube, bin) = match task {
             Task::CubeToBin => {
                 // The base must drive 0.5-1.5 m before the cube is at the reach distance; the bearing keeps it
                 // in the base camera's view at the start.
@@ -135,14 +135,7 @@ impl SceneSpec {
                         break candidate;
                     }
                 };
-                let table = Self::table_behind(&mut rng, &[cube, bin]);
-                Self {
-                    task,
-                    seed,
-                    cube,
-                    bin,
-                    table,
-                }
+                (cube, bin)
             }
             Task::LiftCube => {
                 let cube = polar(
@@ -151,15 +144,16 @@ impl SceneSpec {
                     -0.25..0.25,
                 );
                 let bin = polar(&mut rng, 1.2..1.6, 0.5..1.0);
-                let table = Self::table_behind(&mut rng, &[cube, bin]);
-                Self {
-                    task,
-                    seed,
-                    cube,
-                    bin,
-                    table,
-                }
+                (cube, bin)
             }
+        };
+        let table = Self::table_behind(&mut rng, &[cube, bin]);
+        Self {
+            task,
+            seed,
+            cube,
+            bin,
+            table,
         }
     }
 
