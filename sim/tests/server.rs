@@ -195,6 +195,13 @@ fn lockstep_waits_for_its_client() {
         .publisher::<ArmCommand>(&keys.hw("arm", "cmd").unwrap(), Qos::COMMAND)
         .unwrap();
     let _alive = client.declare_alive().unwrap();
+    // Ticks from before the simulator saw us alive ran free and are queued: answer the newest one (the tick it
+    // now waits on) and drop the rest, so the silence below counts only ticks run without our answer.
+    std::thread::sleep(Duration::from_millis(300));
+    let newest = ticks.drain().pop().expect("the clock ticks").msg;
+    let mut answer = arm_command(arm::joints::HOME, 0.0);
+    answer.header = Header::new(newest.header.stamp, "base_link");
+    cmd.publish_stamped(&answer).unwrap();
     // Answer 30 ticks, each with a command stamped at the tick's time.
     let mut last = None;
     for _ in 0..30 {
