@@ -3,7 +3,9 @@
 
 mod bench;
 mod bus_tools;
+mod eval;
 mod processes;
+mod rollout;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -27,6 +29,9 @@ enum Command {
     /// Benchmarks that print tables.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Success rate and latency of a checkpoint over a seed sequence in the simulator, every rollout recorded;
+    /// the last line is a JSON summary.
+    Eval(eval::EvalArgs),
 }
 
 fn main() -> Result<()> {
@@ -34,5 +39,12 @@ fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Bus(cmd) => bus_tools::run(cmd),
         Command::Bench(cmd) => bench::run(cmd),
+        Command::Eval(args) => {
+            let bar = policy::train::progress_bar(&format!("eval {:?}", args.sampler));
+            let summary = eval::run(&args, &bar)?;
+            bar.finish_and_clear();
+            println!("{}", serde_json::to_string(&summary)?);
+            Ok(())
+        }
     }
 }

@@ -20,11 +20,11 @@ use crate::nn::observation::ObservationEncoder;
 use crate::nn::store::{frozen_builder, frozen_tensors};
 use crate::nn::vision::Crop;
 use crate::nn::ConditionalUnet1D;
+use crate::optim::OptimConfig;
 use crate::rng;
 use crate::sampler::{sample_consistency, sample_ddim, sample_ddpm, sample_heun, SampleConfig};
 use crate::schedule::ddpm::DdpmSchedule;
 use crate::schedule::karras::huber_c;
-use crate::train::OptimConfig;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct Timing {
@@ -151,13 +151,14 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
     bar.set_message(format!("{} train", cfg.name));
     let batch = 64;
     let ocfg = OptimConfig::default();
-    let mut opt = ocfg.adamw(&teacher_vars)?;
+    let mut opt = crate::optim::AdamW::new(&teacher_vars, ocfg)?;
     let x0 = rng::randn(&mut r, (batch, cfg.horizon, cfg.action_dim), &dev)?.clamp(-1f32, 1f32)?;
     let obs_b = rng::randn(&mut r, (batch, tcfg.obs_dim), &dev)?;
     let c = huber_c(cfg.horizon, cfg.action_dim);
     let train = time_runs(slow_runs, bar, || {
         let loss = teacher_loss(&teacher, &edm, &x0, &obs_b, cfg.distill.distance, c, &mut r)?;
-        crate::train::step(&mut opt, &ocfg, 1000, 10_000, &loss)?;
+        opt.set_learning_rate(ocfg.lr * crate::optim::lr_factor(1000, ocfg.warmup_steps, 10_000));
+        opt.backward_step(&loss)?;
         Ok(())
     })?;
     // Encoder: one new frame per camera, centre crop, batch 1.

@@ -83,7 +83,7 @@ fn io(path: &Path, e: impl std::fmt::Display) -> CheckpointError {
 }
 
 /// Writes `path` through a temporary file in the same directory and a rename.
-fn write_atomically(
+pub(crate) fn write_atomically(
     path: &Path,
     write: impl FnOnce(&Path) -> Result<(), String>,
 ) -> Result<(), CheckpointError> {

@@ -114,13 +114,15 @@ impl PolicyConfig {
         })
     }
 
-    /// A shipped preset by name (`paper`, `lite`).
+    /// A shipped preset by name (`paper`, `lite`, `tiny`).
     pub fn preset(name: &str) -> Result<Self, ConfigError> {
         match name {
             "paper" => Self::from_json(include_str!("../presets/paper.json")),
             "lite" => Self::from_json(include_str!("../presets/lite.json")),
+            // Smoke runs and tests: trains in milliseconds a step, learns little.
+            "tiny" => Self::from_json(include_str!("../presets/tiny.json")),
             other => Err(ConfigError::Invalid(format!(
-                "no preset `{other}` (paper, lite)"
+                "no preset `{other}` (paper, lite, tiny)"
             ))),
         }
     }

@@ -1,7 +1,12 @@
-//! `policy`: Consistency Policy tools. So far: `policy bench`.
+//! `policy`: train a teacher, distil it, sample a chunk, benchmark.
 
-use anyhow::Result;
-use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand};
+use policy::config::PolicyConfig;
+use policy::fit::{FitOptions, Method};
+use policy::sampler::{InitialNoise, SamplerKind};
 
 #[derive(Parser)]
 #[command(
@@ -13,8 +18,105 @@ struct Cli {
     command: Command,
 }
 
+/// Settings every training run takes.
+#[derive(Args)]
+struct FitArgs {
+    /// The LeRobot v3 dataset to train on (`teleop collect` writes one).
+    #[arg(long)]
+    dataset: PathBuf,
+    /// Output directory: checkpoint, training state, report.json.
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, default_value_t = 2000)]
+    steps: usize,
+    #[arg(long, default_value_t = 64)]
+    batch_size: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long, default_value_t = 1e-4)]
+    lr: f64,
+    #[arg(long, default_value_t = 500)]
+    warmup_steps: usize,
+    #[arg(long, default_value_t = 200)]
+    validate_every: usize,
+    #[arg(long, default_value_t = 500)]
+    checkpoint_every: usize,
+    /// Every k-th episode is held out for the validation loss (0: none).
+    #[arg(long, default_value_t = 10)]
+    validation_every_kth_episode: usize,
+    /// Continue the run saved in --out.
+    #[arg(long)]
+    resume: bool,
+    /// Stop after this step with the state saved; `--resume` later continues to the same result.
+    #[arg(long)]
+    stop_after: Option<usize>,
+    /// cpu or cuda:N (needs the `cuda` feature).
+    #[arg(long, default_value = "cpu")]
+    device: String,
+}
+
+impl FitArgs {
+    fn options(&self) -> FitOptions {
+        FitOptions {
+            steps: self.steps,
+            batch_size: self.batch_size,
+            seed: self.seed,
+            lr: self.lr,
+            warmup_steps: self.warmup_steps,
+            validate_every: self.validate_every,
+            checkpoint_every: self.checkpoint_every,
+            validation_every_kth_episode: self.validation_every_kth_episode,
+            stop_after: self.stop_after,
+        }
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
+    /// Train the EDM teacher (or the DDPM baseline) on a dataset.
+    Train {
+        /// A preset name (lite, paper) or a config JSON file.
+        #[arg(long, default_value = "lite")]
+        config: String,
+        #[arg(long, value_enum, default_value = "edm")]
+        method: Method,
+        #[command(flatten)]
+        fit: FitArgs,
+    },
+    /// Distil an EDM teacher checkpoint into a consistency student (CTM-local).
+    Distill {
+        #[arg(long)]
+        teacher: PathBuf,
+        /// Karras bins N of the student's mesh (default: the teacher's config).
+        #[arg(long)]
+        bins: Option<usize>,
+        #[command(flatten)]
+        fit: FitArgs,
+    },
+    /// Sample one chunk and print it as JSON.
+    Sample {
+        #[arg(long)]
+        ckpt: PathBuf,
+        #[arg(long, value_enum)]
+        sampler: SamplerKind,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Observation from this dataset (else a mid-grey scene with the state at its normaliser's centre).
+        #[arg(long)]
+        dataset: Option<PathBuf>,
+        #[arg(long, default_value_t = 0)]
+        episode: usize,
+        /// The newest observation frame used.
+        #[arg(long, default_value_t = 0)]
+        frame: usize,
+        #[arg(long, value_enum, default_value = "unit")]
+        initial: InitialNoise,
+        /// Weights' precision: f32, bf16 or f16.
+        #[arg(long, default_value = "f32")]
+        dtype: String,
+        #[arg(long, default_value = "cpu")]
+        device: String,
+    },
     /// Batch-1 latency of each sampler's network work, parameter counts, bf16, training throughput.
     Bench {
         /// Presets to measure.
@@ -29,12 +131,84 @@ enum Command {
     },
 }
 
+fn load_config(name: &str) -> Result<PolicyConfig> {
+    let path = std::path::Path::new(name);
+    if path.is_file() {
+        Ok(PolicyConfig::load(path)?)
+    } else {
+        Ok(PolicyConfig::preset(name)?)
+    }
+}
+
 fn main() -> Result<()> {
     match Cli::parse().command {
+        Command::Train {
+            config,
+            method,
+            fit,
+        } => {
+            let config = load_config(&config)?;
+            let device = policy::device::parse(&fit.device)?;
+            let bar = policy::train::progress_bar(&format!("train {method:?}"));
+            let report = policy::fit::train_teacher(
+                &config,
+                method,
+                &fit.dataset,
+                &fit.options(),
+                &fit.out,
+                fit.resume,
+                &device,
+                &bar,
+            )?;
+            bar.finish();
+            println!("{}", serde_json::to_string(&report)?);
+        }
+        Command::Distill { teacher, bins, fit } => {
+            let device = policy::device::parse(&fit.device)?;
+            let bar = policy::train::progress_bar("distill");
+            let report = policy::fit::distill(
+                &teacher,
+                &fit.dataset,
+                bins,
+                &fit.options(),
+                &fit.out,
+                fit.resume,
+                &device,
+                &bar,
+            )?;
+            bar.finish();
+            println!("{}", serde_json::to_string(&report)?);
+        }
+        Command::Sample {
+            ckpt,
+            sampler,
+            seed,
+            dataset,
+            episode,
+            frame,
+            initial,
+            dtype,
+            device,
+        } => {
+            let device = policy::device::parse(&device)?;
+            let dtype = policy::device::parse_dtype(&dtype)?;
+            let out = policy::sample::sample_once(
+                &ckpt,
+                sampler,
+                seed,
+                dataset.as_deref().map(|d| (d, episode, frame)),
+                initial,
+                dtype,
+                &device,
+            )
+            .with_context(|| format!("sampling {}", ckpt.display()))?;
+            println!("{}", serde_json::to_string(&out)?);
+        }
         Command::Bench {
             presets,
             runs,
             json,
-        } => policy::bench::run(&presets, runs, json),
+        } => policy::bench::run(&presets, runs, json)?,
     }
+    Ok(())
 }

@@ -11,7 +11,7 @@ use crate::rng;
 use crate::schedule::ddpm::DdpmSchedule;
 use crate::schedule::karras::Edm;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum SamplerKind {
     Cp1,
@@ -22,7 +22,7 @@ pub enum SamplerKind {
 }
 
 /// The initial sample of the EDM/CP samplers.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum InitialNoise {
     /// N(0, I): the reference code's "reduced variance" start (the default).

@@ -104,3 +104,88 @@ fn our_conv1d_computes_what_candles_forward_does() {
         );
     }
 }
+
+/// (batch, C_in, C_out, K, stride, padding, H, W): the lite trunk's 3x3/2, ResNet's 7x7/2 stem, its 1x1/2
+/// downsample, a 3x3/1, a plain 1x1 (SpatialSoftmax), and odd sizes where the stride cuts the last row off.
+const CONV2D_CASES: [(usize, usize, usize, usize, usize, usize, usize, usize); 5] = [
+    (2, 3, 4, 3, 2, 1, 9, 10),
+    (1, 3, 5, 7, 2, 3, 15, 13),
+    (2, 4, 6, 1, 2, 0, 7, 8),
+    (2, 2, 3, 3, 1, 1, 6, 5),
+    (3, 2, 2, 1, 1, 0, 4, 4),
+];
+
+/// Our im2col conv2d with its input held as a variable `input`, so both can be checked for gradients.
+fn conv2d_case(
+    (b, c_in, c_out, k, stride, padding, h, w): (
+        usize,
+        usize,
+        usize,
+        usize,
+        usize,
+        usize,
+        usize,
+        usize,
+    ),
+) -> (VarMap, policy::nn::conv2d::Conv2d, Tensor) {
+    let vars = VarMap::new();
+    let vb = SeededVarMap::builder(&vars, 5, DType::F64, &DEV);
+    let conv =
+        policy::nn::conv2d::Conv2d::new(c_in, c_out, k, stride, padding, vb.clone()).unwrap();
+    let x = vb
+        .get_with_hints(
+            (b, c_in, h, w),
+            "input",
+            candle_nn::Init::Randn {
+                mean: 0.0,
+                stdev: 1.0,
+            },
+        )
+        .unwrap();
+    (vars, conv, x)
+}
+
+#[test]
+fn our_conv2d_computes_what_candles_forward_does() {
+    for case in CONV2D_CASES {
+        let (vars, conv, x) = conv2d_case(case);
+        let (_, _, c_out, k, stride, padding, _, _) = case;
+        let bias = vars.data().lock().unwrap()["bias"].as_tensor().clone();
+        let ours = conv.forward(&x).unwrap();
+        let theirs = x
+            .conv2d(conv.weight(), padding, stride, 1, 1)
+            .unwrap()
+            .broadcast_add(&bias.reshape((1, c_out, 1, 1)).unwrap())
+            .unwrap();
+        assert_eq!(
+            ours.dims(),
+            theirs.dims(),
+            "{k}x{k}/{stride} padding {padding}"
+        );
+        let diff = common::max_abs_diff(&ours, &theirs);
+        assert!(diff < 1e-12, "{k}x{k}/{stride} padding {padding}: {diff}");
+    }
+}
+
+#[test]
+fn conv2d_gradients_match_finite_differences() {
+    for case in CONV2D_CASES {
+        let (vars, conv, x) = conv2d_case(case);
+        // A fixed random projection of the output, so every output element carries a different weight.
+        let y = conv.forward(&x).unwrap();
+        let probe = rng::randn(&mut rng::seeded(9), y.shape(), &DEV)
+            .unwrap()
+            .to_dtype(DType::F64)
+            .unwrap();
+        common::assert_gradients_match_finite_differences(
+            &vars,
+            &["weight", "bias", "input"],
+            || {
+                (conv.forward(&x).unwrap() * &probe)
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+            },
+        );
+    }
+}

@@ -147,6 +147,7 @@ fn run(steps: usize, seed: u64, lr: f64, warmup_steps: usize) -> RunConfig {
         },
         ema: None,
         validate_every: 0,
+        stop_after: None,
     }
 }
 

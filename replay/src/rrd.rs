@@ -98,6 +98,35 @@ impl EpisodeRecorder {
         Ok(())
     }
 
+    /// A chunk the policy produced: its tool and base positions as predicted paths (the action's first six
+    /// columns are base pose and tool position, as the state's) and the inference latency.
+    pub fn chunk(
+        &mut self,
+        step: i64,
+        robot_time_s: f64,
+        actions: &[Vec<f32>],
+        latency_s: f64,
+    ) -> Result<()> {
+        self.at(step, robot_time_s);
+        let rows = actions.iter().filter(|a| a.len() >= 6);
+        let tool: Vec<[f32; 3]> = rows.clone().map(|a| tool_in_world(a)).collect();
+        let base: Vec<[f32; 3]> = rows.map(|a| [a[0], a[1], 0.0]).collect();
+        let rec = self.stream();
+        rec.log(
+            "world/predicted/tool_path",
+            &rerun::LineStrips3D::new([tool]),
+        )?;
+        rec.log(
+            "world/predicted/base_path",
+            &rerun::LineStrips3D::new([base]),
+        )?;
+        rec.log(
+            "policy/latency_ms",
+            &rerun::Scalars::single(latency_s * 1e3),
+        )?;
+        Ok(())
+    }
+
     /// An episode event (start, end, success, ...).
     pub fn event(&mut self, step: i64, robot_time_s: f64, text: &str) -> Result<()> {
         self.at(step, robot_time_s);

@@ -69,13 +69,42 @@ pub fn run_expert_episode(
     task: Task,
     seed: u64,
     options: EpisodeOptions,
+    on_step: impl FnMut(&StepRecord),
+) -> EpisodeOutcome {
+    let mut expert = Expert::new(task, seed);
+    run_episode(
+        task,
+        seed,
+        options,
+        |world, _| Some(expert.act(world)),
+        on_step,
+    )
+}
+
+/// What a command source sees at a step: the rendered cameras (when rendering) and the observation state.
+pub struct Observation<'a> {
+    pub step: usize,
+    pub time_s: f64,
+    pub images: Option<&'a [Image; 2]>,
+    pub state: [f32; STATE_DIM],
+}
+
+/// Runs an episode of `task` with `seed` driven by `source` at the policy rate (10 Hz) until success or the
+/// time limit. `source` sees the world (the scripted expert is privileged) and the observation, and returns
+/// the step's command, or None to keep the previous one (the robot starts holding its initial pose).
+/// `on_step` sees every step with the command in force.
+pub fn run_episode(
+    task: Task,
+    seed: u64,
+    options: EpisodeOptions,
+    mut source: impl FnMut(&World, &Observation) -> Option<TeleopCommand>,
     mut on_step: impl FnMut(&StepRecord),
 ) -> EpisodeOutcome {
     let mut world = World::new(task, seed);
-    let mut expert = Expert::new(task, seed);
     let mut stack = InProcessStack::new();
     let mut digest = EpisodeDigest::new();
     let mut step = 0;
+    let mut command: Option<TeleopCommand> = None;
     while !world.done() {
         let images = options
             .image_size
@@ -83,17 +112,26 @@ pub fn run_expert_episode(
         if let Some(images) = &images {
             images.iter().for_each(|i| digest.add_image(i));
         }
-        let action = expert.act(&world);
-        on_step(&StepRecord {
+        let observation = Observation {
             step,
             time_s: world.time_s(),
             images: images.as_ref(),
             state: observation_state(&world, &stack),
+        };
+        if let Some(c) = source(&world, &observation) {
+            command = Some(c);
+        }
+        let action = *command.get_or_insert_with(|| stack.holding(world.robot()));
+        on_step(&StepRecord {
+            step,
+            time_s: observation.time_s,
+            images: observation.images,
+            state: observation.state,
             action,
         });
         for _ in 0..TICKS_PER_STEP {
-            let command = stack.command(world.robot(), &action);
-            world.step(&command);
+            let low_level = stack.command(world.robot(), &action);
+            world.step(&low_level);
             digest.add_world(&world);
             if world.done() {
                 break;

@@ -95,6 +95,15 @@ impl InProcessStack {
         &self.ik
     }
 
+    /// The command that holds the robot where it is.
+    pub fn holding(&self, state: &RobotState) -> TeleopCommand {
+        TeleopCommand {
+            base_target: state.base_pose,
+            arm_target: self.ik.fk(&state.joints),
+            gripper: state.gripper,
+        }
+    }
+
     /// The low-level command for this control tick.
     pub fn command(&mut self, state: &RobotState, target: &TeleopCommand) -> LowLevelCommand {
         LowLevelCommand {

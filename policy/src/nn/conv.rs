@@ -9,7 +9,7 @@
 use candle_core::{Result, Tensor};
 use candle_nn::{Init, VarBuilder};
 
-fn uniform_bound(fan_in: usize) -> Init {
+pub(super) fn uniform_bound(fan_in: usize) -> Init {
     let b = 1.0 / (fan_in as f64).sqrt();
     Init::Uniform { lo: -b, up: b }
 }

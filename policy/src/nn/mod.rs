@@ -3,6 +3,7 @@
 
 pub mod blocks;
 pub mod conv;
+pub mod conv2d;
 pub mod init;
 pub mod inventory;
 pub mod mode;

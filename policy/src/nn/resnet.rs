@@ -3,7 +3,9 @@
 //! norm, layer1..layer4), fc and avgpool removed. 76x76 in -> 512 x 3 x 3 out.
 
 use candle_core::{Module, Result, Tensor};
-use candle_nn::{Conv2d, Conv2dConfig, GroupNorm, VarBuilder};
+use candle_nn::{GroupNorm, VarBuilder};
+
+use super::conv2d::Conv2d;
 
 fn conv(
     c_in: usize,
@@ -13,12 +15,7 @@ fn conv(
     padding: usize,
     vb: VarBuilder,
 ) -> Result<Conv2d> {
-    let cfg = Conv2dConfig {
-        padding,
-        stride,
-        ..Default::default()
-    };
-    candle_nn::conv2d_no_bias(c_in, c_out, k, cfg, vb)
+    Conv2d::no_bias(c_in, c_out, k, stride, padding, vb)
 }
 
 fn norm(c: usize, vb: VarBuilder) -> Result<GroupNorm> {

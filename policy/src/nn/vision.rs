@@ -2,9 +2,11 @@
 //! (`policy.md` 6.1). The `lite` trunk is a small stride-2 CNN that trains on two CPU cores.
 
 use candle_core::{DType, Module, Result, Tensor, D};
-use candle_nn::{Conv2d, Conv2dConfig, GroupNorm, Linear, VarBuilder};
+use candle_nn::{GroupNorm, Linear, VarBuilder};
 use rand::rngs::StdRng;
 use rand::Rng;
+
+use super::conv2d::Conv2d;
 
 /// Where a crop is taken.
 pub enum Crop<'a> {
@@ -70,7 +72,7 @@ pub struct SpatialSoftmax {
 impl SpatialSoftmax {
     pub fn new(c_in: usize, keypoints: usize, vb: VarBuilder) -> Result<Self> {
         Ok(Self {
-            conv: candle_nn::conv2d(c_in, keypoints, 1, Default::default(), vb.pp("nets"))?,
+            conv: Conv2d::new(c_in, keypoints, 1, 1, 0, vb.pp("nets"))?,
             keypoints,
         })
     }
@@ -119,12 +121,7 @@ impl SmallCnn {
         let mut layers = Vec::with_capacity(channels.len());
         let mut c_in = 3;
         for (i, &c) in channels.iter().enumerate() {
-            let cfg = Conv2dConfig {
-                padding: 1,
-                stride: 2,
-                ..Default::default()
-            };
-            let conv = candle_nn::conv2d(c_in, c, 3, cfg, vb.pp(format!("layers.{i}.conv")))?;
+            let conv = Conv2d::new(c_in, c, 3, 2, 1, vb.pp(format!("layers.{i}.conv")))?;
             // C/16 groups as robomimic's GroupNorm swap, at least one.
             let norm =
                 candle_nn::group_norm((c / 16).max(1), c, 1e-5, vb.pp(format!("layers.{i}.norm")))?;

@@ -1,0 +1,7 @@
+//! The chunk executor: turns the policy's action chunks into per-tick base and arm targets on the robot's
+//! clock (`stack.md` section 4).
+
+pub mod node;
+pub mod schedule;
+
+pub use schedule::{ChunkSchedule, Counters, DueAction, Refusal};

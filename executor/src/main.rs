@@ -1,0 +1,49 @@
+//! `executor`: plays the policy's action chunks on the robot clock (`stack.md` section 4).
+
+use std::sync::atomic::AtomicBool;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use executor::node::{Executor, ExecutorConfig, NODE_NAME};
+
+#[derive(Parser)]
+#[command(name = "executor", about = "Chunk executor: policy chunks -> base and arm commands")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// <robot>/policy/chunk in; <robot>/base/cmd, <robot>/arm/cmd and <robot>/status/executor out.
+    Run {
+        #[command(flatten)]
+        session: bus::SessionConfig,
+        /// Rows of a chunk played before the next chunk is expected (the rest is a reserve).
+        #[arg(long, default_value_t = 8)]
+        n_action_steps: usize,
+        /// Policy period (s).
+        #[arg(long, default_value_t = 0.1)]
+        dt: f64,
+    },
+}
+
+fn main() -> Result<()> {
+    bus::logging::init();
+    match Cli::parse().command {
+        Command::Run {
+            session,
+            n_action_steps,
+            dt,
+        } => {
+            anyhow::ensure!(dt > 0.0 && dt <= 1.0, "--dt must be in (0, 1] s");
+            let node = bus::Node::open(NODE_NAME, &session)?;
+            let config = ExecutorConfig {
+                n_action_steps,
+                dt,
+                ..ExecutorConfig::default()
+            };
+            Executor::new(node, config)?.run(&AtomicBool::new(false))
+        }
+    }
+}

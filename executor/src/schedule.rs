@@ -1,0 +1,380 @@
+//! Which action of which chunk is due now (`stack.md` section 4).
+//!
+//! A chunk's action k is due at `stamp + (k - (n_obs_steps - 1)) * dt`: the first n_obs_steps - 1 rows are
+//! the past the policy already saw, row n_obs_steps - 1 is "now" at the observation's stamp. The executor
+//! plays, at each tick, the newest action whose due time has passed, so inference latency skips stale
+//! actions by itself. Rows past `n_obs_steps - 1 + n_action_steps` are a reserve played only when the next
+//! chunk is late; past the horizon the queue is dry (an underrun), and nothing is sent, so the daemons'
+//! watchdogs hold the robot if the policy stays silent.
+
+use bus::layout::ACTION_DIM;
+use bus::msg::tidybot_msgs::ActionChunk;
+use bus::time::Time;
+use serde::Serialize;
+
+/// Why a chunk was refused (counted and reported; the previous chunk stays in charge).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Refusal {
+    /// Wrong shape, a non-finite value, or a non-positive dt.
+    Malformed(String),
+    /// Older than (or as old as) the chunk being played.
+    OutOfOrder,
+    /// Every action it holds is already past due.
+    Stale,
+}
+
+impl std::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Refusal::Malformed(m) => write!(f, "malformed chunk: {m}"),
+            Refusal::OutOfOrder => write!(f, "chunk older than the one being played"),
+            Refusal::Stale => write!(f, "every action of the chunk is past due"),
+        }
+    }
+}
+
+/// What the executor has done so far.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct Counters {
+    pub chunks_accepted: u64,
+    pub chunks_refused: u64,
+    /// Actions sent to the daemons.
+    pub actions_played: u64,
+    /// Actions whose due time passed before they could be played (inference latency, a late tick).
+    pub actions_skipped: u64,
+    /// Ticks played from a chunk's reserve (past n_action_steps) because the next chunk was late.
+    pub reserve_ticks: u64,
+    /// Ticks with no action due: the chunk ran out before the next arrived.
+    pub underruns: u64,
+    /// Chunks that arrived while the previous one still had un-played actions in its executed part.
+    pub overlaps: u64,
+}
+
+/// One action to play now.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DueAction {
+    pub action: [f32; ACTION_DIM],
+    /// Row of the chunk.
+    pub index: usize,
+    /// When it was due.
+    pub due: Time,
+}
+
+struct Playing {
+    stamp: Time,
+    n_obs: usize,
+    dt: f64,
+    actions: Vec<[f32; ACTION_DIM]>,
+    /// The next row that may be played (rows before it were played or skipped).
+    next: usize,
+}
+
+impl Playing {
+    fn due(&self, k: usize) -> Time {
+        let offset = k as f64 - (self.n_obs as f64 - 1.0);
+        Time::from_nanos(self.stamp.as_nanos() + (offset * self.dt * 1e9).round() as i64)
+    }
+
+    /// The newest row due at `now` (None before the first executable row is due).
+    fn newest_due(&self, now: Time) -> Option<usize> {
+        let first = self.n_obs - 1;
+        // Half a microsecond of slack so a tick exactly on a due time plays it despite rounding.
+        let elapsed = now.seconds_since(self.stamp) + 5e-7;
+        if elapsed < 0.0 {
+            return None;
+        }
+        Some(first + (elapsed / self.dt).floor() as usize)
+    }
+}
+
+/// The chunk being played and the counters.
+pub struct ChunkSchedule {
+    n_action_steps: usize,
+    playing: Option<Playing>,
+    counters: Counters,
+}
+
+impl ChunkSchedule {
+    /// `n_action_steps`: rows of a chunk played before the next chunk is expected (the rest is a reserve).
+    pub fn new(n_action_steps: usize) -> Self {
+        Self {
+            n_action_steps: n_action_steps.max(1),
+            playing: None,
+            counters: Counters::default(),
+        }
+    }
+
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+
+    /// Stamp of the chunk in charge.
+    pub fn current_stamp(&self) -> Option<Time> {
+        self.playing.as_ref().map(|p| p.stamp)
+    }
+
+    /// Rows of the executed part (before the reserve) still to play; 0 with no chunk.
+    pub fn executed_rows_left(&self) -> usize {
+        self.playing.as_ref().map_or(0, |p| {
+            (p.n_obs - 1 + self.n_action_steps)
+                .min(p.actions.len())
+                .saturating_sub(p.next)
+        })
+    }
+
+    /// Forgets the chunk in charge (episode end, e-stop, controller change).
+    pub fn clear(&mut self) {
+        self.playing = None;
+    }
+
+    /// Takes a new chunk in charge from its first due row, or refuses it (the old one stays in charge).
+    pub fn accept(&mut self, chunk: &ActionChunk, now: Time) -> Result<(), Refusal> {
+        let result = self.try_accept(chunk, now);
+        match result {
+            Ok(()) => self.counters.chunks_accepted += 1,
+            Err(_) => self.counters.chunks_refused += 1,
+        }
+        result
+    }
+
+    fn try_accept(&mut self, chunk: &ActionChunk, now: Time) -> Result<(), Refusal> {
+        let malformed = |m: String| Err(Refusal::Malformed(m));
+        if chunk.action_dim as usize != ACTION_DIM {
+            return malformed(format!(
+                "action_dim {}, expected {ACTION_DIM}",
+                chunk.action_dim
+            ));
+        }
+        let horizon = chunk.horizon as usize;
+        if chunk.actions.len() != horizon * ACTION_DIM {
+            return malformed(format!(
+                "{} values for {horizon} x {ACTION_DIM}",
+                chunk.actions.len()
+            ));
+        }
+        if chunk.n_obs_steps == 0 || chunk.n_obs_steps as usize > horizon {
+            return malformed(format!(
+                "n_obs_steps {} with horizon {horizon}",
+                chunk.n_obs_steps
+            ));
+        }
+        if !(chunk.dt.is_finite() && chunk.dt > 0.0) {
+            return malformed(format!("dt {}", chunk.dt));
+        }
+        if let Some(v) = chunk.actions.iter().find(|v| !v.is_finite()) {
+            return malformed(format!("non-finite action value {v}"));
+        }
+        let stamp = chunk.header.stamp;
+        if let Some(p) = &self.playing {
+            if stamp <= p.stamp {
+                return Err(Refusal::OutOfOrder);
+            }
+        }
+        let actions: Vec<[f32; ACTION_DIM]> = chunk
+            .actions
+            .chunks_exact(ACTION_DIM)
+            .map(|r| r.try_into().expect("chunks_exact"))
+            .collect();
+        let incoming = Playing {
+            stamp,
+            n_obs: chunk.n_obs_steps as usize,
+            dt: chunk.dt,
+            actions,
+            next: chunk.n_obs_steps as usize - 1,
+        };
+        if incoming
+            .newest_due(now)
+            .is_some_and(|k| k >= incoming.actions.len())
+        {
+            return Err(Refusal::Stale);
+        }
+        if self.executed_rows_left() > 0 {
+            self.counters.overlaps += 1;
+        }
+        self.playing = Some(incoming);
+        Ok(())
+    }
+
+    /// The action to play at `now`, if any; rows passed over since the last tick count as skipped.
+    pub fn tick(&mut self, now: Time) -> Option<DueAction> {
+        let reserve_from = self.n_action_steps;
+        let Some(p) = self.playing.as_mut() else {
+            self.counters.underruns += 1;
+            return None;
+        };
+        let k = p.newest_due(now)?;
+        if k < p.next {
+            // This row was already played at an earlier tick in the same period.
+            return None;
+        }
+        if k >= p.actions.len() {
+            self.counters.actions_skipped += (p.actions.len().saturating_sub(p.next)) as u64;
+            p.next = p.actions.len();
+            self.counters.underruns += 1;
+            return None;
+        }
+        self.counters.actions_skipped += (k - p.next) as u64;
+        p.next = k + 1;
+        self.counters.actions_played += 1;
+        if k >= p.n_obs - 1 + reserve_from {
+            self.counters.reserve_ticks += 1;
+        }
+        Some(DueAction {
+            action: p.actions[k],
+            index: k,
+            due: p.due(k),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DT: f64 = 0.1;
+
+    fn chunk(stamp_s: f64, horizon: usize) -> ActionChunk {
+        let mut c = ActionChunk {
+            n_obs_steps: 2,
+            dt: DT,
+            horizon: horizon as u32,
+            action_dim: ACTION_DIM as u32,
+            // Row k holds k in every column, so a played action names its row.
+            actions: (0..horizon).flat_map(|k| [k as f32; ACTION_DIM]).collect(),
+            ..Default::default()
+        };
+        c.header.stamp = Time::from_secs_f64(stamp_s);
+        c
+    }
+
+    fn at(s: f64) -> Time {
+        Time::from_secs_f64(s)
+    }
+
+    #[test]
+    fn rows_play_in_order_on_their_due_times() {
+        let mut s = ChunkSchedule::new(8);
+        s.accept(&chunk(10.0, 16), at(10.0)).unwrap();
+        // Row 1 (n_obs - 1) is due at the stamp, row k at stamp + (k - 1) dt.
+        for (i, k) in (1..9).enumerate() {
+            let a = s.tick(at(10.0 + i as f64 * DT)).unwrap();
+            assert_eq!((a.index, a.action[0] as usize), (k, k));
+            assert_eq!(a.due, at(10.0 + (k as f64 - 1.0) * DT));
+        }
+        assert_eq!(s.counters().actions_played, 8);
+        assert_eq!(s.counters().actions_skipped, 0);
+        assert_eq!(s.executed_rows_left(), 0);
+    }
+
+    #[test]
+    fn latency_skips_the_rows_already_past_due() {
+        let mut s = ChunkSchedule::new(8);
+        // The chunk arrives 0.25 s after its observation: rows 1 and 2 are past, row 3 is due now.
+        s.accept(&chunk(10.0, 16), at(10.25)).unwrap();
+        let a = s.tick(at(10.25)).unwrap();
+        assert_eq!(a.index, 3);
+        assert_eq!(s.counters().actions_skipped, 2);
+    }
+
+    #[test]
+    fn a_second_tick_within_one_period_plays_nothing_new() {
+        let mut s = ChunkSchedule::new(8);
+        s.accept(&chunk(10.0, 16), at(10.0)).unwrap();
+        assert_eq!(s.tick(at(10.0)).unwrap().index, 1);
+        assert!(s.tick(at(10.05)).is_none());
+        assert_eq!(s.tick(at(10.1)).unwrap().index, 2);
+        assert_eq!(s.counters().underruns, 0);
+    }
+
+    #[test]
+    fn a_late_chunk_uses_the_reserve_then_underruns() {
+        let mut s = ChunkSchedule::new(2);
+        s.accept(&chunk(0.0, 4), at(0.0)).unwrap();
+        let played: Vec<usize> = (0..5)
+            .filter_map(|i| s.tick(at(i as f64 * DT)).map(|a| a.index))
+            .collect();
+        assert_eq!(played, vec![1, 2, 3]);
+        let c = s.counters();
+        assert_eq!(c.reserve_ticks, 1, "row 3 is past n_action_steps = 2");
+        assert_eq!(c.underruns, 2, "ticks 3 and 4 had nothing due");
+    }
+
+    #[test]
+    fn no_chunk_is_an_underrun() {
+        let mut s = ChunkSchedule::new(8);
+        assert!(s.tick(at(1.0)).is_none());
+        assert_eq!(s.counters().underruns, 1);
+    }
+
+    #[test]
+    fn a_newer_chunk_takes_over_and_counts_an_overlap() {
+        let mut s = ChunkSchedule::new(8);
+        s.accept(&chunk(10.0, 16), at(10.0)).unwrap();
+        s.tick(at(10.0)).unwrap();
+        s.accept(&chunk(10.3, 16), at(10.3)).unwrap();
+        assert_eq!(s.counters().overlaps, 1);
+        assert_eq!(s.tick(at(10.3)).unwrap().index, 1);
+        assert_eq!(s.current_stamp(), Some(at(10.3)));
+    }
+
+    #[test]
+    fn old_stale_and_malformed_chunks_are_refused() {
+        let mut s = ChunkSchedule::new(8);
+        s.accept(&chunk(10.0, 16), at(10.0)).unwrap();
+        assert_eq!(
+            s.accept(&chunk(9.0, 16), at(10.0)),
+            Err(Refusal::OutOfOrder)
+        );
+        assert_eq!(
+            s.accept(&chunk(10.0, 16), at(10.0)),
+            Err(Refusal::OutOfOrder)
+        );
+        assert_eq!(s.accept(&chunk(11.0, 4), at(20.0)), Err(Refusal::Stale));
+        let mut nan = chunk(12.0, 16);
+        nan.actions[5] = f32::NAN;
+        assert!(matches!(
+            s.accept(&nan, at(12.0)),
+            Err(Refusal::Malformed(_))
+        ));
+        let mut short = chunk(12.0, 16);
+        short.actions.pop();
+        assert!(matches!(
+            s.accept(&short, at(12.0)),
+            Err(Refusal::Malformed(_))
+        ));
+        let mut bad_dt = chunk(12.0, 16);
+        bad_dt.dt = 0.0;
+        assert!(matches!(
+            s.accept(&bad_dt, at(12.0)),
+            Err(Refusal::Malformed(_))
+        ));
+        assert_eq!(s.counters().chunks_refused, 6);
+        // The first chunk is still in charge.
+        assert_eq!(s.current_stamp(), Some(at(10.0)));
+    }
+
+    proptest::proptest! {
+        /// Whatever the tick times, rows come out strictly increasing, each at or after its due time, and
+        /// every executable row is played or skipped exactly once.
+        #[test]
+        fn rows_are_monotone_and_accounted_for(gaps in proptest::collection::vec(0.0f64..0.35, 1..40)) {
+            let mut s = ChunkSchedule::new(8);
+            s.accept(&chunk(5.0, 16), at(5.0)).unwrap();
+            let (mut t, mut last) = (5.0, None);
+            for g in gaps {
+                t += g;
+                if let Some(a) = s.tick(at(t)) {
+                    proptest::prop_assert!(last.is_none_or(|l| a.index > l));
+                    proptest::prop_assert!(a.due <= at(t + 1e-6));
+                    last = Some(a.index);
+                }
+            }
+            let c = s.counters();
+            proptest::prop_assert!(c.actions_played + c.actions_skipped <= 15);
+            // Past the horizon every executable row (1..16) was played or skipped, exactly once.
+            s.tick(at(t.max(5.0) + 2.0));
+            let c = s.counters();
+            proptest::prop_assert_eq!(c.actions_played + c.actions_skipped, 15);
+        }
+    }
+}

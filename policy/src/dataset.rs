@@ -1,0 +1,292 @@
+//! Demonstrations for training: a LeRobot v3 dataset (`replay::Dataset`) held in memory as raw bytes and
+//! floats, cut into Diffusion Policy's windows (`replay::windows`, policy.md 6.4) and served as normalised
+//! batches. Images stay uint8 until a batch is built (100 episodes of two 84x84 cameras fit in ~400 MB).
+
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use candle_core::{Device, Tensor};
+use rand::rngs::StdRng;
+use rand::Rng;
+use replay::windows::WindowSpec;
+
+use crate::checkpoint::Normalizers;
+use crate::config::PolicyConfig;
+use crate::nn::vision::images_to_input;
+use crate::normalizer::Normalizer;
+
+/// Cameras as the dataset stores them (`replay::layout::IMAGES`).
+pub const DATASET_CAMERAS: [&str; 2] = ["base", "wrist"];
+
+/// One episode: rows of state and action, and per camera the frames' RGB bytes back to back.
+struct Episode {
+    len: usize,
+    states: Vec<f32>,
+    actions: Vec<f32>,
+    images: Vec<Vec<u8>>,
+}
+
+pub struct DemoData {
+    episodes: Vec<Episode>,
+    /// Dataset episode index of each held episode.
+    indices: Vec<usize>,
+    /// Dataset camera slot of each config camera.
+    cameras: Vec<usize>,
+    image_size: usize,
+    state_dim: usize,
+    action_dim: usize,
+}
+
+/// One training batch, normalised: `images[frame][camera]` (B, 3, H, W) in [-1, 1], `states[frame]`
+/// (B, state_dim), `actions` (B, horizon, action_dim).
+pub struct Batch {
+    pub images: Vec<Vec<Tensor>>,
+    pub states: Vec<Tensor>,
+    pub actions: Tensor,
+}
+
+impl DemoData {
+    /// Loads every episode of the dataset at `root` that `config` can train on (its cameras, image size and
+    /// dimensions must match the dataset's).
+    pub fn load(root: &Path, config: &PolicyConfig, bar: &indicatif::ProgressBar) -> Result<Self> {
+        let dataset = replay::Dataset::open(root)?;
+        let obs = &config.observation;
+        if obs.state_dim != bus::layout::STATE_DIM || config.action_dim != bus::layout::ACTION_DIM {
+            bail!(
+                "the policy config has state/action dims {}/{}, the dataset layout {}/{}",
+                obs.state_dim,
+                config.action_dim,
+                bus::layout::STATE_DIM,
+                bus::layout::ACTION_DIM
+            );
+        }
+        let (w, h) = dataset.info().image_size()?;
+        if w as usize != obs.image_size || h as usize != obs.image_size {
+            bail!(
+                "{}: images are {w}x{h}, the policy config expects {s}x{s}",
+                root.display(),
+                s = obs.image_size
+            );
+        }
+        let cameras = obs
+            .cameras
+            .iter()
+            .map(|c| {
+                DATASET_CAMERAS
+                    .iter()
+                    .position(|d| d == c)
+                    .with_context(|| {
+                        format!("camera `{c}` is not in the dataset ({DATASET_CAMERAS:?})")
+                    })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        if dataset.episodes().is_empty() {
+            bail!("{}: the dataset has no episodes", root.display());
+        }
+        bar.set_length(dataset.episodes().len() as u64);
+        let frame_bytes = obs.image_size * obs.image_size * 3;
+        let mut episodes = Vec::new();
+        for i in 0..dataset.episodes().len() {
+            let frames = dataset.load_episode(i)?;
+            let mut ep = Episode {
+                len: frames.len(),
+                states: Vec::with_capacity(frames.len() * obs.state_dim),
+                actions: Vec::with_capacity(frames.len() * config.action_dim),
+                images: vec![Vec::with_capacity(frames.len() * frame_bytes); cameras.len()],
+            };
+            for (k, f) in frames.iter().enumerate() {
+                if f.state.len() != obs.state_dim || f.action.len() != config.action_dim {
+                    bail!(
+                        "episode {i} frame {k}: state {} / action {} values, the config expects {} / {}",
+                        f.state.len(),
+                        f.action.len(),
+                        obs.state_dim,
+                        config.action_dim
+                    );
+                }
+                if let Some(v) = f.state.iter().chain(&f.action).find(|v| !v.is_finite()) {
+                    bail!("episode {i} frame {k}: non-finite value {v}");
+                }
+                ep.states.extend_from_slice(&f.state);
+                ep.actions.extend_from_slice(&f.action);
+                for (slot, &cam) in cameras.iter().enumerate() {
+                    let img = replay::reader::decode_png(&f.png[cam])
+                        .with_context(|| format!("episode {i} frame {k} camera {cam}"))?;
+                    if img.rgb.len() != frame_bytes {
+                        bail!(
+                            "episode {i} frame {k}: image is {}x{}",
+                            img.width,
+                            img.height
+                        );
+                    }
+                    ep.images[slot].extend_from_slice(&img.rgb);
+                }
+            }
+            episodes.push(ep);
+            bar.inc(1);
+        }
+        Ok(Self {
+            indices: (0..episodes.len()).collect(),
+            episodes,
+            cameras,
+            image_size: obs.image_size,
+            state_dim: obs.state_dim,
+            action_dim: config.action_dim,
+        })
+    }
+
+    pub fn num_episodes(&self) -> usize {
+        self.episodes.len()
+    }
+
+    pub fn num_frames(&self) -> usize {
+        self.episodes.iter().map(|e| e.len).sum()
+    }
+
+    /// Dataset episode indices held here.
+    pub fn episode_indices(&self) -> &[usize] {
+        &self.indices
+    }
+
+    /// Splits off every `every`-th episode (1st, (every+1)-th, ...) for validation; `every` 0 keeps all for
+    /// training. Deterministic, so the same dataset always validates on the same episodes.
+    pub fn split_validation(self, every: usize) -> (DemoData, Option<DemoData>) {
+        if every == 0 || self.episodes.len() < 2 {
+            return (self, None);
+        }
+        let (mut train, mut val) = (self.empty_like(), self.empty_like());
+        for (k, (ep, idx)) in self.episodes.into_iter().zip(self.indices).enumerate() {
+            let part = if k % every == 0 { &mut val } else { &mut train };
+            part.episodes.push(ep);
+            part.indices.push(idx);
+        }
+        (train, Some(val))
+    }
+
+    fn empty_like(&self) -> DemoData {
+        DemoData {
+            episodes: Vec::new(),
+            indices: Vec::new(),
+            cameras: self.cameras.clone(),
+            image_size: self.image_size,
+            state_dim: self.state_dim,
+            action_dim: self.action_dim,
+        }
+    }
+
+    /// Min-max normalisers of state and action over every frame held (policy.md 6.3).
+    pub fn fit_normalizers(&self) -> Result<Normalizers> {
+        let rows = |dim: usize, pick: fn(&Episode) -> &Vec<f32>| -> Vec<Vec<f64>> {
+            self.episodes
+                .iter()
+                .flat_map(|e| {
+                    pick(e)
+                        .chunks(dim)
+                        .map(|r| r.iter().map(|&v| v as f64).collect())
+                })
+                .collect()
+        };
+        Ok(Normalizers {
+            state: Normalizer::fit(
+                &bus::layout::STATE_NAMES,
+                &rows(self.state_dim, |e| &e.states),
+            )?,
+            action: Normalizer::fit(
+                &bus::layout::ACTION_NAMES,
+                &rows(self.action_dim, |e| &e.actions),
+            )?,
+        })
+    }
+
+    /// Every (episode, start) window of the spec.
+    pub fn windows(&self, spec: &WindowSpec) -> Vec<(usize, i64)> {
+        self.episodes
+            .iter()
+            .enumerate()
+            .flat_map(|(e, ep)| spec.starts(ep.len).map(move |s| (e, s)))
+            .collect()
+    }
+
+    /// The batch of the given windows.
+    pub fn batch(
+        &self,
+        spec: &WindowSpec,
+        windows: &[(usize, i64)],
+        normalizers: &Normalizers,
+        device: &Device,
+    ) -> Result<Batch> {
+        let b = windows.len();
+        let frames: Vec<(usize, Vec<usize>)> = windows
+            .iter()
+            .map(|&(e, s)| (e, spec.frames(s, self.episodes[e].len)))
+            .collect();
+        let px = self.image_size * self.image_size * 3;
+        let mut images = Vec::with_capacity(spec.n_obs);
+        let mut states = Vec::with_capacity(spec.n_obs);
+        for f in 0..spec.n_obs {
+            let mut cams = Vec::with_capacity(self.cameras.len());
+            for slot in 0..self.cameras.len() {
+                let mut bytes = Vec::with_capacity(b * px);
+                for (e, idx) in &frames {
+                    let k = idx[f];
+                    bytes.extend_from_slice(&self.episodes[*e].images[slot][k * px..(k + 1) * px]);
+                }
+                let rgb =
+                    Tensor::from_vec(bytes, (b, self.image_size, self.image_size, 3), device)?;
+                cams.push(images_to_input(&rgb)?);
+            }
+            images.push(cams);
+            let mut s = Vec::with_capacity(b * self.state_dim);
+            for (e, idx) in &frames {
+                let k = idx[f];
+                s.extend_from_slice(
+                    &self.episodes[*e].states[k * self.state_dim..(k + 1) * self.state_dim],
+                );
+            }
+            let raw = Tensor::from_vec(s, (b, self.state_dim), device)?;
+            states.push(normalizers.state.normalize(&raw)?);
+        }
+        let mut a = Vec::with_capacity(b * spec.horizon * self.action_dim);
+        for (e, idx) in &frames {
+            for &k in idx {
+                a.extend_from_slice(
+                    &self.episodes[*e].actions[k * self.action_dim..(k + 1) * self.action_dim],
+                );
+            }
+        }
+        let raw = Tensor::from_vec(a, (b, spec.horizon, self.action_dim), device)?;
+        Ok(Batch {
+            images,
+            states,
+            actions: normalizers.action.normalize(&raw)?,
+        })
+    }
+
+    /// `b` windows drawn uniformly with replacement.
+    pub fn random_batch(
+        &self,
+        spec: &WindowSpec,
+        windows: &[(usize, i64)],
+        b: usize,
+        normalizers: &Normalizers,
+        rng: &mut StdRng,
+        device: &Device,
+    ) -> Result<Batch> {
+        if windows.is_empty() {
+            bail!("no training windows: every episode is shorter than the horizon allows");
+        }
+        let pick: Vec<(usize, i64)> = (0..b)
+            .map(|_| windows[rng.random_range(0..windows.len())])
+            .collect();
+        self.batch(spec, &pick, normalizers, device)
+    }
+}
+
+/// The window shape of a policy config.
+pub fn window_spec(config: &PolicyConfig) -> WindowSpec {
+    WindowSpec {
+        horizon: config.horizon,
+        n_obs: config.n_obs_steps,
+        n_action: config.n_action_steps,
+    }
+}

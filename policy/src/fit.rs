@@ -1,0 +1,488 @@
+//! Training jobs on a demonstration dataset: the EDM teacher or the DDPM baseline (encoder and UNet trained
+//! together, EMA evaluation weights), and CTM-local distillation of a teacher into the consistency student
+//! (frozen encoder, raw teacher weights, policy.md 2.4 and 3).
+//!
+//! An output directory is a checkpoint (`config.json`, `normalizer.json`, `model.safetensors` = the weights
+//! to deploy) plus the training state (`train_state.safetensors`: raw weights, optimizer moments, EMA;
+//! `train_state.json`) and `report.json`. `--resume` continues from the training state to the same result
+//! the uninterrupted run gives.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use candle_core::{DType, Device, Tensor, Var};
+use candle_nn::VarMap;
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::checkpoint::{Checkpoint, CheckpointMeta, NetworkKind, Normalizers, FORMAT_VERSION};
+use crate::config::PolicyConfig;
+use crate::dataset::{window_spec, Batch, DemoData};
+use crate::loss::{ddpm_loss, teacher_loss, CtmLossConfig, Distillation};
+use crate::nn::init::SeededVarMap;
+use crate::nn::observation::ObservationEncoder;
+use crate::nn::store::{frozen_builder, frozen_tensors};
+use crate::nn::vision::Crop;
+use crate::nn::ConditionalUnet1D;
+use crate::optim::OptimConfig;
+use crate::schedule::ddpm::DdpmSchedule;
+use crate::schedule::karras::huber_c;
+use crate::train::{RunConfig, StateCounters, TrainReport, Trainer};
+
+/// Settings of one training or distillation run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FitOptions {
+    pub steps: usize,
+    pub batch_size: usize,
+    pub seed: u64,
+    pub lr: f64,
+    pub warmup_steps: usize,
+    /// Validation loss every this many steps (0: only at the end).
+    pub validate_every: usize,
+    /// Save checkpoint and training state every this many steps (0: only at the end).
+    pub checkpoint_every: usize,
+    /// Every k-th episode is held out for validation (0: none).
+    pub validation_every_kth_episode: usize,
+    /// Stop after this step with the state saved, as if interrupted (`--resume` continues the same run).
+    #[serde(default)]
+    pub stop_after: Option<usize>,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        Self {
+            steps: 1000,
+            batch_size: 64,
+            seed: 0,
+            lr: 1e-4,
+            warmup_steps: 500,
+            validate_every: 200,
+            checkpoint_every: 500,
+            validation_every_kth_episode: 10,
+            stop_after: None,
+        }
+    }
+}
+
+/// What `train_state.json` holds: enough to refuse a resume with different settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct StateFile {
+    counters: StateCounters,
+    kind: NetworkKind,
+    options: FitOptions,
+}
+
+const STATE_TENSORS: &str = "train_state.safetensors";
+const STATE_JSON: &str = "train_state.json";
+const REPORT: &str = "report.json";
+
+/// The teacher's training method.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// The EDM teacher (DSM loss, log-normal sigmas, Karras weights).
+    Edm,
+    /// Diffusion Policy's DDPM baseline (epsilon, squaredcos_cap_v2).
+    Ddpm,
+}
+
+/// A run's report with where it came from, as written to `report.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FitReport {
+    pub kind: NetworkKind,
+    pub options: FitOptions,
+    pub dataset: PathBuf,
+    pub train_episodes: usize,
+    pub validation_episodes: usize,
+    pub train_frames: usize,
+    pub report: TrainReport,
+}
+
+/// The pieces every job shares: the data, its windows and normalisers, and where results go.
+struct Job<'a> {
+    config: PolicyConfig,
+    kind: NetworkKind,
+    options: FitOptions,
+    train: &'a DemoData,
+    val: Option<&'a DemoData>,
+    normalizers: Normalizers,
+    out: &'a Path,
+    device: Device,
+}
+
+impl Job<'_> {
+    fn run_config(&self, ema: bool) -> RunConfig {
+        RunConfig {
+            steps: self.options.steps,
+            seed: self.options.seed,
+            optim: OptimConfig {
+                lr: self.options.lr,
+                warmup_steps: self.options.warmup_steps,
+                ..OptimConfig::default()
+            },
+            // Diffusion Policy's EMA (policy.md 1.7); the student deploys its raw weights (3.4).
+            ema: ema.then_some((0.75, 0.9999)),
+            validate_every: self.options.validate_every,
+            stop_after: self.options.stop_after,
+        }
+    }
+
+    fn meta(&self, step: usize) -> CheckpointMeta {
+        CheckpointMeta {
+            format_version: FORMAT_VERSION,
+            kind: self.kind,
+            step: step as u64,
+            seed: self.options.seed,
+            config: self.config.clone(),
+        }
+    }
+
+    /// Writes the deployable checkpoint (the trainer's evaluation weights and `fixed`) and the training state.
+    fn save(&self, trainer: &Trainer, fixed: &HashMap<String, Tensor>) -> candle_core::Result<()> {
+        let mut tensors = trainer.eval_weights();
+        tensors.extend(fixed.iter().map(|(k, v)| (k.clone(), v.clone())));
+        let (counters, state) = trainer.state();
+        let err = |e: anyhow::Error| candle_core::Error::Msg(format!("{e:#}"));
+        std::fs::create_dir_all(self.out).map_err(|e| err(e.into()))?;
+        crate::checkpoint::write_atomically(&self.out.join(STATE_TENSORS), |p| {
+            candle_core::safetensors::save(&state, p).map_err(|e| e.to_string())
+        })
+        .map_err(|e| err(e.into()))?;
+        let file = StateFile {
+            counters,
+            kind: self.kind,
+            options: self.options.clone(),
+        };
+        crate::checkpoint::write_atomically(&self.out.join(STATE_JSON), |p| {
+            std::fs::write(p, serde_json::to_string_pretty(&file).expect("plain data"))
+                .map_err(|e| e.to_string())
+        })
+        .map_err(|e| err(e.into()))?;
+        Checkpoint {
+            meta: self.meta(trainer.step()),
+            normalizers: self.normalizers.clone(),
+            tensors,
+        }
+        .save(self.out)
+        .map_err(|e| err(e.into()))
+    }
+
+    /// Restores the trainer from `out`'s training state, which must come from a run with these settings.
+    fn resume(&self, trainer: &mut Trainer) -> Result<()> {
+        let json = self.out.join(STATE_JSON);
+        let text = std::fs::read_to_string(&json)
+            .with_context(|| format!("--resume: no training state at {}", json.display()))?;
+        let file: StateFile = serde_json::from_str(&text)
+            .with_context(|| format!("{} does not parse", json.display()))?;
+        if file.kind != self.kind {
+            bail!(
+                "{}: a {:?} run, not {:?}",
+                json.display(),
+                file.kind,
+                self.kind
+            );
+        }
+        let (mut saved, mut now) = (file.options.clone(), self.options.clone());
+        // Checkpoint and validation cadence and where to stop may change on resume; what shapes the run may not.
+        (saved.checkpoint_every, now.checkpoint_every) = (0, 0);
+        (saved.validate_every, now.validate_every) = (0, 0);
+        (saved.stop_after, now.stop_after) = (None, None);
+        if saved != now {
+            bail!(
+                "{}: saved with {:?}, resumed with {:?}",
+                json.display(),
+                file.options,
+                self.options
+            );
+        }
+        let path = self.out.join(STATE_TENSORS);
+        let tensors = candle_core::safetensors::load(&path, &self.device)
+            .with_context(|| format!("{} is not a readable training state", path.display()))?;
+        trainer
+            .restore(file.counters, &tensors)
+            .with_context(|| format!("restoring {}", path.display()))?;
+        Ok(())
+    }
+
+    /// Fixed validation batches: up to 4 x batch_size windows spread over the held-out episodes.
+    fn validation_batches(&self) -> Result<Vec<Batch>> {
+        let Some(val) = self.val else {
+            return Ok(Vec::new());
+        };
+        let spec = window_spec(&self.config);
+        let all = val.windows(&spec);
+        let want = (4 * self.options.batch_size).min(all.len());
+        let picked: Vec<(usize, i64)> = (0..want)
+            .map(|i| all[i * all.len() / want.max(1)])
+            .collect();
+        picked
+            .chunks(self.options.batch_size)
+            .map(|w| val.batch(&spec, w, &self.normalizers, &self.device))
+            .collect()
+    }
+
+    fn report(&self, report: TrainReport) -> Result<FitReport> {
+        let fit = FitReport {
+            kind: self.kind,
+            options: self.options.clone(),
+            dataset: PathBuf::new(),
+            train_episodes: self.train.num_episodes(),
+            validation_episodes: self.val.map_or(0, |v| v.num_episodes()),
+            train_frames: self.train.num_frames(),
+            report,
+        };
+        Ok(fit)
+    }
+}
+
+fn write_report(out: &Path, dataset: &Path, mut fit: FitReport) -> Result<FitReport> {
+    fit.dataset = dataset.to_path_buf();
+    std::fs::write(out.join(REPORT), serde_json::to_string_pretty(&fit)?)
+        .with_context(|| format!("writing {}", out.join(REPORT).display()))?;
+    Ok(fit)
+}
+
+/// Trains the EDM teacher or the DDPM baseline from scratch (or resumes it) on `data`.
+#[allow(clippy::too_many_arguments)]
+pub fn train_teacher(
+    config: &PolicyConfig,
+    method: Method,
+    dataset: &Path,
+    options: &FitOptions,
+    out: &Path,
+    resume: bool,
+    device: &Device,
+    bar: &indicatif::ProgressBar,
+) -> Result<FitReport> {
+    let data = DemoData::load(dataset, config, &indicatif::ProgressBar::hidden())?;
+    let (train, val) = data.split_validation(options.validation_every_kth_episode);
+    let job = Job {
+        config: config.clone(),
+        kind: match method {
+            Method::Edm => NetworkKind::EdmTeacher,
+            Method::Ddpm => NetworkKind::Ddpm,
+        },
+        options: options.clone(),
+        normalizers: train.fit_normalizers()?,
+        train: &train,
+        val: val.as_ref(),
+        out,
+        device: device.clone(),
+    };
+    let vars = VarMap::new();
+    let vb = SeededVarMap::builder(&vars, options.seed, DType::F32, device);
+    let net = ConditionalUnet1D::new(&config.teacher_unet(), vb.pp("model"))?;
+    let encoder = ObservationEncoder::new(config, vb)?;
+    let mut trainer = Trainer::new(&vars, &job.run_config(true))?;
+    if resume {
+        job.resume(&mut trainer)?;
+    }
+    let spec = window_spec(config);
+    let windows = train.windows(&spec);
+    let c = huber_c(config.horizon, config.action_dim);
+    let sched = DdpmSchedule::squaredcos_cap_v2(config.ddpm_train_steps);
+    let loss_of = |batch: &Batch, crop: Crop, r: &mut rand::rngs::StdRng| {
+        let obs = encoder.encode_window(&batch.images, &batch.states, crop)?;
+        match method {
+            Method::Edm => teacher_loss(
+                &net,
+                &config.edm,
+                &batch.actions,
+                &obs,
+                config.distill.distance,
+                c,
+                r,
+            ),
+            Method::Ddpm => ddpm_loss(&net, &sched, &batch.actions, &obs, r),
+        }
+    };
+    let val_batches = job.validation_batches()?;
+    let step_loss = |_: usize, r: &mut rand::rngs::StdRng| {
+        let batch = train
+            .random_batch(
+                &spec,
+                &windows,
+                options.batch_size,
+                &job.normalizers,
+                r,
+                device,
+            )
+            .map_err(|e| candle_core::Error::Msg(format!("{e:#}")))?;
+        let mut crop_rng = crate::rng::seeded(r.random());
+        loss_of(&batch, Crop::Random(&mut crop_rng), r)
+    };
+    let validate = |_: &Trainer| validation_loss(&val_batches, |b, r| loss_of(b, Crop::Center, r));
+    let fixed = HashMap::new();
+    let report = trainer.run(bar, step_loss, validate, options.checkpoint_every, |t| {
+        job.save(t, &fixed)
+    })?;
+    write_report(out, dataset, job.report(report)?)
+}
+
+/// Mean loss over fixed batches with fixed randomness (comparable from one validation to the next).
+fn validation_loss(
+    batches: &[Batch],
+    mut loss: impl FnMut(&Batch, &mut rand::rngs::StdRng) -> candle_core::Result<Tensor>,
+) -> candle_core::Result<Option<f64>> {
+    if batches.is_empty() {
+        return Ok(None);
+    }
+    let mut r = crate::rng::seeded(0x5eed);
+    let mut total = 0.0;
+    for b in batches {
+        total += loss(b, &mut r)?.to_scalar::<f32>()? as f64;
+    }
+    Ok(Some(total / batches.len() as f64))
+}
+
+/// The teacher's raw (non-EMA) weights, which distillation starts from (policy.md 2.4): from the training
+/// state when the teacher directory has one, else the checkpoint's weights.
+fn raw_teacher_tensors(
+    dir: &Path,
+    ckpt: &Checkpoint,
+    device: &Device,
+) -> Result<HashMap<String, Tensor>> {
+    let path = dir.join(STATE_TENSORS);
+    if !path.is_file() {
+        return Ok(ckpt.tensors.clone());
+    }
+    let state = candle_core::safetensors::load(&path, device)
+        .with_context(|| format!("{} is not a readable training state", path.display()))?;
+    let raw: HashMap<String, Tensor> = state
+        .into_iter()
+        .filter_map(|(k, v)| k.strip_prefix("var.").map(|n| (n.to_string(), v)))
+        .collect();
+    if raw.len() != ckpt.tensors.len() {
+        bail!(
+            "{}: {} raw weights for a checkpoint of {} tensors",
+            path.display(),
+            raw.len(),
+            ckpt.tensors.len()
+        );
+    }
+    Ok(raw)
+}
+
+/// Distils the EDM teacher at `teacher_dir` into a consistency student (CTM-local), `bins` Karras bins.
+#[allow(clippy::too_many_arguments)]
+pub fn distill(
+    teacher_dir: &Path,
+    dataset: &Path,
+    bins: Option<usize>,
+    options: &FitOptions,
+    out: &Path,
+    resume: bool,
+    device: &Device,
+    bar: &indicatif::ProgressBar,
+) -> Result<FitReport> {
+    let teacher_ckpt = Checkpoint::load(teacher_dir, device)?;
+    if teacher_ckpt.meta.kind != NetworkKind::EdmTeacher {
+        bail!(
+            "{}: a {:?} checkpoint; distillation needs an EDM teacher",
+            teacher_dir.display(),
+            teacher_ckpt.meta.kind
+        );
+    }
+    let mut config = teacher_ckpt.meta.config.clone();
+    if let Some(b) = bins {
+        config.edm.bins = b;
+    }
+    let raw = raw_teacher_tensors(teacher_dir, &teacher_ckpt, device)?;
+    let unet: HashMap<String, Tensor> =
+        crate::checkpoint::checked_unet_tensors(&raw, &config.teacher_unet())?;
+    let teacher = ConditionalUnet1D::new(
+        &config.teacher_unet(),
+        frozen_builder(unet.clone(), DType::F32, device),
+    )?;
+    // The frozen encoder: the teacher's raw one (policy.md 2.4).
+    let encoder_tensors: HashMap<String, Tensor> = raw
+        .iter()
+        .filter(|(k, _)| k.starts_with("obs_encoder."))
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
+    let encoder = ObservationEncoder::new(
+        &config,
+        frozen_builder(encoder_tensors.clone(), DType::F32, device),
+    )?;
+
+    let data = DemoData::load(dataset, &config, &indicatif::ProgressBar::hidden())?;
+    let (train, val) = data.split_validation(options.validation_every_kth_episode);
+    let job = Job {
+        config: config.clone(),
+        kind: NetworkKind::ConsistencyStudent,
+        options: options.clone(),
+        // The teacher's normalisers: the student predicts in the teacher's normalised space.
+        normalizers: teacher_ckpt.normalizers.clone(),
+        train: &train,
+        val: val.as_ref(),
+        out,
+        device: device.clone(),
+    };
+    let student_vars = VarMap::new();
+    for (name, t) in crate::warm_start::student_from_teacher(&unet, config.unet.step_embed_dim)? {
+        student_vars
+            .data()
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .insert(format!("model.{name}"), Var::from_tensor(&t)?);
+    }
+    let student = ConditionalUnet1D::new(
+        &config.student_unet(),
+        SeededVarMap::builder(&student_vars, options.seed, DType::F32, device).pp("model"),
+    )?;
+    let mut trainer = Trainer::new(&student_vars, &job.run_config(false))?;
+    if resume {
+        job.resume(&mut trainer)?;
+    }
+    let spec = window_spec(&config);
+    let windows = train.windows(&spec);
+    let cfg = CtmLossConfig {
+        objective: config.distill.objective,
+        distance: config.distill.distance,
+        ctm_weight: config.distill.ctm_weight,
+        dsm_weight: config.distill.dsm_weight,
+        ..CtmLossConfig::default()
+    };
+    let loss_of = |batch: &Batch, crop: Crop, r: &mut rand::rngs::StdRng| {
+        let obs = encoder
+            .encode_window(&batch.images, &batch.states, crop)?
+            .detach();
+        // phi = a stop-gradient copy of the current student (target decay 0, policy.md 3.4).
+        let target_tensors: HashMap<String, Tensor> = frozen_tensors(&student_vars)
+            .into_iter()
+            .filter_map(|(k, v)| k.strip_prefix("model.").map(|n| (n.to_string(), v)))
+            .collect();
+        let target = ConditionalUnet1D::new(
+            &config.student_unet(),
+            frozen_builder(target_tensors, DType::F32, device),
+        )?;
+        let d = Distillation {
+            student: &student,
+            target: &target,
+            teacher: &teacher,
+            edm: config.edm,
+        };
+        Ok(d.loss(&batch.actions, &obs, &cfg, r)?.total)
+    };
+    let val_batches = job.validation_batches()?;
+    let step_loss = |_: usize, r: &mut rand::rngs::StdRng| {
+        let batch = train
+            .random_batch(
+                &spec,
+                &windows,
+                options.batch_size,
+                &job.normalizers,
+                r,
+                device,
+            )
+            .map_err(|e| candle_core::Error::Msg(format!("{e:#}")))?;
+        let mut crop_rng = crate::rng::seeded(r.random());
+        loss_of(&batch, Crop::Random(&mut crop_rng), r)
+    };
+    let validate = |_: &Trainer| validation_loss(&val_batches, |b, r| loss_of(b, Crop::Center, r));
+    let report = trainer.run(bar, step_loss, validate, options.checkpoint_every, |t| {
+        job.save(t, &encoder_tensors)
+    })?;
+    write_report(out, dataset, job.report(report)?)
+}

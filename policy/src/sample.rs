@@ -1,0 +1,122 @@
+//! `policy sample`: one chunk from a checkpoint, for an observation out of a dataset or a neutral one.
+
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use candle_core::{DType, Device, Tensor};
+use serde::Serialize;
+
+use crate::checkpoint::Checkpoint;
+use crate::dataset::DATASET_CAMERAS;
+use crate::inference::Policy;
+use crate::nn::vision::images_to_input;
+use crate::sampler::{InitialNoise, SampleConfig, SamplerKind};
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SampledChunk {
+    pub sampler: SamplerKind,
+    pub seed: u64,
+    pub kind: crate::checkpoint::NetworkKind,
+    pub horizon: usize,
+    pub action_dim: usize,
+    pub names: Vec<String>,
+    /// horizon x action_dim, unnormalised.
+    pub actions: Vec<Vec<f32>>,
+    pub latency_ms: f64,
+}
+
+/// The sampler settings a checkpoint's config implies.
+pub fn sample_config(policy: &crate::config::PolicyConfig, initial: InitialNoise) -> SampleConfig {
+    SampleConfig {
+        horizon: policy.horizon,
+        action_dim: policy.action_dim,
+        initial,
+        chaining: Default::default(),
+        heun_bins: None,
+        ddim_steps: 15,
+    }
+}
+
+/// A camera image (H, W, 3 bytes) as the (1, 3, H, W) network input.
+pub fn image_input(rgb: &[u8], size: usize, device: &Device) -> Result<Tensor> {
+    if rgb.len() != size * size * 3 {
+        bail!("image has {} bytes, expected {size}x{size}x3", rgb.len());
+    }
+    Ok(images_to_input(&Tensor::from_vec(
+        rgb.to_vec(),
+        (1, size, size, 3),
+        device,
+    )?)?)
+}
+
+pub fn sample_once(
+    ckpt_dir: &Path,
+    sampler: SamplerKind,
+    seed: u64,
+    observation: Option<(&Path, usize, usize)>,
+    initial: InitialNoise,
+    dtype: DType,
+    device: &Device,
+) -> Result<SampledChunk> {
+    let ckpt = Checkpoint::load(ckpt_dir, device)?;
+    let config = ckpt.meta.config.clone();
+    let mut policy = Policy::from_checkpoint(&ckpt, dtype, device)?;
+    let size = config.observation.image_size;
+    match observation {
+        Some((root, episode, frame)) => {
+            let dataset = replay::Dataset::open(root)?;
+            let frames = dataset.load_episode(episode)?;
+            if frame >= frames.len() {
+                bail!(
+                    "episode {episode} has {} frames, no frame {frame}",
+                    frames.len()
+                );
+            }
+            let first = (frame + 1).saturating_sub(config.n_obs_steps);
+            for (k, f) in frames.iter().enumerate().take(frame + 1).skip(first) {
+                let images = config
+                    .observation
+                    .cameras
+                    .iter()
+                    .map(|c| {
+                        let slot = DATASET_CAMERAS
+                            .iter()
+                            .position(|d| d == c)
+                            .with_context(|| format!("camera `{c}` is not in the dataset"))?;
+                        let img = replay::reader::decode_png(&f.png[slot])?;
+                        image_input(&img.rgb, size, device)
+                    })
+                    .collect::<Result<Vec<_>>>()?;
+                let state: Vec<f64> = f.state.iter().map(|&v| v as f64).collect();
+                policy.push_frame(k as f64 * 0.1, &images, &state)?;
+            }
+        }
+        None => {
+            let grey = vec![128u8; size * size * 3];
+            let images = (0..config.observation.cameras.len())
+                .map(|_| image_input(&grey, size, device))
+                .collect::<Result<Vec<_>>>()?;
+            let n = &ckpt.normalizers.state;
+            let centre: Vec<f64> = n
+                .min
+                .iter()
+                .zip(&n.max)
+                .map(|(a, b)| 0.5 * (a + b))
+                .collect();
+            policy.push_frame(0.0, &images, &centre)?;
+        }
+    }
+    let cfg = sample_config(&config, initial);
+    let start = std::time::Instant::now();
+    let chunk = policy.sample(sampler, &cfg, &mut crate::rng::seeded(seed))?;
+    Ok(SampledChunk {
+        sampler,
+        seed,
+        kind: ckpt.meta.kind,
+        horizon: config.horizon,
+        action_dim: config.action_dim,
+        names: ckpt.normalizers.action.names.clone(),
+        actions: chunk.actions,
+        latency_ms: start.elapsed().as_secs_f64() * 1e3,
+    })
+}

@@ -1,0 +1,401 @@
+//! Training jobs on a real (small) LeRobot dataset written by `replay`'s writer: batches have the policy's
+//! shapes, a stopped and resumed run ends bit-identical to an uninterrupted one, distillation produces a
+//! consistency checkpoint that samples, and bad input is a clear error.
+
+use std::path::{Path, PathBuf};
+
+use candle_core::{DType, Device};
+use policy::checkpoint::{Checkpoint, NetworkKind};
+use policy::config::PolicyConfig;
+use policy::dataset::{window_spec, DemoData};
+use policy::fit::{distill, train_teacher, FitOptions, Method};
+use policy::sample::sample_once;
+use policy::sampler::{InitialNoise, SamplerKind};
+use replay::{DatasetWriter, Episode, Frame, RgbImage};
+
+const DEV: Device = Device::Cpu;
+const SIZE: u32 = 16;
+
+/// The `tiny` preset on 16x16 images, so a training step takes milliseconds.
+fn tiny_config() -> PolicyConfig {
+    let mut c = PolicyConfig::preset("tiny").unwrap();
+    c.horizon = 8;
+    c.n_action_steps = 4;
+    c.observation.image_size = SIZE as usize;
+    c.observation.crop_size = 12;
+    c
+}
+
+/// A dataset of `episodes` episodes of `frames` frames: the state and action follow the time index and the
+/// images get brighter with it, so there is something to learn from each.
+fn write_dataset(root: &Path, episodes: usize, frames: usize) {
+    let mut w = DatasetWriter::create_or_append(root, 10.0, (SIZE, SIZE)).unwrap();
+    for e in 0..episodes {
+        let frames = (0..frames)
+            .map(|t| {
+                let phase = t as f32 / 10.0 + e as f32;
+                let image = |offset: u8| RgbImage {
+                    width: SIZE,
+                    height: SIZE,
+                    rgb: (0..SIZE * SIZE * 3)
+                        .map(|i| ((i as usize + 7 * t) % 200) as u8 + offset)
+                        .collect(),
+                };
+                Frame {
+                    state: (0..bus::layout::STATE_DIM)
+                        .map(|i| (phase + i as f32).sin())
+                        .collect(),
+                    action: (0..bus::layout::ACTION_DIM)
+                        .map(|i| (phase + 0.1 + i as f32).cos())
+                        .collect(),
+                    images: [image(0), image(40)],
+                }
+            })
+            .collect();
+        w.append(&Episode {
+            task: "tiny".into(),
+            frames,
+        })
+        .unwrap();
+    }
+}
+
+fn dataset(dir: &Path) -> PathBuf {
+    let root = dir.join("data");
+    write_dataset(&root, 3, 14);
+    root
+}
+
+fn options(steps: usize) -> FitOptions {
+    FitOptions {
+        steps,
+        batch_size: 4,
+        seed: 21,
+        lr: 1e-3,
+        warmup_steps: 2,
+        validate_every: 3,
+        checkpoint_every: 0,
+        validation_every_kth_episode: 3,
+        stop_after: None,
+    }
+}
+
+fn hidden() -> indicatif::ProgressBar {
+    indicatif::ProgressBar::hidden()
+}
+
+fn tensors_equal(a: &Path, b: &Path) {
+    let ta = candle_core::safetensors::load(a, &DEV).unwrap();
+    let tb = candle_core::safetensors::load(b, &DEV).unwrap();
+    assert_eq!(ta.len(), tb.len());
+    for (name, x) in &ta {
+        let y = &tb[name];
+        let d = (x - y)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert_eq!(d, 0.0, "{name} differs by {d}");
+    }
+}
+
+#[test]
+fn batches_have_the_policy_shapes_and_normalised_values() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = dataset(tmp.path());
+    let config = tiny_config();
+    let data = DemoData::load(&root, &config, &hidden()).unwrap();
+    assert_eq!((data.num_episodes(), data.num_frames()), (3, 42));
+    let (train, val) = data.split_validation(3);
+    assert_eq!(train.num_episodes(), 2);
+    assert_eq!(val.as_ref().map(|v| v.num_episodes()), Some(1));
+    let normalizers = train.fit_normalizers().unwrap();
+    let spec = window_spec(&config);
+    let windows = train.windows(&spec);
+    assert!(!windows.is_empty());
+    let batch = train
+        .batch(&spec, &windows[..5], &normalizers, &DEV)
+        .unwrap();
+    assert_eq!(batch.images.len(), config.n_obs_steps);
+    assert_eq!(batch.images[0].len(), 2);
+    assert_eq!(batch.images[0][0].dims(), &[5, 3, 16, 16]);
+    assert_eq!(batch.states[1].dims(), &[5, bus::layout::STATE_DIM]);
+    assert_eq!(batch.actions.dims(), &[5, 8, bus::layout::ACTION_DIM]);
+    let range = |t: &candle_core::Tensor| {
+        let v: Vec<f32> = t.flatten_all().unwrap().to_vec1().unwrap();
+        v.iter()
+            .fold((f32::MAX, f32::MIN), |(lo, hi), &x| (lo.min(x), hi.max(x)))
+    };
+    // Min-max normalised over the training frames: inside [-1, 1], and using the range.
+    let (lo, hi) = range(&batch.actions);
+    assert!(
+        lo >= -1.0 - 1e-5 && hi <= 1.0 + 1e-5,
+        "actions in [{lo}, {hi}]"
+    );
+    let (lo, hi) = range(&batch.images[1][1]);
+    assert!(lo >= -1.0 && hi <= 1.0 && hi > lo, "images in [{lo}, {hi}]");
+}
+
+#[test]
+fn a_stopped_and_resumed_run_ends_where_the_uninterrupted_one_does() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = dataset(tmp.path());
+    let config = tiny_config();
+    let straight = tmp.path().join("straight");
+    let report = train_teacher(
+        &config,
+        Method::Edm,
+        &root,
+        &options(8),
+        &straight,
+        false,
+        &DEV,
+        &hidden(),
+    )
+    .unwrap();
+    assert_eq!(
+        report.report.validation.len(),
+        3,
+        "validation at 3, 6 and 8"
+    );
+    assert_eq!(report.validation_episodes, 1);
+
+    let split = tmp.path().join("split");
+    let first = FitOptions {
+        stop_after: Some(5),
+        ..options(8)
+    };
+    train_teacher(
+        &config,
+        Method::Edm,
+        &root,
+        &first,
+        &split,
+        false,
+        &DEV,
+        &hidden(),
+    )
+    .unwrap();
+    let state: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(split.join("train_state.json")).unwrap())
+            .unwrap();
+    assert_eq!(state["counters"]["step"], 5);
+    train_teacher(
+        &config,
+        Method::Edm,
+        &root,
+        &options(8),
+        &split,
+        true,
+        &DEV,
+        &hidden(),
+    )
+    .unwrap();
+    tensors_equal(
+        &straight.join("model.safetensors"),
+        &split.join("model.safetensors"),
+    );
+    tensors_equal(
+        &straight.join("train_state.safetensors"),
+        &split.join("train_state.safetensors"),
+    );
+
+    // A resume with settings that shape the run differently is refused, naming the file.
+    let other = FitOptions {
+        lr: 5e-4,
+        ..options(8)
+    };
+    let err = train_teacher(
+        &config,
+        Method::Edm,
+        &root,
+        &other,
+        &split,
+        true,
+        &DEV,
+        &hidden(),
+    )
+    .unwrap_err();
+    assert!(format!("{err:#}").contains("train_state.json"), "{err:#}");
+}
+
+#[test]
+fn distillation_gives_a_consistency_checkpoint_that_samples() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = dataset(tmp.path());
+    let config = tiny_config();
+    let teacher = tmp.path().join("teacher");
+    train_teacher(
+        &config,
+        Method::Edm,
+        &root,
+        &options(4),
+        &teacher,
+        false,
+        &DEV,
+        &hidden(),
+    )
+    .unwrap();
+    let student = tmp.path().join("student");
+    let report = distill(
+        &teacher,
+        &root,
+        Some(20),
+        &options(4),
+        &student,
+        false,
+        &DEV,
+        &hidden(),
+    )
+    .unwrap();
+    assert_eq!(report.kind, NetworkKind::ConsistencyStudent);
+    assert!(report.report.train_losses.iter().all(|l| l.is_finite()));
+
+    let ckpt = Checkpoint::load(&student, &DEV).unwrap();
+    assert_eq!(ckpt.meta.kind, NetworkKind::ConsistencyStudent);
+    assert_eq!(ckpt.meta.config.edm.bins, 20);
+    // The frozen encoder ships with the student, unchanged from the teacher's raw weights.
+    let teacher_raw =
+        candle_core::safetensors::load(teacher.join("train_state.safetensors"), &DEV).unwrap();
+    let enc = ckpt
+        .tensors
+        .keys()
+        .filter(|k| k.starts_with("obs_encoder."))
+        .count();
+    assert!(enc > 0);
+    for (k, v) in ckpt
+        .tensors
+        .iter()
+        .filter(|(k, _)| k.starts_with("obs_encoder."))
+    {
+        let raw = &teacher_raw[&format!("var.{k}")];
+        let d = (v - raw)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert_eq!(d, 0.0, "{k} changed during distillation");
+    }
+
+    for sampler in [SamplerKind::Cp1, SamplerKind::Cp3] {
+        let a = sample_once(
+            &student,
+            sampler,
+            4,
+            Some((&root, 1, 5)),
+            InitialNoise::Unit,
+            DType::F32,
+            &DEV,
+        )
+        .unwrap();
+        let b = sample_once(
+            &student,
+            sampler,
+            4,
+            Some((&root, 1, 5)),
+            InitialNoise::Unit,
+            DType::F32,
+            &DEV,
+        )
+        .unwrap();
+        assert_eq!(a.actions, b.actions, "same seed, same chunk");
+        assert_eq!(a.actions.len(), 8);
+        assert!(a.actions.iter().flatten().all(|v| v.is_finite()));
+    }
+    // The CLI prints the same chunk as JSON.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_policy"))
+        .args(["sample", "--ckpt", student.to_str().unwrap(), "--sampler", "cp3", "--seed", "4"])
+        .args(["--dataset", root.to_str().unwrap(), "--episode", "1", "--frame", "5"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).lines().last().unwrap()).unwrap();
+    let direct = sample_once(&student, SamplerKind::Cp3, 4, Some((&root, 1, 5)), InitialNoise::Unit, DType::F32, &DEV)
+        .unwrap();
+    assert_eq!(json["actions"], serde_json::to_value(&direct.actions).unwrap());
+    assert_eq!(json["sampler"], "cp3");
+    // A sampler that does not suit the checkpoint is an error, not a chunk.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_policy"))
+        .args(["sample", "--ckpt", student.to_str().unwrap(), "--sampler", "ddim"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("does not apply"));
+
+    // The teacher samples with Heun; a student is not a teacher.
+    sample_once(
+        &teacher,
+        SamplerKind::Heun,
+        1,
+        None,
+        InitialNoise::Unit,
+        DType::F32,
+        &DEV,
+    )
+    .unwrap();
+    // A student is distilled only from an EDM teacher.
+    let err = distill(
+        &student,
+        &root,
+        None,
+        &options(2),
+        &tmp.path().join("x"),
+        false,
+        &DEV,
+        &hidden(),
+    )
+    .unwrap_err();
+    assert!(format!("{err:#}").contains("EDM teacher"), "{err:#}");
+}
+
+#[test]
+fn bad_datasets_are_clear_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = dataset(tmp.path());
+    let config = tiny_config();
+
+    // Image size differs from the config's.
+    let mut big = config.clone();
+    big.observation.image_size = 84;
+    big.observation.crop_size = 76;
+    let err = DemoData::load(&root, &big, &hidden()).err().unwrap();
+    assert!(format!("{err:#}").contains("16x16"), "{err:#}");
+
+    // A missing dataset.
+    let err = DemoData::load(&tmp.path().join("nope"), &config, &hidden())
+        .err()
+        .unwrap();
+    assert!(format!("{err:#}").contains("nope"), "{err:#}");
+
+    // A truncated episode file names itself.
+    let data_file = walk(&root)
+        .into_iter()
+        .find(|p| p.to_string_lossy().contains("data/chunk"))
+        .unwrap();
+    let bytes = std::fs::read(&data_file).unwrap();
+    std::fs::write(&data_file, &bytes[..bytes.len() / 2]).unwrap();
+    let err = DemoData::load(&root, &config, &hidden()).err().unwrap();
+    let text = format!("{err:#}");
+    assert!(text.contains("file-000.parquet"), "{text}");
+}
+
+fn walk(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let p = entry.unwrap().path();
+        if p.is_dir() {
+            out.extend(walk(&p));
+        } else {
+            out.push(p);
+        }
+    }
+    out.sort();
+    out
+}

@@ -1,0 +1,222 @@
+//! `stack eval`: success rate and latency of a checkpoint with one sampler over a seed sequence, each
+//! rollout recorded to rerun. The last output line is one JSON object (`EvalSummary`).
+
+use std::cell::RefCell;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use bus::percentiles::Percentiles;
+use candle_core::DType;
+use clap::Args;
+use executor::Counters;
+use policy::checkpoint::Checkpoint;
+use policy::sampler::{InitialNoise, SamplerKind};
+use replay::rrd::EpisodeRecorder;
+use replay::RgbImage;
+use serde::Serialize;
+use sim::episode::{run_episode, EpisodeOptions};
+use sim::Task;
+
+use crate::rollout::PolicyDriver;
+
+#[derive(Args, Debug, Clone)]
+pub struct EvalArgs {
+    /// A trained checkpoint directory (`policy train` / `policy distill` output).
+    #[arg(long)]
+    pub ckpt: PathBuf,
+    #[arg(long, value_enum)]
+    pub sampler: SamplerKind,
+    #[arg(long, default_value = "cube_to_bin")]
+    pub task: Task,
+    #[arg(long, default_value_t = 50)]
+    pub episodes: u64,
+    /// First scene seed; episode k uses seed + k. Keep it apart from the seeds the demonstrations used.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Where the recordings go (`DIR/episode_<seed>.rrd`).
+    #[arg(long, default_value = "eval")]
+    pub out: PathBuf,
+    #[arg(long, value_enum, default_value = "unit")]
+    pub initial: InitialNoise,
+    /// Weights' precision: f32, bf16 or f16.
+    #[arg(long, default_value = "f32")]
+    pub dtype: String,
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct EpisodeResult {
+    pub seed: u64,
+    pub success: bool,
+    pub steps: usize,
+    pub elapsed_s: f64,
+    pub chunks: usize,
+    /// The simulator's digest of the whole rollout (world states and images): equal digests, equal rollouts.
+    pub digest: String,
+    pub recording: PathBuf,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalSummary {
+    pub ckpt: PathBuf,
+    pub sampler: SamplerKind,
+    pub task: String,
+    pub episodes: usize,
+    pub successes: usize,
+    pub success_rate: f64,
+    /// Standard error of the success rate, sqrt(p (1 - p) / n).
+    pub stderr: f64,
+    /// Wall-clock time of one chunk's inference (network work on the cached frames).
+    pub latency_ms: Option<Percentiles>,
+    pub executor: Counters,
+    pub recordings: Vec<PathBuf>,
+    pub results: Vec<EpisodeResult>,
+    pub seconds: f64,
+}
+
+fn add(total: &mut Counters, c: Counters) {
+    total.chunks_accepted += c.chunks_accepted;
+    total.chunks_refused += c.chunks_refused;
+    total.actions_played += c.actions_played;
+    total.actions_skipped += c.actions_skipped;
+    total.reserve_ticks += c.reserve_ticks;
+    total.underruns += c.underruns;
+    total.overlaps += c.overlaps;
+}
+
+fn rgb(image: &sim::render::Image) -> RgbImage {
+    RgbImage {
+        width: image.width,
+        height: image.height,
+        rgb: image.rgb.clone(),
+    }
+}
+
+pub fn run(args: &EvalArgs, bar: &indicatif::ProgressBar) -> Result<EvalSummary> {
+    let start = std::time::Instant::now();
+    let device = policy::device::parse(&args.device)?;
+    let dtype: DType = policy::device::parse_dtype(&args.dtype)?;
+    let ckpt = Checkpoint::load(&args.ckpt, &device)
+        .with_context(|| format!("loading {}", args.ckpt.display()))?;
+    let mut driver =
+        PolicyDriver::new(&ckpt, args.sampler, args.initial, args.seed, dtype, &device)?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    bar.set_length(args.episodes);
+    let (mut results, mut latencies, mut counters) = (Vec::new(), Vec::new(), Counters::default());
+    for k in 0..args.episodes {
+        let seed = args.seed + k;
+        let result = episode(args, seed, &mut driver, &mut latencies)?;
+        add(&mut counters, driver.schedule().counters());
+        bar.inc(1);
+        results.push(result);
+        let ok = results.iter().filter(|r| r.success).count();
+        bar.set_message(format!("{ok}/{} succeeded", results.len()));
+    }
+    let n = results.len();
+    let successes = results.iter().filter(|r| r.success).count();
+    let p = successes as f64 / n.max(1) as f64;
+    Ok(EvalSummary {
+        ckpt: args.ckpt.clone(),
+        sampler: args.sampler,
+        task: args.task.to_string(),
+        episodes: n,
+        successes,
+        success_rate: p,
+        stderr: (p * (1.0 - p) / n.max(1) as f64).sqrt(),
+        latency_ms: Percentiles::of(&latencies),
+        executor: counters,
+        recordings: results.iter().map(|r| r.recording.clone()).collect(),
+        results,
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// One rollout on scene `seed`, recorded to `out/episode_<seed>.rrd`.
+fn episode(
+    args: &EvalArgs,
+    seed: u64,
+    driver: &mut PolicyDriver,
+    latencies: &mut Vec<f64>,
+) -> Result<EpisodeResult> {
+    // The sampling noise of each episode depends on its scene seed only.
+    driver.reset(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x5eed);
+    let id = format!("eval-{}-{:?}-seed-{seed}", args.task, args.sampler).to_lowercase();
+    let recorder = RefCell::new(EpisodeRecorder::create(&args.out, &id)?);
+    recorder.borrow_mut().event(
+        0,
+        0.0,
+        &format!("start {} seed {seed} with {:?}", args.task, args.sampler),
+    )?;
+    let mut failure: Option<anyhow::Error> = None;
+    let mut chunks = 0;
+    let outcome = run_episode(
+        args.task,
+        seed,
+        EpisodeOptions::default(),
+        |_, obs| {
+            if failure.is_some() {
+                return None;
+            }
+            match driver.act(obs) {
+                Ok(command) => {
+                    for c in driver.take_chunks() {
+                        chunks += 1;
+                        latencies.push(c.latency_s * 1e3);
+                        if let Err(e) = recorder.borrow_mut().chunk(
+                            c.step as i64,
+                            c.time_s,
+                            &c.actions,
+                            c.latency_s,
+                        ) {
+                            failure = Some(e);
+                        }
+                    }
+                    command
+                }
+                Err(e) => {
+                    failure = Some(e);
+                    None
+                }
+            }
+        },
+        |record| {
+            let Some(images) = record.images else { return };
+            let images = [rgb(&images[0]), rgb(&images[1])];
+            // A failed write shows up at finish(); the rollout itself goes on.
+            let _ = recorder.borrow_mut().step(
+                record.step as i64,
+                record.time_s,
+                [&images[0], &images[1]],
+                &record.state,
+                &record.action.to_action(),
+            );
+        },
+    );
+    if let Some(e) = failure {
+        return Err(e.context(format!("episode with seed {seed}")));
+    }
+    let m = &outcome.metrics;
+    let verdict = if m.success { "success" } else { "failure" };
+    let mut recorder = recorder.into_inner();
+    recorder.event(
+        outcome.steps as i64,
+        m.elapsed_s,
+        &format!("end: {verdict} after {:.1} s", m.elapsed_s),
+    )?;
+    let recording = recorder.finish(&episode_path(&args.out, seed))?;
+    Ok(EpisodeResult {
+        seed,
+        success: m.success,
+        steps: outcome.steps,
+        elapsed_s: m.elapsed_s,
+        chunks,
+        digest: outcome.digest.clone(),
+        recording,
+    })
+}
+
+fn episode_path(dir: &Path, seed: u64) -> PathBuf {
+    dir.join(format!("episode_seed_{seed:06}.rrd"))
+}
