@@ -7,7 +7,10 @@ use clap::{Parser, Subcommand};
 use executor::node::{Executor, ExecutorConfig, NODE_NAME};
 
 #[derive(Parser)]
-#[command(name = "executor", about = "Chunk executor: policy chunks -> base and arm commands")]
+#[command(
+    name = "executor",
+    about = "Chunk executor: policy chunks -> base and arm commands"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

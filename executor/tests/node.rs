@@ -91,7 +91,8 @@ fn chunks_become_base_and_arm_commands_in_order() {
     let refused_before = exec.counters().chunks_refused;
     // Row 1 was played at t0; the next periods play rows 2.. in order.
     for k in 1..8 {
-        exec.tick(Time::from_secs_f64(100.0 + k as f64 * DT)).unwrap();
+        exec.tick(Time::from_secs_f64(100.0 + k as f64 * DT))
+            .unwrap();
     }
     let c = exec.counters();
     assert_eq!(c.actions_played, 8);
@@ -111,9 +112,17 @@ fn chunks_become_base_and_arm_commands_in_order() {
         assert!((a.gripper - k as f64 / 16.0).abs() < 1e-6);
         let q = a.tool_pose.orientation;
         let half = k as f64 / 20.0;
-        let expected = rotation_6d_to_quaternion(&quaternion_to_rotation_6d([0.0, 0.0, half.sin(), half.cos()]));
+        let expected = rotation_6d_to_quaternion(&quaternion_to_rotation_6d([
+            0.0,
+            0.0,
+            half.sin(),
+            half.cos(),
+        ]));
         let dot = q.x * expected[0] + q.y * expected[1] + q.z * expected[2] + q.w * expected[3];
-        assert!((dot.abs() - 1.0).abs() < 1e-6, "row {k}: {q:?} vs {expected:?}");
+        assert!(
+            (dot.abs() - 1.0).abs() < 1e-6,
+            "row {k}: {q:?} vs {expected:?}"
+        );
     }
 
     // A chunk with a NaN is refused and reported; the good chunk keeps playing.

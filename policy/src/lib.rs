@@ -18,5 +18,6 @@ pub mod rng;
 pub mod sample;
 pub mod sampler;
 pub mod schedule;
+pub mod serve;
 pub mod train;
 pub mod warm_start;

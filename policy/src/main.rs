@@ -1,4 +1,4 @@
-//! `policy`: train a teacher, distil it, sample a chunk, benchmark.
+//! `policy`: train a teacher, distil it, sample a chunk, serve it on the bus, benchmark.
 
 use std::path::PathBuf;
 
@@ -117,6 +117,28 @@ enum Command {
         #[arg(long, default_value = "cpu")]
         device: String,
     },
+    /// Serve a checkpoint on the bus: cameras and base/arm state in, <robot>/policy/chunk out,
+    /// <robot>/policy/info answered.
+    Serve {
+        #[arg(long)]
+        ckpt: PathBuf,
+        #[arg(long, value_enum, default_value = "cp1")]
+        sampler: SamplerKind,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, value_enum, default_value = "unit")]
+        initial: InitialNoise,
+        /// Weights' precision: f32, bf16 or f16.
+        #[arg(long, default_value = "f32")]
+        dtype: String,
+        #[arg(long, default_value = "cpu")]
+        device: String,
+        /// Largest gap between the camera stamps and the states paired with them (s).
+        #[arg(long, default_value_t = 0.1)]
+        max_skew_s: f64,
+        #[command(flatten)]
+        session: bus::SessionConfig,
+    },
     /// Batch-1 latency of each sampler's network work, parameter counts, bf16, training throughput.
     Bench {
         /// Presets to measure.
@@ -203,6 +225,29 @@ fn main() -> Result<()> {
             )
             .with_context(|| format!("sampling {}", ckpt.display()))?;
             println!("{}", serde_json::to_string(&out)?);
+        }
+        Command::Serve {
+            ckpt,
+            sampler,
+            seed,
+            initial,
+            dtype,
+            device,
+            max_skew_s,
+            session,
+        } => {
+            bus::logging::init();
+            let device = policy::device::parse(&device)?;
+            let dtype = policy::device::parse_dtype(&dtype)?;
+            let node = bus::Node::open(policy::serve::NODE_NAME, &session)?;
+            let options = policy::serve::ServeOptions {
+                sampler,
+                initial,
+                seed,
+                max_skew_s,
+                ..Default::default()
+            };
+            policy::serve::serve(node, &ckpt, options, dtype, &device)?;
         }
         Command::Bench {
             presets,

@@ -310,20 +310,54 @@ fn distillation_gives_a_consistency_checkpoint_that_samples() {
     }
     // The CLI prints the same chunk as JSON.
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_policy"))
-        .args(["sample", "--ckpt", student.to_str().unwrap(), "--sampler", "cp3", "--seed", "4"])
-        .args(["--dataset", root.to_str().unwrap(), "--episode", "1", "--frame", "5"])
+        .args([
+            "sample",
+            "--ckpt",
+            student.to_str().unwrap(),
+            "--sampler",
+            "cp3",
+            "--seed",
+            "4",
+        ])
+        .args([
+            "--dataset",
+            root.to_str().unwrap(),
+            "--episode",
+            "1",
+            "--frame",
+            "5",
+        ])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let json: serde_json::Value =
         serde_json::from_str(String::from_utf8_lossy(&out.stdout).lines().last().unwrap()).unwrap();
-    let direct = sample_once(&student, SamplerKind::Cp3, 4, Some((&root, 1, 5)), InitialNoise::Unit, DType::F32, &DEV)
-        .unwrap();
-    assert_eq!(json["actions"], serde_json::to_value(&direct.actions).unwrap());
+    let direct = sample_once(
+        &student,
+        SamplerKind::Cp3,
+        4,
+        Some((&root, 1, 5)),
+        InitialNoise::Unit,
+        DType::F32,
+        &DEV,
+    )
+    .unwrap();
+    let printed: Vec<Vec<f32>> = serde_json::from_value(json["actions"].clone()).unwrap();
+    assert_eq!(printed, direct.actions);
     assert_eq!(json["sampler"], "cp3");
     // A sampler that does not suit the checkpoint is an error, not a chunk.
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_policy"))
-        .args(["sample", "--ckpt", student.to_str().unwrap(), "--sampler", "ddim"])
+        .args([
+            "sample",
+            "--ckpt",
+            student.to_str().unwrap(),
+            "--sampler",
+            "ddim",
+        ])
         .output()
         .unwrap();
     assert!(!out.status.success());

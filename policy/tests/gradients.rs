@@ -107,7 +107,9 @@ fn our_conv1d_computes_what_candles_forward_does() {
 
 /// (batch, C_in, C_out, K, stride, padding, H, W): the lite trunk's 3x3/2, ResNet's 7x7/2 stem, its 1x1/2
 /// downsample, a 3x3/1, a plain 1x1 (SpatialSoftmax), and odd sizes where the stride cuts the last row off.
-const CONV2D_CASES: [(usize, usize, usize, usize, usize, usize, usize, usize); 5] = [
+type Conv2dCase = (usize, usize, usize, usize, usize, usize, usize, usize);
+
+const CONV2D_CASES: [Conv2dCase; 5] = [
     (2, 3, 4, 3, 2, 1, 9, 10),
     (1, 3, 5, 7, 2, 3, 15, 13),
     (2, 4, 6, 1, 2, 0, 7, 8),

@@ -1,14 +1,11 @@
 //! Robot-side inference: frames encoded once on arrival, the cached window sampled, chunks unnormalised.
 
+mod common;
+
 use candle_core::{DType, Device, Tensor};
-use candle_nn::VarMap;
-use policy::checkpoint::{Checkpoint, CheckpointMeta, NetworkKind, Normalizers, FORMAT_VERSION};
+use policy::checkpoint::{NetworkKind, Normalizers};
 use policy::config::PolicyConfig;
 use policy::inference::Policy;
-use policy::nn::init::SeededVarMap;
-use policy::nn::observation::ObservationEncoder;
-use policy::nn::ConditionalUnet1D;
-use policy::normalizer::Normalizer;
 use policy::rng;
 use policy::sampler::{SampleConfig, SamplerKind};
 
@@ -18,42 +15,10 @@ fn student_policy() -> (Policy, Normalizers, PolicyConfig) {
     let mut config = PolicyConfig::preset("lite").unwrap();
     config.unet.down_dims = vec![16, 32];
     config.unet.step_embed_dim = 16;
-    let meta = CheckpointMeta {
-        format_version: FORMAT_VERSION,
-        kind: NetworkKind::ConsistencyStudent,
-        step: 0,
-        seed: 0,
-        config: config.clone(),
-    };
-    let unet_vars = VarMap::new();
-    ConditionalUnet1D::new(
-        &meta.unet_config(),
-        SeededVarMap::builder(&unet_vars, 1, DType::F32, &DEV),
-    )
-    .unwrap();
-    let enc_vars = VarMap::new();
-    ObservationEncoder::new(
-        &config,
-        SeededVarMap::builder(&enc_vars, 2, DType::F32, &DEV),
-    )
-    .unwrap();
-    let lo: Vec<f64> = (0..13).map(|i| -1.0 - i as f64).collect();
-    let hi: Vec<f64> = (0..13).map(|i| 2.0 + i as f64).collect();
-    let normalizers = Normalizers {
-        state: Normalizer::fit(&bus::layout::STATE_NAMES, &[vec![-1.0; 11], vec![1.0; 11]])
-            .unwrap(),
-        action: Normalizer::fit(&bus::layout::ACTION_NAMES, &[lo, hi]).unwrap(),
-    };
-    let dir = std::env::temp_dir().join(format!("policy-inference-{}", std::process::id()));
-    Checkpoint::from_varmap(meta, normalizers.clone(), &unet_vars)
-        .with_encoder(&enc_vars)
-        .save(&dir)
-        .unwrap();
-    let ckpt = Checkpoint::load(&dir, &DEV).unwrap();
-    std::fs::remove_dir_all(&dir).ok();
+    let ckpt = common::random_checkpoint(&config, NetworkKind::ConsistencyStudent);
     (
         Policy::from_checkpoint(&ckpt, DType::F32, &DEV).unwrap(),
-        normalizers,
+        ckpt.normalizers.clone(),
         config,
     )
 }

@@ -64,3 +64,49 @@ pub fn assert_gradients_match_finite_differences(
         }
     }
 }
+
+/// A checkpoint of randomly initialised networks (UNet seed 1, encoder seed 2) with fixed normalisers:
+/// state in [-1, 1], action column i in [-1 - i, 2 + i]. Saved and loaded back, so it is what a file gives.
+pub fn random_checkpoint(
+    config: &policy::config::PolicyConfig,
+    kind: policy::checkpoint::NetworkKind,
+) -> policy::checkpoint::Checkpoint {
+    use policy::checkpoint::{Checkpoint, CheckpointMeta, Normalizers, FORMAT_VERSION};
+    use policy::nn::init::SeededVarMap;
+    let dev = candle_core::Device::Cpu;
+    let meta = CheckpointMeta {
+        format_version: FORMAT_VERSION,
+        kind,
+        step: 0,
+        seed: 0,
+        config: config.clone(),
+    };
+    let unet_vars = VarMap::new();
+    policy::nn::ConditionalUnet1D::new(
+        &meta.unet_config(),
+        SeededVarMap::builder(&unet_vars, 1, DType::F32, &dev),
+    )
+    .unwrap();
+    let enc_vars = VarMap::new();
+    policy::nn::observation::ObservationEncoder::new(
+        config,
+        SeededVarMap::builder(&enc_vars, 2, DType::F32, &dev),
+    )
+    .unwrap();
+    let lo: Vec<f64> = (0..13).map(|i| -1.0 - i as f64).collect();
+    let hi: Vec<f64> = (0..13).map(|i| 2.0 + i as f64).collect();
+    let normalizers = Normalizers {
+        state: policy::normalizer::Normalizer::fit(
+            &bus::layout::STATE_NAMES,
+            &[vec![-1.0; 11], vec![1.0; 11]],
+        )
+        .unwrap(),
+        action: policy::normalizer::Normalizer::fit(&bus::layout::ACTION_NAMES, &[lo, hi]).unwrap(),
+    };
+    let dir = tempfile::tempdir().unwrap();
+    Checkpoint::from_varmap(meta, normalizers, &unet_vars)
+        .with_encoder(&enc_vars)
+        .save(dir.path())
+        .unwrap();
+    Checkpoint::load(dir.path(), &dev).unwrap()
+}

@@ -1,3 +1,6 @@
+//! Our im2col conv2d against candle's, forward and forward+backward, on the `lite` trunk's layer shapes:
+//! `cargo run --release -p policy --example conv2d_speed [BATCH]`.
+
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::VarMap;
 use policy::nn::conv2d::Conv2d;

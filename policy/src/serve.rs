@@ -1,0 +1,353 @@
+//! `policy serve`: the policy as a bus node. Both cameras and the base/arm state come in; every new camera
+//! frame is encoded once (the robot-side cache of `inference::Policy`); a chunk is sampled when the robot
+//! needs one (the first frame, then every n_action_steps frames) and published on `<robot>/policy/chunk`
+//! with the stamp of the newest observation used. `<robot>/policy/info` answers what is being served.
+//! Inputs that are missing, stale or malformed are reported on `<robot>/status/policy`, never used.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use bus::msg::diagnostic_msgs::KeyValue;
+use bus::msg::sensor_msgs::{encodings, Image};
+use bus::msg::tidybot_msgs::{ActionChunk, ArmState, BaseState, Status};
+use bus::time::Time;
+use bus::{Camera, Delivery, Node, Publisher, Qos, Subscriber};
+use candle_core::{DType, Device};
+use rand::rngs::StdRng;
+
+use crate::checkpoint::Checkpoint;
+use crate::inference::Policy;
+use crate::sample::{image_input, sample_config};
+use crate::sampler::{InitialNoise, SampleConfig, SamplerKind};
+
+/// Name of the server's node (`<robot>/alive/policy`, `<robot>/status/policy`).
+pub const NODE_NAME: &str = "policy";
+
+#[derive(Debug, Clone)]
+pub struct ServeOptions {
+    pub sampler: SamplerKind,
+    pub initial: InitialNoise,
+    pub seed: u64,
+    /// Policy period (s), written into every chunk.
+    pub dt: f64,
+    /// Largest gap between a frame's camera stamps and the states it is paired with.
+    pub max_skew_s: f64,
+}
+
+impl Default for ServeOptions {
+    fn default() -> Self {
+        Self {
+            sampler: SamplerKind::Cp1,
+            initial: InitialNoise::Unit,
+            seed: 0,
+            dt: 0.1,
+            max_skew_s: 0.1,
+        }
+    }
+}
+
+/// What a frame is made of, or why it could not be made.
+enum Frame {
+    Ready {
+        stamp: Time,
+        images: Vec<Vec<u8>>,
+        state: Vec<f64>,
+    },
+    Waiting,
+    Refused(&'static str, String),
+}
+
+pub struct PolicyServer {
+    policy: Policy,
+    options: ServeOptions,
+    sample: SampleConfig,
+    rng: StdRng,
+    model_id: String,
+    n_obs_steps: usize,
+    n_action_steps: usize,
+    image_size: usize,
+    cameras: Vec<Camera>,
+    device: Device,
+    images: Vec<Subscriber<Image>>,
+    base: Subscriber<BaseState>,
+    arm: Subscriber<ArmState>,
+    chunks: Publisher<ActionChunk>,
+    status: Publisher<Status>,
+    info: bus::service::Service<Status, Status>,
+    _alive: bus::liveliness::AliveToken,
+    last_stamp: Option<Time>,
+    frames_since_chunk: usize,
+    chunks_published: u64,
+    node: Node,
+}
+
+impl PolicyServer {
+    pub fn new(
+        node: Node,
+        ckpt: &Checkpoint,
+        options: ServeOptions,
+        dtype: DType,
+        device: &Device,
+    ) -> Result<Self> {
+        let config = &ckpt.meta.config;
+        let cameras = config
+            .observation
+            .cameras
+            .iter()
+            .map(|c| match c.as_str() {
+                "base" => Ok(Camera::Base),
+                "wrist" => Ok(Camera::Wrist),
+                other => anyhow::bail!("camera `{other}` is not on the bus (base, wrist)"),
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let keys = node.keys().clone();
+        let images = cameras
+            .iter()
+            .map(|&c| node.subscriber::<Image>(&keys.camera_image(c), Delivery::Latest(1)))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self {
+            policy: Policy::from_checkpoint(ckpt, dtype, device)?,
+            sample: sample_config(config, options.initial),
+            rng: crate::rng::seeded(options.seed),
+            model_id: format!(
+                "{}-{:?}-step{}",
+                config.name, ckpt.meta.kind, ckpt.meta.step
+            ),
+            n_obs_steps: config.n_obs_steps,
+            n_action_steps: config.n_action_steps,
+            image_size: config.observation.image_size,
+            cameras,
+            device: device.clone(),
+            images,
+            base: node.subscriber(&keys.base_state(), Delivery::Latest(1))?,
+            arm: node.subscriber(&keys.arm_state(), Delivery::Latest(1))?,
+            chunks: node.publisher(&keys.policy_chunk(), Qos::COMMAND)?,
+            status: node.publisher(&keys.status(NODE_NAME)?, Qos::STREAM)?,
+            info: node.service(&keys.policy_info())?,
+            _alive: node.declare_alive()?,
+            last_stamp: None,
+            frames_since_chunk: 0,
+            chunks_published: 0,
+            options,
+            node,
+        })
+    }
+
+    pub fn model_id(&self) -> &str {
+        &self.model_id
+    }
+
+    pub fn chunks_published(&self) -> u64 {
+        self.chunks_published
+    }
+
+    pub fn frames_encoded(&self) -> u64 {
+        self.policy.frames_encoded()
+    }
+
+    /// The newest complete frame: every camera at one stamp, newer than the last frame, with base and arm
+    /// states no further than `max_skew_s` from it.
+    fn frame(&mut self) -> Frame {
+        let latest: Vec<Option<Image>> = self
+            .images
+            .iter()
+            .map(|s| s.latest().map(|r| r.msg))
+            .collect();
+        let Some(images) = latest.into_iter().collect::<Option<Vec<Image>>>() else {
+            return Frame::Waiting;
+        };
+        let stamp = images[0].header.stamp;
+        if self.last_stamp.is_some_and(|l| stamp <= l) {
+            return Frame::Waiting;
+        }
+        let n = self.image_size;
+        for (cam, img) in self.cameras.iter().zip(&images) {
+            if img.header.stamp != stamp {
+                return Frame::Refused(
+                    "camera_skew",
+                    format!("{cam} camera at {:?}, first at {stamp:?}", img.header.stamp),
+                );
+            }
+            if img.encoding != encodings::RGB8
+                || img.width as usize != n
+                || img.height as usize != n
+                || img.data.len() != n * n * 3
+            {
+                return Frame::Refused(
+                    "bad_image",
+                    format!(
+                        "{cam} camera: {}x{} {} with {} bytes, expected {n}x{n} rgb8",
+                        img.width,
+                        img.height,
+                        img.encoding,
+                        img.data.len()
+                    ),
+                );
+            }
+        }
+        let (Some(base), Some(arm)) = (
+            self.base.latest().map(|r| r.msg),
+            self.arm.latest().map(|r| r.msg),
+        ) else {
+            return Frame::Refused("missing_state", "no base or arm state yet".into());
+        };
+        for (what, t) in [("base", base.header.stamp), ("arm", arm.header.stamp)] {
+            let skew = t.seconds_since(stamp).abs();
+            if skew > self.options.max_skew_s {
+                return Frame::Refused(
+                    "stale_state",
+                    format!("{what} state {skew:.3} s from the cameras"),
+                );
+            }
+        }
+        let q = arm.tool_pose.orientation;
+        let p = arm.tool_pose.position;
+        let state = vec![
+            base.pose[0],
+            base.pose[1],
+            base.pose[2],
+            p.x,
+            p.y,
+            p.z,
+            q.x,
+            q.y,
+            q.z,
+            q.w,
+            arm.gripper,
+        ];
+        Frame::Ready {
+            stamp,
+            images: images.into_iter().map(|i| i.data).collect(),
+            state,
+        }
+    }
+
+    /// Takes in a new frame if one is complete and publishes a chunk when one is due; true when it published.
+    pub fn poll(&mut self) -> Result<bool> {
+        self.answer_info();
+        let (stamp, images, state) = match self.frame() {
+            Frame::Waiting => return Ok(false),
+            Frame::Refused(code, message) => {
+                self.report(Status::WARN, code, &message);
+                return Ok(false);
+            }
+            Frame::Ready {
+                stamp,
+                images,
+                state,
+            } => (stamp, images, state),
+        };
+        self.last_stamp = Some(stamp);
+        let inputs = images
+            .iter()
+            .map(|rgb| image_input(rgb, self.image_size, &self.device))
+            .collect::<Result<Vec<_>>>()?;
+        if let Err(e) = self
+            .policy
+            .push_frame(stamp.as_nanos() as f64 * 1e-9, &inputs, &state)
+        {
+            self.report(Status::WARN, "bad_state", &e.to_string());
+            return Ok(false);
+        }
+        self.frames_since_chunk += 1;
+        if self.chunks_published > 0 && self.frames_since_chunk < self.n_action_steps {
+            return Ok(false);
+        }
+        let start = Instant::now();
+        let chunk = self
+            .policy
+            .sample(self.options.sampler, &self.sample, &mut self.rng)?;
+        let latency = start.elapsed().as_secs_f64();
+        let mut message = ActionChunk {
+            n_obs_steps: self.n_obs_steps as u32,
+            dt: self.options.dt,
+            horizon: chunk.actions.len() as u32,
+            action_dim: chunk.actions.first().map_or(0, |r| r.len()) as u32,
+            actions: chunk.actions.iter().flatten().copied().collect(),
+            inference_latency_s: latency,
+            model_id: self.model_id.clone(),
+            ..Default::default()
+        };
+        message.header.stamp = stamp;
+        self.chunks.publish_stamped(&message)?;
+        self.chunks_published += 1;
+        self.frames_since_chunk = 0;
+        Ok(true)
+    }
+
+    fn values(&self) -> Vec<KeyValue> {
+        [
+            ("model_id", self.model_id.clone()),
+            (
+                "sampler",
+                format!("{:?}", self.options.sampler).to_lowercase(),
+            ),
+            ("n_obs_steps", self.n_obs_steps.to_string()),
+            ("n_action_steps", self.n_action_steps.to_string()),
+            ("frames_encoded", self.policy.frames_encoded().to_string()),
+            ("chunks_published", self.chunks_published.to_string()),
+        ]
+        .map(|(key, value)| KeyValue {
+            key: key.into(),
+            value,
+        })
+        .to_vec()
+    }
+
+    fn answer_info(&self) {
+        while let Some(request) = self.info.try_next() {
+            let mut reply = Status {
+                level: Status::OK,
+                node: NODE_NAME.into(),
+                code: "info".into(),
+                message: format!("serving {}", self.model_id),
+                values: self.values(),
+                ..Default::default()
+            };
+            reply.header.stamp = self.node.clock().now();
+            if let Err(e) = request.reply(&reply) {
+                tracing::warn!("policy/info reply failed: {e}");
+            }
+        }
+    }
+
+    fn report(&self, level: u8, code: &str, message: &str) {
+        let mut status = Status {
+            level,
+            node: NODE_NAME.into(),
+            code: code.into(),
+            message: message.into(),
+            values: self.values(),
+            ..Default::default()
+        };
+        if let Err(e) = self.status.publish(&mut status) {
+            tracing::warn!("status not published: {e}");
+        }
+    }
+
+    /// Polls until `stop`.
+    pub fn run(&mut self, stop: &AtomicBool) -> Result<()> {
+        while !stop.load(Ordering::Relaxed) {
+            if !self.poll()? {
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Opens the checkpoint and serves it until killed.
+pub fn serve(
+    node: Node,
+    ckpt_dir: &std::path::Path,
+    options: ServeOptions,
+    dtype: DType,
+    device: &Device,
+) -> Result<()> {
+    let ckpt = Checkpoint::load(ckpt_dir, device)
+        .with_context(|| format!("loading {}", ckpt_dir.display()))?;
+    let mut server = PolicyServer::new(node, &ckpt, options, dtype, device)?;
+    tracing::info!("serving {}", server.model_id());
+    server.run(&AtomicBool::new(false))
+}

@@ -1,0 +1,186 @@
+//! The policy server over a real Zenoh session pair on loopback: a "robot" peer publishes both cameras and
+//! the base/arm state; the server publishes a chunk stamped with the observation it used, replans every
+//! n_action_steps frames, answers `policy/info`, and reports malformed or stale inputs instead of using them.
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use bus::msg::sensor_msgs::{encodings, Image};
+use bus::msg::tidybot_msgs::{ActionChunk, ArmState, BaseState, Status};
+use bus::session::{free_loopback_port, SessionConfig};
+use bus::time::Time;
+use bus::{Camera, Delivery, Node, Qos};
+use candle_core::{DType, Device};
+use policy::checkpoint::NetworkKind;
+use policy::config::PolicyConfig;
+use policy::serve::{PolicyServer, ServeOptions};
+
+struct Robot {
+    node: Node,
+    cameras: Vec<bus::Publisher<Image>>,
+    base: bus::Publisher<BaseState>,
+    arm: bus::Publisher<ArmState>,
+}
+
+impl Robot {
+    fn new(port: u16) -> Self {
+        let node = Node::open("sim", &SessionConfig::connecting_to(port)).unwrap();
+        let keys = node.keys().clone();
+        Self {
+            cameras: Camera::ALL
+                .iter()
+                .map(|&c| node.publisher(&keys.camera_image(c), Qos::SENSOR).unwrap())
+                .collect(),
+            base: node.publisher(&keys.base_state(), Qos::SENSOR).unwrap(),
+            arm: node.publisher(&keys.arm_state(), Qos::SENSOR).unwrap(),
+            node,
+        }
+    }
+
+    /// One observation at `t`; `size` pixels square.
+    fn observe(&self, t: Time, size: u32, state_skew_s: f64) {
+        let mut base = BaseState::default();
+        base.header.stamp = Time::from_secs_f64(t.as_nanos() as f64 * 1e-9 + state_skew_s);
+        base.pose = [0.1, 0.0, 0.0];
+        let mut arm = ArmState::default();
+        arm.header.stamp = base.header.stamp;
+        arm.tool_pose.orientation.w = 1.0;
+        self.base.publish_stamped(&base).unwrap();
+        self.arm.publish_stamped(&arm).unwrap();
+        for p in &self.cameras {
+            let mut img = Image {
+                height: size,
+                width: size,
+                encoding: encodings::RGB8.into(),
+                step: size * 3,
+                data: vec![100; (size * size * 3) as usize],
+                ..Default::default()
+            };
+            img.header.stamp = t;
+            p.publish_stamped(&img).unwrap();
+        }
+    }
+}
+
+fn wait_for<T>(mut poll: impl FnMut() -> Option<T>, what: &str) -> T {
+    let deadline = Instant::now() + Duration::from_secs(15);
+    loop {
+        if let Some(v) = poll() {
+            return v;
+        }
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+#[test]
+fn the_server_publishes_stamped_chunks_answers_info_and_reports_bad_inputs() {
+    let mut config = PolicyConfig::preset("tiny").unwrap();
+    config.n_action_steps = 2;
+    let ckpt = common::random_checkpoint(&config, NetworkKind::ConsistencyStudent);
+    let port = free_loopback_port().unwrap();
+    let server_node = Node::open("policy", &SessionConfig::listening_on(port)).unwrap();
+    let mut server = PolicyServer::new(
+        server_node,
+        &ckpt,
+        ServeOptions::default(),
+        DType::F32,
+        &Device::Cpu,
+    )
+    .unwrap();
+    let robot = Robot::new(port);
+    let keys = robot.node.keys().clone();
+    let chunks = robot
+        .node
+        .subscriber::<ActionChunk>(&keys.policy_chunk(), Delivery::Fifo(16))
+        .unwrap();
+    let status = robot
+        .node
+        .subscriber::<Status>(&keys.status("policy").unwrap(), Delivery::Fifo(64))
+        .unwrap();
+
+    // The first complete frame gives a chunk stamped with it.
+    let t = |k: u32| Time::from_secs_f64(50.0 + 0.1 * k as f64);
+    let first = wait_for(
+        || {
+            robot.observe(t(0), 84, 0.0);
+            std::thread::sleep(Duration::from_millis(20));
+            server.poll().unwrap();
+            chunks.try_recv()
+        },
+        "the first chunk",
+    )
+    .msg;
+    assert_eq!(first.header.stamp, t(0));
+    assert_eq!(
+        (first.horizon, first.action_dim, first.n_obs_steps),
+        (16, 13, 2)
+    );
+    assert!(first.actions.iter().all(|v| v.is_finite()));
+    assert!(first.inference_latency_s > 0.0);
+    assert_eq!(first.model_id, server.model_id());
+
+    // Frames 1 and 2 arrive; the chunk after n_action_steps = 2 frames is stamped with frame 2.
+    for k in 1..=2 {
+        wait_for(
+            || {
+                robot.observe(t(k), 84, 0.0);
+                std::thread::sleep(Duration::from_millis(20));
+                server.poll().unwrap();
+                (server.frames_encoded() == 1 + k as u64).then_some(())
+            },
+            "the next frame",
+        );
+    }
+    let second = wait_for(|| chunks.try_recv(), "the second chunk").msg;
+    assert_eq!(second.header.stamp, t(2));
+    assert_eq!(server.chunks_published(), 2);
+
+    // policy/info names the model.
+    let info = std::thread::scope(|s| {
+        let call = s.spawn(|| {
+            robot.node.call::<Status, Status>(
+                &keys.policy_info(),
+                &Status::default(),
+                Duration::from_secs(5),
+            )
+        });
+        while !call.is_finished() {
+            server.poll().unwrap();
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        call.join().unwrap().unwrap()
+    });
+    let model = info.values.iter().find(|v| v.key == "model_id").unwrap();
+    assert_eq!(model.value, server.model_id());
+
+    // Images of the wrong size and states far from the cameras are reported, never encoded.
+    let encoded = server.frames_encoded();
+    let bad = wait_for(
+        || {
+            robot.observe(t(3), 32, 0.0);
+            std::thread::sleep(Duration::from_millis(20));
+            server.poll().unwrap();
+            status
+                .drain()
+                .into_iter()
+                .find(|s| s.msg.code == "bad_image")
+        },
+        "the bad image report",
+    );
+    assert!(bad.msg.message.contains("32x32"), "{:?}", bad.msg);
+    wait_for(
+        || {
+            robot.observe(t(4), 84, 0.5);
+            std::thread::sleep(Duration::from_millis(20));
+            server.poll().unwrap();
+            status
+                .drain()
+                .into_iter()
+                .find(|s| s.msg.code == "stale_state")
+        },
+        "the stale state report",
+    );
+    assert_eq!(server.frames_encoded(), encoded);
+}
