@@ -2,7 +2,7 @@
 # The main job, end to end, on what exists so far: build the stack in release mode, print the arm's FK and IK
 # from our URDF, score the simulator's scripted expert on both tasks (with both cameras rendered), write a
 # contact sheet of an episode, collect three demonstrations into a LeRobot v3 dataset (with rerun recordings)
-# and verify it, and measure bus round trips between two processes over Zenoh on loopback.
+# and verify it, run the committed consistency policy in closed loop (`stack demo`), and measure bus round trips between two processes over Zenoh on loopback.
 set -euo pipefail
 source "$(dirname "$0")/env.sh"
 "$(dirname "$0")/setup-python.sh"   # pyarrow and the rerun CLI for `replay verify` and the viewer
@@ -21,6 +21,8 @@ done
 rm -rf "$REPO_ROOT/target-demo/dataset"
 "$bin/teleop" collect --expert --episodes 3 --task cube_to_bin --seed 0 --out "$REPO_ROOT/target-demo/dataset"
 "$bin/replay" verify "$REPO_ROOT/target-demo/dataset"
+# The committed lite consistency policy lifting the cube on 3 held-out scenes, each rollout a rerun recording.
+"$bin/stack" demo --out "$REPO_ROOT/target-demo/rollouts"
 "$bin/sim" bench --seconds 1
 echo
 "$bin/stack" bench bus "$@"

@@ -45,6 +45,27 @@ pub struct EvalArgs {
     pub device: String,
 }
 
+/// The checkpoint the README demo runs, committed with the repository.
+pub const DEMO_CHECKPOINT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/checkpoints/lite-cp-lift-cube");
+
+impl EvalArgs {
+    /// The demo's settings: the committed checkpoint, CP-1, `lift_cube`, scene seeds 0.. (the demonstrations
+    /// it learned from used seeds 1000 and up).
+    pub fn demo() -> Self {
+        Self {
+            ckpt: PathBuf::from(DEMO_CHECKPOINT),
+            sampler: SamplerKind::Cp1,
+            task: Task::LiftCube,
+            episodes: 3,
+            seed: 0,
+            out: PathBuf::from("demo"),
+            initial: InitialNoise::Unit,
+            dtype: "f32".into(),
+            device: "cpu".into(),
+        }
+    }
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct EpisodeResult {
     pub seed: u64,
@@ -73,6 +94,38 @@ pub struct EvalSummary {
     pub recordings: Vec<PathBuf>,
     pub results: Vec<EpisodeResult>,
     pub seconds: f64,
+}
+
+impl EvalSummary {
+    /// A few lines for people: success, latency, where the recordings are.
+    pub fn table(&self) -> String {
+        let mut out = format!(
+            "{} with {:?} on {}: {}/{} succeeded ({:.0} % +- {:.0} %)\n",
+            self.ckpt.display(),
+            self.sampler,
+            self.task,
+            self.successes,
+            self.episodes,
+            100.0 * self.success_rate,
+            100.0 * self.stderr
+        );
+        if let Some(l) = &self.latency_ms {
+            out += &format!(
+                "inference per chunk: p50 {:.1} ms, p90 {:.1} ms, p99 {:.1} ms over {} chunks\n",
+                l.p50, l.p90, l.p99, l.n
+            );
+        }
+        for r in &self.results {
+            let verdict = if r.success { "success" } else { "failure" };
+            out += &format!(
+                "  seed {:>4}: {verdict} after {:.1} s -> {}\n",
+                r.seed,
+                r.elapsed_s,
+                r.recording.display()
+            );
+        }
+        out
+    }
 }
 
 fn add(total: &mut Counters, c: Counters) {

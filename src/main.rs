@@ -32,6 +32,23 @@ enum Command {
     /// Success rate and latency of a checkpoint over a seed sequence in the simulator, every rollout recorded;
     /// the last line is a JSON summary.
     Eval(eval::EvalArgs),
+    /// The README demo: the committed `lite` consistency policy on 3 held-out scenes, CP-1, recorded.
+    Demo {
+        #[arg(long, default_value_t = 3)]
+        episodes: u64,
+        /// Where the recordings go.
+        #[arg(long, default_value = "demo")]
+        out: std::path::PathBuf,
+    },
+}
+
+fn run_eval(args: &eval::EvalArgs) -> Result<()> {
+    let bar = policy::train::progress_bar(&format!("eval {:?}", args.sampler));
+    let summary = eval::run(args, &bar)?;
+    bar.finish_and_clear();
+    eprintln!("{}", summary.table());
+    println!("{}", serde_json::to_string(&summary)?);
+    Ok(())
 }
 
 fn main() -> Result<()> {
@@ -39,12 +56,14 @@ fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Bus(cmd) => bus_tools::run(cmd),
         Command::Bench(cmd) => bench::run(cmd),
-        Command::Eval(args) => {
-            let bar = policy::train::progress_bar(&format!("eval {:?}", args.sampler));
-            let summary = eval::run(&args, &bar)?;
-            bar.finish_and_clear();
-            println!("{}", serde_json::to_string(&summary)?);
-            Ok(())
+        Command::Eval(args) => run_eval(&args),
+        Command::Demo { episodes, out } => {
+            let args = eval::EvalArgs {
+                episodes,
+                out,
+                ..eval::EvalArgs::demo()
+            };
+            run_eval(&args)
         }
     }
 }

@@ -153,3 +153,26 @@ fn a_distilled_policy_drives_the_simulated_robot_and_every_rollout_is_recorded()
     );
     assert_eq!(again["executor"], summary["executor"]);
 }
+
+#[test]
+fn the_readme_demo_runs_the_committed_checkpoint() {
+    let ckpt = Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/lite-cp-lift-cube");
+    let loaded = policy::checkpoint::Checkpoint::load(&ckpt, &Device::Cpu).unwrap();
+    assert_eq!(
+        loaded.meta.kind,
+        policy::checkpoint::NetworkKind::ConsistencyStudent
+    );
+    let size: u64 = std::fs::read_dir(&ckpt)
+        .unwrap()
+        .map(|e| e.unwrap().metadata().unwrap().len())
+        .sum();
+    assert!(size <= 30 << 20, "the committed checkpoint is {size} bytes");
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("demo");
+    let (ok, summary) = Proc::stack(&["demo", "--episodes", "1", "--out", out.to_str().unwrap()])
+        .finish(Duration::from_secs(300));
+    assert!(ok, "{summary}");
+    assert_eq!(summary["episodes"], 1);
+    assert_eq!(summary["sampler"], "cp1");
+    assert!(Path::new(summary["recordings"][0].as_str().unwrap()).is_file());
+}
