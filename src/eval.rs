@@ -46,7 +46,8 @@ pub struct EvalArgs {
 }
 
 /// The checkpoint the README demo runs, committed with the repository.
-pub const DEMO_CHECKPOINT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/checkpoints/lite-cp-lift-cube");
+pub const DEMO_CHECKPOINT: &str =
+    concat!(env!("CARGO_MANIFEST_DIR"), "/checkpoints/lite-cp-lift-cube");
 
 impl EvalArgs {
     /// The demo's settings: the committed checkpoint, CP-1, `lift_cube`, scene seeds 0.. (the demonstrations

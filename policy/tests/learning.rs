@@ -339,7 +339,11 @@ fn teacher_learns_both_modes_and_the_student_matches_it() {
             // context 1 on this seed). CP-3 re-noises twice through a student distilled for only 200 steps and
             // lands farther from the teacher than CP-1 here (measured: centroid 0.066, MMD^2 0.099 in context
             // 0, against 0.003 and 0.0002 for CP-1), so its bound is looser.
-            let (max_offset, max_mmd) = if steps == 1 { (0.06, 0.06) } else { (0.09, 0.13) };
+            let (max_offset, max_mmd) = if steps == 1 {
+                (0.06, 0.06)
+            } else {
+                (0.09, 0.13)
+            };
             assert!(
                 offset < max_offset,
                 "cp{steps} context {context}: centroid {offset} from the teacher's"
