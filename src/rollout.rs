@@ -8,7 +8,6 @@
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use bus::msg::tidybot_msgs::ActionChunk;
 use bus::time::Time;
 use candle_core::{DType, Device};
 use executor::ChunkSchedule;
@@ -66,10 +65,7 @@ impl PolicyDriver {
             n_obs_steps: config.n_obs_steps,
             n_action_steps: config.n_action_steps,
             image_size: config.observation.image_size,
-            model_id: format!(
-                "{}-{:?}-step{}",
-                config.name, ckpt.meta.kind, ckpt.meta.step
-            ),
+            model_id: ckpt.model_id(),
             device: device.clone(),
             planned: Vec::new(),
         })
@@ -109,7 +105,7 @@ impl PolicyDriver {
                 .policy
                 .sample(self.sampler, &self.sample, &mut self.rng)?;
             let latency_s = start.elapsed().as_secs_f64();
-            let message = self.message(&chunk, latency_s);
+            let message = chunk.message(self.n_obs_steps, POLICY_DT, latency_s, &self.model_id);
             self.schedule
                 .accept(&message, now)
                 .map_err(|r| anyhow::anyhow!("the executor refused our own chunk: {r}"))?;
@@ -124,21 +120,5 @@ impl PolicyDriver {
             .schedule
             .tick(now)
             .map(|due| TeleopCommand::from_action(&due.action)))
-    }
-
-    /// The wire form of a chunk, as the policy server publishes it.
-    pub fn message(&self, chunk: &policy::inference::Chunk, latency_s: f64) -> ActionChunk {
-        let mut m = ActionChunk {
-            n_obs_steps: self.n_obs_steps as u32,
-            dt: POLICY_DT,
-            horizon: chunk.actions.len() as u32,
-            action_dim: chunk.actions.first().map_or(0, |r| r.len()) as u32,
-            actions: chunk.actions.iter().flatten().copied().collect(),
-            inference_latency_s: latency_s,
-            model_id: self.model_id.clone(),
-            ..Default::default()
-        };
-        m.header.stamp = Time::from_secs_f64(chunk.stamp_s);
-        m
     }
 }

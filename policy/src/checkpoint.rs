@@ -120,6 +120,14 @@ impl Checkpoint {
         self
     }
 
+    /// What a chunk names as its model: preset, network kind and training step.
+    pub fn model_id(&self) -> String {
+        format!(
+            "{}-{:?}-step{}",
+            self.meta.config.name, self.meta.kind, self.meta.step
+        )
+    }
+
     pub fn save(&self, dir: &Path) -> Result<(), CheckpointError> {
         std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
         write_atomically(&dir.join("model.safetensors"), |p| {

@@ -222,6 +222,44 @@ impl Job<'_> {
             .collect()
     }
 
+    /// Trains on random batches of the training windows (random crops), validates on the fixed held-out
+    /// batches (centre crops), and saves `fixed` beside the trained weights at every checkpoint.
+    fn fit(
+        &self,
+        trainer: &mut Trainer,
+        bar: &indicatif::ProgressBar,
+        fixed: &HashMap<String, Tensor>,
+        loss_of: impl Fn(&Batch, Crop, &mut rand::rngs::StdRng) -> candle_core::Result<Tensor>,
+    ) -> Result<TrainReport> {
+        let spec = window_spec(&self.config);
+        let windows = self.train.windows(&spec);
+        let val_batches = self.validation_batches()?;
+        let step_loss = |_: usize, r: &mut rand::rngs::StdRng| {
+            let batch = self
+                .train
+                .random_batch(
+                    &spec,
+                    &windows,
+                    self.options.batch_size,
+                    &self.normalizers,
+                    r,
+                    &self.device,
+                )
+                .map_err(|e| candle_core::Error::Msg(format!("{e:#}")))?;
+            let mut crop_rng = crate::rng::seeded(r.random());
+            loss_of(&batch, Crop::Random(&mut crop_rng), r)
+        };
+        let validate =
+            |_: &Trainer| validation_loss(&val_batches, |b, r| loss_of(b, Crop::Center, r));
+        Ok(trainer.run(
+            bar,
+            step_loss,
+            validate,
+            self.options.checkpoint_every,
+            |t| self.save(t, fixed),
+        )?)
+    }
+
     fn report(&self, report: TrainReport) -> Result<FitReport> {
         let fit = FitReport {
             kind: self.kind,
@@ -278,8 +316,6 @@ pub fn train_teacher(
     if resume {
         job.resume(&mut trainer)?;
     }
-    let spec = window_spec(config);
-    let windows = train.windows(&spec);
     let c = huber_c(config.horizon, config.action_dim);
     let sched = DdpmSchedule::squaredcos_cap_v2(config.ddpm_train_steps);
     let loss_of = |batch: &Batch, crop: Crop, r: &mut rand::rngs::StdRng| {
@@ -297,26 +333,7 @@ pub fn train_teacher(
             Method::Ddpm => ddpm_loss(&net, &sched, &batch.actions, &obs, r),
         }
     };
-    let val_batches = job.validation_batches()?;
-    let step_loss = |_: usize, r: &mut rand::rngs::StdRng| {
-        let batch = train
-            .random_batch(
-                &spec,
-                &windows,
-                options.batch_size,
-                &job.normalizers,
-                r,
-                device,
-            )
-            .map_err(|e| candle_core::Error::Msg(format!("{e:#}")))?;
-        let mut crop_rng = crate::rng::seeded(r.random());
-        loss_of(&batch, Crop::Random(&mut crop_rng), r)
-    };
-    let validate = |_: &Trainer| validation_loss(&val_batches, |b, r| loss_of(b, Crop::Center, r));
-    let fixed = HashMap::new();
-    let report = trainer.run(bar, step_loss, validate, options.checkpoint_every, |t| {
-        job.save(t, &fixed)
-    })?;
+    let report = job.fit(&mut trainer, bar, &HashMap::new(), loss_of)?;
     write_report(out, dataset, job.report(report)?)
 }
 
@@ -435,8 +452,6 @@ pub fn distill(
     if resume {
         job.resume(&mut trainer)?;
     }
-    let spec = window_spec(&config);
-    let windows = train.windows(&spec);
     let cfg = CtmLossConfig {
         objective: config.distill.objective,
         distance: config.distill.distance,
@@ -465,24 +480,6 @@ pub fn distill(
         };
         Ok(d.loss(&batch.actions, &obs, &cfg, r)?.total)
     };
-    let val_batches = job.validation_batches()?;
-    let step_loss = |_: usize, r: &mut rand::rngs::StdRng| {
-        let batch = train
-            .random_batch(
-                &spec,
-                &windows,
-                options.batch_size,
-                &job.normalizers,
-                r,
-                device,
-            )
-            .map_err(|e| candle_core::Error::Msg(format!("{e:#}")))?;
-        let mut crop_rng = crate::rng::seeded(r.random());
-        loss_of(&batch, Crop::Random(&mut crop_rng), r)
-    };
-    let validate = |_: &Trainer| validation_loss(&val_batches, |b, r| loss_of(b, Crop::Center, r));
-    let report = trainer.run(bar, step_loss, validate, options.checkpoint_every, |t| {
-        job.save(t, &encoder_tensors)
-    })?;
+    let report = job.fit(&mut trainer, bar, &encoder_tensors, loss_of)?;
     write_report(out, dataset, job.report(report)?)
 }

@@ -31,6 +31,30 @@ pub struct Chunk {
     pub actions: Vec<Vec<f32>>,
 }
 
+impl Chunk {
+    /// The wire form (`stack.md` section 4): stamped with the newest observation used, row-major actions.
+    pub fn message(
+        &self,
+        n_obs_steps: usize,
+        dt: f64,
+        latency_s: f64,
+        model_id: &str,
+    ) -> bus::msg::tidybot_msgs::ActionChunk {
+        let mut m = bus::msg::tidybot_msgs::ActionChunk {
+            n_obs_steps: n_obs_steps as u32,
+            dt,
+            horizon: self.actions.len() as u32,
+            action_dim: self.actions.first().map_or(0, |r| r.len()) as u32,
+            actions: self.actions.iter().flatten().copied().collect(),
+            inference_latency_s: latency_s,
+            model_id: model_id.to_string(),
+            ..Default::default()
+        };
+        m.header.stamp = bus::time::Time::from_secs_f64(self.stamp_s);
+        m
+    }
+}
+
 pub struct Policy {
     config: PolicyConfig,
     kind: NetworkKind,

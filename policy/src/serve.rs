@@ -110,10 +110,7 @@ impl PolicyServer {
             policy: Policy::from_checkpoint(ckpt, dtype, device)?,
             sample: sample_config(config, options.initial),
             rng: crate::rng::seeded(options.seed),
-            model_id: format!(
-                "{}-{:?}-step{}",
-                config.name, ckpt.meta.kind, ckpt.meta.step
-            ),
+            model_id: ckpt.model_id(),
             n_obs_steps: config.n_obs_steps,
             n_action_steps: config.n_action_steps,
             image_size: config.observation.image_size,
@@ -259,16 +256,8 @@ impl PolicyServer {
             .policy
             .sample(self.options.sampler, &self.sample, &mut self.rng)?;
         let latency = start.elapsed().as_secs_f64();
-        let mut message = ActionChunk {
-            n_obs_steps: self.n_obs_steps as u32,
-            dt: self.options.dt,
-            horizon: chunk.actions.len() as u32,
-            action_dim: chunk.actions.first().map_or(0, |r| r.len()) as u32,
-            actions: chunk.actions.iter().flatten().copied().collect(),
-            inference_latency_s: latency,
-            model_id: self.model_id.clone(),
-            ..Default::default()
-        };
+        let mut message = chunk.message(self.n_obs_steps, self.options.dt, latency, &self.model_id);
+        // The frame's stamp exactly as received, not as rounded through seconds.
         message.header.stamp = stamp;
         self.chunks.publish_stamped(&message)?;
         self.chunks_published += 1;

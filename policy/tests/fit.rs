@@ -2,6 +2,8 @@
 //! shapes, a stopped and resumed run ends bit-identical to an uninterrupted one, distillation produces a
 //! consistency checkpoint that samples, and bad input is a clear error.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
 use candle_core::{DType, Device};
@@ -90,14 +92,7 @@ fn tensors_equal(a: &Path, b: &Path) {
     assert_eq!(ta.len(), tb.len());
     for (name, x) in &ta {
         let y = &tb[name];
-        let d = (x - y)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let d = common::max_abs_diff(x, y);
         assert_eq!(d, 0.0, "{name} differs by {d}");
     }
 }
@@ -272,14 +267,7 @@ fn distillation_gives_a_consistency_checkpoint_that_samples() {
         .filter(|(k, _)| k.starts_with("obs_encoder."))
     {
         let raw = &teacher_raw[&format!("var.{k}")];
-        let d = (v - raw)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let d = common::max_abs_diff(v, raw);
         assert_eq!(d, 0.0, "{k} changed during distillation");
     }
 
