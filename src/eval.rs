@@ -43,6 +43,9 @@ pub struct EvalArgs {
     pub dtype: String,
     #[arg(long, default_value = "cpu")]
     pub device: String,
+    /// Run the policy and the robot in this process (one loop, no bus) instead of the distributed stack.
+    #[arg(long)]
+    pub in_process: bool,
 }
 
 /// The checkpoint the README demo runs, committed with the repository.
@@ -63,6 +66,7 @@ impl EvalArgs {
             initial: InitialNoise::Unit,
             dtype: "f32".into(),
             device: "cpu".into(),
+            in_process: false,
         }
     }
 }
@@ -77,6 +81,10 @@ pub struct EpisodeResult {
     /// The simulator's digest of the whole rollout (world states and images): equal digests, equal rollouts.
     pub digest: String,
     pub recording: PathBuf,
+    /// Why the episode could not run to its end (a process of the stack died), if it could not.
+    pub failure: Option<String>,
+    /// After such a failure: whether the daemons had the robot holding still.
+    pub robot_held: Option<bool>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -117,7 +125,11 @@ impl EvalSummary {
             );
         }
         for r in &self.results {
-            let verdict = if r.success { "success" } else { "failure" };
+            let verdict = match (&r.failure, r.success) {
+                (Some(reason), _) => format!("failure ({reason})"),
+                (None, true) => "success".into(),
+                (None, false) => "failure".into(),
+            };
             out += &format!(
                 "  seed {:>4}: {verdict} after {:.1} s -> {}\n",
                 r.seed,
@@ -127,16 +139,6 @@ impl EvalSummary {
         }
         out
     }
-}
-
-fn add(total: &mut Counters, c: Counters) {
-    total.chunks_accepted += c.chunks_accepted;
-    total.chunks_refused += c.chunks_refused;
-    total.actions_played += c.actions_played;
-    total.actions_skipped += c.actions_skipped;
-    total.reserve_ticks += c.reserve_ticks;
-    total.underruns += c.underruns;
-    total.overlaps += c.overlaps;
 }
 
 fn rgb(image: &sim::render::Image) -> RgbImage {
@@ -153,20 +155,33 @@ pub fn run(args: &EvalArgs, bar: &indicatif::ProgressBar) -> Result<EvalSummary>
     let dtype: DType = policy::device::parse_dtype(&args.dtype)?;
     let ckpt = Checkpoint::load(&args.ckpt, &device)
         .with_context(|| format!("loading {}", args.ckpt.display()))?;
-    let mut driver =
-        PolicyDriver::new(&ckpt, args.sampler, args.initial, args.seed, dtype, &device)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     bar.set_length(args.episodes);
     let (mut results, mut latencies, mut counters) = (Vec::new(), Vec::new(), Counters::default());
-    for k in 0..args.episodes {
-        let seed = args.seed + k;
-        let result = episode(args, seed, &mut driver, &mut latencies)?;
-        add(&mut counters, driver.schedule().counters());
+    let note = |results: &mut Vec<EpisodeResult>, result: EpisodeResult| {
         bar.inc(1);
         results.push(result);
         let ok = results.iter().filter(|r| r.success).count();
         bar.set_message(format!("{ok}/{} succeeded", results.len()));
+    };
+    if args.in_process {
+        let mut driver =
+            PolicyDriver::new(&ckpt, args.sampler, args.initial, args.seed, dtype, &device)?;
+        for k in 0..args.episodes {
+            let result = episode(args, args.seed + k, &mut driver, &mut latencies)?;
+            counters += driver.schedule().counters();
+            note(&mut results, result);
+        }
+    } else {
+        let mut session = crate::distributed::Session::start(args, &ckpt)?;
+        for k in 0..args.episodes {
+            let result = session.episode(args, args.seed + k)?;
+            note(&mut results, result);
+        }
+        // The executor's counters run over the whole session.
+        counters = session.counters();
+        latencies = std::mem::take(&mut session.latencies_ms);
     }
     let n = results.len();
     let successes = results.iter().filter(|r| r.success).count();
@@ -268,9 +283,11 @@ fn episode(
         chunks,
         digest: outcome.digest.clone(),
         recording,
+        failure: None,
+        robot_held: None,
     })
 }
 
-fn episode_path(dir: &Path, seed: u64) -> PathBuf {
+pub(crate) fn episode_path(dir: &Path, seed: u64) -> PathBuf {
     dir.join(format!("episode_seed_{seed:06}.rrd"))
 }

@@ -3,6 +3,7 @@
 
 mod bench;
 mod bus_tools;
+mod distributed;
 mod eval;
 mod processes;
 mod rollout;

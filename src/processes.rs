@@ -13,6 +13,31 @@ pub struct ChildProcess {
 }
 
 impl ChildProcess {
+    /// Runs the workspace binary `binary` (built next to this executable) with `args`, its stdout and stderr
+    /// into `log`.
+    pub fn spawn_sibling(binary: &str, args: &[String], log: &std::path::Path) -> Result<Self> {
+        let exe: PathBuf = std::env::current_exe().context("locating the stack executable")?;
+        let path = exe.with_file_name(binary);
+        anyhow::ensure!(
+            path.is_file(),
+            "{} is missing: build the workspace's binaries (cargo build --workspace --bins)",
+            path.display()
+        );
+        let out =
+            std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
+        let child = Command::new(&path)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(out.try_clone()?)
+            .stderr(out)
+            .spawn()
+            .with_context(|| format!("starting {}", path.display()))?;
+        Ok(Self {
+            name: binary.to_string(),
+            child,
+        })
+    }
+
     /// Runs this executable again with `args` (a node of the session).
     pub fn spawn_self(name: &str, args: &[String]) -> Result<Self> {
         let exe: PathBuf = std::env::current_exe().context("locating the stack executable")?;

@@ -1,7 +1,9 @@
 //! The policy in the loop: scripted-expert demonstrations (`teleop collect`), a `tiny` teacher trained and
-//! distilled here, then `stack eval` rolling the consistency policy out in the simulator through the chunk
-//! executor's schedule. Chunks arrive and play in order, every rollout is a recording the rerun CLI opens,
-//! and the same seeds give the same rollout.
+//! distilled here, then `stack eval` rolling the consistency policy out over the distributed stack (sim,
+//! base, arm, executor and policy server as processes on Zenoh, lock-stepped on simulated time) and in one
+//! process. Chunks arrive and play in order, every rollout is a recording the rerun CLI opens, and the same
+//! seeds give the same rollout. Killing the policy server mid-rollout stops the robot, fails that episode
+//! with the reason, and the next episode runs with a restarted server.
 
 mod common;
 
@@ -27,8 +29,8 @@ fn options(steps: usize) -> FitOptions {
     }
 }
 
-fn eval(student: &Path, out: &Path) -> serde_json::Value {
-    let (ok, summary) = Proc::stack(&[
+fn eval(student: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
+    let args = [
         "eval",
         "--ckpt",
         student.to_str().unwrap(),
@@ -42,10 +44,32 @@ fn eval(student: &Path, out: &Path) -> serde_json::Value {
         "7",
         "--out",
         out.to_str().unwrap(),
-    ])
-    .finish(Duration::from_secs(300));
+    ];
+    let (ok, summary) = Proc::stack(&[&args[..], extra].concat()).finish(Duration::from_secs(300));
     assert!(ok, "stack eval failed: {summary}");
     summary
+}
+
+/// The recording lists the entities a review needs (checked with the official rerun CLI).
+fn assert_recording(summary: &serde_json::Value, out: &Path) {
+    let recording = summary["recordings"][0].as_str().unwrap();
+    assert!(Path::new(recording).starts_with(out));
+    let listing =
+        replay::verify::rrd_with_rerun_cli(Path::new(recording), &replay::verify::default_rerun())
+            .unwrap();
+    for entity in [
+        "camera/wrist",
+        "state/gripper",
+        "action/arm_pos_z",
+        "world/predicted/tool_path",
+        "policy/latency_ms",
+        "events",
+    ] {
+        assert!(
+            listing.contains(entity),
+            "{entity} missing from {recording}"
+        );
+    }
 }
 
 #[test]
@@ -97,15 +121,40 @@ fn a_distilled_policy_drives_the_simulated_robot_and_every_rollout_is_recorded()
     )
     .unwrap();
 
+    // The distributed stack: chunks arrive and play one per period, in order and on time: after the
+    // episode's first chunk every period has its action (no underruns, nothing skipped), nothing refused.
     let out = tmp.path().join("eval");
-    let summary = eval(&student, &out);
+    let summary = eval(&student, &out, &[]);
     assert_eq!(summary["episodes"], 1);
     let p = summary["success_rate"].as_f64().unwrap();
     assert!((0.0..=1.0).contains(&p));
     assert!(summary["latency_ms"]["p50"].as_f64().unwrap() > 0.0);
+    let result = &summary["results"][0];
+    assert!(result["failure"].is_null(), "{result}");
+    let steps = result["steps"].as_u64().unwrap();
+    let ex = &summary["executor"];
+    assert_eq!(ex["chunks_refused"], 0, "{ex}");
+    assert_eq!(ex["underruns"], 0, "{ex}");
+    assert_eq!(ex["actions_skipped"], 0, "{ex}");
+    // The first frame (step 1) brings the first chunk; from then on one action per period up to the last
+    // frame, where the episode is judged over.
+    assert_eq!(ex["actions_played"].as_u64().unwrap(), steps - 1, "{ex}");
+    assert!(
+        result["chunks"].as_u64().unwrap() >= (steps - 1) / 8,
+        "{result}"
+    );
+    assert_recording(&summary, &out);
 
-    // Chunks arrived and played in order: every step after the first has an action due (no underruns), one
-    // chunk per n_action_steps = 8 steps, and nothing was refused.
+    // Simulated time waits for inference and every hop is lock-stepped: the same seeds give the same
+    // rollout, however long each chunk took.
+    let again = eval(&student, &tmp.path().join("eval-again"), &[]);
+    assert_eq!(again["results"][0]["digest"], result["digest"]);
+    assert_eq!(again["results"][0]["success"], result["success"]);
+    assert_eq!(again["executor"], summary["executor"]);
+
+    // The same policy in one process, through the same executor schedule.
+    let out = tmp.path().join("eval-in-process");
+    let summary = eval(&student, &out, &["--in-process"]);
     let steps = summary["results"][0]["steps"].as_u64().unwrap();
     let ex = &summary["executor"];
     assert_eq!(ex["chunks_refused"], 0, "{ex}");
@@ -116,42 +165,111 @@ fn a_distilled_policy_drives_the_simulated_robot_and_every_rollout_is_recorded()
         steps.div_ceil(8),
         "{ex}"
     );
-    assert_eq!(
-        ex["actions_skipped"], 0,
-        "simulated time waits for inference: {ex}"
+    assert_eq!(ex["actions_skipped"], 0, "{ex}");
+    assert_recording(&summary, &out);
+    let again = eval(
+        &student,
+        &tmp.path().join("eval-in-process-again"),
+        &["--in-process"],
     );
-
-    let recording = summary["recordings"][0].as_str().unwrap();
-    assert!(Path::new(recording).starts_with(&out));
-    let listing =
-        replay::verify::rrd_with_rerun_cli(Path::new(recording), &replay::verify::default_rerun())
-            .unwrap();
-    for entity in [
-        "camera/wrist",
-        "state/gripper",
-        "action/arm_pos_z",
-        "world/predicted/tool_path",
-        "policy/latency_ms",
-        "events",
-    ] {
-        assert!(
-            listing.contains(entity),
-            "{entity} missing from {recording}"
-        );
-    }
-
-    // Simulated time stands still during inference: the same seeds give the same rollout, however long
-    // each chunk took.
-    let again = eval(&student, &tmp.path().join("eval-again"));
     assert_eq!(
         again["results"][0]["digest"],
         summary["results"][0]["digest"]
     );
-    assert_eq!(
-        again["results"][0]["success"],
-        summary["results"][0]["success"]
+}
+
+/// The children of process `pid` whose executable is named `name` (from /proc).
+fn children_named(pid: u32, name: &str) -> Vec<u32> {
+    let mut found = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(child) = entry.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{child}/stat")) else {
+            continue;
+        };
+        // pid (comm) state ppid ...: comm may hold spaces, so split after its closing parenthesis.
+        let (Some(open), Some(close)) = (stat.find('('), stat.rfind(')')) else {
+            continue;
+        };
+        let comm = &stat[open + 1..close];
+        let ppid = stat[close + 1..].split_whitespace().nth(1);
+        if comm == name && ppid == Some(&pid.to_string()) {
+            found.push(child);
+        }
+    }
+    found
+}
+
+#[test]
+fn killing_the_policy_server_stops_the_robot_and_fails_only_that_episode() {
+    let ckpt = Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/lite-cp-lift-cube");
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("eval");
+    let mut eval = Proc::stack(&[
+        "eval",
+        "--ckpt",
+        ckpt.to_str().unwrap(),
+        "--sampler",
+        "cp1",
+        "--task",
+        "lift_cube",
+        "--episodes",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let pid = eval.child().id();
+    // The first episode's recording is open once its rollout runs; a chunk or two later, kill the server.
+    let deadline = std::time::Instant::now() + Duration::from_secs(180);
+    let rolling = || {
+        std::fs::read_dir(&out)
+            .map(|d| {
+                d.flatten()
+                    .any(|e| e.file_name().to_string_lossy().ends_with(".partial.rrd"))
+            })
+            .unwrap_or(false)
+    };
+    while !rolling() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the first episode never started"
+        );
+        assert!(
+            eval.child().try_wait().unwrap().is_none(),
+            "eval ended early"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(1500));
+    let servers = children_named(pid, "policy");
+    assert_eq!(servers.len(), 1, "one policy server: {servers:?}");
+    let status = std::process::Command::new("kill")
+        .args(["-KILL", &servers[0].to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+
+    let (ok, summary) = eval.finish(Duration::from_secs(300));
+    assert!(ok, "{summary}");
+    let first = &summary["results"][0];
+    assert_eq!(first["success"], false, "{first}");
+    assert!(
+        first["failure"].as_str().unwrap().contains("policy server"),
+        "{first}"
     );
-    assert_eq!(again["executor"], summary["executor"]);
+    assert_eq!(
+        first["robot_held"], true,
+        "the daemons stopped the robot: {first}"
+    );
+    assert!(Path::new(first["recording"].as_str().unwrap()).is_file());
+    let second = &summary["results"][1];
+    assert!(second["failure"].is_null(), "{second}");
+    assert!(second["chunks"].as_u64().unwrap() > 0, "{second}");
+    assert!(
+        out.join("logs/policy.1.log").is_file(),
+        "the server was restarted"
+    );
 }
 
 #[test]

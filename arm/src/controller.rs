@@ -25,6 +25,9 @@ pub struct ArmConfig {
     /// A joint target farther than this from the current joints is refused (rad).
     pub max_joint_step_rad: f64,
     pub command_timeout_s: f64,
+    /// Lock-stepped with the simulator: a command takes effect at the first driver report stamped after it
+    /// (`bus::lockstep::DeferredCommands`).
+    pub lockstep: bool,
 }
 
 impl Default for ArmConfig {
@@ -36,6 +39,7 @@ impl Default for ArmConfig {
             max_tool_step_m: 0.5,
             max_joint_step_rad: 1.6,
             command_timeout_s: safety::COMMAND_TIMEOUT_S,
+            lockstep: false,
         }
     }
 }
@@ -91,6 +95,14 @@ impl ArmController {
             measured: None,
             mode: ArmState::MODE_IDLE,
         }
+    }
+
+    /// Forgets the goal and the trajectory: the next report is where the arm starts from (a new episode,
+    /// whose scene may have moved the arm).
+    pub fn reset(&mut self) {
+        self.goal = None;
+        self.measured = None;
+        self.mode = ArmState::MODE_IDLE;
     }
 
     pub fn goal(&self) -> Option<ArmGoal> {

@@ -4,8 +4,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use bus::liveliness::AliveToken;
+use bus::lockstep::DeferredCommands;
 use bus::msg::geometry_msgs::Pose as PoseMsg;
-use bus::msg::tidybot_msgs::{ArmCommand, ArmState};
+use bus::msg::tidybot_msgs::{ArmCommand, ArmState, EpisodeEvent};
 use bus::msg::Header;
 use bus::{BusError, Delivery, Node, Publisher, Qos, Subscriber, Time};
 use safety::{Guard, Stop};
@@ -22,6 +23,7 @@ pub struct ArmDaemon<D: ArmDriver> {
     controller: ArmController,
     guard: Guard,
     commands: Subscriber<ArmCommand>,
+    deferred: DeferredCommands<ArmCommand>,
     state: Publisher<ArmState>,
     _alive: AliveToken,
 }
@@ -38,6 +40,7 @@ impl<D: ArmDriver> ArmDaemon<D> {
         Ok(Self {
             guard: Guard::new(&node, controller, config.command_timeout_s)?,
             commands: node.subscriber(&keys.arm_cmd(), Delivery::Fifo(64))?,
+            deferred: DeferredCommands::new(config.lockstep),
             state: node.publisher(&keys.arm_state(), Qos::STREAM)?,
             controller: ArmController::new(config),
             _alive: node.declare_alive()?,
@@ -73,9 +76,15 @@ impl<D: ArmDriver> ArmDaemon<D> {
             return;
         };
         let now = feedback.stamp;
-        self.guard.poll_events();
+        for event in self.guard.poll_events() {
+            if event.kind == EpisodeEvent::START || event.kind == EpisodeEvent::RESET {
+                // The scene may have been reset under the arm (the simulator teleports it home).
+                self.controller.reset();
+                self.deferred.clear();
+            }
+        }
         self.controller.observe(&feedback);
-        for received in self.commands.drain() {
+        for received in self.deferred.due(self.commands.drain(), now) {
             let cmd = received.msg;
             if !self.guard.admit(now, &cmd.source) {
                 continue;

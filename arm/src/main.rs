@@ -30,6 +30,10 @@ enum Command {
         /// Control period (s); the loop runs once per driver report, which should come at this rate.
         #[arg(long, default_value_t = 0.01)]
         dt: f64,
+        /// Lock-stepped with `sim serve --clock sim --lockstep ...`: a command takes effect at the first
+        /// driver report stamped after it, so results do not depend on message timing.
+        #[arg(long)]
+        lockstep: bool,
     },
     /// Forward kinematics: prints {"position":[x,y,z],"quaternion":[x,y,z,w]} in base_link (metres, w >= 0).
     Fk {
@@ -95,6 +99,7 @@ fn main() -> Result<()> {
             controller,
             max_tool_step_m,
             dt,
+            lockstep,
         } => {
             anyhow::ensure!(dt > 0.0 && dt <= 0.1, "--dt must be in (0, 0.1] s");
             bus::logging::init();
@@ -103,6 +108,7 @@ fn main() -> Result<()> {
             let config = arm::controller::ArmConfig {
                 max_tool_step_m,
                 dt,
+                lockstep,
                 ..Default::default()
             };
             let mut daemon = arm::daemon::ArmDaemon::new(node, driver, config, &controller)?;

@@ -19,6 +19,9 @@ pub struct BaseConfig {
     /// Gain pulling the trajectory back onto the measured pose (1/s): absorbs tracking error.
     pub tracking_gain: f64,
     pub command_timeout_s: f64,
+    /// Lock-stepped with the simulator: a command takes effect at the first driver report stamped after it
+    /// (`bus::lockstep::DeferredCommands`).
+    pub lockstep: bool,
 }
 
 impl Default for BaseConfig {
@@ -33,6 +36,7 @@ impl Default for BaseConfig {
             max_step_m: 3.0,
             tracking_gain: 2.0,
             command_timeout_s: safety::COMMAND_TIMEOUT_S,
+            lockstep: false,
         }
     }
 }

@@ -5,6 +5,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use bus::liveliness::AliveToken;
+use bus::lockstep::DeferredCommands;
 use bus::msg::tidybot_msgs::{BaseCommand, BaseState, EpisodeEvent};
 use bus::msg::Header;
 use bus::{BusError, Delivery, Node, Publisher, Qos, Subscriber};
@@ -22,6 +23,7 @@ pub struct BaseDaemon<D: BaseDriver> {
     controller: BaseController,
     guard: Guard,
     commands: Subscriber<BaseCommand>,
+    deferred: DeferredCommands<BaseCommand>,
     state: Publisher<BaseState>,
     feedback_timeout: Duration,
     _alive: AliveToken,
@@ -39,6 +41,7 @@ impl<D: BaseDriver> BaseDaemon<D> {
         Ok(Self {
             guard: Guard::new(&node, controller, config.command_timeout_s)?,
             commands: node.subscriber(&keys.base_cmd(), Delivery::Fifo(64))?,
+            deferred: DeferredCommands::new(config.lockstep),
             state: node.publisher(&keys.base_state(), Qos::STREAM)?,
             feedback_timeout: Duration::from_millis(200),
             controller: BaseController::new(config),
@@ -91,10 +94,11 @@ impl<D: BaseDriver> BaseDaemon<D> {
         for event in self.guard.poll_events() {
             if event.kind == EpisodeEvent::START || event.kind == EpisodeEvent::RESET {
                 self.controller.reset_odometry();
+                self.deferred.clear();
             }
         }
         self.controller.observe(&feedback);
-        for received in self.commands.drain() {
+        for received in self.deferred.due(self.commands.drain(), now) {
             let cmd = received.msg;
             if !self.guard.admit(now, &cmd.source) {
                 continue;

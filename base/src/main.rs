@@ -34,6 +34,10 @@ enum Command {
         /// Control period (s); the loop runs once per driver report, which should come at this rate.
         #[arg(long, default_value_t = 0.01)]
         dt: f64,
+        /// Lock-stepped with `sim serve --clock sim --lockstep ...`: a command takes effect at the first
+        /// driver report stamped after it, so results do not depend on message timing.
+        #[arg(long)]
+        lockstep: bool,
     },
 }
 
@@ -46,6 +50,7 @@ fn main() -> Result<()> {
             workspace_radius_m,
             max_step_m,
             dt,
+            lockstep,
         } => {
             anyhow::ensure!(dt > 0.0 && dt <= 0.1, "--dt must be in (0, 0.1] s");
             let node = bus::Node::open(NODE_NAME, &session)?;
@@ -54,6 +59,7 @@ fn main() -> Result<()> {
                 workspace_radius_m,
                 max_step_m,
                 dt,
+                lockstep,
                 ..BaseConfig::default()
             };
             let mut daemon = BaseDaemon::new(node, driver, config, &controller)?;

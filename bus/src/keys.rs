@@ -125,6 +125,13 @@ impl Keys {
     pub fn sim_judge(&self) -> String {
         self.fixed("sim", "judge")
     }
+    pub fn sim_clock(&self) -> String {
+        self.fixed("sim", "clock")
+    }
+    /// Lock-stepped nodes' answers to the simulated clock's ticks.
+    pub fn sim_ack(&self) -> String {
+        self.fixed("sim", "ack")
+    }
     /// `<robot>/estop` (no part: it concerns every part).
     pub fn estop(&self) -> String {
         format!("{}/estop", self.robot)

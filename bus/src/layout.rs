@@ -36,3 +36,25 @@ pub const ACTION_NAMES: [&str; 13] = [
 
 pub const STATE_DIM: usize = STATE_NAMES.len();
 pub const ACTION_DIM: usize = ACTION_NAMES.len();
+
+/// `observation.state` from the daemons' states: base pose in odom, tool pose in base_link, gripper.
+pub fn observation_state(
+    base: &crate::msg::tidybot_msgs::BaseState,
+    arm: &crate::msg::tidybot_msgs::ArmState,
+) -> [f64; STATE_DIM] {
+    let p = arm.tool_pose.position;
+    let q = arm.tool_pose.orientation;
+    [
+        base.pose[0],
+        base.pose[1],
+        base.pose[2],
+        p.x,
+        p.y,
+        p.z,
+        q.x,
+        q.y,
+        q.z,
+        q.w,
+        arm.gripper,
+    ]
+}

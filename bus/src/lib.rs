@@ -8,6 +8,7 @@
 //! - [`percentiles`]: nearest-rank percentiles for benchmark tables;
 //! - [`service`]: typed request/response on queryables, always with a timeout;
 //! - [`liveliness`]: who is alive; [`clock`]: where stamps come from ([`sim_clock`]: the simulator's).
+//! - [`lockstep`]: answering the simulated clock so results do not depend on load.
 
 pub mod cdr;
 pub mod clock;
@@ -15,6 +16,7 @@ mod error;
 pub mod keys;
 pub mod layout;
 pub mod liveliness;
+pub mod lockstep;
 pub mod logging;
 pub mod msg;
 mod node;

@@ -34,6 +34,25 @@ impl Node {
         })
     }
 
+    /// As [`Node::open`], retried for up to `limit` while it fails: a client whose router is a process
+    /// just started cannot open its session until the router listens.
+    pub fn open_when_up(
+        name: &str,
+        config: &SessionConfig,
+        limit: std::time::Duration,
+    ) -> Result<Self, BusError> {
+        let deadline = std::time::Instant::now() + limit;
+        loop {
+            match Self::open(name, config) {
+                Ok(node) => return Ok(node),
+                Err(_) if std::time::Instant::now() < deadline => {
+                    std::thread::sleep(std::time::Duration::from_millis(100))
+                }
+                Err(err) => return Err(err),
+            }
+        }
+    }
+
     /// Stamps with `clock` instead of the wall clock (a simulated clock).
     pub fn with_clock(mut self, clock: Arc<dyn Clock>) -> Self {
         self.clock = clock;

@@ -21,7 +21,7 @@ pub struct SimClock {
 impl SimClock {
     /// Follows the clock of `node`'s robot: `let node = node.with_clock(SimClock::follow(&node)?);`.
     pub fn follow(node: &Node) -> Result<Arc<Self>, BusError> {
-        let key = node.keys().topic("sim", "clock")?;
+        let key = node.keys().sim_clock();
         Ok(Arc::new(Self {
             ticks: Mutex::new(node.subscriber(&key, Delivery::Latest(1))?),
             nanos: AtomicI64::new(0),

@@ -28,6 +28,9 @@ enum Command {
         /// Policy period (s).
         #[arg(long, default_value_t = 0.1)]
         dt: f64,
+        /// Follow `sim serve --clock sim --lockstep executor,...` tick by tick instead of the wall clock.
+        #[arg(long)]
+        lockstep: bool,
     },
 }
 
@@ -38,15 +41,23 @@ fn main() -> Result<()> {
             session,
             n_action_steps,
             dt,
+            lockstep,
         } => {
             anyhow::ensure!(dt > 0.0 && dt <= 1.0, "--dt must be in (0, 1] s");
             let node = bus::Node::open(NODE_NAME, &session)?;
             let config = ExecutorConfig {
                 n_action_steps,
                 dt,
+                lockstep,
                 ..ExecutorConfig::default()
             };
-            Executor::new(node, config)?.run(&AtomicBool::new(false))
+            let mut executor = Executor::new(node, config)?;
+            let stop = AtomicBool::new(false);
+            if lockstep {
+                executor.run_lockstep(&stop)
+            } else {
+                executor.run(&stop)
+            }
         }
     }
 }

@@ -1,14 +1,21 @@
 //! The executor as a bus node: chunks in on `<robot>/policy/chunk`, one action per policy period out as a
 //! base pose target on `<robot>/base/cmd` and a tool pose + gripper on `<robot>/arm/cmd` (source `policy`),
 //! refusals and counters on `<robot>/status/executor`.
+//!
+//! On the wall clock it ticks once per period. Lock-stepped with the simulator (`run_lockstep`) it follows
+//! `<robot>/sim/clock`: a period starts on the tick after the camera frame that opens it, so a chunk computed
+//! from that frame is in, and the action due at the frame's time goes out stamped with the tick's time. The
+//! daemons (also lock-stepped) apply it at their next report; a new scene (the tick's episode counter) clears
+//! the chunk in charge.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
+use bus::lockstep::{ticks_per_period, Lockstep};
 use bus::msg::geometry_msgs::Pose;
 use bus::msg::tidybot_msgs::{ActionChunk, ArmCommand, BaseCommand, Status};
-use bus::rotation::rotation_6d_to_quaternion;
+use bus::rotation::{quaternion_to_rotation_6d, rotation_6d_to_quaternion};
 use bus::time::Time;
 use bus::{Delivery, Node, Publisher, Qos, Subscriber};
 
@@ -25,6 +32,8 @@ pub struct ExecutorConfig {
     pub dt: f64,
     /// The `source` of the commands it sends (the daemons obey only the controller in charge).
     pub source: String,
+    /// Follow the simulator's ticks (`run_lockstep`) rather than the wall clock.
+    pub lockstep: bool,
 }
 
 impl Default for ExecutorConfig {
@@ -33,6 +42,7 @@ impl Default for ExecutorConfig {
             n_action_steps: 8,
             dt: 0.1,
             source: "policy".into(),
+            lockstep: false,
         }
     }
 }
@@ -58,6 +68,31 @@ pub fn commands(action: &[f32; 13], source: &str) -> (BaseCommand, ArmCommand) {
     )
 }
 
+/// The 13-D action a pair of executor commands stands for: the inverse of [`commands`] (the rotation as the
+/// first two rows of its matrix).
+pub fn action(base: &BaseCommand, arm: &ArmCommand) -> [f32; 13] {
+    let p = &arm.tool_pose.position;
+    let q = &arm.tool_pose.orientation;
+    let r6 = quaternion_to_rotation_6d([q.x, q.y, q.z, q.w]);
+    let b = base.target;
+    [
+        b[0],
+        b[1],
+        b[2],
+        p.x,
+        p.y,
+        p.z,
+        r6[0],
+        r6[1],
+        r6[2],
+        r6[3],
+        r6[4],
+        r6[5],
+        arm.gripper,
+    ]
+    .map(|v| v as f32)
+}
+
 pub struct Executor {
     node: Node,
     config: ExecutorConfig,
@@ -66,6 +101,7 @@ pub struct Executor {
     base: Publisher<BaseCommand>,
     arm: Publisher<ArmCommand>,
     status: Publisher<Status>,
+    lockstep: Option<Lockstep>,
     _alive: bus::liveliness::AliveToken,
 }
 
@@ -77,6 +113,8 @@ impl Executor {
             base: node.publisher(&keys.base_cmd(), Qos::COMMAND)?,
             arm: node.publisher(&keys.arm_cmd(), Qos::COMMAND)?,
             status: node.publisher(&keys.status(NODE_NAME)?, Qos::STREAM)?,
+            // Subscribed to the ticks before going alive: the simulator waits for us from then on.
+            lockstep: config.lockstep.then(|| Lockstep::new(&node)).transpose()?,
             _alive: node.declare_alive()?,
             schedule: ChunkSchedule::new(config.n_action_steps),
             config,
@@ -90,15 +128,42 @@ impl Executor {
 
     /// One policy period at `now`: take in the chunks that arrived, play the action due.
     pub fn tick(&mut self, now: Time) -> Result<()> {
+        self.period(now, now, Time::ZERO)
+    }
+
+    /// One period of the schedule at `now`, commands stamped `stamp`; chunks stamped before `episode_start`
+    /// were computed for an earlier scene and are dropped.
+    fn period(&mut self, now: Time, stamp: Time, episode_start: Time) -> Result<()> {
+        self.period_with(now, stamp, episode_start, true)
+    }
+
+    /// As `period`; with `idle_counts` false, a period with no chunk in charge yet is idle, not an underrun.
+    fn period_with(
+        &mut self,
+        now: Time,
+        stamp: Time,
+        episode_start: Time,
+        idle_counts: bool,
+    ) -> Result<()> {
         for received in self.chunks.drain() {
+            if received.msg.header.stamp < episode_start {
+                let message = "chunk computed before the scene was reset";
+                self.report(now, Status::WARN, "chunk_from_old_episode", message);
+                continue;
+            }
             if let Err(refusal) = self.schedule.accept(&received.msg, now) {
                 self.report(now, Status::WARN, "chunk_refused", &refusal.to_string());
             }
         }
+        if !idle_counts && self.schedule.current_stamp().is_none() {
+            return Ok(());
+        }
         if let Some(due) = self.schedule.tick(now) {
             let (mut base, mut arm) = commands(&due.action, &self.config.source);
-            self.base.publish(&mut base)?;
-            self.arm.publish(&mut arm)?;
+            base.header.stamp = stamp;
+            arm.header.stamp = stamp;
+            self.base.publish_stamped(&base)?;
+            self.arm.publish_stamped(&arm)?;
         }
         Ok(())
     }
@@ -131,6 +196,41 @@ impl Executor {
         if let Err(e) = self.status.publish(&mut status) {
             tracing::warn!("status not published: {e}");
         }
+    }
+
+    /// Follows the simulator's ticks until `stop`, answering each one (`bus::lockstep`); counters every
+    /// ten periods of simulated time.
+    pub fn run_lockstep(&mut self, stop: &AtomicBool) -> Result<()> {
+        let lockstep = self
+            .lockstep
+            .take()
+            .context("the executor was not configured for lockstep")?;
+        let mut episode = None;
+        while !stop.load(Ordering::Relaxed) {
+            let Some(tick) = lockstep.next_tick(Duration::from_millis(100)) else {
+                continue;
+            };
+            let now = tick.header.stamp;
+            let episode_start = Time::from_nanos(
+                now.as_nanos() - (tick.tick as f64 * tick.dt * 1e9).round() as i64,
+            );
+            if episode != Some(tick.episode) {
+                episode = Some(tick.episode);
+                self.schedule.clear();
+            }
+            // Before an episode's first chunk nothing is due (the policy has not seen a frame yet): an idle
+            // period, not an underrun.
+            let per = ticks_per_period(self.config.dt, tick.dt);
+            if tick.tick % per == 1 % per {
+                // The period opened by the frame one tick ago: the schedule runs at the frame's time.
+                let frame_time = Time::from_nanos(now.as_nanos() - (tick.dt * 1e9).round() as i64);
+                self.period_with(frame_time, now, episode_start, false)?;
+                // Every period, so an evaluation reads exact counters at the end of each episode.
+                self.report(now, Status::OK, "counters", "");
+            }
+            lockstep.ack(&tick)?;
+        }
+        Ok(())
     }
 
     /// Ticks once per period of the node's clock (wall time) until `stop`; counters every second.

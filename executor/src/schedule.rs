@@ -50,6 +50,18 @@ pub struct Counters {
     pub overlaps: u64,
 }
 
+impl std::ops::AddAssign for Counters {
+    fn add_assign(&mut self, c: Counters) {
+        self.chunks_accepted += c.chunks_accepted;
+        self.chunks_refused += c.chunks_refused;
+        self.actions_played += c.actions_played;
+        self.actions_skipped += c.actions_skipped;
+        self.reserve_ticks += c.reserve_ticks;
+        self.underruns += c.underruns;
+        self.overlaps += c.overlaps;
+    }
+}
+
 /// One action to play now.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DueAction {

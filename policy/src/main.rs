@@ -136,6 +136,10 @@ enum Command {
         /// Largest gap between the camera stamps and the states paired with them (s).
         #[arg(long, default_value_t = 0.1)]
         max_skew_s: f64,
+        /// Answer `sim serve --clock sim --lockstep policy,...` tick by tick: simulated time waits for
+        /// inference, so results do not depend on how fast this machine is.
+        #[arg(long)]
+        lockstep: bool,
         #[command(flatten)]
         session: bus::SessionConfig,
     },
@@ -234,6 +238,7 @@ fn main() -> Result<()> {
             dtype,
             device,
             max_skew_s,
+            lockstep,
             session,
         } => {
             bus::logging::init();
@@ -245,6 +250,7 @@ fn main() -> Result<()> {
                 initial,
                 seed,
                 max_skew_s,
+                lockstep,
                 ..Default::default()
             };
             policy::serve::serve(node, &ckpt, options, dtype, &device)?;

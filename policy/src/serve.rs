@@ -3,16 +3,22 @@
 //! needs one (the first frame, then every n_action_steps frames) and published on `<robot>/policy/chunk`
 //! with the stamp of the newest observation used. `<robot>/policy/info` answers what is being served.
 //! Inputs that are missing, stale or malformed are reported on `<robot>/status/policy`, never used.
+//!
+//! Lock-stepped with the simulator (`run_lockstep`), it answers every tick of `<robot>/sim/clock`: on a tick
+//! with camera frames it waits for the daemons' states of that tick, infers if a chunk is due, and answers
+//! after publishing, so simulated time waits for the network. A new scene (the tick's episode counter)
+//! starts a fresh observation history.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
+use bus::lockstep::{Lockstep, Newest};
 use bus::msg::diagnostic_msgs::KeyValue;
 use bus::msg::sensor_msgs::{encodings, Image};
 use bus::msg::tidybot_msgs::{ActionChunk, ArmState, BaseState, Status};
 use bus::time::Time;
-use bus::{Camera, Delivery, Node, Publisher, Qos, Subscriber};
+use bus::{Camera, Delivery, Node, Publisher, Qos};
 use candle_core::{DType, Device};
 use rand::rngs::StdRng;
 
@@ -33,6 +39,8 @@ pub struct ServeOptions {
     pub dt: f64,
     /// Largest gap between a frame's camera stamps and the states it is paired with.
     pub max_skew_s: f64,
+    /// Answer the simulator's ticks (`run_lockstep`) rather than polling on the wall clock.
+    pub lockstep: bool,
 }
 
 impl Default for ServeOptions {
@@ -43,6 +51,7 @@ impl Default for ServeOptions {
             seed: 0,
             dt: 0.1,
             max_skew_s: 0.1,
+            lockstep: false,
         }
     }
 }
@@ -69,14 +78,17 @@ pub struct PolicyServer {
     image_size: usize,
     cameras: Vec<Camera>,
     device: Device,
-    images: Vec<Subscriber<Image>>,
-    base: Subscriber<BaseState>,
-    arm: Subscriber<ArmState>,
+    images: Vec<Newest<Image>>,
+    base: Newest<BaseState>,
+    arm: Newest<ArmState>,
     chunks: Publisher<ActionChunk>,
     status: Publisher<Status>,
     info: bus::service::Service<Status, Status>,
+    lockstep: Option<Lockstep>,
     _alive: bus::liveliness::AliveToken,
     last_stamp: Option<Time>,
+    /// The next frame gets a chunk whatever the count (the first frame of an episode).
+    chunk_due: bool,
     frames_since_chunk: usize,
     chunks_published: u64,
     node: Node,
@@ -104,7 +116,10 @@ impl PolicyServer {
         let keys = node.keys().clone();
         let images = cameras
             .iter()
-            .map(|&c| node.subscriber::<Image>(&keys.camera_image(c), Delivery::Latest(1)))
+            .map(|&c| {
+                node.subscriber::<Image>(&keys.camera_image(c), Delivery::Latest(1))
+                    .map(Newest::new)
+            })
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Self {
             policy: Policy::from_checkpoint(ckpt, dtype, device)?,
@@ -117,13 +132,16 @@ impl PolicyServer {
             cameras,
             device: device.clone(),
             images,
-            base: node.subscriber(&keys.base_state(), Delivery::Latest(1))?,
-            arm: node.subscriber(&keys.arm_state(), Delivery::Latest(1))?,
+            base: Newest::new(node.subscriber(&keys.base_state(), Delivery::Latest(1))?),
+            arm: Newest::new(node.subscriber(&keys.arm_state(), Delivery::Latest(1))?),
             chunks: node.publisher(&keys.policy_chunk(), Qos::COMMAND)?,
             status: node.publisher(&keys.status(NODE_NAME)?, Qos::STREAM)?,
             info: node.service(&keys.policy_info())?,
+            // Subscribed to the ticks before going alive: the simulator waits for us from then on.
+            lockstep: options.lockstep.then(|| Lockstep::new(&node)).transpose()?,
             _alive: node.declare_alive()?,
             last_stamp: None,
+            chunk_due: true,
             frames_since_chunk: 0,
             chunks_published: 0,
             options,
@@ -146,11 +164,7 @@ impl PolicyServer {
     /// The newest complete frame: every camera at one stamp, newer than the last frame, with base and arm
     /// states no further than `max_skew_s` from it.
     fn frame(&mut self) -> Frame {
-        let latest: Vec<Option<Image>> = self
-            .images
-            .iter()
-            .map(|s| s.latest().map(|r| r.msg))
-            .collect();
+        let latest: Vec<Option<Image>> = self.images.iter_mut().map(|s| s.get().cloned()).collect();
         let Some(images) = latest.into_iter().collect::<Option<Vec<Image>>>() else {
             return Frame::Waiting;
         };
@@ -183,10 +197,7 @@ impl PolicyServer {
                 );
             }
         }
-        let (Some(base), Some(arm)) = (
-            self.base.latest().map(|r| r.msg),
-            self.arm.latest().map(|r| r.msg),
-        ) else {
+        let (Some(base), Some(arm)) = (self.base.get().cloned(), self.arm.get().cloned()) else {
             return Frame::Refused("missing_state", "no base or arm state yet".into());
         };
         for (what, t) in [("base", base.header.stamp), ("arm", arm.header.stamp)] {
@@ -198,21 +209,7 @@ impl PolicyServer {
                 );
             }
         }
-        let q = arm.tool_pose.orientation;
-        let p = arm.tool_pose.position;
-        let state = vec![
-            base.pose[0],
-            base.pose[1],
-            base.pose[2],
-            p.x,
-            p.y,
-            p.z,
-            q.x,
-            q.y,
-            q.z,
-            q.w,
-            arm.gripper,
-        ];
+        let state = bus::layout::observation_state(&base, &arm).to_vec();
         Frame::Ready {
             stamp,
             images: images.into_iter().map(|i| i.data).collect(),
@@ -248,7 +245,7 @@ impl PolicyServer {
             return Ok(false);
         }
         self.frames_since_chunk += 1;
-        if self.chunks_published > 0 && self.frames_since_chunk < self.n_action_steps {
+        if !self.chunk_due && self.frames_since_chunk < self.n_action_steps {
             return Ok(false);
         }
         let start = Instant::now();
@@ -262,7 +259,60 @@ impl PolicyServer {
         self.chunks.publish_stamped(&message)?;
         self.chunks_published += 1;
         self.frames_since_chunk = 0;
+        self.chunk_due = false;
         Ok(true)
+    }
+
+    /// A new scene: no frames, a chunk on the first frame, sampling noise from the episode's own seed.
+    pub fn new_episode(&mut self, episode: u32) {
+        self.policy.reset();
+        self.chunk_due = true;
+        self.frames_since_chunk = 0;
+        self.rng = crate::rng::seeded(
+            self.options
+                .seed
+                .wrapping_add(u64::from(episode).wrapping_mul(0x9E37_79B9_7F4A_7C15)),
+        );
+    }
+
+    /// Whether every camera's newest frame is stamped `t`.
+    fn frames_at(&mut self, t: Time) -> bool {
+        self.images
+            .iter_mut()
+            .all(|s| s.get().is_some_and(|i| i.header.stamp == t))
+    }
+
+    /// Answers the simulator's ticks until `stop` (see the module docs).
+    pub fn run_lockstep(&mut self, stop: &AtomicBool) -> Result<()> {
+        const STATE_WAIT: Duration = Duration::from_secs(2);
+        let lockstep = self
+            .lockstep
+            .take()
+            .context("the server was not configured for lockstep")?;
+        let mut episode = None;
+        while !stop.load(Ordering::Relaxed) {
+            self.answer_info();
+            let Some(tick) = lockstep.next_tick(Duration::from_millis(50)) else {
+                continue;
+            };
+            if episode != Some(tick.episode) {
+                episode = Some(tick.episode);
+                self.new_episode(tick.episode);
+            }
+            let t = tick.header.stamp;
+            if self.frames_at(t) {
+                // The daemons publish their state of this tick right after answering it; a dead daemon is
+                // reported by poll() as a stale state.
+                let waited = self.base.wait_for_stamp(t, STATE_WAIT)
+                    && self.arm.wait_for_stamp(t, STATE_WAIT);
+                if !waited {
+                    tracing::warn!("no base/arm state for the frame at {t:?}");
+                }
+                self.poll()?;
+            }
+            lockstep.ack(&tick)?;
+        }
+        Ok(())
     }
 
     fn values(&self) -> Vec<KeyValue> {
@@ -334,9 +384,15 @@ pub fn serve(
     dtype: DType,
     device: &Device,
 ) -> Result<()> {
+    let lockstep = options.lockstep;
     let ckpt = Checkpoint::load(ckpt_dir, device)
         .with_context(|| format!("loading {}", ckpt_dir.display()))?;
     let mut server = PolicyServer::new(node, &ckpt, options, dtype, device)?;
     tracing::info!("serving {}", server.model_id());
-    server.run(&AtomicBool::new(false))
+    let stop = AtomicBool::new(false);
+    if lockstep {
+        server.run_lockstep(&stop)
+    } else {
+        server.run(&stop)
+    }
 }

@@ -46,6 +46,13 @@ impl EpisodeDigest {
         self.hasher.update(&image.rgb);
     }
 
+    /// Numbers as their exact bits (states received over the bus).
+    pub fn add_values(&mut self, values: &[f64]) {
+        for v in values {
+            self.hasher.update(v.to_le_bytes());
+        }
+    }
+
     /// Folds another episode's digest in (for a digest over many episodes).
     pub fn add_digest(&mut self, hex: &str) {
         self.hasher.update(hex.as_bytes());

@@ -20,7 +20,7 @@ use bus::liveliness::AliveWatch;
 use bus::msg::geometry_msgs::Pose as PoseMsg;
 use bus::msg::sensor_msgs::Image as ImageMsg;
 use bus::msg::tidybot_msgs::{
-    ArmCommand, ArmState, BaseCommand, BaseState, SimEpisode, SimReset, SimTick,
+    ArmCommand, ArmState, BaseCommand, BaseState, SimAck, SimEpisode, SimReset, SimTick,
 };
 use bus::msg::Header;
 use bus::service::Service;
@@ -87,13 +87,19 @@ pub struct SimServer {
     clock: Option<ManualClock>,
     /// Simulated seconds since the server started (monotone across resets, unlike the episode's time).
     elapsed_s: f64,
+    /// Control ticks since the last reset (cameras fire on multiples of their period from there).
     tick: u64,
+    /// Resets so far.
+    episode: u32,
+    /// When the last reset happened: hardware commands stamped at or before it answer the old scene.
+    reset_at: Option<Time>,
     base_cmd: Subscriber<BaseCommand>,
     arm_cmd: Subscriber<ArmCommand>,
     base_state: Publisher<BaseState>,
     arm_state: Publisher<ArmState>,
     images: [Publisher<ImageMsg>; 2],
     sim_clock: Publisher<SimTick>,
+    acks: Subscriber<SimAck>,
     status: StatusReporter,
     reset: Service<SimReset, SimEpisode>,
     judge: Service<SimReset, SimEpisode>,
@@ -135,6 +141,11 @@ impl SimServer {
         }
         let keys = node.keys().clone();
         let hw = |part: &str, topic: &str| keys.hw(part, topic);
+        // A lock-stepped client counts every frame, so frames must not be dropped under load.
+        let image_qos = match &config.timing {
+            Timing::Simulated { lockstep, .. } if !lockstep.is_empty() => Qos::SENSOR_RELIABLE,
+            _ => Qos::SENSOR,
+        };
         let server = Self {
             base_cmd: node.subscriber(&hw("base", "cmd")?, Delivery::Fifo(64))?,
             arm_cmd: node.subscriber(&hw("arm", "cmd")?, Delivery::Fifo(64))?,
@@ -145,12 +156,13 @@ impl SimServer {
                 .publisher::<ArmState>(&hw("arm", "state")?, Qos::STREAM)?
                 .with_frame_id("base_link"),
             images: [
-                node.publisher::<ImageMsg>(&keys.camera_image(Camera::Base), Qos::SENSOR)?
+                node.publisher::<ImageMsg>(&keys.camera_image(Camera::Base), image_qos)?
                     .with_frame_id(urdf::links::BASE_CAMERA),
-                node.publisher::<ImageMsg>(&keys.camera_image(Camera::Wrist), Qos::SENSOR)?
+                node.publisher::<ImageMsg>(&keys.camera_image(Camera::Wrist), image_qos)?
                     .with_frame_id(urdf::links::WRIST_CAMERA),
             ],
-            sim_clock: node.publisher::<SimTick>(&keys.topic("sim", "clock")?, Qos::STREAM)?,
+            sim_clock: node.publisher::<SimTick>(&keys.sim_clock(), Qos::CLOCK)?,
+            acks: node.subscriber(&keys.sim_ack(), Delivery::Fifo(4096))?,
             status: StatusReporter::new(&node, 1.0)?,
             reset: node.service(&keys.sim_reset())?,
             judge: node.service(&keys.sim_judge())?,
@@ -160,6 +172,8 @@ impl SimServer {
             clock,
             elapsed_s: 0.0,
             tick: 0,
+            episode: 0,
+            reset_at: None,
             base_held: None,
             arm_held: None,
             answered: Default::default(),
@@ -224,33 +238,54 @@ impl SimServer {
                 tick: self.tick,
                 dt,
                 lockstep: !lockstep.is_empty(),
+                episode: self.episode,
             };
             self.sim_clock.publish_stamped(&tick)?;
             let (clients, timeout) = (lockstep.clone(), *lockstep_timeout);
-            self.wait_for_clients(&clients, timeout);
+            self.wait_for_clients(&clients, timeout)?;
         }
         Ok(())
     }
 
-    /// Blocks until every alive lock-stepped client has answered this tick, or `timeout` passes.
-    fn wait_for_clients(&mut self, clients: &[String], timeout: Duration) {
+    /// Blocks until every alive lock-stepped client has answered this tick, or `timeout` passes. Resets and
+    /// judgements asked for meanwhile are served (a client may reset the scene between two ticks).
+    fn wait_for_clients(&mut self, clients: &[String], timeout: Duration) -> Result<()> {
         let stamp = self.now();
         let deadline = Instant::now() + timeout;
         loop {
             let pending = clients
                 .iter()
                 .any(|c| self.alive.is_alive(c) && self.answered.get(c).is_none_or(|t| *t < stamp));
-            if !pending || Instant::now() >= deadline {
-                return;
+            if !pending {
+                return Ok(());
             }
-            // Wake on the next command on either topic.
+            if Instant::now() >= deadline {
+                let late: Vec<&str> = clients
+                    .iter()
+                    .filter(|c| self.answered.get(*c).is_none_or(|t| *t < stamp))
+                    .map(String::as_str)
+                    .collect();
+                let message = format!("went on without {late:?} after {timeout:?}");
+                self.reject("lockstep_timeout", &message);
+                return Ok(());
+            }
+            // Wake on the next command or answer.
             if let Some(r) = self.base_cmd.recv_timeout(Duration::from_micros(200)) {
                 self.accept_base(r.msg);
             }
             if let Some(r) = self.arm_cmd.try_recv() {
                 self.accept_arm(r.msg);
             }
+            for r in self.acks.drain() {
+                self.note_answer(&r.msg.node, r.msg.header.stamp);
+            }
+            self.serve_requests()?;
         }
+    }
+
+    /// Whether a hardware command was sent for the scene before the last reset.
+    fn answers_old_scene(&self, stamp: Time) -> bool {
+        self.reset_at.is_some_and(|r| stamp <= r)
     }
 
     fn take_commands(&mut self) {
@@ -271,6 +306,9 @@ impl SimServer {
 
     fn accept_base(&mut self, cmd: BaseCommand) {
         self.note_answer(&cmd.source, cmd.header.stamp);
+        if self.answers_old_scene(cmd.header.stamp) {
+            return;
+        }
         if cmd.mode != BaseCommand::MODE_VELOCITY {
             self.reject(
                 "wrong_mode",
@@ -288,6 +326,9 @@ impl SimServer {
 
     fn accept_arm(&mut self, cmd: ArmCommand) {
         self.note_answer(&cmd.source, cmd.header.stamp);
+        if self.answers_old_scene(cmd.header.stamp) {
+            return;
+        }
         if cmd.mode != ArmCommand::MODE_JOINTS {
             self.reject("wrong_mode", "hw/arm/cmd takes MODE_JOINTS only");
         } else if !(cmd.joints.iter().all(|v| v.is_finite()) && cmd.gripper.is_finite()) {
@@ -331,6 +372,9 @@ impl SimServer {
                     self.world = World::new(task, seed);
                     self.base_held = None;
                     self.arm_held = None;
+                    self.tick = 0;
+                    self.episode += 1;
+                    self.reset_at = Some(self.now());
                     tracing::info!(%task, seed, "reset");
                     request.reply(&episode_reply(&self.world, self.now()))?;
                 }

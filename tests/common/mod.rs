@@ -78,12 +78,6 @@ impl Drop for Proc {
 
 /// A client session of the router on `port`, retried until the router (a process just started) listens.
 pub fn client_when_up(name: &str, port: u16, limit: Duration) -> bus::Node {
-    let deadline = Instant::now() + limit;
-    loop {
-        match bus::Node::open(name, &bus::SessionConfig::client_of(port)) {
-            Ok(node) => return node,
-            Err(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(100)),
-            Err(err) => panic!("no router on port {port} after {limit:?}: {err}"),
-        }
-    }
+    bus::Node::open_when_up(name, &bus::SessionConfig::client_of(port), limit)
+        .unwrap_or_else(|err| panic!("no router on port {port} after {limit:?}: {err}"))
 }

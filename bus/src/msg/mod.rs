@@ -55,7 +55,7 @@ pub(crate) use impl_message;
 
 /// Every ROS 2 type this crate defines, top-level messages and the types nested in them, with the path of its
 /// `.msg` file below `bus/msg/`.
-pub const ALL_TYPES: [&str; 20] = [
+pub const ALL_TYPES: [&str; 21] = [
     "builtin_interfaces/msg/Time",
     "std_msgs/msg/Header",
     "geometry_msgs/msg/Point",
@@ -76,6 +76,7 @@ pub const ALL_TYPES: [&str; 20] = [
     "tidybot_msgs/msg/SimReset",
     "tidybot_msgs/msg/SimEpisode",
     "tidybot_msgs/msg/SimTick",
+    "tidybot_msgs/msg/SimAck",
 ];
 
 /// Path of a type's `.msg` file relative to `bus/msg/` (`sensor_msgs/msg/Image` -> `sensor_msgs/msg/Image.msg`).

@@ -224,5 +224,15 @@ pub struct SimTick {
     pub tick: u64,
     pub dt: f64,
     pub lockstep: bool,
+    pub episode: u32,
 }
 impl_message!(SimTick, "tidybot_msgs/msg/SimTick");
+
+/// A lock-stepped node's answer to a tick (`SimAck.msg`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SimAck {
+    pub header: Header,
+    pub node: String,
+    pub tick: u64,
+}
+impl_message!(SimAck, "tidybot_msgs/msg/SimAck");

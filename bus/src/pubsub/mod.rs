@@ -56,6 +56,20 @@ impl Qos {
         priority: Priority::Data,
         express: false,
     };
+    /// Camera images when every frame counts (a lock-stepped simulation): as `SENSOR`, never dropped.
+    pub const SENSOR_RELIABLE: Qos = Qos {
+        congestion: CongestionControl::Block,
+        priority: Priority::Data,
+        express: false,
+    };
+    /// The simulated clock: reliable and last in line. Zenoh sends a link's higher priorities first, so
+    /// everything put on a link before a tick (states, images, a chunk routed through the simulator's
+    /// router) reaches the receiver before the tick does; lock-stepped nodes rely on that order.
+    pub const CLOCK: Qos = Qos {
+        congestion: CongestionControl::Block,
+        priority: Priority::Background,
+        express: true,
+    };
 }
 
 /// How a CDR encoding with a type name starts, as Zenoh prints it.

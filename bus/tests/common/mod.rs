@@ -168,6 +168,15 @@ pub fn sim_tick() -> SimTick {
         tick: 1234,
         dt: 0.01,
         lockstep: true,
+        episode: 3,
+    }
+}
+
+pub fn sim_ack() -> SimAck {
+    SimAck {
+        header: header("sim"),
+        node: "executor".into(),
+        tick: 1234,
     }
 }
 
@@ -189,6 +198,7 @@ macro_rules! for_each_example {
         $f!(SimReset, common::sim_reset());
         $f!(SimEpisode, common::sim_episode());
         $f!(SimTick, common::sim_tick());
+        $f!(SimAck, common::sim_ack());
     };
 }
 

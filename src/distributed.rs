@@ -1,0 +1,510 @@
+//! `stack eval` over the real distributed stack: `sim serve` (the robot's hub, a Zenoh router, on simulated
+//! time), `base run`, `arm run`, `executor run` and `policy serve` as separate processes, all lock-stepped
+//! with the simulator (`bus::lockstep`), and this process as the operator and recorder.
+//!
+//! The operator is itself lock-stepped (node `eval`): between two ticks it resets the scene, announces the
+//! episode, judges it once per policy period and records what crossed the bus, so every episode starts and
+//! ends at the same simulated instant whatever the load. If the policy server dies mid-rollout, the daemons
+//! stop the robot (their controller is gone), the episode is recorded as failed with the reason and whether
+//! the robot held still, and the server is started again for the next episode.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use bus::liveliness::AliveWatch;
+use bus::lockstep::{ticks_per_period, Lockstep, Newest};
+use bus::msg::sensor_msgs::Image;
+use bus::msg::tidybot_msgs::{
+    ActionChunk, ArmCommand, ArmState, BaseCommand, BaseState, SimEpisode, SimReset, SimTick,
+    Status,
+};
+use bus::session::{free_loopback_port, loopback_endpoint};
+use bus::{Camera, Delivery, Node, SessionConfig, Subscriber};
+use executor::Counters;
+use policy::checkpoint::Checkpoint;
+use replay::rrd::EpisodeRecorder;
+use replay::RgbImage;
+use sim::digest::EpisodeDigest;
+use teleop::episode::EpisodeOperator;
+
+use crate::eval::{episode_path, EpisodeResult, EvalArgs};
+use crate::processes::ChildProcess;
+use crate::rollout::POLICY_DT;
+
+/// The operator's node name; the simulator waits for it like for the others.
+const EVAL_NODE: &str = "eval";
+/// Every lock-stepped node of the session.
+const LOCKSTEPPED: [&str; 5] = ["base", "arm", "executor", "policy", EVAL_NODE];
+/// How long a node may take to come up (the policy server loads its checkpoint first).
+const START_LIMIT: Duration = Duration::from_secs(120);
+/// Longest wall-clock wait for the next tick before the simulator counts as gone.
+const TICK_LIMIT: Duration = Duration::from_secs(30);
+/// After the policy server is lost, how long (simulated) the robot is watched before the episode ends.
+const LOST_WATCH_S: f64 = 0.5;
+
+/// The processes of one session, each stopped when this is dropped.
+struct Processes {
+    hub: String,
+    logs: PathBuf,
+    policy_args: Vec<String>,
+    policy: Option<ChildProcess>,
+    _others: Vec<ChildProcess>,
+    /// Restarts of the policy server so far (each gets its own log).
+    policy_starts: usize,
+}
+
+impl Processes {
+    fn start(args: &EvalArgs, image_size: usize, logs: &Path) -> Result<(Self, u16)> {
+        std::fs::create_dir_all(logs).with_context(|| format!("creating {}", logs.display()))?;
+        let port = free_loopback_port().context("finding a free loopback port")?;
+        let hub = loopback_endpoint(port);
+        let client = |extra: &[&str]| -> Vec<String> {
+            [&["--mode", "client", "--connect", &hub][..], extra]
+                .concat()
+                .iter()
+                .map(|s| s.to_string())
+                .collect()
+        };
+        let size = format!("{image_size}x{image_size}");
+        let task = args.task.to_string();
+        let sim_args: Vec<String> = [
+            "serve",
+            "--mode",
+            "router",
+            "--listen",
+            &hub,
+            "--clock",
+            "sim",
+            "--lockstep",
+            &LOCKSTEPPED.join(","),
+            "--lockstep-timeout-ms",
+            "5000",
+            "--task",
+            &task,
+            "--image-size",
+            &size,
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        let mut others = vec![ChildProcess::spawn_sibling(
+            "sim",
+            &sim_args,
+            &logs.join("sim.log"),
+        )?];
+        for daemon in ["base", "arm"] {
+            let mut a = vec!["run".to_string()];
+            a.extend(client(&["--controller", "none", "--lockstep"]));
+            others.push(ChildProcess::spawn_sibling(
+                daemon,
+                &a,
+                &logs.join(format!("{daemon}.log")),
+            )?);
+        }
+        let mut a = vec!["run".to_string(), "--lockstep".to_string()];
+        a.extend(client(&[]));
+        others.push(ChildProcess::spawn_sibling(
+            "executor",
+            &a,
+            &logs.join("executor.log"),
+        )?);
+        let mut policy_args: Vec<String> = [
+            "serve",
+            "--lockstep",
+            "--ckpt",
+            &args.ckpt.display().to_string(),
+            "--sampler",
+            &format!("{:?}", args.sampler).to_lowercase(),
+            "--seed",
+            &args.seed.to_string(),
+            "--initial",
+            &format!("{:?}", args.initial).to_lowercase(),
+            "--dtype",
+            &args.dtype,
+            "--device",
+            &args.device,
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        policy_args.extend(client(&[]));
+        let mut processes = Self {
+            hub,
+            logs: logs.to_path_buf(),
+            policy_args,
+            policy: None,
+            _others: others,
+            policy_starts: 0,
+        };
+        processes.start_policy()?;
+        Ok((processes, port))
+    }
+
+    fn start_policy(&mut self) -> Result<()> {
+        let log = self.logs.join(format!("policy.{}.log", self.policy_starts));
+        self.policy = Some(ChildProcess::spawn_sibling(
+            "policy",
+            &self.policy_args,
+            &log,
+        )?);
+        self.policy_starts += 1;
+        Ok(())
+    }
+}
+
+/// What the operator reads and writes on the bus.
+struct Operator {
+    lockstep: Lockstep,
+    alive: AliveWatch,
+    episodes: EpisodeOperator,
+    images: Vec<Subscriber<Image>>,
+    base: Newest<BaseState>,
+    arm: Newest<ArmState>,
+    base_cmd: Newest<BaseCommand>,
+    arm_cmd: Newest<ArmCommand>,
+    chunks: Subscriber<ActionChunk>,
+    executor_status: Newest<Status>,
+    /// The newest tick, not answered yet: the simulator waits while the operator works.
+    held: SimTick,
+    _alive: bus::liveliness::AliveToken,
+}
+
+/// Why an episode ended early.
+enum Ending {
+    Judged(SimEpisode),
+    PolicyLost { robot_held: bool },
+}
+
+impl Operator {
+    fn open(port: u16, task: &str) -> Result<Self> {
+        let node = Node::open_when_up(EVAL_NODE, &SessionConfig::client_of(port), START_LIMIT)
+            .context("connecting to the simulator's router")?;
+        let keys = node.keys().clone();
+        let lockstep = Lockstep::new(&node)?;
+        let images = Camera::ALL
+            .into_iter()
+            .map(|c| node.subscriber::<Image>(&keys.camera_image(c), Delivery::Fifo(64)))
+            .collect::<Result<Vec<_>, _>>()?;
+        let operator = Self {
+            base: newest(&node, &keys.base_state())?,
+            arm: newest(&node, &keys.arm_state())?,
+            base_cmd: newest(&node, &keys.base_cmd())?,
+            arm_cmd: newest(&node, &keys.arm_cmd())?,
+            chunks: node.subscriber(&keys.policy_chunk(), Delivery::Fifo(64))?,
+            executor_status: newest(&node, &keys.status(executor::node::NODE_NAME)?)?,
+            alive: node.watch_alive()?,
+            images,
+            lockstep,
+            held: SimTick::default(),
+            _alive: node.declare_alive()?,
+            episodes: EpisodeOperator::new(node, task, 0)?,
+        };
+        Ok(operator)
+    }
+
+    fn node(&self) -> &Node {
+        self.episodes.node()
+    }
+
+    /// Answers the held tick and holds the next one.
+    fn advance(&mut self) -> Result<&SimTick> {
+        self.lockstep.ack(&self.held)?;
+        self.held = self
+            .lockstep
+            .next_tick(TICK_LIMIT)
+            .context("the simulator stopped ticking")?;
+        Ok(&self.held)
+    }
+
+    /// Keeps answering ticks until every node is alive (the robot idles meanwhile).
+    fn wait_for_nodes(&mut self, limit: Duration) -> Result<()> {
+        let deadline = std::time::Instant::now() + limit;
+        loop {
+            let missing: Vec<&str> = LOCKSTEPPED
+                .iter()
+                .copied()
+                .filter(|n| *n != EVAL_NODE && !self.alive.is_alive(n))
+                .collect();
+            if missing.is_empty() {
+                return Ok(());
+            }
+            if std::time::Instant::now() > deadline {
+                bail!("{missing:?} did not come up within {limit:?} (logs beside the recordings)");
+            }
+            // The simulator ticks only once it knows of us; before that, wait on liveliness alone.
+            if self.alive.is_alive("sim") {
+                match self.lockstep.next_tick(Duration::from_millis(50)) {
+                    Some(tick) => {
+                        self.held = tick;
+                        self.lockstep.ack(&self.held)?;
+                    }
+                    None => continue,
+                }
+            } else {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+    }
+
+    /// Holds a tick to work between (the first one after the nodes came up).
+    fn hold_a_tick(&mut self) -> Result<()> {
+        self.held = self
+            .lockstep
+            .next_tick(TICK_LIMIT)
+            .context("the simulator does not tick")?;
+        Ok(())
+    }
+
+    fn judge(&self) -> Result<SimEpisode> {
+        let keys = self.node().keys();
+        Ok(self.node().call::<SimReset, SimEpisode>(
+            &keys.sim_judge(),
+            &SimReset::default(),
+            Duration::from_secs(10),
+        )?)
+    }
+
+    fn counters(&mut self) -> Counters {
+        let Some(status) = self.executor_status.get() else {
+            return Counters::default();
+        };
+        let value = |key: &str| {
+            status
+                .values
+                .iter()
+                .find(|kv| kv.key == key)
+                .and_then(|kv| kv.value.parse().ok())
+                .unwrap_or(0)
+        };
+        Counters {
+            chunks_accepted: value("chunks_accepted"),
+            chunks_refused: value("chunks_refused"),
+            actions_played: value("actions_played"),
+            actions_skipped: value("actions_skipped"),
+            reserve_ticks: value("reserve_ticks"),
+            underruns: value("underruns"),
+            overlaps: value("overlaps"),
+        }
+    }
+
+    /// Whether the daemons are stopping or stopped (after their controller went away).
+    fn robot_holding(&mut self) -> bool {
+        let base = self.base.get().map(|b| b.mode);
+        let arm = self.arm.get().map(|a| a.mode);
+        matches!(
+            base,
+            Some(BaseState::MODE_BRAKING | BaseState::MODE_IDLE | BaseState::MODE_ESTOP)
+        ) && matches!(arm, Some(ArmState::MODE_HOLDING | ArmState::MODE_ESTOP))
+    }
+}
+
+fn newest<M: bus::Message>(node: &Node, key: &str) -> Result<Newest<M>> {
+    Ok(Newest::new(node.subscriber(key, Delivery::Latest(1))?))
+}
+
+fn rgb(image: &Image) -> RgbImage {
+    RgbImage {
+        width: image.width,
+        height: image.height,
+        rgb: image.data.clone(),
+    }
+}
+
+/// One episode being recorded.
+struct Rollout {
+    recorder: EpisodeRecorder,
+    digest: EpisodeDigest,
+    chunks: usize,
+    steps: usize,
+    start_s: f64,
+}
+
+impl Rollout {
+    /// One policy period's frame: both images (stamped `t`), the daemons' states, the executor's commands,
+    /// the chunks that came since the last frame. Returns those chunks' inference latencies (s).
+    fn frame(&mut self, op: &mut Operator, step: u64, t: bus::Time) -> Result<Vec<f64>> {
+        let time_s = t.as_secs_f64() - self.start_s;
+        let images: Vec<Option<Image>> = op
+            .images
+            .iter()
+            .map(|s| {
+                s.drain()
+                    .into_iter()
+                    .map(|r| r.msg)
+                    .find(|i| i.header.stamp == t)
+            })
+            .collect();
+        // The daemons publish this tick's states right after answering it.
+        op.base.wait_for_stamp(t, Duration::from_secs(2));
+        op.arm.wait_for_stamp(t, Duration::from_secs(2));
+        let state = match (op.base.get().cloned(), op.arm.get().cloned()) {
+            (Some(b), Some(a)) => bus::layout::observation_state(&b, &a),
+            _ => [0.0; bus::layout::STATE_DIM],
+        };
+        let action = match (op.base_cmd.get().cloned(), op.arm_cmd.get().cloned()) {
+            (Some(b), Some(a)) => executor::node::action(&b, &a),
+            _ => [0.0; bus::layout::ACTION_DIM],
+        };
+        let mut latencies = Vec::new();
+        for chunk in op.chunks.drain() {
+            let c = chunk.msg;
+            latencies.push(c.inference_latency_s);
+            let rows: Vec<Vec<f32>> = c
+                .actions
+                .chunks(c.action_dim.max(1) as usize)
+                .map(|r| r.to_vec())
+                .collect();
+            let at = c.header.stamp.as_secs_f64() - self.start_s;
+            self.recorder
+                .chunk(step as i64, at, &rows, c.inference_latency_s)?;
+            self.chunks += 1;
+        }
+        self.digest.add_values(&state);
+        if let [Some(base), Some(wrist)] = &images[..] {
+            for i in [base, wrist] {
+                self.digest.add_image(&sim::render::Image {
+                    width: i.width,
+                    height: i.height,
+                    rgb: i.data.clone(),
+                });
+            }
+            let state32 = state.map(|v| v as f32);
+            self.recorder.step(
+                step as i64,
+                time_s,
+                [&rgb(base), &rgb(wrist)],
+                &state32,
+                &action,
+            )?;
+        }
+        self.steps = step as usize;
+        Ok(latencies)
+    }
+}
+
+/// A distributed evaluation session.
+pub struct Session {
+    processes: Processes,
+    operator: Operator,
+    ticks_per_period: u64,
+    /// Latency of every chunk seen (ms).
+    pub latencies_ms: Vec<f64>,
+}
+
+impl Session {
+    /// Starts every process and waits until all are up.
+    pub fn start(args: &EvalArgs, ckpt: &Checkpoint) -> Result<Self> {
+        let logs = args.out.join("logs");
+        let image_size = ckpt.meta.config.observation.image_size;
+        let (processes, port) = Processes::start(args, image_size, &logs)?;
+        let mut operator = Operator::open(port, &args.task.to_string())?;
+        operator.wait_for_nodes(START_LIMIT)?;
+        operator.hold_a_tick()?;
+        let ticks_per_period = ticks_per_period(POLICY_DT, operator.held.dt);
+        tracing::info!("distributed stack up on {}", processes.hub);
+        Ok(Self {
+            processes,
+            operator,
+            ticks_per_period,
+            latencies_ms: Vec::new(),
+        })
+    }
+
+    pub fn counters(&mut self) -> Counters {
+        self.operator.counters()
+    }
+
+    /// One rollout on scene `seed`, recorded to `out/episode_seed_<seed>.rrd`.
+    pub fn episode(&mut self, args: &EvalArgs, seed: u64) -> Result<EpisodeResult> {
+        let op = &mut self.operator;
+        // Between two ticks: the scene, the handover, then time goes on.
+        op.episodes
+            .reset(seed, Duration::from_secs(10))
+            .map_err(|e| anyhow::anyhow!("resetting the scene: {e}"))?;
+        op.episodes
+            .start("policy")
+            .map_err(|e| anyhow::anyhow!("starting the episode: {e}"))?;
+        for s in &op.images {
+            s.drain();
+        }
+        op.chunks.drain();
+        let start_s = op.held.header.stamp.as_secs_f64();
+        let id = format!("eval-{}-{:?}-seed-{seed}", args.task, args.sampler).to_lowercase();
+        let mut rollout = Rollout {
+            recorder: EpisodeRecorder::create(&args.out, &id)?,
+            digest: EpisodeDigest::new(),
+            chunks: 0,
+            steps: 0,
+            start_s,
+        };
+        rollout.recorder.event(
+            0,
+            0.0,
+            &format!(
+                "start {} seed {seed} with {:?} (distributed)",
+                args.task, args.sampler
+            ),
+        )?;
+        let ending = loop {
+            let tick = op.advance()?.clone();
+            if tick.tick % self.ticks_per_period != 0 {
+                continue;
+            }
+            let step = tick.tick / self.ticks_per_period;
+            let latencies = rollout.frame(op, step, tick.header.stamp)?;
+            self.latencies_ms.extend(latencies.iter().map(|s| s * 1e3));
+            if !op.alive.is_alive(policy::serve::NODE_NAME) {
+                // Watch the robot stop, answering ticks meanwhile.
+                let watch_ticks = (LOST_WATCH_S / tick.dt).round() as u64;
+                for _ in 0..watch_ticks {
+                    op.advance()?;
+                }
+                break Ending::PolicyLost {
+                    robot_held: op.robot_holding(),
+                };
+            }
+            let judged = op.judge()?;
+            if judged.success || judged.timed_out {
+                break Ending::Judged(judged);
+            }
+        };
+        let (success, elapsed_s, failure, robot_held) = match &ending {
+            Ending::Judged(j) => (j.success, j.elapsed_s, None, None),
+            Ending::PolicyLost { robot_held } => {
+                let elapsed = op.held.header.stamp.as_secs_f64() - start_s;
+                let reason = "the policy server died mid-rollout".to_string();
+                (false, elapsed, Some(reason), Some(*robot_held))
+            }
+        };
+        let verdict = match (&failure, success) {
+            (Some(reason), _) => format!("failure: {reason}"),
+            (None, true) => "success".into(),
+            (None, false) => "failure".into(),
+        };
+        op.episodes
+            .end(success, &verdict)
+            .map_err(|e| anyhow::anyhow!("ending the episode: {e}"))?;
+        rollout.recorder.event(
+            rollout.steps as i64,
+            elapsed_s,
+            &format!("end: {verdict} after {elapsed_s:.1} s"),
+        )?;
+        let recording = rollout.recorder.finish(&episode_path(&args.out, seed))?;
+        if failure.is_some() {
+            self.processes.start_policy()?;
+            self.operator.wait_for_nodes(START_LIMIT)?;
+        }
+        Ok(EpisodeResult {
+            seed,
+            success,
+            steps: rollout.steps,
+            elapsed_s,
+            chunks: rollout.chunks,
+            digest: rollout.digest.hex(),
+            recording,
+            failure,
+            robot_held,
+        })
+    }
+}
