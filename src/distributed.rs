@@ -49,7 +49,7 @@ struct Processes {
     logs: PathBuf,
     policy_args: Vec<String>,
     policy: Option<ChildProcess>,
-    _others: Vec<ChildProcess>,
+    others: Vec<ChildProcess>,
     /// Restarts of the policy server so far (each gets its own log).
     policy_starts: usize,
 }
@@ -93,6 +93,8 @@ impl Processes {
             &sim_args,
             &logs.join("sim.log"),
         )?];
+        // Clients cannot open a session before their router listens.
+        wait_for_listener(port, START_LIMIT)?;
         for daemon in ["base", "arm"] {
             let mut a = vec!["run".to_string()];
             a.extend(client(&["--controller", "none", "--lockstep"]));
@@ -134,11 +136,26 @@ impl Processes {
             logs: logs.to_path_buf(),
             policy_args,
             policy: None,
-            _others: others,
+            others,
             policy_starts: 0,
         };
         processes.start_policy()?;
         Ok((processes, port))
+    }
+
+    /// An error naming the first process that has exited (they all run for the whole session).
+    fn check(&mut self) -> Result<()> {
+        let logs = self.logs.clone();
+        for child in self.policy.iter_mut().chain(self.others.iter_mut()) {
+            if let Some(status) = child.exited() {
+                bail!(
+                    "{} exited ({status}); its log is in {}",
+                    child.name(),
+                    logs.display()
+                );
+            }
+        }
+        Ok(())
     }
 
     fn start_policy(&mut self) -> Result<()> {
@@ -151,6 +168,19 @@ impl Processes {
         self.policy_starts += 1;
         Ok(())
     }
+}
+
+/// Waits until something accepts TCP connections on loopback `port`.
+fn wait_for_listener(port: u16, limit: Duration) -> Result<()> {
+    let deadline = std::time::Instant::now() + limit;
+    let address = std::net::SocketAddr::from(([127, 0, 0, 1], port));
+    while std::net::TcpStream::connect_timeout(&address, Duration::from_millis(200)).is_err() {
+        if std::time::Instant::now() > deadline {
+            bail!("the simulator did not listen on port {port} within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Ok(())
 }
 
 /// What the operator reads and writes on the bus.
@@ -218,9 +248,10 @@ impl Operator {
     }
 
     /// Keeps answering ticks until every node is alive (the robot idles meanwhile).
-    fn wait_for_nodes(&mut self, limit: Duration) -> Result<()> {
+    fn wait_for_nodes(&mut self, processes: &mut Processes, limit: Duration) -> Result<()> {
         let deadline = std::time::Instant::now() + limit;
         loop {
+            processes.check()?;
             let missing: Vec<&str> = LOCKSTEPPED
                 .iter()
                 .copied()
@@ -397,9 +428,9 @@ impl Session {
     pub fn start(args: &EvalArgs, ckpt: &Checkpoint) -> Result<Self> {
         let logs = args.out.join("logs");
         let image_size = ckpt.meta.config.observation.image_size;
-        let (processes, port) = Processes::start(args, image_size, &logs)?;
+        let (mut processes, port) = Processes::start(args, image_size, &logs)?;
         let mut operator = Operator::open(port, &args.task.to_string())?;
-        operator.wait_for_nodes(START_LIMIT)?;
+        operator.wait_for_nodes(&mut processes, START_LIMIT)?;
         operator.hold_a_tick()?;
         let ticks_per_period = ticks_per_period(POLICY_DT, operator.held.dt);
         tracing::info!("distributed stack up on {}", processes.hub);
@@ -493,7 +524,8 @@ impl Session {
         let recording = rollout.recorder.finish(&episode_path(&args.out, seed))?;
         if failure.is_some() {
             self.processes.start_policy()?;
-            self.operator.wait_for_nodes(START_LIMIT)?;
+            self.operator
+                .wait_for_nodes(&mut self.processes, START_LIMIT)?;
         }
         Ok(EpisodeResult {
             seed,

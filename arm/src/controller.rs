@@ -86,7 +86,7 @@ impl ArmController {
             acceleration: limits.acceleration,
         };
         Self {
-            otg: Otg::new(otg_limits, config.dt, crate::joints::HOME),
+            otg: Otg::new(otg_limits, config.dt, crate::joints::HOME).independent_axes(),
             config,
             limits,
             ik,

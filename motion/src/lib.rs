@@ -80,6 +80,14 @@ impl<const N: usize> Otg<N> {
         otg
     }
 
+    /// Each axis on its own time-optimal profile instead of all arriving together: what joint-position
+    /// servos do (the simulated Gen3's and the in-process stand-in the demonstrations were recorded through),
+    /// so the same targets give the same tool path.
+    pub fn independent_axes(mut self) -> Self {
+        self.input.synchronization = Synchronization::None;
+        self
+    }
+
     pub fn limits(&self) -> &Limits<N> {
         &self.limits
     }
