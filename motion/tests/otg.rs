@@ -118,3 +118,37 @@ fn non_finite_targets_are_errors_not_motion() {
     assert!(otg.step_to_velocity(&[0.0, f64::INFINITY, 0.0]).is_err());
     assert_eq!(otg.state(), MotionState::at_rest([1.0, 2.0, 3.0]));
 }
+
+/// Time at which each axis first comes within 1e-6 of its target, from rest at zero.
+fn arrival_times<const N: usize>(mut otg: Otg<N>, target: [f64; N]) -> [f64; N] {
+    let mut arrived = [f64::NAN; N];
+    for step in 1..2000 {
+        let (state, _) = otg.step_to_position(&target).unwrap();
+        for i in 0..N {
+            if arrived[i].is_nan() && (state.position[i] - target[i]).abs() < 1e-6 {
+                arrived[i] = step as f64 * DT;
+            }
+        }
+    }
+    arrived
+}
+
+#[test]
+fn independent_axes_each_arrive_in_their_own_time_optimal_time() {
+    let limits = base_limits();
+    let target = [1.0, 0.1, 0.0];
+    let together = arrival_times(Otg::new(limits.clone(), DT, [0.0; 3]), target);
+    let apart = arrival_times(
+        Otg::new(limits.clone(), DT, [0.0; 3]).independent_axes(),
+        target,
+    );
+    let short = rest_to_rest_time(0.1, limits.velocity[1], limits.acceleration[1]);
+    let long = rest_to_rest_time(1.0, limits.velocity[0], limits.acceleration[0]);
+    // Synchronised, the short axis is slowed to arrive with the long one; independent, it arrives early.
+    assert!(
+        (together[1] - together[0]).abs() <= 2.0 * DT,
+        "{together:?}"
+    );
+    assert!((apart[1] - short).abs() <= 2.0 * DT, "{apart:?} vs {short}");
+    assert!((apart[0] - long).abs() <= 2.0 * DT, "{apart:?} vs {long}");
+}
