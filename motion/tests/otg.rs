@@ -137,11 +137,8 @@ fn arrival_times<const N: usize>(mut otg: Otg<N>, target: [f64; N]) -> [f64; N] 
 fn independent_axes_each_arrive_in_their_own_time_optimal_time() {
     let limits = base_limits();
     let target = [1.0, 0.1, 0.0];
-    let together = arrival_times(Otg::new(limits.clone(), DT, [0.0; 3]), target);
-    let apart = arrival_times(
-        Otg::new(limits.clone(), DT, [0.0; 3]).independent_axes(),
-        target,
-    );
+    let together = arrival_times(Otg::new(limits, DT, [0.0; 3]), target);
+    let apart = arrival_times(Otg::new(limits, DT, [0.0; 3]).independent_axes(), target);
     let short = rest_to_rest_time(0.1, limits.velocity[1], limits.acceleration[1]);
     let long = rest_to_rest_time(1.0, limits.velocity[0], limits.acceleration[0]);
     // Synchronised, the short axis is slowed to arrive with the long one; independent, it arrives early.
