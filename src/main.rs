@@ -3,6 +3,7 @@
 
 mod bench;
 mod bus_tools;
+mod compare;
 mod distributed;
 mod eval;
 mod processes;
@@ -33,6 +34,9 @@ enum Command {
     /// Success rate and latency of a checkpoint over a seed sequence in the simulator, every rollout recorded;
     /// the last line is a JSON summary.
     Eval(eval::EvalArgs),
+    /// The paper's comparison: DDPM-100, DDIM-15, the EDM teacher (Heun), CP-1 and CP-3 on the same scenes,
+    /// as a markdown table (printed, and written with --report).
+    Compare(compare::CompareArgs),
     /// The README demo: the committed `lite` consistency policy on 3 held-out scenes, CP-1, recorded.
     Demo {
         #[arg(long, default_value_t = 3)]
@@ -58,6 +62,13 @@ fn main() -> Result<()> {
         Command::Bus(cmd) => bus_tools::run(cmd),
         Command::Bench(cmd) => bench::run(cmd),
         Command::Eval(args) => run_eval(&args),
+        Command::Compare(args) => {
+            let bar = policy::train::progress_bar("compare");
+            let report = compare::run(&args, &bar)?;
+            bar.finish_and_clear();
+            println!("{report}");
+            Ok(())
+        }
         Command::Demo { episodes, out } => {
             let args = eval::EvalArgs {
                 episodes,

@@ -21,6 +21,24 @@ pub enum SamplerKind {
     Ddim,
 }
 
+impl SamplerKind {
+    /// Network (UNet) evaluations per chunk under `policy`'s schedules and `cfg`.
+    pub fn network_evaluations(
+        self,
+        policy: &crate::config::PolicyConfig,
+        cfg: &SampleConfig,
+    ) -> usize {
+        match self {
+            SamplerKind::Cp1 => 1,
+            SamplerKind::Cp3 => 3,
+            // N - 1 Heun steps down the mesh, two evaluations each.
+            SamplerKind::Heun => 2 * (cfg.heun_bins.unwrap_or(policy.edm.bins).max(1) - 1),
+            SamplerKind::Ddpm => policy.ddpm_train_steps,
+            SamplerKind::Ddim => cfg.ddim_steps,
+        }
+    }
+}
+
 /// The initial sample of the EDM/CP samplers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]

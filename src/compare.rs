@@ -1,0 +1,366 @@
+//! `stack compare`: the paper's comparison on our task. The DDPM baseline (DDPM-100 and DDIM-15), the EDM
+//! teacher (Heun) and its consistency student (CP-1 and CP-3) each evaluated with `stack eval` on the same
+//! held-out scenes over the distributed stack, tabled as markdown with their network evaluations, latency and
+//! training time. Each evaluation's summary is kept in `OUT/<sampler>.json` and reused when its settings are
+//! the same, so a long comparison can be finished in a later session.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::Args;
+use policy::checkpoint::Checkpoint;
+use policy::sampler::{InitialNoise, SamplerKind};
+use serde_json::Value;
+use sim::Task;
+
+use crate::eval::{self, EvalArgs};
+
+#[derive(Args, Debug, Clone)]
+pub struct CompareArgs {
+    /// The DDPM baseline checkpoint (`policy train --method ddpm`): DDPM-100 and DDIM-15.
+    #[arg(long)]
+    pub ddpm: PathBuf,
+    /// The EDM teacher checkpoint (`policy train --method edm`): Heun.
+    #[arg(long)]
+    pub teacher: PathBuf,
+    /// The consistency student distilled from it (`policy distill`): CP-1 and CP-3.
+    #[arg(long)]
+    pub student: PathBuf,
+    #[arg(long, default_value = "cube_to_bin")]
+    pub task: Task,
+    #[arg(long, default_value_t = 50)]
+    pub episodes: u64,
+    /// First held-out scene seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Where the evaluations (summaries, recordings, logs) go.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also write the markdown report here.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Only these samplers (default: all five).
+    #[arg(long, value_delimiter = ',', value_enum)]
+    pub samplers: Vec<SamplerKind>,
+}
+
+/// One line of the table: which checkpoint, which sampler.
+struct Method {
+    label: &'static str,
+    sampler: SamplerKind,
+    ckpt: PathBuf,
+}
+
+fn methods(args: &CompareArgs) -> Vec<Method> {
+    let all = [
+        ("DDPM-100 (baseline)", SamplerKind::Ddpm, &args.ddpm),
+        ("DDIM-15 (baseline)", SamplerKind::Ddim, &args.ddpm),
+        ("EDM teacher, Heun", SamplerKind::Heun, &args.teacher),
+        (
+            "Consistency Policy, 1 step",
+            SamplerKind::Cp1,
+            &args.student,
+        ),
+        (
+            "Consistency Policy, 3 steps",
+            SamplerKind::Cp3,
+            &args.student,
+        ),
+    ];
+    all.into_iter()
+        .filter(|(_, s, _)| args.samplers.is_empty() || args.samplers.contains(s))
+        .map(|(label, sampler, ckpt)| Method {
+            label,
+            sampler,
+            ckpt: ckpt.clone(),
+        })
+        .collect()
+}
+
+fn name(sampler: SamplerKind) -> String {
+    format!("{sampler:?}").to_lowercase()
+}
+
+/// The summary of an earlier run with exactly these settings, if there is one.
+fn cached(path: &Path, ckpt: &Path, args: &CompareArgs) -> Option<Value> {
+    let summary: Value = serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()?;
+    let same = summary["ckpt"].as_str() == Some(&ckpt.display().to_string())
+        && summary["task"].as_str() == Some(&args.task.to_string())
+        && summary["episodes"].as_u64() == Some(args.episodes)
+        && summary["results"][0]["seed"].as_u64() == Some(args.seed);
+    same.then_some(summary)
+}
+
+/// Evaluates every method (or reuses its summary) and returns the markdown report.
+pub fn run(args: &CompareArgs, bar: &indicatif::ProgressBar) -> Result<String> {
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let mut rows = Vec::new();
+    for method in methods(args) {
+        let summary_path = args.out.join(format!("{}.json", name(method.sampler)));
+        let summary = match cached(&summary_path, &method.ckpt, args) {
+            Some(s) => s,
+            None => {
+                bar.set_prefix(format!("{} ", method.label));
+                bar.set_position(0);
+                let eval_args = EvalArgs {
+                    ckpt: method.ckpt.clone(),
+                    sampler: method.sampler,
+                    task: args.task,
+                    episodes: args.episodes,
+                    seed: args.seed,
+                    out: args.out.join(name(method.sampler)),
+                    initial: InitialNoise::Unit,
+                    dtype: "f32".into(),
+                    device: "cpu".into(),
+                    in_process: false,
+                };
+                let summary = eval::run(&eval_args, bar)?;
+                eprintln!("{}", summary.table());
+                let summary = serde_json::to_value(summary)?;
+                std::fs::write(&summary_path, serde_json::to_string_pretty(&summary)?)
+                    .with_context(|| format!("writing {}", summary_path.display()))?;
+                summary
+            }
+        };
+        rows.push((method, summary));
+    }
+    report(args, &rows)
+}
+
+fn training(ckpt: &Path) -> Option<Value> {
+    serde_json::from_str(&std::fs::read_to_string(ckpt.join("report.json")).ok()?).ok()
+}
+
+fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
+    let mut md = format!(
+        "# Consistency Policy against its teacher and the DDPM baseline: `{}`\n\n",
+        args.task
+    );
+    md += &format!(
+        "{} held-out scenes (seeds {}..{}), each rollout over the distributed stack (sim, base, arm, executor \
+         and policy server as processes on Zenoh, lock-stepped on simulated time, so success does not depend \
+         on the machine). Latency is the wall-clock network time of one chunk (the encoder runs once per frame, \
+         outside it), measured on this machine: {}.\n\n",
+        args.episodes,
+        args.seed,
+        args.seed + args.episodes.saturating_sub(1),
+        machine()
+    );
+    md += "| method | network evaluations per chunk | success | inference per chunk, p50 / p90 (ms) | p50 vs DDIM-15 |\n";
+    md += "|---|---|---|---|---|\n";
+    let p50 = |s: &Value| s["latency_ms"]["p50"].as_f64();
+    let ddim_p50 = rows
+        .iter()
+        .find(|(m, _)| m.sampler == SamplerKind::Ddim)
+        .and_then(|(_, s)| p50(s));
+    for (method, s) in rows {
+        let ckpt = Checkpoint::load(&method.ckpt, &candle_core::Device::Cpu)
+            .with_context(|| format!("loading {}", method.ckpt.display()))?;
+        let config = &ckpt.meta.config;
+        let evals = method.sampler.network_evaluations(
+            config,
+            &policy::sample::sample_config(config, InitialNoise::Unit),
+        );
+        let latency = match (p50(s), s["latency_ms"]["p90"].as_f64()) {
+            (Some(a), Some(b)) => format!("{a:.1} / {b:.1}"),
+            _ => "-".into(),
+        };
+        let speedup = match (ddim_p50, p50(s)) {
+            (Some(d), Some(x)) if x > 0.0 => format!("{:.1}x faster", d / x),
+            _ => "-".into(),
+        };
+        md += &format!(
+            "| {} | {evals} | {}/{} ({:.0} % +- {:.0} %) | {latency} | {speedup} |\n",
+            method.label,
+            s["successes"],
+            s["episodes"],
+            100.0 * s["success_rate"].as_f64().unwrap_or(0.0),
+            100.0 * s["stderr"].as_f64().unwrap_or(0.0),
+        );
+    }
+    md += &goals(rows);
+    md += "\n## The models\n\n| checkpoint | kind | trained on | steps x batch | time | steps/s |\n|---|---|---|---|---|---|\n";
+    let mut seen = Vec::new();
+    for (method, _) in rows {
+        if seen.contains(&method.ckpt) {
+            continue;
+        }
+        seen.push(method.ckpt.clone());
+        md += &match training(&method.ckpt) {
+            Some(t) => format!(
+                "| `{}` | {} | `{}` ({} episodes, {} frames) | {} x {} | {:.0} min | {:.2} |\n",
+                method.ckpt.display(),
+                t["kind"].as_str().unwrap_or("?"),
+                t["dataset"].as_str().unwrap_or("?"),
+                t["train_episodes"],
+                t["train_frames"],
+                t["report"]["validation"]
+                    .as_array()
+                    .and_then(|v| v.last())
+                    .and_then(|v| v[0].as_u64())
+                    .unwrap_or(0),
+                t["options"]["batch_size"],
+                t["report"]["seconds"].as_f64().unwrap_or(0.0) / 60.0,
+                t["report"]["steps_per_s"].as_f64().unwrap_or(0.0),
+            ),
+            None => format!(
+                "| `{}` | | | | not recorded (no report.json: the run was stopped before it wrote one) | |\n",
+                method.ckpt.display()
+            ),
+        };
+    }
+    md += &format!(
+        "\nRegenerate: `stack compare --ddpm {} --teacher {} --student {} --task {} --episodes {} --seed {} --out {}{}` \
+         (`scripts/compare.sh` trains the three checkpoints first when they are missing). Per-episode results, \
+         recordings and process logs are under the `--out` directory.\n",
+        args.ddpm.display(),
+        args.teacher.display(),
+        args.student.display(),
+        args.task,
+        args.episodes,
+        args.seed,
+        args.out.display(),
+        args.report
+            .as_ref()
+            .map(|r| format!(" --report {}", r.display()))
+            .unwrap_or_default(),
+    );
+    if let Some(path) = &args.report {
+        std::fs::write(path, &md).with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(md)
+}
+
+/// The paper's two claims, checked on these numbers.
+fn goals(rows: &[(Method, Value)]) -> String {
+    let find = |k: SamplerKind| rows.iter().find(|(m, _)| m.sampler == k).map(|(_, s)| s);
+    let mut out = String::new();
+    if let (Some(cp1), Some(heun)) = (find(SamplerKind::Cp1), find(SamplerKind::Heun)) {
+        let (a, b) = (
+            cp1["success_rate"].as_f64().unwrap_or(0.0),
+            heun["success_rate"].as_f64().unwrap_or(0.0),
+        );
+        let verdict = if a >= b - 0.05 { "met" } else { "not met" };
+        out += &format!(
+            "\n- CP-1 within 5 points of the teacher: **{verdict}** ({:.0} % against {:.0} %).\n",
+            100.0 * a,
+            100.0 * b
+        );
+    }
+    if let (Some(cp1), Some(ddim)) = (find(SamplerKind::Cp1), find(SamplerKind::Ddim)) {
+        if let (Some(a), Some(b)) = (
+            cp1["latency_ms"]["p50"].as_f64(),
+            ddim["latency_ms"]["p50"].as_f64(),
+        ) {
+            let verdict = if b >= 10.0 * a { "met" } else { "not met" };
+            out += &format!(
+                "- CP-1 at least 10x faster per chunk than DDIM-15: **{verdict}** ({:.1}x).\n",
+                b / a
+            );
+        }
+    }
+    out
+}
+
+fn machine() -> String {
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    let profile = if cfg!(debug_assertions) {
+        "debug-profile binaries with optimised dependencies"
+    } else {
+        "release binaries"
+    };
+    format!("{cores} CPU cores, {profile}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args() -> CompareArgs {
+        CompareArgs {
+            ddpm: "d".into(),
+            teacher: "t".into(),
+            student: "s".into(),
+            task: Task::LiftCube,
+            episodes: 50,
+            seed: 0,
+            out: "o".into(),
+            report: None,
+            samplers: vec![],
+        }
+    }
+
+    fn row(sampler: SamplerKind, success: f64, p50: f64) -> (Method, Value) {
+        let summary = serde_json::json!({"success_rate": success, "latency_ms": {"p50": p50}});
+        let method = Method {
+            label: "x",
+            sampler,
+            ckpt: "c".into(),
+        };
+        (method, summary)
+    }
+
+    #[test]
+    fn the_papers_goals_are_checked_on_the_numbers() {
+        let rows = [
+            row(SamplerKind::Heun, 0.40, 900.0),
+            row(SamplerKind::Ddim, 0.30, 100.0),
+            row(SamplerKind::Cp1, 0.36, 5.0),
+        ];
+        let text = goals(&rows);
+        assert!(
+            text.contains("teacher: **met** (36 % against 40 %)"),
+            "{text}"
+        );
+        assert!(text.contains("DDIM-15: **met** (20.0x)"), "{text}");
+        let rows = [
+            row(SamplerKind::Heun, 0.40, 900.0),
+            row(SamplerKind::Ddim, 0.3, 40.0),
+            row(SamplerKind::Cp1, 0.30, 5.0),
+        ];
+        let text = goals(&rows);
+        assert!(text.contains("teacher: **not met**"), "{text}");
+        assert!(text.contains("DDIM-15: **not met** (8.0x)"), "{text}");
+    }
+
+    #[test]
+    fn a_summary_is_reused_only_for_the_same_settings() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("cp1.json");
+        let summary = serde_json::json!({"ckpt": "s", "task": "lift_cube", "episodes": 50,
+            "results": [{"seed": 0}]});
+        std::fs::write(&path, summary.to_string()).unwrap();
+        let a = args();
+        assert!(cached(&path, Path::new("s"), &a).is_some());
+        assert!(cached(&path, Path::new("other"), &a).is_none());
+        assert!(cached(
+            &path,
+            Path::new("s"),
+            &CompareArgs {
+                episodes: 10,
+                ..a.clone()
+            }
+        )
+        .is_none());
+        assert!(cached(
+            &path,
+            Path::new("s"),
+            &CompareArgs {
+                seed: 5,
+                ..a.clone()
+            }
+        )
+        .is_none());
+        assert!(cached(&dir.path().join("missing.json"), Path::new("s"), &a).is_none());
+        assert_eq!(
+            methods(&CompareArgs {
+                samplers: vec![SamplerKind::Cp1],
+                ..a.clone()
+            })
+            .len(),
+            1
+        );
+        assert_eq!(methods(&a).len(), 5);
+    }
+}
