@@ -3,6 +3,7 @@
 set -euo pipefail
 source "$(dirname "$0")/env.sh"
 cd "$REPO_ROOT"
+scripts/setup-system.sh
 scripts/setup-python.sh
 cargo fmt --all --check
 cargo clippy --workspace --all-targets --locked -- -D warnings

@@ -12,6 +12,7 @@
 mod files;
 pub mod layout;
 pub mod reader;
+pub mod review;
 pub mod rrd;
 pub mod stats;
 mod tables;

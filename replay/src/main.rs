@@ -1,5 +1,6 @@
 //! `replay`: tools for recorded datasets. `list` prints the episodes, `stats` the feature statistics, `verify`
-//! checks a dataset with our reader and with pyarrow.
+//! checks a dataset with our reader and with pyarrow, `show` writes an episode as a rerun recording, `run`
+//! plays an episode's recorded actions in the simulator.
 
 use std::path::PathBuf;
 
@@ -10,7 +11,7 @@ use replay::Dataset;
 #[derive(Parser)]
 #[command(
     name = "replay",
-    about = "Recorded datasets (LeRobot v3 layout): list, stats, verify"
+    about = "Recorded datasets (LeRobot v3 layout): list, stats, verify, show, run"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -28,6 +29,22 @@ enum Command {
         #[arg(long)]
         python: Option<PathBuf>,
     },
+    /// Writes episode EPISODE as a rerun recording (open it with `rerun FILE`); prints its path as JSON.
+    Show {
+        dataset: PathBuf,
+        episode: usize,
+        /// Default: DATASET/rrd/show_episode_NNNNNN.rrd.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Plays episode EPISODE's recorded actions in the simulator on scene SEED (the one it was recorded on:
+    /// `teleop collect --seed S0` records seed S0 + k for its k-th attempt); prints the outcome as JSON.
+    Run {
+        dataset: PathBuf,
+        episode: usize,
+        #[arg(long)]
+        seed: u64,
+    },
     /// meta/stats.json as a table (mean and std per component); `--json` prints it whole.
     Stats {
         dataset: PathBuf,
@@ -38,6 +55,30 @@ enum Command {
 
 fn main() -> Result<()> {
     match Cli::parse().command {
+        Command::Show {
+            dataset,
+            episode,
+            out,
+        } => {
+            let out = out.unwrap_or_else(|| {
+                dataset
+                    .join("rrd")
+                    .join(format!("show_episode_{episode:06}.rrd"))
+            });
+            let path = replay::review::show(&dataset, episode, &out)?;
+            println!("{}", serde_json::json!({ "recording": path }));
+        }
+        Command::Run {
+            dataset,
+            episode,
+            seed,
+        } => {
+            let outcome = replay::review::run(&dataset, episode, seed)?;
+            println!("{}", serde_json::to_string(&outcome)?);
+            if !outcome.success {
+                anyhow::bail!("the replayed episode did not succeed");
+            }
+        }
         Command::List { dataset } => {
             let d = Dataset::open(&dataset)?;
             for e in d.episodes() {

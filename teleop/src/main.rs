@@ -1,5 +1,6 @@
-//! `teleop`: the operator station. Today: `teleop collect --expert`, unattended demonstrations from the
-//! simulator's scripted expert into a LeRobot v3 dataset (appending when the dataset exists), with one rerun
+//! `teleop`: the operator station. `teleop web` serves the phone page (WebXR pose streaming with a clutch, on
+//! screen controls without WebXR, episode buttons); `teleop collect --expert` fills a LeRobot v3 dataset
+//! unattended from the simulator's scripted expert (appending when the dataset exists), with one rerun
 //! recording per episode in `DIR/rrd/`.
 
 use std::path::PathBuf;
@@ -13,7 +14,10 @@ use sim::episode::{run_expert_episode, EpisodeOptions};
 use sim::Task;
 
 #[derive(Parser)]
-#[command(name = "teleop", about = "Operator station: demonstration collection")]
+#[command(
+    name = "teleop",
+    about = "Operator station: phone teleop page and demonstration collection"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -21,6 +25,20 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Serves the phone page: open http://ADDRESS/ on the phone (WebXR needs a secure context: localhost, or
+    /// HTTPS in front of this), or on a desktop for on-screen controls.
+    Web {
+        #[command(flatten)]
+        session: bus::SessionConfig,
+        /// Where the page listens (loopback by default; the phone's network interface to use a phone).
+        #[arg(long, default_value = "127.0.0.1:8080")]
+        listen: std::net::SocketAddr,
+        #[arg(long, default_value = "cube_to_bin")]
+        task: Task,
+        /// Scene seed of the first episode (a reset moves to the next).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// Collects demonstrations into a dataset; the last line is a JSON summary.
     Collect {
         /// Use the simulator's scripted expert (the only unattended source).
@@ -44,6 +62,19 @@ const FPS: f64 = 10.0;
 
 fn main() -> Result<()> {
     match Cli::parse().command {
+        Command::Web {
+            session,
+            listen,
+            task,
+            seed,
+        } => {
+            bus::logging::init();
+            let node = bus::Node::open(teleop::web::CONTROLLER, &session)?;
+            let server = teleop::web::WebTeleop::spawn(listen, node, &task.to_string(), seed)?;
+            eprintln!("teleop page on http://{}/", server.address());
+            server.wait();
+            Ok(())
+        }
         Command::Collect {
             expert,
             episodes,

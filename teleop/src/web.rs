@@ -1,0 +1,225 @@
+//! `teleop web`: the phone page and its WebSocket (axum). The page streams the phone's pose (WebXR), the
+//! clutch thumb, the mode and the gripper slider; this side turns them into base and arm targets
+//! (`clutch`), publishes them as the `teleop` controller, and runs the episode buttons through the episode
+//! state machine. Messages older than `MAX_AGE_MS` on the server's clock (the page estimates the offset from
+//! its pings) are dropped and counted; malformed ones are counted and answered with an error, never a panic.
+
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::State;
+use axum::response::{Html, IntoResponse};
+use axum::routing::get;
+use axum::{Json, Router};
+use bus::Node;
+use serde::Deserialize;
+
+use crate::clutch::{DevicePose, Mode};
+pub use crate::station::{EpisodeAction, StationStatus, CONTROLLER};
+use crate::station::{Sample, Station};
+
+/// Teleop samples older than this are dropped (stack.md: 2.5 policy periods).
+pub const MAX_AGE_MS: f64 = 250.0;
+
+const PAGE: &str = include_str!("../web/index.html");
+
+/// What the page sends.
+#[derive(Debug, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+enum ClientMessage {
+    /// Round-trip and clock-offset probe.
+    Ping { client_ms: f64 },
+    /// One phone sample. `sent_ms`: when it was taken, on the server's clock as the page estimates it.
+    Teleop {
+        sent_ms: f64,
+        mode: Mode,
+        clutch: bool,
+        position: [f64; 3],
+        orientation: [f64; 4],
+        gripper: f64,
+    },
+    /// Start / End / Reset.
+    Episode { action: EpisodeAction },
+}
+
+/// The station and the clock the page's samples are stamped on.
+struct Web {
+    station: Station,
+    start: Instant,
+}
+
+impl Web {
+    fn now_ms(&self) -> f64 {
+        self.start.elapsed().as_secs_f64() * 1e3
+    }
+
+    fn handle(&mut self, text: &str) -> serde_json::Value {
+        let message: ClientMessage = match serde_json::from_str(text) {
+            Ok(m) => m,
+            Err(e) => {
+                self.station.status.malformed += 1;
+                return serde_json::json!({"type": "error", "error": format!("malformed message: {e}")});
+            }
+        };
+        match message {
+            ClientMessage::Ping { client_ms } => {
+                serde_json::json!({"type": "pong", "client_ms": client_ms, "server_ms": self.now_ms()})
+            }
+            ClientMessage::Episode { action } => {
+                let result = self.station.episode(action);
+                serde_json::json!({"type": "status", "status": self.station.status(), "error": result.err()})
+            }
+            ClientMessage::Teleop {
+                sent_ms,
+                mode,
+                clutch,
+                position,
+                orientation,
+                gripper,
+            } => {
+                self.station.status.received += 1;
+                let age = self.now_ms() - sent_ms;
+                if !(age.is_finite() && (-MAX_AGE_MS..=MAX_AGE_MS).contains(&age)) {
+                    self.station.status.stale += 1;
+                    return serde_json::json!({"type": "dropped", "age_ms": age});
+                }
+                let sample = Sample {
+                    mode,
+                    clutch,
+                    device: DevicePose {
+                        position,
+                        orientation,
+                    },
+                    gripper,
+                };
+                if let Err(e) = self.station.sample(sample) {
+                    self.station.status.last_error = Some(e.to_string());
+                }
+                serde_json::json!({"type": "ack"})
+            }
+        }
+    }
+}
+
+type Shared = Arc<Mutex<Web>>;
+
+fn lock(station: &Shared) -> std::sync::MutexGuard<'_, Web> {
+    // A panic mid-message cannot leave the station half-updated in a way that matters more than stopping.
+    station.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+async fn page() -> Html<&'static str> {
+    Html(PAGE)
+}
+
+async fn status(State(station): State<Shared>) -> Json<StationStatus> {
+    let s = tokio::task::spawn_blocking(move || lock(&station).station.status())
+        .await
+        .unwrap_or_default();
+    Json(s)
+}
+
+async fn websocket(ws: WebSocketUpgrade, State(station): State<Shared>) -> impl IntoResponse {
+    ws.on_upgrade(move |socket| session(socket, station))
+}
+
+async fn session(mut socket: WebSocket, station: Shared) {
+    while let Some(Ok(message)) = socket.recv().await {
+        let text = match message {
+            Message::Text(t) => t.as_str().to_string(),
+            Message::Close(_) => break,
+            _ => continue,
+        };
+        let st = station.clone();
+        // The bus calls block; keep them off the async workers.
+        let reply = tokio::task::spawn_blocking(move || lock(&st).handle(&text)).await;
+        let Ok(reply) = reply else { break };
+        if socket
+            .send(Message::Text(reply.to_string().into()))
+            .await
+            .is_err()
+        {
+            break;
+        }
+    }
+}
+
+/// The page server on its own runtime thread; it stops when this is dropped.
+pub struct WebTeleop {
+    address: SocketAddr,
+    station: Shared,
+    shutdown: Option<tokio::sync::oneshot::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl WebTeleop {
+    /// Serves on `listen` (port 0: any free one) as node `node`, episodes of `task` from scene `first_seed`.
+    pub fn spawn(listen: SocketAddr, node: Node, task: &str, first_seed: u64) -> Result<Self> {
+        let station: Shared = Arc::new(Mutex::new(Web {
+            station: Station::new(node, task, first_seed)?,
+            start: Instant::now(),
+        }));
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .context("starting the web server's runtime")?;
+        let listener = runtime
+            .block_on(tokio::net::TcpListener::bind(listen))
+            .with_context(|| format!("listening on {listen}"))?;
+        let address = listener.local_addr()?;
+        let app = Router::new()
+            .route("/", get(page))
+            .route("/status", get(status))
+            .route("/ws", get(websocket))
+            .with_state(station.clone());
+        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+        let thread = std::thread::spawn(move || {
+            runtime.block_on(async move {
+                let served = axum::serve(listener, app)
+                    .with_graceful_shutdown(async {
+                        let _ = rx.await;
+                    })
+                    .await;
+                if let Err(e) = served {
+                    tracing::warn!("web server stopped: {e}");
+                }
+            });
+        });
+        Ok(Self {
+            address,
+            station,
+            shutdown: Some(tx),
+            thread: Some(thread),
+        })
+    }
+
+    pub fn address(&self) -> SocketAddr {
+        self.address
+    }
+
+    pub fn status(&self) -> StationStatus {
+        lock(&self.station).station.status()
+    }
+
+    /// Serves until the thread ends (never, short of an error).
+    pub fn wait(mut self) {
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for WebTeleop {
+    fn drop(&mut self) {
+        if let Some(tx) = self.shutdown.take() {
+            let _ = tx.send(());
+        }
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
