@@ -13,6 +13,7 @@ cd "$REPO_ROOT"
 task="${1:-lift_cube}"
 work="${WORK:-/var/tmp/tidybot-compare/$task}"
 episodes="${EPISODES:-50}"
+slow_episodes="${SLOW_EPISODES:-$episodes}" # DDPM-100 and Heun: about 25x and 40x the time of CP-1 per chunk
 teacher_steps="${TEACHER_STEPS:-500}"
 cargo test --workspace --locked --no-run # the binaries, with the test command's features (README)
 bin="$CARGO_TARGET_DIR/debug"
@@ -42,4 +43,4 @@ if [ ! -f "$work/student/report.json" ]; then
 fi
 
 "$bin/stack" compare --ddpm "$work/ddpm" --teacher "$work/teacher" --student "$work/student" \
-  --task "$task" --episodes "$episodes" --seed 0 --out "$work/eval" --report "docs/comparison_$task.md"
+  --task "$task" --episodes "$episodes" --slow-episodes "$slow_episodes" --seed 0 --out "$work/eval" --report "docs/comparison_$task.md"

@@ -42,6 +42,24 @@ pub struct CompareArgs {
     /// Only these samplers (default: all five).
     #[arg(long, value_delimiter = ',', value_enum)]
     pub samplers: Vec<SamplerKind>,
+    /// Scenes for DDPM-100 and Heun, which take 100 and 158 network evaluations per chunk (default: as
+    /// many as the others); their rows then cover the first N scenes only.
+    #[arg(long)]
+    pub slow_episodes: Option<u64>,
+}
+
+/// Whether a sampler is one of the many-step ones `--slow-episodes` applies to.
+fn slow(sampler: SamplerKind) -> bool {
+    matches!(sampler, SamplerKind::Ddpm | SamplerKind::Heun)
+}
+
+impl CompareArgs {
+    fn episodes_for(&self, sampler: SamplerKind) -> u64 {
+        match self.slow_episodes {
+            Some(n) if slow(sampler) => n.min(self.episodes),
+            _ => self.episodes,
+        }
+    }
 }
 
 /// One line of the table: which checkpoint, which sampler.
@@ -82,11 +100,11 @@ fn name(sampler: SamplerKind) -> String {
 }
 
 /// The summary of an earlier run with exactly these settings, if there is one.
-fn cached(path: &Path, ckpt: &Path, args: &CompareArgs) -> Option<Value> {
+fn cached(path: &Path, ckpt: &Path, args: &CompareArgs, episodes: u64) -> Option<Value> {
     let summary: Value = serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()?;
     let same = summary["ckpt"].as_str() == Some(&ckpt.display().to_string())
         && summary["task"].as_str() == Some(&args.task.to_string())
-        && summary["episodes"].as_u64() == Some(args.episodes)
+        && summary["episodes"].as_u64() == Some(episodes)
         && summary["results"][0]["seed"].as_u64() == Some(args.seed);
     same.then_some(summary)
 }
@@ -98,7 +116,8 @@ pub fn run(args: &CompareArgs, bar: &indicatif::ProgressBar) -> Result<String> {
     let mut rows = Vec::new();
     for method in methods(args) {
         let summary_path = args.out.join(format!("{}.json", name(method.sampler)));
-        let summary = match cached(&summary_path, &method.ckpt, args) {
+        let episodes = args.episodes_for(method.sampler);
+        let summary = match cached(&summary_path, &method.ckpt, args, episodes) {
             Some(s) => s,
             None => {
                 bar.set_prefix(format!("{} ", method.label));
@@ -107,7 +126,7 @@ pub fn run(args: &CompareArgs, bar: &indicatif::ProgressBar) -> Result<String> {
                     ckpt: method.ckpt.clone(),
                     sampler: method.sampler,
                     task: args.task,
-                    episodes: args.episodes,
+                    episodes,
                     seed: args.seed,
                     out: args.out.join(name(method.sampler)),
                     initial: InitialNoise::Unit,
@@ -137,11 +156,18 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
         "# Consistency Policy against its teacher and the DDPM baseline: `{}`\n\n",
         args.task
     );
+    let slow_note = match args.slow_episodes {
+        Some(n) if n < args.episodes => format!(
+            " DDPM-100 and Heun (100 and 158 network evaluations per chunk) ran on the first {n} of those scenes \
+             only (`--slow-episodes`), so their success rates carry the wider error bars shown."
+        ),
+        _ => String::new(),
+    };
     md += &format!(
         "{} held-out scenes (seeds {}..{}), each rollout over the distributed stack (sim, base, arm, executor \
          and policy server as processes on Zenoh, lock-stepped on simulated time, so success does not depend \
          on the machine). Latency is the wall-clock network time of one chunk (the encoder runs once per frame, \
-         outside it), measured on this machine: {}.\n\n",
+         outside it), measured on this machine: {}.{slow_note}\n\n",
         args.episodes,
         args.seed,
         args.seed + args.episodes.saturating_sub(1),
@@ -211,7 +237,7 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
         };
     }
     md += &format!(
-        "\nRegenerate: `stack compare --ddpm {} --teacher {} --student {} --task {} --episodes {} --seed {} --out {}{}` \
+        "\nRegenerate: `stack compare --ddpm {} --teacher {} --student {} --task {} --episodes {} --seed {} --out {}{}{}` \
          (`scripts/compare.sh` trains the three checkpoints first when they are missing). Per-episode results, \
          recordings and process logs are under the `--out` directory.\n",
         args.ddpm.display(),
@@ -221,6 +247,9 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
         args.episodes,
         args.seed,
         args.out.display(),
+        args.slow_episodes
+            .map(|n| format!(" --slow-episodes {n}"))
+            .unwrap_or_default(),
         args.report
             .as_ref()
             .map(|r| format!(" --report {}", r.display()))
@@ -288,6 +317,7 @@ mod tests {
             out: "o".into(),
             report: None,
             samplers: vec![],
+            slow_episodes: None,
         }
     }
 
@@ -332,27 +362,22 @@ mod tests {
             "results": [{"seed": 0}]});
         std::fs::write(&path, summary.to_string()).unwrap();
         let a = args();
-        assert!(cached(&path, Path::new("s"), &a).is_some());
-        assert!(cached(&path, Path::new("other"), &a).is_none());
-        assert!(cached(
-            &path,
-            Path::new("s"),
-            &CompareArgs {
-                episodes: 10,
-                ..a.clone()
-            }
-        )
-        .is_none());
-        assert!(cached(
-            &path,
-            Path::new("s"),
-            &CompareArgs {
-                seed: 5,
-                ..a.clone()
-            }
-        )
-        .is_none());
-        assert!(cached(&dir.path().join("missing.json"), Path::new("s"), &a).is_none());
+        assert!(cached(&path, Path::new("s"), &a, 50).is_some());
+        assert!(cached(&path, Path::new("other"), &a, 50).is_none());
+        assert!(cached(&path, Path::new("s"), &a, 10).is_none());
+        let elsewhere = CompareArgs {
+            seed: 5,
+            ..a.clone()
+        };
+        assert!(cached(&path, Path::new("s"), &elsewhere, 50).is_none());
+        assert!(cached(&dir.path().join("missing.json"), Path::new("s"), &a, 50).is_none());
+        let few = CompareArgs {
+            slow_episodes: Some(5),
+            ..a.clone()
+        };
+        assert_eq!(few.episodes_for(SamplerKind::Heun), 5);
+        assert_eq!(few.episodes_for(SamplerKind::Ddpm), 5);
+        assert_eq!(few.episodes_for(SamplerKind::Cp1), 50);
         assert_eq!(
             methods(&CompareArgs {
                 samplers: vec![SamplerKind::Cp1],
