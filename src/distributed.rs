@@ -38,8 +38,9 @@ const EVAL_NODE: &str = "eval";
 const LOCKSTEPPED: [&str; 5] = ["base", "arm", "executor", "policy", EVAL_NODE];
 /// How long a node may take to come up (the policy server loads its checkpoint first).
 const START_LIMIT: Duration = Duration::from_secs(120);
-/// Longest wall-clock wait for the next tick before the simulator counts as gone.
-const TICK_LIMIT: Duration = Duration::from_secs(30);
+/// Longest wall-clock wait for the next tick before the simulator counts as gone (longer than the
+/// simulator waits for a slow node, `--lockstep-timeout-ms` below).
+const TICK_LIMIT: Duration = Duration::from_secs(180);
 /// After the policy server is lost, how long (simulated) the robot is watched before the episode ends.
 const LOST_WATCH_S: f64 = 0.5;
 
@@ -78,8 +79,10 @@ impl Processes {
             "sim",
             "--lockstep",
             &LOCKSTEPPED.join(","),
+            // Longer than any chunk takes (Heun on a slow CPU: ~7 s): a dead node is noticed by its
+            // liveliness, not by this timeout, and going on without a slow one would break the lockstep.
             "--lockstep-timeout-ms",
-            "5000",
+            "120000",
             "--task",
             &task,
             "--image-size",
