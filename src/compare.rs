@@ -193,7 +193,8 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
             _ => "-".into(),
         };
         let speedup = match (ddim_p50, p50(s)) {
-            (Some(d), Some(x)) if x > 0.0 => format!("{:.1}x faster", d / x),
+            (Some(d), Some(x)) if x > 0.0 && d >= x => format!("{:.1}x faster", d / x),
+            (Some(d), Some(x)) if d > 0.0 => format!("{:.1}x slower", x / d),
             _ => "-".into(),
         };
         md += &format!(
@@ -272,9 +273,11 @@ fn goals(rows: &[(Method, Value)]) -> String {
         );
         let verdict = if a >= b - 0.05 { "met" } else { "not met" };
         out += &format!(
-            "\n- CP-1 within 5 points of the teacher: **{verdict}** ({:.0} % against {:.0} %).\n",
+            "\n- CP-1 within 5 points of the teacher: **{verdict}** ({:.0} % against {:.0} %, over {} and {} scenes).\n",
             100.0 * a,
-            100.0 * b
+            100.0 * b,
+            cp1["episodes"],
+            heun["episodes"]
         );
     }
     if let (Some(cp1), Some(ddim)) = (find(SamplerKind::Cp1), find(SamplerKind::Ddim)) {
@@ -340,7 +343,7 @@ mod tests {
         ];
         let text = goals(&rows);
         assert!(
-            text.contains("teacher: **met** (36 % against 40 %)"),
+            text.contains("teacher: **met** (36 % against 40 %"),
             "{text}"
         );
         assert!(text.contains("DDIM-15: **met** (20.0x)"), "{text}");
