@@ -40,7 +40,7 @@ const LOCKSTEPPED: [&str; 5] = ["base", "arm", "executor", "policy", EVAL_NODE];
 const START_LIMIT: Duration = Duration::from_secs(120);
 /// Longest wall-clock wait for the next tick before the simulator counts as gone (longer than the
 /// simulator waits for a slow node, `--lockstep-timeout-ms` below).
-const TICK_LIMIT: Duration = Duration::from_secs(180);
+const TICK_LIMIT: Duration = Duration::from_secs(60);
 /// After the policy server is lost, how long (simulated) the robot is watched before the episode ends.
 const LOST_WATCH_S: f64 = 0.5;
 
@@ -79,10 +79,10 @@ impl Processes {
             "sim",
             "--lockstep",
             &LOCKSTEPPED.join(","),
-            // Longer than any chunk takes (Heun on a slow CPU: ~7 s): a dead node is noticed by its
+            // Longer than any chunk takes (Heun here: ~7 s): a dead node is noticed by its
             // liveliness, not by this timeout, and going on without a slow one would break the lockstep.
             "--lockstep-timeout-ms",
-            "120000",
+            "30000",
             "--task",
             &task,
             "--image-size",
@@ -250,9 +250,12 @@ impl Operator {
         Ok(&self.held)
     }
 
-    /// Keeps answering ticks until every node is alive (the robot idles meanwhile).
+    /// Keeps answering ticks until every node is alive (the robot idles meanwhile), then holds the next
+    /// tick to work between.
     fn wait_for_nodes(&mut self, processes: &mut Processes, limit: Duration) -> Result<()> {
         let deadline = std::time::Instant::now() + limit;
+        // The tick held since the last episode ended (a no-op answer before the first one).
+        self.lockstep.ack(&self.held)?;
         loop {
             processes.check()?;
             let missing: Vec<&str> = LOCKSTEPPED
@@ -261,7 +264,7 @@ impl Operator {
                 .filter(|n| *n != EVAL_NODE && !self.alive.is_alive(n))
                 .collect();
             if missing.is_empty() {
-                return Ok(());
+                return self.hold_a_tick();
             }
             if std::time::Instant::now() > deadline {
                 bail!("{missing:?} did not come up within {limit:?} (logs beside the recordings)");
@@ -434,7 +437,6 @@ impl Session {
         let (mut processes, port) = Processes::start(args, image_size, &logs)?;
         let mut operator = Operator::open(port, &args.task.to_string())?;
         operator.wait_for_nodes(&mut processes, START_LIMIT)?;
-        operator.hold_a_tick()?;
         let ticks_per_period = ticks_per_period(POLICY_DT, operator.held.dt);
         tracing::info!("distributed stack up on {}", processes.hub);
         Ok(Self {

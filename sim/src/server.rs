@@ -240,14 +240,21 @@ impl SimServer {
                 lockstep: !lockstep.is_empty(),
                 episode: self.episode,
             };
+            // Only the clients alive before the tick goes out are waited for: one that comes up meanwhile may
+            // have subscribed after the tick was sent, and answers from the next tick on.
+            let clients: Vec<String> = lockstep
+                .iter()
+                .filter(|c| self.alive.is_alive(c))
+                .cloned()
+                .collect();
+            let timeout = *lockstep_timeout;
             self.sim_clock.publish_stamped(&tick)?;
-            let (clients, timeout) = (lockstep.clone(), *lockstep_timeout);
             self.wait_for_clients(&clients, timeout)?;
         }
         Ok(())
     }
 
-    /// Blocks until every alive lock-stepped client has answered this tick, or `timeout` passes. Resets and
+    /// Blocks until every one of `clients` still alive has answered this tick, or `timeout` passes. Resets and
     /// judgements asked for meanwhile are served (a client may reset the scene between two ticks).
     fn wait_for_clients(&mut self, clients: &[String], timeout: Duration) -> Result<()> {
         let stamp = self.now();
