@@ -107,7 +107,12 @@ impl Rig {
 
     fn latest(&self) -> BaseState {
         std::thread::sleep(Duration::from_millis(30));
-        self.state.latest().expect("base state flows").msg
+        // A loaded machine (the test command runs tests in parallel) may leave 30 ms without a report.
+        self.state
+            .latest()
+            .or_else(|| self.state.recv_timeout(Duration::from_secs(2)))
+            .expect("base state flows")
+            .msg
     }
 
     fn codes(&self) -> Vec<String> {
