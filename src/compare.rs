@@ -11,9 +11,8 @@ use clap::Args;
 use policy::checkpoint::Checkpoint;
 use policy::sampler::{InitialNoise, SamplerKind};
 use serde_json::Value;
-use sim::Task;
 
-use crate::eval::{self, EvalArgs};
+use crate::eval::{self, EvalArgs, Scenes};
 
 #[derive(Args, Debug, Clone)]
 pub struct CompareArgs {
@@ -26,13 +25,8 @@ pub struct CompareArgs {
     /// The consistency student distilled from it (`policy distill`): CP-1 and CP-3.
     #[arg(long)]
     pub student: PathBuf,
-    #[arg(long, default_value = "cube_to_bin")]
-    pub task: Task,
-    #[arg(long, default_value_t = 50)]
-    pub episodes: u64,
-    /// First held-out scene seed.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    #[command(flatten)]
+    pub scenes: Scenes,
     /// Where the evaluations (summaries, recordings, logs) go.
     #[arg(long)]
     pub out: PathBuf,
@@ -56,8 +50,8 @@ fn slow(sampler: SamplerKind) -> bool {
 impl CompareArgs {
     fn episodes_for(&self, sampler: SamplerKind) -> u64 {
         match self.slow_episodes {
-            Some(n) if slow(sampler) => n.min(self.episodes),
-            _ => self.episodes,
+            Some(n) if slow(sampler) => n.min(self.scenes.episodes),
+            _ => self.scenes.episodes,
         }
     }
 }
@@ -103,9 +97,9 @@ fn name(sampler: SamplerKind) -> String {
 fn cached(path: &Path, ckpt: &Path, args: &CompareArgs, episodes: u64) -> Option<Value> {
     let summary: Value = serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()?;
     let same = summary["ckpt"].as_str() == Some(&ckpt.display().to_string())
-        && summary["task"].as_str() == Some(&args.task.to_string())
+        && summary["task"].as_str() == Some(&args.scenes.task.to_string())
         && summary["episodes"].as_u64() == Some(episodes)
-        && summary["results"][0]["seed"].as_u64() == Some(args.seed);
+        && summary["results"][0]["seed"].as_u64() == Some(args.scenes.seed);
     same.then_some(summary)
 }
 
@@ -125,9 +119,10 @@ pub fn run(args: &CompareArgs, bar: &indicatif::ProgressBar) -> Result<String> {
                 let eval_args = EvalArgs {
                     ckpt: method.ckpt.clone(),
                     sampler: method.sampler,
-                    task: args.task,
-                    episodes,
-                    seed: args.seed,
+                    scenes: Scenes {
+                        episodes,
+                        ..args.scenes
+                    },
                     out: args.out.join(name(method.sampler)),
                     initial: InitialNoise::Unit,
                     dtype: "f32".into(),
@@ -154,10 +149,10 @@ fn training(ckpt: &Path) -> Option<Value> {
 fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
     let mut md = format!(
         "# Consistency Policy against its teacher and the DDPM baseline: `{}`\n\n",
-        args.task
+        args.scenes.task
     );
     let slow_note = match args.slow_episodes {
-        Some(n) if n < args.episodes => format!(
+        Some(n) if n < args.scenes.episodes => format!(
             " DDPM-100 and Heun (100 and 158 network evaluations per chunk) ran on the first {n} of those scenes \
              only (`--slow-episodes`), so their success rates carry the wider error bars shown."
         ),
@@ -168,9 +163,9 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
          and policy server as processes on Zenoh, lock-stepped on simulated time, so success does not depend \
          on the machine). Latency is the wall-clock network time of one chunk (the encoder runs once per frame, \
          outside it), measured on this machine: {}.{slow_note}\n\n",
-        args.episodes,
-        args.seed,
-        args.seed + args.episodes.saturating_sub(1),
+        args.scenes.episodes,
+        args.scenes.seed,
+        args.scenes.seed + args.scenes.episodes.saturating_sub(1),
         machine()
     );
     md += "| method | network evaluations per chunk | success | inference per chunk, p50 / p90 (ms) | p50 vs DDIM-15 |\n";
@@ -244,9 +239,9 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
         args.ddpm.display(),
         args.teacher.display(),
         args.student.display(),
-        args.task,
-        args.episodes,
-        args.seed,
+        args.scenes.task,
+        args.scenes.episodes,
+        args.scenes.seed,
         args.out.display(),
         args.slow_episodes
             .map(|n| format!(" --slow-episodes {n}"))
@@ -308,15 +303,18 @@ fn machine() -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use sim::Task;
 
     fn args() -> CompareArgs {
         CompareArgs {
             ddpm: "d".into(),
             teacher: "t".into(),
             student: "s".into(),
-            task: Task::LiftCube,
-            episodes: 50,
-            seed: 0,
+            scenes: Scenes {
+                task: Task::LiftCube,
+                episodes: 50,
+                seed: 0,
+            },
             out: "o".into(),
             report: None,
             samplers: vec![],
@@ -369,7 +367,10 @@ mod tests {
         assert!(cached(&path, Path::new("other"), &a, 50).is_none());
         assert!(cached(&path, Path::new("s"), &a, 10).is_none());
         let elsewhere = CompareArgs {
-            seed: 5,
+            scenes: Scenes {
+                seed: 5,
+                ..a.scenes
+            },
             ..a.clone()
         };
         assert!(cached(&path, Path::new("s"), &elsewhere, 50).is_none());

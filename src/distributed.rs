@@ -68,7 +68,7 @@ impl Processes {
                 .collect()
         };
         let size = format!("{image_size}x{image_size}");
-        let task = args.task.to_string();
+        let task = args.scenes.task.to_string();
         let sim_args: Vec<String> = [
             "serve",
             "--mode",
@@ -122,7 +122,7 @@ impl Processes {
             "--sampler",
             &format!("{:?}", args.sampler).to_lowercase(),
             "--seed",
-            &args.seed.to_string(),
+            &args.scenes.seed.to_string(),
             "--initial",
             &format!("{:?}", args.initial).to_lowercase(),
             "--dtype",
@@ -435,7 +435,7 @@ impl Session {
         let logs = args.out.join("logs");
         let image_size = ckpt.meta.config.observation.image_size;
         let (mut processes, port) = Processes::start(args, image_size, &logs)?;
-        let mut operator = Operator::open(port, &args.task.to_string())?;
+        let mut operator = Operator::open(port, &args.scenes.task.to_string())?;
         operator.wait_for_nodes(&mut processes, START_LIMIT)?;
         let ticks_per_period = ticks_per_period(POLICY_DT, operator.held.dt);
         tracing::info!("distributed stack up on {}", processes.hub);
@@ -466,7 +466,7 @@ impl Session {
         }
         op.chunks.drain();
         let start_s = op.held.header.stamp.as_secs_f64();
-        let id = format!("eval-{}-{:?}-seed-{seed}", args.task, args.sampler).to_lowercase();
+        let id = format!("eval-{}-{:?}-seed-{seed}", args.scenes.task, args.sampler).to_lowercase();
         let mut rollout = Rollout {
             recorder: EpisodeRecorder::create(&args.out, &id)?,
             digest: EpisodeDigest::new(),
@@ -479,7 +479,7 @@ impl Session {
             0.0,
             &format!(
                 "start {} seed {seed} with {:?} (distributed)",
-                args.task, args.sampler
+                args.scenes.task, args.sampler
             ),
         )?;
         let ending = loop {

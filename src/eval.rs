@@ -19,13 +19,9 @@ use sim::Task;
 
 use crate::rollout::PolicyDriver;
 
-#[derive(Args, Debug, Clone)]
-pub struct EvalArgs {
-    /// A trained checkpoint directory (`policy train` / `policy distill` output).
-    #[arg(long)]
-    pub ckpt: PathBuf,
-    #[arg(long, value_enum)]
-    pub sampler: SamplerKind,
+/// The held-out scenes an evaluation runs on: `episodes` scenes of `task` from seed `seed` on.
+#[derive(Args, Debug, Clone, Copy)]
+pub struct Scenes {
     #[arg(long, default_value = "cube_to_bin")]
     pub task: Task,
     #[arg(long, default_value_t = 50)]
@@ -33,6 +29,17 @@ pub struct EvalArgs {
     /// First scene seed; episode k uses seed + k. Keep it apart from the seeds the demonstrations used.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct EvalArgs {
+    /// A trained checkpoint directory (`policy train` / `policy distill` output).
+    #[arg(long)]
+    pub ckpt: PathBuf,
+    #[arg(long, value_enum)]
+    pub sampler: SamplerKind,
+    #[command(flatten)]
+    pub scenes: Scenes,
     /// Where the recordings go (`DIR/episode_<seed>.rrd`).
     #[arg(long, default_value = "eval")]
     pub out: PathBuf,
@@ -59,9 +66,11 @@ impl EvalArgs {
         Self {
             ckpt: PathBuf::from(DEMO_CHECKPOINT),
             sampler: SamplerKind::Cp1,
-            task: Task::LiftCube,
-            episodes: 3,
-            seed: 0,
+            scenes: Scenes {
+                task: Task::LiftCube,
+                episodes: 3,
+                seed: 0,
+            },
             out: PathBuf::from("demo"),
             initial: InitialNoise::Unit,
             dtype: "f32".into(),
@@ -157,7 +166,7 @@ pub fn run(args: &EvalArgs, bar: &indicatif::ProgressBar) -> Result<EvalSummary>
         .with_context(|| format!("loading {}", args.ckpt.display()))?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    bar.set_length(args.episodes);
+    bar.set_length(args.scenes.episodes);
     let (mut results, mut latencies, mut counters) = (Vec::new(), Vec::new(), Counters::default());
     let note = |results: &mut Vec<EpisodeResult>, result: EpisodeResult| {
         bar.inc(1);
@@ -166,17 +175,23 @@ pub fn run(args: &EvalArgs, bar: &indicatif::ProgressBar) -> Result<EvalSummary>
         bar.set_message(format!("{ok}/{} succeeded", results.len()));
     };
     if args.in_process {
-        let mut driver =
-            PolicyDriver::new(&ckpt, args.sampler, args.initial, args.seed, dtype, &device)?;
-        for k in 0..args.episodes {
-            let result = episode(args, args.seed + k, &mut driver, &mut latencies)?;
+        let mut driver = PolicyDriver::new(
+            &ckpt,
+            args.sampler,
+            args.initial,
+            args.scenes.seed,
+            dtype,
+            &device,
+        )?;
+        for k in 0..args.scenes.episodes {
+            let result = episode(args, args.scenes.seed + k, &mut driver, &mut latencies)?;
             counters += driver.schedule().counters();
             note(&mut results, result);
         }
     } else {
         let mut session = crate::distributed::Session::start(args, &ckpt)?;
-        for k in 0..args.episodes {
-            let result = session.episode(args, args.seed + k)?;
+        for k in 0..args.scenes.episodes {
+            let result = session.episode(args, args.scenes.seed + k)?;
             note(&mut results, result);
         }
         // The executor's counters run over the whole session.
@@ -189,7 +204,7 @@ pub fn run(args: &EvalArgs, bar: &indicatif::ProgressBar) -> Result<EvalSummary>
     Ok(EvalSummary {
         ckpt: args.ckpt.clone(),
         sampler: args.sampler,
-        task: args.task.to_string(),
+        task: args.scenes.task.to_string(),
         episodes: n,
         successes,
         success_rate: p,
@@ -211,17 +226,20 @@ fn episode(
 ) -> Result<EpisodeResult> {
     // The sampling noise of each episode depends on its scene seed only.
     driver.reset(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x5eed);
-    let id = format!("eval-{}-{:?}-seed-{seed}", args.task, args.sampler).to_lowercase();
+    let id = format!("eval-{}-{:?}-seed-{seed}", args.scenes.task, args.sampler).to_lowercase();
     let recorder = RefCell::new(EpisodeRecorder::create(&args.out, &id)?);
     recorder.borrow_mut().event(
         0,
         0.0,
-        &format!("start {} seed {seed} with {:?}", args.task, args.sampler),
+        &format!(
+            "start {} seed {seed} with {:?}",
+            args.scenes.task, args.sampler
+        ),
     )?;
     let mut failure: Option<anyhow::Error> = None;
     let mut chunks = 0;
     let outcome = run_episode(
-        args.task,
+        args.scenes.task,
         seed,
         EpisodeOptions::default(),
         |_, obs| {

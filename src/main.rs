@@ -70,10 +70,14 @@ fn main() -> Result<()> {
             Ok(())
         }
         Command::Demo { episodes, out } => {
+            let demo = eval::EvalArgs::demo();
             let args = eval::EvalArgs {
-                episodes,
+                scenes: eval::Scenes {
+                    episodes,
+                    ..demo.scenes
+                },
                 out,
-                ..eval::EvalArgs::demo()
+                ..demo
             };
             run_eval(&args)
         }

@@ -11,7 +11,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use candle_core::Device;
-use common::{binary, Proc};
+use common::Proc;
 use policy::config::PolicyConfig;
 use policy::fit::{distill, train_teacher, FitOptions, Method};
 
@@ -76,23 +76,7 @@ fn assert_recording(summary: &serde_json::Value, out: &Path) {
 fn a_distilled_policy_drives_the_simulated_robot_and_every_rollout_is_recorded() {
     let tmp = tempfile::tempdir().unwrap();
     let data = tmp.path().join("demos");
-    let (ok, collected) = Proc::spawn(
-        &binary("teleop"),
-        &[
-            "collect",
-            "--expert",
-            "--episodes",
-            "2",
-            "--task",
-            "lift_cube",
-            "--seed",
-            "1000",
-            "--out",
-            data.to_str().unwrap(),
-        ],
-    )
-    .finish(Duration::from_secs(120));
-    assert!(ok && collected["collected"] == 2, "{collected}");
+    common::collect_expert("lift_cube", 1000, 2, &data);
 
     let config = PolicyConfig::preset("tiny").unwrap();
     let hidden = indicatif::ProgressBar::hidden();

@@ -13,23 +13,7 @@ use common::{binary, Proc};
 fn a_recorded_expert_episode_shows_in_rerun_and_succeeds_again_when_replayed() {
     let tmp = tempfile::tempdir().unwrap();
     let data = tmp.path().join("demos");
-    let (ok, collected) = Proc::spawn(
-        &binary("teleop"),
-        &[
-            "collect",
-            "--expert",
-            "--episodes",
-            "1",
-            "--task",
-            "lift_cube",
-            "--seed",
-            "1003",
-            "--out",
-            data.to_str().unwrap(),
-        ],
-    )
-    .finish(Duration::from_secs(120));
-    assert!(ok && collected["collected"] == 1, "{collected}");
+    common::collect_expert("lift_cube", 1003, 1, &data);
 
     let out = tmp.path().join("episode0.rrd");
     let (ok, shown) = Proc::spawn(

@@ -58,3 +58,83 @@ pub fn observation_state(
         arm.gripper,
     ]
 }
+
+/// The parts of a 13-D action: what the base and arm daemons take. The one place that knows the action's
+/// element order and rotation form, for the executor, the simulator's stand-in daemons and the recorders.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ActionTargets {
+    /// Base pose in odom: x, y (m), theta (rad).
+    pub base: [f64; 3],
+    /// Tool position in the arm's base_link (m).
+    pub tool_position: [f64; 3],
+    /// Tool orientation in the arm's base_link, quaternion x, y, z, w.
+    pub tool_quaternion: [f64; 4],
+    /// 0 open .. 1 closed.
+    pub gripper: f64,
+}
+
+impl ActionTargets {
+    /// The action vector, the rotation as the first two rows of its matrix.
+    pub fn to_action(&self) -> [f32; ACTION_DIM] {
+        let r6 = crate::rotation::quaternion_to_rotation_6d(self.tool_quaternion);
+        let (b, p) = (self.base, self.tool_position);
+        [
+            b[0],
+            b[1],
+            b[2],
+            p[0],
+            p[1],
+            p[2],
+            r6[0],
+            r6[1],
+            r6[2],
+            r6[3],
+            r6[4],
+            r6[5],
+            self.gripper,
+        ]
+        .map(|v| v as f32)
+    }
+
+    /// The targets an action vector stands for (the rotation rows are re-orthonormalised).
+    pub fn from_action(action: &[f32; ACTION_DIM]) -> Self {
+        let a = action.map(f64::from);
+        Self {
+            base: [a[0], a[1], a[2]],
+            tool_position: [a[3], a[4], a[5]],
+            tool_quaternion: crate::rotation::rotation_6d_to_quaternion(&[
+                a[6], a[7], a[8], a[9], a[10], a[11],
+            ]),
+            gripper: a[12],
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_action_round_trips_through_its_targets() {
+        let half = std::f64::consts::FRAC_1_SQRT_2;
+        let targets = ActionTargets {
+            base: [0.5, -0.2, 1.0],
+            tool_position: [0.4, 0.1, 0.3],
+            tool_quaternion: [0.0, half, 0.0, half],
+            gripper: 0.7,
+        };
+        let action = targets.to_action();
+        // A quarter turn about y: the matrix's first row is (0, 0, 1).
+        assert!((action[6] - 0.0).abs() < 1e-6 && (action[8] - 1.0).abs() < 1e-6);
+        let back = ActionTargets::from_action(&action);
+        for (a, b) in back
+            .tool_quaternion
+            .iter()
+            .chain(&back.base)
+            .zip(targets.tool_quaternion.iter().chain(&targets.base))
+        {
+            assert!((a - b).abs() < 1e-6, "{back:?} vs {targets:?}");
+        }
+        assert!((back.gripper - 0.7).abs() < 1e-6);
+    }
+}

@@ -25,6 +25,7 @@ pub mod pubsub;
 pub mod rotation;
 pub mod service;
 pub mod session;
+pub mod shutdown;
 pub mod sim_clock;
 pub mod time;
 

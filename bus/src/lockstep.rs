@@ -22,6 +22,8 @@ pub struct Lockstep {
     name: String,
     ticks: Subscriber<SimTick>,
     acks: Publisher<SimAck>,
+    /// The simulator's episode counter at the last tick taken by [`Lockstep::next_tick_in_episode`].
+    episode: Option<u32>,
 }
 
 impl Lockstep {
@@ -32,7 +34,17 @@ impl Lockstep {
             // Every tick matters: the simulator waits for our answer, so at most a few are ever queued.
             ticks: node.subscriber(&keys.sim_clock(), Delivery::Fifo(4096))?,
             acks: node.publisher(&keys.sim_ack(), Qos::CLOCK)?,
+            episode: None,
         })
+    }
+
+    /// The next tick and whether it is the first this node sees of a new scene (the simulator's episode
+    /// counter moved): the point where a node drops the history of the last episode.
+    pub fn next_tick_in_episode(&mut self, timeout: Duration) -> Option<(SimTick, bool)> {
+        let tick = self.next_tick(timeout)?;
+        let new_episode = self.episode != Some(tick.episode);
+        self.episode = Some(tick.episode);
+        Some((tick, new_episode))
     }
 
     /// The next tick, oldest first (None when none comes within `timeout`).

@@ -12,10 +12,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use anyhow::{Context, Result};
+use bus::layout::ActionTargets;
 use bus::lockstep::{ticks_per_period, Lockstep};
 use bus::msg::geometry_msgs::Pose;
 use bus::msg::tidybot_msgs::{ActionChunk, ArmCommand, BaseCommand, Status};
-use bus::rotation::{quaternion_to_rotation_6d, rotation_6d_to_quaternion};
 use bus::time::Time;
 use bus::{Delivery, Node, Publisher, Qos, Subscriber};
 
@@ -49,48 +49,35 @@ impl Default for ExecutorConfig {
 
 /// The base and arm commands of one 13-D action (layout `bus::layout::ACTION_NAMES`).
 pub fn commands(action: &[f32; 13], source: &str) -> (BaseCommand, ArmCommand) {
-    let a = action.map(f64::from);
-    let r6 = [a[6], a[7], a[8], a[9], a[10], a[11]];
+    let t = ActionTargets::from_action(action);
     (
         BaseCommand {
             mode: BaseCommand::MODE_POSE,
             source: source.into(),
-            target: [a[0], a[1], a[2]],
+            target: t.base,
             ..Default::default()
         },
         ArmCommand {
             mode: ArmCommand::MODE_TOOL_POSE,
             source: source.into(),
-            tool_pose: Pose::new([a[3], a[4], a[5]], rotation_6d_to_quaternion(&r6)),
-            gripper: a[12].clamp(0.0, 1.0),
+            tool_pose: Pose::new(t.tool_position, t.tool_quaternion),
+            gripper: t.gripper.clamp(0.0, 1.0),
             ..Default::default()
         },
     )
 }
 
-/// The 13-D action a pair of executor commands stands for: the inverse of [`commands`] (the rotation as the
-/// first two rows of its matrix).
+/// The 13-D action a pair of executor commands stands for: the inverse of [`commands`].
 pub fn action(base: &BaseCommand, arm: &ArmCommand) -> [f32; 13] {
     let p = &arm.tool_pose.position;
     let q = &arm.tool_pose.orientation;
-    let r6 = quaternion_to_rotation_6d([q.x, q.y, q.z, q.w]);
-    let b = base.target;
-    [
-        b[0],
-        b[1],
-        b[2],
-        p.x,
-        p.y,
-        p.z,
-        r6[0],
-        r6[1],
-        r6[2],
-        r6[3],
-        r6[4],
-        r6[5],
-        arm.gripper,
-    ]
-    .map(|v| v as f32)
+    ActionTargets {
+        base: base.target,
+        tool_position: [p.x, p.y, p.z],
+        tool_quaternion: [q.x, q.y, q.z, q.w],
+        gripper: arm.gripper,
+    }
+    .to_action()
 }
 
 pub struct Executor {
@@ -199,23 +186,23 @@ impl Executor {
     }
 
     /// Follows the simulator's ticks until `stop`, answering each one (`bus::lockstep`); counters every
-    /// ten periods of simulated time.
+    /// period of simulated time.
     pub fn run_lockstep(&mut self, stop: &AtomicBool) -> Result<()> {
-        let lockstep = self
+        let mut lockstep = self
             .lockstep
             .take()
             .context("the executor was not configured for lockstep")?;
-        let mut episode = None;
         while !stop.load(Ordering::Relaxed) {
-            let Some(tick) = lockstep.next_tick(Duration::from_millis(100)) else {
+            let Some((tick, new_episode)) =
+                lockstep.next_tick_in_episode(Duration::from_millis(100))
+            else {
                 continue;
             };
             let now = tick.header.stamp;
             let episode_start = Time::from_nanos(
                 now.as_nanos() - (tick.tick as f64 * tick.dt * 1e9).round() as i64,
             );
-            if episode != Some(tick.episode) {
-                episode = Some(tick.episode);
+            if new_episode {
                 self.schedule.clear();
             }
             // Before an episode's first chunk nothing is due (the policy has not seen a frame yet): an idle

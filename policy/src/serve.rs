@@ -285,18 +285,18 @@ impl PolicyServer {
     /// Answers the simulator's ticks until `stop` (see the module docs).
     pub fn run_lockstep(&mut self, stop: &AtomicBool) -> Result<()> {
         const STATE_WAIT: Duration = Duration::from_secs(2);
-        let lockstep = self
+        let mut lockstep = self
             .lockstep
             .take()
             .context("the server was not configured for lockstep")?;
-        let mut episode = None;
         while !stop.load(Ordering::Relaxed) {
             self.answer_info();
-            let Some(tick) = lockstep.next_tick(Duration::from_millis(50)) else {
+            let Some((tick, new_episode)) =
+                lockstep.next_tick_in_episode(Duration::from_millis(50))
+            else {
                 continue;
             };
-            if episode != Some(tick.episode) {
-                episode = Some(tick.episode);
+            if new_episode {
                 self.new_episode(tick.episode);
             }
             let t = tick.header.stamp;

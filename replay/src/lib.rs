@@ -4,6 +4,7 @@
 //! - [`layout`]: paths, feature names and `meta/info.json`;
 //! - [`writer`]: appends whole episodes atomically (a crash never corrupts earlier ones);
 //! - [`reader`]: opens a dataset, reconciles a partly written last episode away, loads episodes;
+//! - [`recorder`]: the recorder node, episodes from the bus into `.rrd` files and the dataset;
 //! - [`rrd`]: one rerun `.rrd` per episode (cameras, state, actions, paths, events);
 //! - [`stats`]: `meta/stats.json`, merged episode by episode;
 //! - [`windows`]: the training windows of policy.md section 6.4 (observation pairs and 16-action chunks);
@@ -12,6 +13,7 @@
 mod files;
 pub mod layout;
 pub mod reader;
+pub mod recorder;
 pub mod review;
 pub mod rrd;
 pub mod stats;

@@ -11,7 +11,7 @@ use replay::Dataset;
 #[derive(Parser)]
 #[command(
     name = "replay",
-    about = "Recorded datasets (LeRobot v3 layout): list, stats, verify, show, run"
+    about = "Recording and recorded datasets (LeRobot v3 layout): record, list, stats, verify, show, run"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -44,6 +44,20 @@ enum Command {
         episode: usize,
         #[arg(long)]
         seed: u64,
+    },
+    /// The recorder node: every episode on the bus (START to END on `<robot>/episode/event`) to one `.rrd`
+    /// in --rrd-dir; with --dataset, every successful demonstration (no policy in charge) also into that
+    /// dataset, with its `.rrd` in DATASET/rrd/. SIGINT/SIGTERM finish the episode in progress first.
+    Record {
+        #[command(flatten)]
+        session: bus::SessionConfig,
+        #[arg(long, default_value = "recordings")]
+        rrd_dir: PathBuf,
+        #[arg(long)]
+        dataset: Option<PathBuf>,
+        /// Follow the simulator's ticks (`sim serve --clock sim --lockstep ...,recorder`).
+        #[arg(long)]
+        lockstep: bool,
     },
     /// meta/stats.json as a table (mean and std per component); `--json` prints it whole.
     Stats {
@@ -78,6 +92,35 @@ fn main() -> Result<()> {
             if !outcome.success {
                 anyhow::bail!("the replayed episode did not succeed");
             }
+        }
+        Command::Record {
+            session,
+            rrd_dir,
+            dataset,
+            lockstep,
+        } => {
+            bus::logging::init();
+            let stop = bus::shutdown::on_terminate()?;
+            let node = bus::Node::open(replay::recorder::NODE_NAME, &session)?;
+            let node = if lockstep {
+                let clock = bus::sim_clock::SimClock::follow(&node)?;
+                node.with_clock(clock)
+            } else {
+                node
+            };
+            let config = replay::recorder::RecorderConfig {
+                rrd_dir,
+                dataset,
+                lockstep,
+            };
+            let mut recorder = replay::recorder::Recorder::new(node, config)?;
+            let recorded = recorder.run(&stop)?;
+            println!(
+                "{}",
+                serde_json::json!({"episodes": recorded.len(),
+                    "demonstrations": recorded.iter().filter(|r| r.dataset_episode.is_some()).count(),
+                    "frames_dropped": recorder.frames_dropped})
+            );
         }
         Command::List { dataset } => {
             let d = Dataset::open(&dataset)?;

@@ -3,7 +3,7 @@
 //! drive the simulator through it; over the bus the daemons of the `base` and `arm` crates do this job.
 
 use arm::IkSolver;
-use bus::rotation::{matrix_to_rotation_6d, quaternion_to_matrix, rotation_6d_to_quaternion};
+use bus::layout::ActionTargets;
 use urdf::Pose;
 
 use crate::robot::{BaseLimits, LowLevelCommand, RobotState};
@@ -23,37 +23,25 @@ pub struct TeleopCommand {
 impl TeleopCommand {
     /// The 13-D action vector (`bus::layout::ACTION_NAMES`).
     pub fn to_action(&self) -> [f32; 13] {
-        let r6 = matrix_to_rotation_6d(&quaternion_to_matrix(self.arm_target.quaternion));
-        let p = self.arm_target.position;
-        let b = self.base_target;
-        [
-            b[0],
-            b[1],
-            b[2],
-            p[0],
-            p[1],
-            p[2],
-            r6[0],
-            r6[1],
-            r6[2],
-            r6[3],
-            r6[4],
-            r6[5],
-            self.gripper,
-        ]
-        .map(|v| v as f32)
+        ActionTargets {
+            base: self.base_target,
+            tool_position: self.arm_target.position,
+            tool_quaternion: self.arm_target.quaternion,
+            gripper: self.gripper,
+        }
+        .to_action()
     }
 
     /// The command an action vector stands for (the rotation rows are re-orthonormalised).
     pub fn from_action(a: &[f32; 13]) -> Self {
-        let v = a.map(f64::from);
+        let t = ActionTargets::from_action(a);
         Self {
-            base_target: [v[0], v[1], v[2]],
+            base_target: t.base,
             arm_target: Pose {
-                position: [v[3], v[4], v[5]],
-                quaternion: rotation_6d_to_quaternion(&[v[6], v[7], v[8], v[9], v[10], v[11]]),
+                position: t.tool_position,
+                quaternion: t.tool_quaternion,
             },
-            gripper: v[12],
+            gripper: t.gripper,
         }
     }
 }

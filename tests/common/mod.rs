@@ -81,3 +81,25 @@ pub fn client_when_up(name: &str, port: u16, limit: Duration) -> bus::Node {
     bus::Node::open_when_up(name, &bus::SessionConfig::client_of(port), limit)
         .unwrap_or_else(|err| panic!("no router on port {port} after {limit:?}: {err}"))
 }
+
+/// Fills the dataset at `out` with `episodes` scripted-expert demonstrations of `task` from scene `seed` on
+/// (`teleop collect --expert`) and checks that every one was kept.
+pub fn collect_expert(task: &str, seed: u64, episodes: u64, out: &std::path::Path) {
+    let (ok, collected) = Proc::spawn(
+        &binary("teleop"),
+        &[
+            "collect",
+            "--expert",
+            "--episodes",
+            &episodes.to_string(),
+            "--task",
+            task,
+            "--seed",
+            &seed.to_string(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    )
+    .finish(Duration::from_secs(120 * episodes));
+    assert!(ok && collected["collected"] == episodes, "{collected}");
+}

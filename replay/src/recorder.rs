@@ -1,0 +1,642 @@
+//! The recorder node (`replay record`): everything that crosses the bus during an episode, written per
+//! episode as one rerun `.rrd` and, for a successful demonstration, as one episode of a LeRobot v3 dataset.
+//!
+//! An episode runs from its START event to its END (`<robot>/episode/event`). A frame is a pair of camera
+//! images with the same stamp; its state is the daemons' newest state at or before that stamp, and its
+//! action the command the controller sent in answer to it: the first base/arm command stamped after the
+//! frame (the policy's executor plays one tick later, a teleoperator's next message), read when the next
+//! frame arrives. An END is complete once everything stamped up to it has arrived: lock-stepped, at the first
+//! tick at or after the END's stamp (ticks travel last, `bus::lockstep`); on the wall clock after a short
+//! grace. A finished episode is announced on `<robot>/status/recorder` with the recording's path.
+//!
+//! Demonstrations are episodes no policy was in charge of; only successful ones go into the dataset, whole
+//! or not at all (`DatasetWriter::append`). A stop (SIGINT/SIGTERM) finishes the recording of the episode
+//! in progress, marked interrupted, and keeps it out of the dataset.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use bus::layout::{observation_state, ActionTargets, ACTION_DIM, STATE_DIM};
+use bus::lockstep::{Lockstep, Stamped};
+use bus::msg::diagnostic_msgs::KeyValue;
+use bus::msg::sensor_msgs::Image;
+use bus::msg::tidybot_msgs::{
+    ActionChunk, ArmCommand, ArmState, BaseCommand, BaseState, EpisodeEvent, Status,
+};
+use bus::time::Time;
+use bus::{Camera, Delivery, Node, Publisher, Qos, Subscriber};
+
+use crate::rrd::EpisodeRecorder;
+use crate::writer::{DatasetWriter, Episode, Frame, RgbImage};
+
+/// The recorder's node name (`<robot>/status/recorder`, `<robot>/alive/recorder`).
+pub const NODE_NAME: &str = "recorder";
+/// Dataset frame rate: the policy's period.
+pub const FPS: f64 = 10.0;
+/// On the wall clock, how long after an END the last frames may still be in flight.
+const END_GRACE: Duration = Duration::from_millis(300);
+/// How long a lock-stepped END waits for the daemons' state of the last frame (published after their
+/// answer to its tick).
+const LAST_STATE_WAIT: Duration = Duration::from_secs(2);
+/// Frames kept while no episode runs, or waiting for their second image.
+const MAX_UNPAIRED: usize = 32;
+/// Stamped messages kept to pair with frames (several seconds of the fastest stream).
+const HISTORY: usize = 512;
+
+#[derive(Debug, Clone)]
+pub struct RecorderConfig {
+    /// Where every episode's `.rrd` goes (`episode_seed_<seed>.rrd`).
+    pub rrd_dir: PathBuf,
+    /// The dataset successful demonstrations are appended to (their `.rrd` then goes to `DATASET/rrd/`).
+    pub dataset: Option<PathBuf>,
+    /// Follow the simulator's ticks (`bus::lockstep`).
+    pub lockstep: bool,
+}
+
+/// The recent messages of one stream, oldest first, to find the one that belongs to a frame.
+struct History<M: bus::Message + Stamped> {
+    subscriber: Subscriber<M>,
+    kept: VecDeque<M>,
+}
+
+impl<M: bus::Message + Stamped> History<M> {
+    fn new(node: &Node, key: &str) -> Result<Self> {
+        Ok(Self {
+            subscriber: node.subscriber(key, Delivery::Fifo(HISTORY))?,
+            kept: VecDeque::new(),
+        })
+    }
+
+    fn take_in(&mut self) {
+        for r in self.subscriber.drain() {
+            self.kept.push_back(r.msg);
+        }
+        while self.kept.len() > HISTORY {
+            self.kept.pop_front();
+        }
+    }
+
+    /// The newest stamped at or before `t`.
+    fn at_or_before(&self, t: Time) -> Option<&M> {
+        self.kept.iter().rev().find(|m| m.stamp() <= t)
+    }
+
+    /// The first stamped after `t`, else the newest at or before it.
+    fn answer_to(&self, t: Time) -> Option<&M> {
+        self.kept
+            .iter()
+            .find(|m| m.stamp() > t)
+            .or_else(|| self.at_or_before(t))
+    }
+
+    fn newest_stamp(&self) -> Option<Time> {
+        self.kept.back().map(|m| m.stamp())
+    }
+}
+
+/// An 8-bit RGB image from the bus, or why it is not one.
+fn rgb_of(image: &Image) -> Result<RgbImage, String> {
+    let expected = image.width as usize * image.height as usize * 3;
+    if image.encoding != "rgb8" || image.data.len() != expected {
+        return Err(format!(
+            "a {}x{} `{}` image of {} bytes is not rgb8",
+            image.width,
+            image.height,
+            image.encoding,
+            image.data.len()
+        ));
+    }
+    Ok(RgbImage {
+        width: image.width,
+        height: image.height,
+        rgb: image.data.clone(),
+    })
+}
+
+/// One episode being recorded.
+struct Take {
+    start: EpisodeEvent,
+    /// Whether a policy was in charge at any point (then it is no demonstration).
+    policy_in_charge: bool,
+    recorder: EpisodeRecorder,
+    /// The dataset's frames (demonstrations only).
+    frames: Vec<Frame>,
+    /// The newest frame, waiting for the command that answers it.
+    pending: Option<(Time, [RgbImage; 2])>,
+    step: i64,
+    /// Robot time of the last frame written (s since the START).
+    last_frame_s: f64,
+    /// The END, and when it arrived.
+    ending: Option<(EpisodeEvent, Instant)>,
+}
+
+impl Take {
+    fn robot_time_s(&self, t: Time) -> f64 {
+        (t.as_nanos() - self.start.header.stamp.as_nanos()) as f64 * 1e-9
+    }
+}
+
+/// What happened to a finished episode.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recorded {
+    pub episode_index: u32,
+    pub seed: u64,
+    pub rrd: PathBuf,
+    /// Its index in the dataset, for a kept demonstration.
+    pub dataset_episode: Option<usize>,
+    pub frames: usize,
+    pub verdict: String,
+}
+
+pub struct Recorder {
+    config: RecorderConfig,
+    events: Subscriber<EpisodeEvent>,
+    cameras: [Subscriber<Image>; 2],
+    /// Images waiting for the other camera's image of the same stamp.
+    unpaired: BTreeMap<Time, [Option<RgbImage>; 2]>,
+    base: History<BaseState>,
+    arm: History<ArmState>,
+    base_cmd: History<BaseCommand>,
+    arm_cmd: History<ArmCommand>,
+    chunks: Subscriber<ActionChunk>,
+    status: Publisher<Status>,
+    lockstep: Option<Lockstep>,
+    newest_tick: Option<Time>,
+    dataset: Option<DatasetWriter>,
+    take: Option<Take>,
+    /// Frames left out: an unreadable image, or no robot state yet.
+    pub frames_dropped: u64,
+    node: Node,
+    _alive: bus::liveliness::AliveToken,
+}
+
+impl Recorder {
+    pub fn new(node: Node, config: RecorderConfig) -> Result<Self> {
+        let keys = node.keys().clone();
+        let camera =
+            |c: Camera| node.subscriber::<Image>(&keys.camera_image(c), Delivery::Fifo(256));
+        Ok(Self {
+            events: node.subscriber(&keys.episode_event(), Delivery::Fifo(256))?,
+            cameras: [camera(Camera::Base)?, camera(Camera::Wrist)?],
+            unpaired: BTreeMap::new(),
+            base: History::new(&node, &keys.base_state())?,
+            arm: History::new(&node, &keys.arm_state())?,
+            base_cmd: History::new(&node, &keys.base_cmd())?,
+            arm_cmd: History::new(&node, &keys.arm_cmd())?,
+            chunks: node.subscriber(&keys.policy_chunk(), Delivery::Fifo(256))?,
+            status: node.publisher(&keys.status(NODE_NAME)?, Qos::COMMAND)?,
+            lockstep: if config.lockstep {
+                Some(Lockstep::new(&node)?)
+            } else {
+                None
+            },
+            newest_tick: None,
+            dataset: None,
+            take: None,
+            frames_dropped: 0,
+            _alive: node.declare_alive()?,
+            node,
+            config,
+        })
+    }
+
+    /// Records until `stop`; the episode in progress then is finished as interrupted.
+    pub fn run(&mut self, stop: &AtomicBool) -> Result<Vec<Recorded>> {
+        let mut recorded = Vec::new();
+        while !stop.load(Ordering::Relaxed) {
+            let tick = match &self.lockstep {
+                Some(lockstep) => lockstep.next_tick(Duration::from_millis(20)),
+                None => {
+                    std::thread::sleep(Duration::from_millis(10));
+                    None
+                }
+            };
+            if let Some(tick) = &tick {
+                self.newest_tick = Some(tick.header.stamp);
+            }
+            recorded.extend(self.poll()?);
+            if let (Some(lockstep), Some(tick)) = (&self.lockstep, &tick) {
+                lockstep.ack(tick)?;
+            }
+        }
+        if let Some(take) = self.take.take() {
+            recorded.push(self.finish(take, false, "interrupted: the recorder was stopped")?);
+        }
+        Ok(recorded)
+    }
+
+    /// Takes in what arrived; returns the episodes finished meanwhile.
+    pub fn poll(&mut self) -> Result<Vec<Recorded>> {
+        let mut recorded = Vec::new();
+        self.base_cmd.take_in();
+        self.arm_cmd.take_in();
+        self.base.take_in();
+        self.arm.take_in();
+        for event in self.events.drain() {
+            recorded.extend(self.on_event(event.msg)?);
+        }
+        self.take_in_chunks()?;
+        self.take_in_images()?;
+        if let Some(done) = self.end_if_complete()? {
+            recorded.push(done);
+        }
+        Ok(recorded)
+    }
+
+    fn on_event(&mut self, event: EpisodeEvent) -> Result<Option<Recorded>> {
+        match event.kind {
+            EpisodeEvent::START => {
+                // A START without an END before it: the last one was cut short.
+                let cut = match self.take.take() {
+                    Some(old) => {
+                        Some(self.finish(old, false, "cut short: a new episode started")?)
+                    }
+                    None => None,
+                };
+                self.begin(event)?;
+                Ok(cut)
+            }
+            EpisodeEvent::HANDOVER => {
+                if let Some(take) = &mut self.take {
+                    take.policy_in_charge |= event.controller == "policy";
+                    let at = take.robot_time_s(event.header.stamp);
+                    let text = format!("handed over to {}", event.controller);
+                    take.recorder.event(take.step, at, &text)?;
+                }
+                Ok(None)
+            }
+            EpisodeEvent::END => {
+                if let Some(take) = &mut self.take {
+                    take.ending = Some((event, Instant::now()));
+                }
+                Ok(None)
+            }
+            EpisodeEvent::RESET => match self.take.take() {
+                Some(take) if take.ending.is_none() => Ok(Some(self.finish(
+                    take,
+                    false,
+                    "abandoned: reset before it ended",
+                )?)),
+                other => {
+                    self.take = other;
+                    Ok(None)
+                }
+            },
+            other => {
+                tracing::warn!("episode event of unknown kind {other} ignored");
+                Ok(None)
+            }
+        }
+    }
+
+    fn begin(&mut self, start: EpisodeEvent) -> Result<()> {
+        let id = format!("{}-{}-seed-{}", start.controller, start.task, start.seed);
+        let mut recorder = EpisodeRecorder::create(&self.config.rrd_dir, &id)?;
+        recorder.event(
+            0,
+            0.0,
+            &format!(
+                "start {} seed {} with {} in charge",
+                start.task, start.seed, start.controller
+            ),
+        )?;
+        // Frames from before the episode belong to the last one.
+        let from = start.header.stamp;
+        self.unpaired.retain(|t, _| *t >= from);
+        self.take = Some(Take {
+            policy_in_charge: start.controller == "policy",
+            start,
+            recorder,
+            frames: Vec::new(),
+            pending: None,
+            step: 0,
+            last_frame_s: 0.0,
+            ending: None,
+        });
+        Ok(())
+    }
+
+    fn take_in_chunks(&mut self) -> Result<()> {
+        for r in self.chunks.drain() {
+            let Some(take) = &mut self.take else { continue };
+            let c = r.msg;
+            let width = c.action_dim.max(1) as usize;
+            let rows: Vec<Vec<f32>> = c.actions.chunks(width).map(|r| r.to_vec()).collect();
+            let at = take.robot_time_s(c.header.stamp);
+            take.recorder
+                .chunk(take.step, at, &rows, c.inference_latency_s)?;
+        }
+        Ok(())
+    }
+
+    fn take_in_images(&mut self) -> Result<()> {
+        for (k, camera) in self.cameras.iter().enumerate() {
+            for r in camera.drain() {
+                match rgb_of(&r.msg) {
+                    Ok(image) => {
+                        self.unpaired.entry(r.msg.header.stamp).or_default()[k] = Some(image)
+                    }
+                    Err(why) => {
+                        tracing::warn!("frame at {:?} left out: {why}", r.msg.header.stamp);
+                        self.frames_dropped += 1;
+                    }
+                }
+            }
+        }
+        // Bounded, should a camera fall silent.
+        while self.unpaired.len() > MAX_UNPAIRED {
+            self.unpaired.pop_first();
+        }
+        if self.take.is_none() {
+            // A START may still be on its way (events and images travel at different priorities): the
+            // newest frames wait for it, and `begin` keeps those of its episode.
+            return Ok(());
+        }
+        let complete: Vec<Time> = self
+            .unpaired
+            .iter()
+            .filter(|(_, pair)| pair.iter().all(Option::is_some))
+            .map(|(t, _)| *t)
+            .collect();
+        for t in complete {
+            let [Some(base), Some(wrist)] = self.unpaired.remove(&t).expect("listed above") else {
+                unreachable!("only complete pairs are listed");
+            };
+            // A pair older than a complete one will not be completed any more.
+            self.unpaired.retain(|u, _| *u > t);
+            self.on_frame(t, [base, wrist])?;
+        }
+        Ok(())
+    }
+
+    fn on_frame(&mut self, t: Time, images: [RgbImage; 2]) -> Result<()> {
+        let Some(mut take) = self.take.take() else {
+            return Ok(());
+        };
+        let mut written = Ok(());
+        if t >= take.start.header.stamp && take.ending.is_none() {
+            if let Some((t_prev, prev)) = take.pending.replace((t, images)) {
+                written = self.write_frame(&mut take, t_prev, prev);
+            }
+        }
+        self.take = Some(take);
+        written
+    }
+
+    /// Writes the frame stamped `t` with the state and the answering command known now.
+    fn write_frame(&mut self, take: &mut Take, t: Time, images: [RgbImage; 2]) -> Result<()> {
+        let (Some(base), Some(arm)) = (self.base.at_or_before(t), self.arm.at_or_before(t)) else {
+            tracing::warn!("frame at {t:?} left out: no robot state yet");
+            self.frames_dropped += 1;
+            return Ok(());
+        };
+        let state = observation_state(base, arm);
+        let action = answering_action(
+            &state,
+            self.base_cmd.answer_to(t),
+            self.arm_cmd.answer_to(t),
+        );
+        let state32 = state.map(|v| v as f32);
+        let at = take.robot_time_s(t);
+        take.last_frame_s = at;
+        take.recorder
+            .step(take.step, at, [&images[0], &images[1]], &state32, &action)?;
+        take.step += 1;
+        if self.config.dataset.is_some() && !take.policy_in_charge {
+            take.frames.push(Frame {
+                state: state32.to_vec(),
+                action: action.to_vec(),
+                images,
+            });
+        }
+        Ok(())
+    }
+
+    /// Finishes the episode whose END has come, once everything stamped up to the END has arrived.
+    fn end_if_complete(&mut self) -> Result<Option<Recorded>> {
+        let Some(take) = &self.take else {
+            return Ok(None);
+        };
+        let Some((end, arrived)) = &take.ending else {
+            return Ok(None);
+        };
+        let complete = match self.lockstep {
+            Some(_) => self.newest_tick.is_some_and(|t| t >= end.header.stamp),
+            None => arrived.elapsed() >= END_GRACE,
+        };
+        if !complete {
+            return Ok(None);
+        }
+        let (success, detail) = (end.success, end.detail.clone());
+        let take = self.take.take().expect("checked above");
+        let verdict = match (success, detail.is_empty()) {
+            (true, true) => "success".to_string(),
+            (false, true) => "failure".to_string(),
+            (_, false) => detail,
+        };
+        Ok(Some(self.finish(take, success, &verdict)?))
+    }
+
+    /// Lock-stepped, the daemons publish a tick's state after answering it: the last frame's may still be
+    /// on its way.
+    fn wait_for_states(&mut self, t: Time) {
+        if self.lockstep.is_none() {
+            return;
+        }
+        let deadline = Instant::now() + LAST_STATE_WAIT;
+        while Instant::now() < deadline {
+            self.base.take_in();
+            self.arm.take_in();
+            let has = |s: Option<Time>| s.is_some_and(|s| s >= t);
+            if has(self.base.newest_stamp()) && has(self.arm.newest_stamp()) {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    /// Completes the recording; a successful demonstration also goes into the dataset.
+    fn finish(&mut self, mut take: Take, success: bool, verdict: &str) -> Result<Recorded> {
+        if let Some((t, images)) = take.pending.take() {
+            self.wait_for_states(t);
+            self.write_frame(&mut take, t, images)?;
+        }
+        let end_s = match &take.ending {
+            Some((end, _)) => take.robot_time_s(end.header.stamp),
+            None => take.last_frame_s,
+        };
+        take.recorder
+            .event(take.step, end_s, &format!("end: {verdict}"))?;
+        let demonstration = !take.policy_in_charge && success && !take.frames.is_empty();
+        let (seed, index) = (take.start.seed, take.start.episode_index);
+        let (dataset_episode, rrd) = match (self.config.dataset.clone(), demonstration) {
+            (Some(root), true) => {
+                let writer = self.dataset_writer(&root, &take.frames[0])?;
+                let kept = writer.append(&Episode {
+                    task: take.start.task.clone(),
+                    frames: std::mem::take(&mut take.frames),
+                })?;
+                let rrd = root.join("rrd").join(format!("episode_{kept:06}.rrd"));
+                (Some(kept), rrd)
+            }
+            _ => (None, free_path(&self.config.rrd_dir, seed)),
+        };
+        if let Some(dir) = rrd.parent() {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+        let frames = take.step as usize;
+        let rrd = take.recorder.finish(&rrd)?;
+        let recorded = Recorded {
+            episode_index: index,
+            seed,
+            rrd,
+            dataset_episode,
+            frames,
+            verdict: verdict.to_string(),
+        };
+        self.announce(&recorded);
+        tracing::info!("episode {index} (seed {seed}): {verdict}, {frames} frames");
+        Ok(recorded)
+    }
+
+    fn dataset_writer(&mut self, root: &Path, first: &Frame) -> Result<&mut DatasetWriter> {
+        if self.dataset.is_none() {
+            let size = (first.images[0].width, first.images[0].height);
+            self.dataset = Some(DatasetWriter::create_or_append(root, FPS, size)?);
+        }
+        Ok(self.dataset.as_mut().expect("opened above"))
+    }
+
+    fn announce(&self, recorded: &Recorded) {
+        let values = [
+            ("episode_index", recorded.episode_index.to_string()),
+            ("seed", recorded.seed.to_string()),
+            ("rrd", recorded.rrd.display().to_string()),
+            (
+                "dataset_episode",
+                recorded
+                    .dataset_episode
+                    .map_or(String::new(), |i| i.to_string()),
+            ),
+            ("frames", recorded.frames.to_string()),
+            ("frames_dropped", self.frames_dropped.to_string()),
+        ]
+        .map(|(key, value)| KeyValue {
+            key: key.into(),
+            value,
+        })
+        .to_vec();
+        let mut status = Status {
+            level: Status::OK,
+            node: NODE_NAME.into(),
+            code: "recorded".into(),
+            message: recorded.verdict.clone(),
+            values,
+            ..Default::default()
+        };
+        if let Err(e) = self.status.publish(&mut status) {
+            tracing::warn!("status not published: {e}");
+        }
+    }
+
+    pub fn node(&self) -> &Node {
+        &self.node
+    }
+}
+
+/// The action that answered a frame: the commanded targets where a command says them, and where it does
+/// not (no command yet, a velocity or joint command) the robot's own pose, which is what "stay" means.
+fn answering_action(
+    state: &[f64; STATE_DIM],
+    base: Option<&BaseCommand>,
+    arm: Option<&ArmCommand>,
+) -> [f32; ACTION_DIM] {
+    let mut targets = ActionTargets {
+        base: [state[0], state[1], state[2]],
+        tool_position: [state[3], state[4], state[5]],
+        tool_quaternion: [state[6], state[7], state[8], state[9]],
+        gripper: state[10],
+    };
+    if let Some(b) = base.filter(|b| b.mode == BaseCommand::MODE_POSE) {
+        targets.base = b.target;
+    }
+    if let Some(a) = arm {
+        if a.mode == ArmCommand::MODE_TOOL_POSE {
+            let (p, q) = (&a.tool_pose.position, &a.tool_pose.orientation);
+            targets.tool_position = [p.x, p.y, p.z];
+            targets.tool_quaternion = [q.x, q.y, q.z, q.w];
+        }
+        targets.gripper = a.gripper;
+    }
+    targets.to_action()
+}
+
+/// `DIR/episode_seed_<seed>.rrd`, or the first free `episode_seed_<seed>.N.rrd` beside it: a recording
+/// already there is never overwritten.
+fn free_path(dir: &Path, seed: u64) -> PathBuf {
+    let first = dir.join(format!("episode_seed_{seed}.rrd"));
+    if !first.exists() {
+        return first;
+    }
+    (1..)
+        .map(|n| dir.join(format!("episode_seed_{seed}.{n}.rrd")))
+        .find(|p| !p.exists())
+        .expect("some name is free")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_frame_without_commands_holds_the_robot_where_it_is() {
+        let state = [0.1, 0.2, 0.3, 0.4, 0.0, 0.5, 0.0, 0.0, 0.0, 1.0, 0.25];
+        let action = answering_action(&state, None, None);
+        assert_eq!(&action[..6], &[0.1, 0.2, 0.3, 0.4, 0.0, 0.5]);
+        // The identity rotation's first two rows.
+        assert_eq!(&action[6..12], &[1.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
+        assert_eq!(action[12], 0.25);
+        let base = BaseCommand {
+            mode: BaseCommand::MODE_VELOCITY,
+            target: [9.0; 3],
+            ..Default::default()
+        };
+        let arm = ArmCommand {
+            mode: ArmCommand::MODE_JOINTS,
+            gripper: 1.0,
+            ..Default::default()
+        };
+        let action = answering_action(&state, Some(&base), Some(&arm));
+        assert_eq!(
+            &action[..6],
+            &[0.1, 0.2, 0.3, 0.4, 0.0, 0.5],
+            "velocity and joint commands name no pose"
+        );
+        assert_eq!(action[12], 1.0);
+    }
+
+    #[test]
+    fn an_existing_recording_is_never_overwritten() {
+        let dir = tempfile::tempdir().unwrap();
+        let first = free_path(dir.path(), 7);
+        assert!(first.ends_with("episode_seed_7.rrd"));
+        std::fs::write(&first, b"x").unwrap();
+        let second = free_path(dir.path(), 7);
+        assert!(second.ends_with("episode_seed_7.1.rrd"));
+    }
+
+    #[test]
+    fn an_image_that_is_not_rgb8_is_refused_with_the_reason() {
+        let image = Image {
+            width: 2,
+            height: 2,
+            encoding: "rgb8".into(),
+            data: vec![0; 11],
+            ..Default::default()
+        };
+        assert!(rgb_of(&image).unwrap_err().contains("11 bytes"));
+    }
+}
