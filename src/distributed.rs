@@ -1,10 +1,11 @@
 //! `stack eval` over the real distributed stack: `sim serve` (the robot's hub, a Zenoh router, on simulated
-//! time), `base run`, `arm run`, `executor run` and `policy serve` as separate processes, all lock-stepped
-//! with the simulator (`bus::lockstep`), and this process as the operator and recorder.
+//! time), `base run`, `arm run`, `executor run`, `policy serve` and `replay record` (the recorder) as separate
+//! processes, all lock-stepped with the simulator (`bus::lockstep`), and this process as the operator.
 //!
-//! The operator is itself lock-stepped (node `eval`): between two ticks it resets the scene, announces the
-//! episode, judges it once per policy period and records what crossed the bus, so every episode starts and
-//! ends at the same simulated instant whatever the load. If the policy server dies mid-rollout, the daemons
+//! The operator is itself lock-stepped (node `eval`, stamping on simulated time): between two ticks it resets
+//! the scene, announces the episode, judges it once per policy period and takes the digest of what crossed
+//! the bus, so every episode starts and ends at the same simulated instant whatever the load; after the END
+//! it waits for the recorder's report of the episode's `.rrd`. If the policy server dies mid-rollout, the daemons
 //! stop the robot (their controller is gone), the episode is recorded as failed with the reason and whether
 //! the robot held still, and the server is started again for the next episode.
 
@@ -16,15 +17,12 @@ use bus::liveliness::AliveWatch;
 use bus::lockstep::{ticks_per_period, Lockstep, Newest};
 use bus::msg::sensor_msgs::Image;
 use bus::msg::tidybot_msgs::{
-    ActionChunk, ArmCommand, ArmState, BaseCommand, BaseState, SimEpisode, SimReset, SimTick,
-    Status,
+    ActionChunk, ArmState, BaseState, SimEpisode, SimReset, SimTick, Status,
 };
 use bus::session::{free_loopback_port, loopback_endpoint};
 use bus::{Camera, Delivery, Node, SessionConfig, Subscriber};
 use executor::Counters;
 use policy::checkpoint::Checkpoint;
-use replay::rrd::EpisodeRecorder;
-use replay::RgbImage;
 use sim::digest::EpisodeDigest;
 use teleop::episode::EpisodeOperator;
 
@@ -35,7 +33,14 @@ use crate::rollout::POLICY_DT;
 /// The operator's node name; the simulator waits for it like for the others.
 const EVAL_NODE: &str = "eval";
 /// Every lock-stepped node of the session.
-const LOCKSTEPPED: [&str; 5] = ["base", "arm", "executor", "policy", EVAL_NODE];
+const LOCKSTEPPED: [&str; 6] = [
+    "base",
+    "arm",
+    "executor",
+    "policy",
+    replay::recorder::NODE_NAME,
+    EVAL_NODE,
+];
 /// How long a node may take to come up (the policy server loads its checkpoint first).
 const START_LIMIT: Duration = Duration::from_secs(120);
 /// Longest wall-clock wait for the next tick before the simulator counts as gone (longer than the
@@ -43,6 +48,8 @@ const START_LIMIT: Duration = Duration::from_secs(120);
 const TICK_LIMIT: Duration = Duration::from_secs(60);
 /// After the policy server is lost, how long (simulated) the robot is watched before the episode ends.
 const LOST_WATCH_S: f64 = 0.5;
+/// How long the recorder may take to write an episode's recording after its END.
+const RECORDING_LIMIT: Duration = Duration::from_secs(60);
 
 /// The processes of one session, each stopped when this is dropped.
 struct Processes {
@@ -113,6 +120,18 @@ impl Processes {
             "executor",
             &a,
             &logs.join("executor.log"),
+        )?);
+        let mut a = vec![
+            "record".to_string(),
+            "--lockstep".to_string(),
+            "--rrd-dir".to_string(),
+            args.out.display().to_string(),
+        ];
+        a.extend(client(&[]));
+        others.push(ChildProcess::spawn_sibling(
+            "replay",
+            &a,
+            &logs.join("recorder.log"),
         )?);
         let mut policy_args: Vec<String> = [
             "serve",
@@ -192,10 +211,10 @@ struct Operator {
     alive: AliveWatch,
     episodes: EpisodeOperator,
     images: Vec<Subscriber<Image>>,
+    /// The recorder's report of each finished episode.
+    recorded: Subscriber<Status>,
     base: Newest<BaseState>,
     arm: Newest<ArmState>,
-    base_cmd: Newest<BaseCommand>,
-    arm_cmd: Newest<ArmCommand>,
     chunks: Subscriber<ActionChunk>,
     executor_status: Newest<Status>,
     /// The newest tick, not answered yet: the simulator waits while the operator works.
@@ -213,6 +232,9 @@ impl Operator {
     fn open(port: u16, task: &str) -> Result<Self> {
         let node = Node::open_when_up(EVAL_NODE, &SessionConfig::client_of(port), START_LIMIT)
             .context("connecting to the simulator's router")?;
+        // Episode events on simulated time, so the recorder knows which frames an END closes.
+        let clock = bus::sim_clock::SimClock::follow(&node)?;
+        let node = node.with_clock(clock);
         let keys = node.keys().clone();
         let lockstep = Lockstep::new(&node)?;
         let images = Camera::ALL
@@ -222,10 +244,12 @@ impl Operator {
         let operator = Self {
             base: newest(&node, &keys.base_state())?,
             arm: newest(&node, &keys.arm_state())?,
-            base_cmd: newest(&node, &keys.base_cmd())?,
-            arm_cmd: newest(&node, &keys.arm_cmd())?,
             chunks: node.subscriber(&keys.policy_chunk(), Delivery::Fifo(64))?,
             executor_status: newest(&node, &keys.status(executor::node::NODE_NAME)?)?,
+            recorded: node.subscriber(
+                &keys.status(replay::recorder::NODE_NAME)?,
+                Delivery::Fifo(64),
+            )?,
             alive: node.watch_alive()?,
             images,
             lockstep,
@@ -336,32 +360,42 @@ impl Operator {
     }
 }
 
+impl Operator {
+    /// The recorder's `.rrd` of episode `index`, once it reports it (the recorder finishes an episode at the
+    /// tick its END was stamped on, which this operator holds meanwhile).
+    fn recording_of(&mut self, index: u32) -> Result<PathBuf> {
+        let deadline = std::time::Instant::now() + RECORDING_LIMIT;
+        loop {
+            let left = deadline.saturating_duration_since(std::time::Instant::now());
+            let Some(report) = self.recorded.recv_timeout(left) else {
+                bail!("the recorder did not report episode {index} within {RECORDING_LIMIT:?} (logs/recorder.log)");
+            };
+            let value = |key: &str| {
+                let kv = report.msg.values.iter().find(|kv| kv.key == key);
+                kv.map(|kv| kv.value.clone()).unwrap_or_default()
+            };
+            if value("episode_index") == index.to_string() {
+                return Ok(PathBuf::from(value("rrd")));
+            }
+        }
+    }
+}
+
 fn newest<M: bus::Message>(node: &Node, key: &str) -> Result<Newest<M>> {
     Ok(Newest::new(node.subscriber(key, Delivery::Latest(1))?))
 }
 
-fn rgb(image: &Image) -> RgbImage {
-    RgbImage {
-        width: image.width,
-        height: image.height,
-        rgb: image.data.clone(),
-    }
-}
-
-/// One episode being recorded.
+/// One episode as the operator follows it: what its result needs (the recorder writes the recording).
 struct Rollout {
-    recorder: EpisodeRecorder,
     digest: EpisodeDigest,
     chunks: usize,
     steps: usize,
-    start_s: f64,
 }
 
 impl Rollout {
-    /// One policy period's frame: both images (stamped `t`), the daemons' states, the executor's commands,
-    /// the chunks that came since the last frame. Returns those chunks' inference latencies (s).
-    fn frame(&mut self, op: &mut Operator, step: u64, t: bus::Time) -> Result<Vec<f64>> {
-        let time_s = t.as_secs_f64() - self.start_s;
+    /// One policy period's frame: both images (stamped `t`) and the daemons' states into the digest, and the
+    /// chunks that came since the last frame. Returns those chunks' inference latencies (s).
+    fn frame(&mut self, op: &mut Operator, step: u64, t: bus::Time) -> Vec<f64> {
         let images: Vec<Option<Image>> = op
             .images
             .iter()
@@ -379,24 +413,13 @@ impl Rollout {
             (Some(b), Some(a)) => bus::layout::observation_state(&b, &a),
             _ => [0.0; bus::layout::STATE_DIM],
         };
-        let action = match (op.base_cmd.get().cloned(), op.arm_cmd.get().cloned()) {
-            (Some(b), Some(a)) => executor::node::action(&b, &a),
-            _ => [0.0; bus::layout::ACTION_DIM],
-        };
-        let mut latencies = Vec::new();
-        for chunk in op.chunks.drain() {
-            let c = chunk.msg;
-            latencies.push(c.inference_latency_s);
-            let rows: Vec<Vec<f32>> = c
-                .actions
-                .chunks(c.action_dim.max(1) as usize)
-                .map(|r| r.to_vec())
-                .collect();
-            let at = c.header.stamp.as_secs_f64() - self.start_s;
-            self.recorder
-                .chunk(step as i64, at, &rows, c.inference_latency_s)?;
-            self.chunks += 1;
-        }
+        let latencies: Vec<f64> = op
+            .chunks
+            .drain()
+            .into_iter()
+            .map(|c| c.msg.inference_latency_s)
+            .collect();
+        self.chunks += latencies.len();
         self.digest.add_values(&state);
         if let [Some(base), Some(wrist)] = &images[..] {
             for i in [base, wrist] {
@@ -406,17 +429,9 @@ impl Rollout {
                     rgb: i.data.clone(),
                 });
             }
-            let state32 = state.map(|v| v as f32);
-            self.recorder.step(
-                step as i64,
-                time_s,
-                [&rgb(base), &rgb(wrist)],
-                &state32,
-                &action,
-            )?;
         }
         self.steps = step as usize;
-        Ok(latencies)
+        latencies
     }
 }
 
@@ -466,29 +481,24 @@ impl Session {
         }
         op.chunks.drain();
         let start_s = op.held.header.stamp.as_secs_f64();
-        let id = format!("eval-{}-{:?}-seed-{seed}", args.scenes.task, args.sampler).to_lowercase();
+        // A rerun of the same scenes replaces their recordings (the recorder never overwrites one).
+        let recording = episode_path(&args.out, seed);
+        if recording.exists() {
+            std::fs::remove_file(&recording)
+                .with_context(|| format!("removing the old {}", recording.display()))?;
+        }
         let mut rollout = Rollout {
-            recorder: EpisodeRecorder::create(&args.out, &id)?,
             digest: EpisodeDigest::new(),
             chunks: 0,
             steps: 0,
-            start_s,
         };
-        rollout.recorder.event(
-            0,
-            0.0,
-            &format!(
-                "start {} seed {seed} with {:?} (distributed)",
-                args.scenes.task, args.sampler
-            ),
-        )?;
         let ending = loop {
             let tick = op.advance()?.clone();
             if tick.tick % self.ticks_per_period != 0 {
                 continue;
             }
             let step = tick.tick / self.ticks_per_period;
-            let latencies = rollout.frame(op, step, tick.header.stamp)?;
+            let latencies = rollout.frame(op, step, tick.header.stamp);
             self.latencies_ms.extend(latencies.iter().map(|s| s * 1e3));
             if !op.alive.is_alive(policy::serve::NODE_NAME) {
                 // Watch the robot stop, answering ticks meanwhile.
@@ -521,12 +531,7 @@ impl Session {
         op.episodes
             .end(success, &verdict)
             .map_err(|e| anyhow::anyhow!("ending the episode: {e}"))?;
-        rollout.recorder.event(
-            rollout.steps as i64,
-            elapsed_s,
-            &format!("end: {verdict} after {elapsed_s:.1} s"),
-        )?;
-        let recording = rollout.recorder.finish(&episode_path(&args.out, seed))?;
+        let recording = op.recording_of(op.episodes.control().index())?;
         if failure.is_some() {
             self.processes.start_policy()?;
             self.operator

@@ -307,5 +307,5 @@ fn episode(
 }
 
 pub(crate) fn episode_path(dir: &Path, seed: u64) -> PathBuf {
-    dir.join(format!("episode_seed_{seed:06}.rrd"))
+    replay::recorder::rrd_path(dir, seed)
 }

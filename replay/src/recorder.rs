@@ -303,9 +303,10 @@ impl Recorder {
                 start.task, start.seed, start.controller
             ),
         )?;
-        // Frames from before the episode belong to the last one.
+        // Frames up to the START belong to the last episode (a lock-stepped START is stamped with the
+        // last tick of the one before).
         let from = start.header.stamp;
-        self.unpaired.retain(|t, _| *t >= from);
+        self.unpaired.retain(|t, _| *t > from);
         self.take = Some(Take {
             policy_in_charge: start.controller == "policy",
             start,
@@ -377,7 +378,7 @@ impl Recorder {
             return Ok(());
         };
         let mut written = Ok(());
-        if t >= take.start.header.stamp && take.ending.is_none() {
+        if t > take.start.header.stamp && take.ending.is_none() {
             if let Some((t_prev, prev)) = take.pending.replace((t, images)) {
                 written = self.write_frame(&mut take, t_prev, prev);
             }
@@ -574,15 +575,20 @@ fn answering_action(
     targets.to_action()
 }
 
-/// `DIR/episode_seed_<seed>.rrd`, or the first free `episode_seed_<seed>.N.rrd` beside it: a recording
-/// already there is never overwritten.
+/// Where the recording of an episode on scene `seed` goes (evaluations name their episodes by scene).
+pub fn rrd_path(dir: &Path, seed: u64) -> PathBuf {
+    dir.join(format!("episode_seed_{seed:06}.rrd"))
+}
+
+/// [`rrd_path`], or the first free `episode_seed_<seed>.N.rrd` beside it: a recording already there is
+/// never overwritten.
 fn free_path(dir: &Path, seed: u64) -> PathBuf {
-    let first = dir.join(format!("episode_seed_{seed}.rrd"));
+    let first = rrd_path(dir, seed);
     if !first.exists() {
         return first;
     }
     (1..)
-        .map(|n| dir.join(format!("episode_seed_{seed}.{n}.rrd")))
+        .map(|n| dir.join(format!("episode_seed_{seed:06}.{n}.rrd")))
         .find(|p| !p.exists())
         .expect("some name is free")
 }
@@ -622,10 +628,10 @@ mod tests {
     fn an_existing_recording_is_never_overwritten() {
         let dir = tempfile::tempdir().unwrap();
         let first = free_path(dir.path(), 7);
-        assert!(first.ends_with("episode_seed_7.rrd"));
+        assert!(first.ends_with("episode_seed_000007.rrd"));
         std::fs::write(&first, b"x").unwrap();
         let second = free_path(dir.path(), 7);
-        assert!(second.ends_with("episode_seed_7.1.rrd"));
+        assert!(second.ends_with("episode_seed_000007.1.rrd"));
     }
 
     #[test]

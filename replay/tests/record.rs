@@ -276,11 +276,11 @@ fn the_recorder_keeps_demonstrations_records_every_episode_and_survives_sigterm_
     assert_eq!(policy["dataset_episode"], "", "{policy:?}");
     assert_eq!(
         Path::new(&policy["rrd"]),
-        rrd_dir.join("episode_seed_12.rrd")
+        rrd_dir.join("episode_seed_000012.rrd")
     );
     let failed = robot.episode(2, 13, "teleop", 2, false);
     assert_eq!(failed["dataset_episode"], "", "{failed:?}");
-    rerun_listing(&rrd_dir.join("episode_seed_13.rrd"));
+    rerun_listing(&rrd_dir.join("episode_seed_000013.rrd"));
 
     // Each frame pairs the state at its stamp with the command that answered it.
     let data = Dataset::open(&dataset).unwrap();
@@ -316,7 +316,7 @@ fn the_recorder_keeps_demonstrations_records_every_episode_and_survives_sigterm_
         ("14", "2"),
         "{report:?}"
     );
-    let interrupted = rerun_listing(&rrd_dir.join("episode_seed_14.rrd"));
+    let interrupted = rerun_listing(&rrd_dir.join("episode_seed_000014.rrd"));
     assert!(interrupted.contains("camera/base"), "{interrupted}");
     assert_eq!(Dataset::open(&dataset).unwrap().episodes().len(), 1);
 
@@ -338,7 +338,7 @@ fn the_recorder_keeps_demonstrations_records_every_episode_and_survives_sigterm_
         "{report}"
     );
     assert!(
-        recordings_named(&rrd_dir, "episode_seed_16").is_empty(),
+        recordings_named(&rrd_dir, "episode_seed_000016").is_empty(),
         "a half-written recording under a real name"
     );
 }
