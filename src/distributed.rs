@@ -16,9 +16,7 @@ use anyhow::{bail, Context, Result};
 use bus::liveliness::AliveWatch;
 use bus::lockstep::{ticks_per_period, Lockstep, Newest};
 use bus::msg::sensor_msgs::Image;
-use bus::msg::tidybot_msgs::{
-    ActionChunk, ArmState, BaseState, SimEpisode, SimReset, SimTick, Status,
-};
+use bus::msg::tidybot_msgs::{ActionChunk, ArmState, BaseState, SimEpisode, SimTick, Status};
 use bus::session::{free_loopback_port, loopback_endpoint};
 use bus::{Camera, Delivery, Node, SessionConfig, Subscriber};
 use executor::Counters;
@@ -260,10 +258,6 @@ impl Operator {
         Ok(operator)
     }
 
-    fn node(&self) -> &Node {
-        self.episodes.node()
-    }
-
     /// Answers the held tick and holds the next one.
     fn advance(&mut self) -> Result<&SimTick> {
         self.lockstep.ack(&self.held)?;
@@ -318,12 +312,10 @@ impl Operator {
     }
 
     fn judge(&self) -> Result<SimEpisode> {
-        let keys = self.node().keys();
-        Ok(self.node().call::<SimReset, SimEpisode>(
-            &keys.sim_judge(),
-            &SimReset::default(),
-            Duration::from_secs(10),
-        )?)
+        self.episodes
+            .judge(Duration::from_secs(10))
+            .map_err(|e| anyhow::anyhow!("judging the episode: {e}"))?
+            .context("the simulator does not judge episodes")
     }
 
     fn counters(&mut self) -> Counters {

@@ -161,6 +161,20 @@ impl EpisodeOperator {
         self.announce(event)
     }
 
+    /// The simulator's judgement of the episode so far, or None where no simulator answers within
+    /// `timeout` (a real robot: nobody judges but the operator).
+    pub fn judge(&self, timeout: Duration) -> Result<Option<SimEpisode>, String> {
+        let keys = self.node.keys();
+        match self
+            .node
+            .call::<_, SimEpisode>(&keys.sim_judge(), &SimReset::default(), timeout)
+        {
+            Ok(judged) => Ok(Some(judged)),
+            Err(BusError::NoReply { .. }) => Ok(None),
+            Err(err) => Err(err.to_string()),
+        }
+    }
+
     /// Resets the episode and, if a simulator answers within `timeout`, its scene (`task`, `seed`).
     pub fn reset(
         &mut self,

@@ -96,10 +96,19 @@ impl Station {
     pub fn episode(&mut self, action: EpisodeAction) -> Result<(), String> {
         let result = match action {
             EpisodeAction::Start => self.episodes.start(CONTROLLER).map(|_| ()),
-            EpisodeAction::End => self
-                .episodes
-                .end(false, "ended by the operator")
-                .map(|_| ()),
+            // On the simulator its judgement decides; on a real robot the operator's End means the task
+            // was done (a failed attempt is abandoned with Reset), so the recorder keeps it as a
+            // demonstration.
+            EpisodeAction::End => match self.episodes.judge(Duration::from_secs(2)) {
+                Ok(Some(judged)) => {
+                    let verdict = if judged.success { "success" } else { "failure" };
+                    let detail =
+                        format!("ended by the operator; the simulator judged it a {verdict}");
+                    self.episodes.end(judged.success, &detail).map(|_| ())
+                }
+                Ok(None) => self.episodes.end(true, "ended by the operator").map(|_| ()),
+                Err(e) => Err(e),
+            },
             EpisodeAction::Reset => {
                 let seed = self.first_seed + u64::from(self.episodes.control().index()) + 1;
                 self.episodes

@@ -3,7 +3,7 @@
 //! Start, holds the on-screen arm and base controls (the clutch held while a button is down), sets the
 //! gripper slider, sends one sample a second old, presses End and then Reset. The arm and base move as
 //! commanded, the hand stays put in the world while the base drives, the stale sample is dropped and
-//! counted, and the buttons walk the episode state machine.
+//! counted, the buttons walk the episode state machine, and the recorder node writes the episode.
 
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -17,6 +17,7 @@ use base::controller::BaseConfig;
 use base::{BaseDaemon, SimBaseDriver};
 use bus::msg::tidybot_msgs::{ArmState, BaseState};
 use bus::{Delivery, Node, SessionConfig};
+use replay::recorder::{Recorder, RecorderConfig};
 use sim::server::{BackgroundServer, ServerConfig};
 use teleop::web::{StationStatus, WebTeleop};
 
@@ -92,6 +93,20 @@ fn the_phone_page_drives_the_simulated_robot_in_a_real_browser() {
             })
         })
         .collect();
+    // The recorder node beside them, as an operator runs it (`replay record --dataset ...`).
+    let recordings = tempfile::tempdir().unwrap();
+    let recorder_config = RecorderConfig {
+        rrd_dir: recordings.path().join("rrd"),
+        dataset: Some(recordings.path().join("demos")),
+        lockstep: false,
+    };
+    let recorder = {
+        let flag = stop.clone();
+        let node =
+            Node::open(replay::recorder::NODE_NAME, &SessionConfig::client_of(port)).unwrap();
+        let mut recorder = Recorder::new(node, recorder_config).unwrap();
+        std::thread::spawn(move || recorder.run(&flag).unwrap())
+    };
     let observer = Node::open("observer", &SessionConfig::client_of(port)).unwrap();
     let keys = observer.keys().clone();
     let base_state = observer
@@ -101,7 +116,7 @@ fn the_phone_page_drives_the_simulated_robot_in_a_real_browser() {
         .subscriber::<ArmState>(&keys.arm_state(), Delivery::Latest(1))
         .unwrap();
     let watch = observer.watch_alive().unwrap();
-    for node in ["base", "arm"] {
+    for node in ["base", "arm", replay::recorder::NODE_NAME] {
         assert!(
             watch.wait_for(node, true, Duration::from_secs(20)),
             "{node} never came up"
@@ -178,5 +193,20 @@ fn the_phone_page_drives_the_simulated_robot_in_a_real_browser() {
     stop.store(true, Ordering::Relaxed);
     for d in daemons {
         d.join().unwrap();
+    }
+    // The recorder wrote the teleoperated episode: the simulator judged it a failure (the self-test does
+    // not lift the cube), so it is a recording, not a demonstration.
+    let recorded = recorder.join().unwrap();
+    let episode = recorded.first().expect("the episode was recorded");
+    assert!(
+        episode.verdict.contains("judged it a failure"),
+        "{episode:?}"
+    );
+    assert_eq!(episode.dataset_episode, None);
+    assert!(episode.frames >= 20, "{episode:?}");
+    let listing =
+        replay::verify::rrd_with_rerun_cli(&episode.rrd, &replay::verify::default_rerun()).unwrap();
+    for entity in ["camera/wrist", "state/base_x", "action/arm_pos_x", "events"] {
+        assert!(listing.contains(entity), "{entity} missing:\n{listing}");
     }
 }
