@@ -1,7 +1,7 @@
 //! `teleop`: the operator station. `teleop web` serves the phone page (WebXR pose streaming with a clutch, on
 //! screen controls without WebXR, episode buttons); `teleop collect --expert` fills a LeRobot v3 dataset
 //! unattended from the simulator's scripted expert (appending when the dataset exists), with one rerun
-//! recording per episode in `DIR/rrd/`.
+//! recording per episode in `DIR/rrd/`; SIGINT/SIGTERM stop it after the episode in progress.
 
 use std::path::PathBuf;
 
@@ -99,7 +99,14 @@ fn collect(task: Task, episodes: u64, seed: u64, out: &std::path::Path) -> Resul
     bar.set_prefix(format!("collect {task}"));
     let (mut kept, mut failed) = (Vec::new(), Vec::new());
     let rrd_dir = out.join("rrd");
+    // SIGINT/SIGTERM let the episode in progress finish (seconds) and be kept, then stop.
+    let stop = bus::shutdown::on_terminate()?;
+    let mut stopped = false;
     for k in 0..episodes {
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            stopped = true;
+            break;
+        }
         let episode_seed = seed + k;
         let mut episode = Episode {
             task: task.instruction().to_string(),
@@ -157,7 +164,7 @@ fn collect(task: Task, episodes: u64, seed: u64, out: &std::path::Path) -> Resul
     println!(
         "{}",
         serde_json::json!({"dataset": out, "recordings": rrd_dir, "task": task, "collected": kept.len(),
-            "failed_seeds": failed,
+            "failed_seeds": failed, "stopped": stopped,
             "total_episodes": info.total_episodes, "total_frames": info.total_frames})
     );
     Ok(())

@@ -1,5 +1,6 @@
-//! `teleop collect --expert` as a process: a dataset that pyarrow accepts, appends, and a SIGKILL mid-run that
-//! leaves every earlier episode intact and the totals consistent.
+//! `teleop collect --expert` as a process: a dataset that pyarrow accepts, appends, a SIGTERM that stops it
+//! after the episode in progress, and a SIGKILL mid-run that leaves every earlier episode intact and the
+//! totals consistent.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -84,6 +85,64 @@ fn expert_demonstrations_fill_and_extend_a_lerobot_dataset() {
     std::fs::remove_dir_all(&out).ok();
 }
 
+/// The number of episodes `meta/info.json` commits to (0 before the first).
+fn committed(out: &Path) -> u64 {
+    std::fs::read(out.join("meta/info.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .and_then(|v| v["total_episodes"].as_u64())
+        .unwrap_or(0)
+}
+
+#[test]
+fn sigterm_stops_collection_after_the_episode_in_progress() {
+    let out = scratch("sigterm");
+    let child = Command::new(TELEOP)
+        .args([
+            "collect",
+            "--expert",
+            "--task",
+            "lift_cube",
+            "--episodes",
+            "500",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("teleop runs");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while committed(&out) < 2 && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let at_signal = committed(&out);
+    let sent = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    let output = child.wait_with_output().unwrap();
+    assert!(
+        output.status.success(),
+        "SIGTERM is a clean stop: {:?}",
+        output.status
+    );
+    let stdout = String::from_utf8(output.stdout).unwrap();
+    let summary: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    assert_eq!(summary["stopped"], true, "{summary}");
+    let total = summary["total_episodes"].as_u64().unwrap();
+    // The episode in progress when the signal came was finished and kept, and no other was begun.
+    assert!(
+        (at_signal..=at_signal + 1).contains(&total),
+        "{at_signal} committed at the signal: {summary}"
+    );
+    assert_eq!(summary["collected"], total, "{summary}");
+    let (episodes, _) = verify(&out);
+    assert_eq!(episodes as u64, total);
+    std::fs::remove_dir_all(&out).ok();
+}
+
 #[test]
 fn sigkill_mid_collection_keeps_every_finished_episode() {
     let out = scratch("sigkill");
@@ -102,15 +161,8 @@ fn sigkill_mid_collection_keeps_every_finished_episode() {
         .stderr(Stdio::null())
         .spawn()
         .expect("teleop runs");
-    let info = out.join("meta/info.json");
     let deadline = Instant::now() + Duration::from_secs(60);
-    let committed = || {
-        std::fs::read(&info)
-            .ok()
-            .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
-            .and_then(|v| v["total_episodes"].as_u64())
-            .unwrap_or(0)
-    };
+    let committed = || committed(&out);
     while committed() < 3 && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(5));
     }
