@@ -1,5 +1,5 @@
 //! `teleop`: the operator station. `teleop web` serves the phone page (WebXR pose streaming with a clutch, on
-//! screen controls without WebXR, episode buttons); `teleop collect --expert` fills a LeRobot v3 dataset
+//! screen controls without WebXR, episode buttons); `teleop keys` drives the same station from the keyboard; `teleop collect --expert` fills a LeRobot v3 dataset
 //! unattended from the simulator's scripted expert (appending when the dataset exists), with one rerun
 //! recording per episode in `DIR/rrd/`; SIGINT/SIGTERM stop it after the episode in progress.
 
@@ -33,6 +33,16 @@ enum Command {
         /// Where the page listens (loopback by default; the phone's network interface to use a phone).
         #[arg(long, default_value = "127.0.0.1:8080")]
         listen: std::net::SocketAddr,
+        #[arg(long, default_value = "cube_to_bin")]
+        task: Task,
+        /// Scene seed of the first episode (a reset moves to the next).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// Keyboard teleop in this terminal (the key map is printed; Esc quits).
+    Keys {
+        #[command(flatten)]
+        session: bus::SessionConfig,
         #[arg(long, default_value = "cube_to_bin")]
         task: Task,
         /// Scene seed of the first episode (a reset moves to the next).
@@ -74,6 +84,17 @@ fn main() -> Result<()> {
             eprintln!("teleop page on http://{}/", server.address());
             server.wait();
             Ok(())
+        }
+        Command::Keys {
+            session,
+            task,
+            seed,
+        } => {
+            bus::logging::init();
+            let stop = bus::shutdown::on_terminate()?;
+            let node = bus::Node::open(teleop::station::CONTROLLER, &session)?;
+            let mut station = teleop::station::Station::new(node, &task.to_string(), seed)?;
+            teleop::terminal::run(&mut station, &stop)
         }
         Command::Collect {
             expert,

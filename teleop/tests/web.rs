@@ -5,20 +5,14 @@
 //! commanded, the hand stays put in the world while the base drives, the stale sample is dropped and
 //! counted, the buttons walk the episode state machine, and the recorder node writes the episode.
 
+mod common;
+
 use std::process::{Command, Stdio};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use arm::controller::ArmConfig;
-use arm::daemon::ArmDaemon;
-use arm::driver::SimArmDriver;
-use base::controller::BaseConfig;
-use base::{BaseDaemon, SimBaseDriver};
-use bus::msg::tidybot_msgs::{ArmState, BaseState};
-use bus::{Delivery, Node, SessionConfig};
+use bus::Node;
+use common::SimRobot;
 use replay::recorder::{Recorder, RecorderConfig};
-use sim::server::{BackgroundServer, ServerConfig};
 use teleop::web::{StationStatus, WebTeleop};
 
 fn chromium() -> std::path::PathBuf {
@@ -65,34 +59,8 @@ fn wait_for(server: &WebTeleop, what: &str, ok: impl Fn(&StationStatus) -> bool)
 
 #[test]
 fn the_phone_page_drives_the_simulated_robot_in_a_real_browser() {
-    let port = bus::session::free_loopback_port().unwrap();
-    let config = ServerConfig {
-        task: sim::Task::LiftCube,
-        seed: 4,
-        ..ServerConfig::default()
-    };
-    let _sim = BackgroundServer::spawn(SessionConfig::router_on(port), config).unwrap();
-    let stop = Arc::new(AtomicBool::new(false));
-    let daemons: Vec<_> = ["base", "arm"]
-        .into_iter()
-        .map(|name| {
-            let flag = stop.clone();
-            std::thread::spawn(move || {
-                let node = Node::open(name, &SessionConfig::client_of(port)).unwrap();
-                if name == "base" {
-                    let driver = SimBaseDriver::new(&node).unwrap();
-                    BaseDaemon::new(node, driver, BaseConfig::default(), "none")
-                        .unwrap()
-                        .run(&flag);
-                } else {
-                    let driver = SimArmDriver::new(&node).unwrap();
-                    ArmDaemon::new(node, driver, ArmConfig::default(), "none")
-                        .unwrap()
-                        .run(&flag);
-                }
-            })
-        })
-        .collect();
+    let robot = SimRobot::start(4);
+    let tool_at_start = robot.tool_at_start;
     // The recorder node beside them, as an operator runs it (`replay record --dataset ...`).
     let recordings = tempfile::tempdir().unwrap();
     let recorder_config = RecorderConfig {
@@ -101,35 +69,14 @@ fn the_phone_page_drives_the_simulated_robot_in_a_real_browser() {
         lockstep: false,
     };
     let recorder = {
-        let flag = stop.clone();
-        let node =
-            Node::open(replay::recorder::NODE_NAME, &SessionConfig::client_of(port)).unwrap();
+        let flag = robot.stop.clone();
+        let node = Node::open(replay::recorder::NODE_NAME, &robot.client()).unwrap();
         let mut recorder = Recorder::new(node, recorder_config).unwrap();
         std::thread::spawn(move || recorder.run(&flag).unwrap())
     };
-    let observer = Node::open("observer", &SessionConfig::client_of(port)).unwrap();
-    let keys = observer.keys().clone();
-    let base_state = observer
-        .subscriber::<BaseState>(&keys.base_state(), Delivery::Latest(1))
-        .unwrap();
-    let arm_state = observer
-        .subscriber::<ArmState>(&keys.arm_state(), Delivery::Latest(1))
-        .unwrap();
-    let watch = observer.watch_alive().unwrap();
-    for node in ["base", "arm", replay::recorder::NODE_NAME] {
-        assert!(
-            watch.wait_for(node, true, Duration::from_secs(20)),
-            "{node} never came up"
-        );
-    }
-    let tool_at_start = arm_state
-        .recv_timeout(Duration::from_secs(10))
-        .expect("arm state")
-        .msg
-        .tool_pose
-        .position;
+    robot.wait_alive(&[replay::recorder::NODE_NAME]);
 
-    let node = Node::open("teleop", &SessionConfig::client_of(port)).unwrap();
+    let node = Node::open("teleop", &robot.client()).unwrap();
     let server = WebTeleop::spawn("127.0.0.1:0".parse().unwrap(), node, "lift_cube", 4).unwrap();
     let profile = tempfile::tempdir().unwrap();
     let url = format!("http://{}/?selftest=1", server.address());
@@ -154,9 +101,7 @@ fn the_phone_page_drives_the_simulated_robot_in_a_real_browser() {
     let ended = wait_for(&server, "the page to end its episode", |s| {
         s.episode.starts_with("ended")
     });
-    std::thread::sleep(Duration::from_millis(300));
-    let base = base_state.latest().expect("base state").msg;
-    let arm = arm_state.latest().expect("arm state").msg;
+    let (base, arm) = robot.states(Duration::from_millis(300));
     assert_eq!(ended.malformed, 0, "{ended:?}");
     assert!(
         ended.stale >= 1,
@@ -190,12 +135,9 @@ fn the_phone_page_drives_the_simulated_robot_in_a_real_browser() {
     });
     assert!(reset.last_error.is_none(), "{reset:?}");
 
-    stop.store(true, Ordering::Relaxed);
-    for d in daemons {
-        d.join().unwrap();
-    }
-    // The recorder wrote the teleoperated episode: the simulator judged it a failure (the self-test does
-    // not lift the cube), so it is a recording, not a demonstration.
+    drop(robot); // stops the daemons and the recorder
+                 // The recorder wrote the teleoperated episode: the simulator judged it a failure (the self-test does
+                 // not lift the cube), so it is a recording, not a demonstration.
     let recorded = recorder.join().unwrap();
     let episode = recorded.first().expect("the episode was recorded");
     assert!(
