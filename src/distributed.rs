@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
+use bus::episode::EpisodeOperator;
 use bus::liveliness::AliveWatch;
 use bus::lockstep::{ticks_per_period, Lockstep, Newest};
 use bus::msg::sensor_msgs::Image;
@@ -22,7 +23,6 @@ use bus::{Camera, Delivery, Node, SessionConfig, Subscriber};
 use executor::Counters;
 use policy::checkpoint::Checkpoint;
 use sim::digest::EpisodeDigest;
-use teleop::episode::EpisodeOperator;
 
 use crate::eval::{episode_path, EpisodeResult, EvalArgs};
 use crate::processes::ChildProcess;

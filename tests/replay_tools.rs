@@ -1,12 +1,13 @@
 //! Reviewing a recorded demonstration: `replay show` writes it as a recording the official rerun CLI opens
 //! with cameras, state and action; `replay run` plays its recorded actions in the simulator on the scene it
-//! was recorded on, and the task succeeds again.
+//! was recorded on, and the task succeeds again, in an in-process simulator and over the bus to the daemons.
 
 mod common;
 
 use std::path::Path;
 use std::time::Duration;
 
+use bus::session::loopback_endpoint;
 use common::{binary, Proc};
 
 #[test]
@@ -55,6 +56,62 @@ fn a_recorded_expert_episode_shows_in_rerun_and_succeeds_again_when_replayed() {
     assert_eq!(replayed["success"], true, "{replayed}");
     assert_eq!(replayed["task"], "lift_cube");
     assert!(replayed["actions"].as_u64().unwrap() > 10, "{replayed}");
+
+    // The same episode played to the daemons over the bus, the simulator serving the hardware, all
+    // lock-stepped on simulated time (an open-loop replay on the wall clock drifts on a loaded machine).
+    let port = bus::session::free_loopback_port().unwrap();
+    let hub = loopback_endpoint(port);
+    let _sim = Proc::spawn(
+        &binary("sim"),
+        &[
+            "serve",
+            "--mode",
+            "router",
+            "--listen",
+            &hub,
+            "--task",
+            "lift_cube",
+            "--max-wall-s",
+            "120",
+        ],
+    );
+    let _observer = common::client_when_up("observer", port, Duration::from_secs(30));
+    let client = ["--mode", "client", "--connect", &hub];
+    let daemon = |name: &str| {
+        let args = [
+            &["run"][..],
+            &client,
+            &["--controller", "none", "--lockstep"],
+        ]
+        .concat();
+        Proc::spawn(&binary(name), &args)
+    };
+    let (_base, _arm) = (daemon("base"), daemon("arm"));
+    let run_args = [
+        &[
+            "run",
+            data.to_str().unwrap(),
+            "0",
+            "--seed",
+            "1003",
+            "--bus",
+        ][..],
+        &client,
+    ]
+    .concat();
+    let (ok, over_bus) = Proc::spawn(&binary("replay"), &run_args).finish(Duration::from_secs(120));
+    assert!(ok, "{over_bus}");
+    assert_eq!(
+        (over_bus["success"].as_bool(), over_bus["judged"].as_bool()),
+        (Some(true), Some(true)),
+        "{over_bus}"
+    );
+    assert_eq!(over_bus["actions"], replayed["actions"]);
+    // The daemons reproduce the recorded motion closely (open loop: no feedback corrects them).
+    assert!(
+        over_bus["tool_error_m"].as_f64().unwrap() < 0.06,
+        "{over_bus}"
+    );
 
     // A missing episode is a clear error, not a panic.
     let missing = std::process::Command::new(binary("replay"))

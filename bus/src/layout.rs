@@ -96,6 +96,36 @@ impl ActionTargets {
         .map(|v| v as f32)
     }
 
+    /// The daemons' commands for these targets: a base pose in odom and a tool pose in base_link, sent as
+    /// controller `source` (the gripper clamped to 0..1).
+    pub fn commands(
+        &self,
+        source: &str,
+    ) -> (
+        crate::msg::tidybot_msgs::BaseCommand,
+        crate::msg::tidybot_msgs::ArmCommand,
+    ) {
+        use crate::msg::tidybot_msgs::{ArmCommand, BaseCommand};
+        (
+            BaseCommand {
+                mode: BaseCommand::MODE_POSE,
+                source: source.into(),
+                target: self.base,
+                ..Default::default()
+            },
+            ArmCommand {
+                mode: ArmCommand::MODE_TOOL_POSE,
+                source: source.into(),
+                tool_pose: crate::msg::geometry_msgs::Pose::new(
+                    self.tool_position,
+                    self.tool_quaternion,
+                ),
+                gripper: self.gripper.clamp(0.0, 1.0),
+                ..Default::default()
+            },
+        )
+    }
+
     /// The targets an action vector stands for (the rotation rows are re-orthonormalised).
     pub fn from_action(action: &[f32; ACTION_DIM]) -> Self {
         let a = action.map(f64::from);

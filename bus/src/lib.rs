@@ -12,6 +12,7 @@
 
 pub mod cdr;
 pub mod clock;
+pub mod episode;
 mod error;
 pub mod keys;
 pub mod layout;

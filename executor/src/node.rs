@@ -14,7 +14,6 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use bus::layout::ActionTargets;
 use bus::lockstep::{ticks_per_period, Lockstep};
-use bus::msg::geometry_msgs::Pose;
 use bus::msg::tidybot_msgs::{ActionChunk, ArmCommand, BaseCommand, Status};
 use bus::time::Time;
 use bus::{Delivery, Node, Publisher, Qos, Subscriber};
@@ -49,22 +48,7 @@ impl Default for ExecutorConfig {
 
 /// The base and arm commands of one 13-D action (layout `bus::layout::ACTION_NAMES`).
 pub fn commands(action: &[f32; 13], source: &str) -> (BaseCommand, ArmCommand) {
-    let t = ActionTargets::from_action(action);
-    (
-        BaseCommand {
-            mode: BaseCommand::MODE_POSE,
-            source: source.into(),
-            target: t.base,
-            ..Default::default()
-        },
-        ArmCommand {
-            mode: ArmCommand::MODE_TOOL_POSE,
-            source: source.into(),
-            tool_pose: Pose::new(t.tool_position, t.tool_quaternion),
-            gripper: t.gripper.clamp(0.0, 1.0),
-            ..Default::default()
-        },
-    )
+    ActionTargets::from_action(action).commands(source)
 }
 
 /// The 13-D action a pair of executor commands stands for: the inverse of [`commands`].

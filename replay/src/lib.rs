@@ -8,8 +8,10 @@
 //! - [`rrd`]: one rerun `.rrd` per episode (cameras, state, actions, paths, events);
 //! - [`stats`]: `meta/stats.json`, merged episode by episode;
 //! - [`windows`]: the training windows of policy.md section 6.4 (observation pairs and 16-action chunks);
+//! - [`drive`]: a recorded episode played to the robot over the bus (`replay run --bus`);
 //! - [`verify`]: our reader over every episode, and an independent pyarrow check of the layout.
 
+pub mod drive;
 mod files;
 pub mod layout;
 pub mod reader;

@@ -39,11 +39,23 @@ enum Command {
     },
     /// Plays episode EPISODE's recorded actions in the simulator on scene SEED (the one it was recorded on:
     /// `teleop collect --seed S0` records seed S0 + k for its k-th attempt); prints the outcome as JSON.
+    ///
+    /// With --bus it plays them to the robot over the bus instead (the daemons, and `sim serve` or the real
+    /// hardware, already running), as controller `replay`.
     Run {
         dataset: PathBuf,
         episode: usize,
         #[arg(long)]
         seed: u64,
+        /// Over the bus (with the session flags) rather than in an in-process simulator.
+        #[arg(long)]
+        bus: bool,
+        /// With --bus: follow the simulator's ticks (`sim serve --clock sim --lockstep base,arm,replay`, the
+        /// daemons with --lockstep), so the replay does not depend on the machine's load.
+        #[arg(long, requires = "bus")]
+        lockstep: bool,
+        #[command(flatten)]
+        session: bus::SessionConfig,
     },
     /// The recorder node: every episode on the bus (START to END on `<robot>/episode/event`) to one `.rrd`
     /// in --rrd-dir; with --dataset, every successful demonstration (no policy in charge) also into that
@@ -86,10 +98,19 @@ fn main() -> Result<()> {
             dataset,
             episode,
             seed,
+            bus,
+            lockstep,
+            session,
         } => {
-            let outcome = replay::review::run(&dataset, episode, seed)?;
+            let outcome = if bus {
+                bus::logging::init();
+                let node = bus::Node::open(replay::drive::CONTROLLER, &session)?;
+                replay::drive::run_on_bus(&dataset, episode, seed, node, lockstep)?
+            } else {
+                replay::review::run(&dataset, episode, seed)?
+            };
             println!("{}", serde_json::to_string(&outcome)?);
-            if !outcome.success {
+            if outcome.judged && !outcome.success {
                 anyhow::bail!("the replayed episode did not succeed");
             }
         }

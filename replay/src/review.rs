@@ -5,6 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
+use bus::layout::ACTION_DIM;
 use serde::Serialize;
 use sim::episode::{run_episode, EpisodeOptions};
 use sim::stack::TeleopCommand;
@@ -42,32 +43,66 @@ pub fn show(dataset: &Path, index: usize, out: &Path) -> Result<PathBuf> {
     recorder.finish(out)
 }
 
+/// A recorded episode's task, its actions (each checked: 13 finite values) and the state at each.
+pub struct Recorded {
+    pub task: Task,
+    pub actions: Vec<[f32; ACTION_DIM]>,
+    pub states: Vec<Vec<f32>>,
+}
+
+/// The task and the recorded actions of episode `index`, each checked (13 finite values).
+pub fn recorded_actions(dataset: &Path, index: usize) -> Result<(Task, Vec<[f32; ACTION_DIM]>)> {
+    let r = recorded_episode(dataset, index)?;
+    Ok((r.task, r.actions))
+}
+
+/// Episode `index` of `dataset` as [`Recorded`].
+pub fn recorded_episode(dataset: &Path, index: usize) -> Result<Recorded> {
+    let d = Dataset::open(dataset)?;
+    let frames = d.load_episode(index)?;
+    let task = task_of(&d.episodes()[index].task)?;
+    let mut actions = Vec::with_capacity(frames.len());
+    let states = frames.iter().map(|f| f.state.clone()).collect();
+    for (k, f) in frames.iter().enumerate() {
+        let a: [f32; ACTION_DIM] = f.action.as_slice().try_into().map_err(|_| {
+            anyhow::anyhow!(
+                "frame {k}: action has {} values, not {ACTION_DIM}",
+                f.action.len()
+            )
+        })?;
+        if !a.iter().all(|v| v.is_finite()) {
+            bail!("frame {k}: the recorded action is not finite");
+        }
+        actions.push(a);
+    }
+    Ok(Recorded {
+        task,
+        actions,
+        states,
+    })
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct RunOutcome {
     pub episode: usize,
     pub task: Task,
     pub seed: u64,
     pub actions: usize,
+    /// On a real robot nobody judges: false, with `judged` false.
     pub success: bool,
+    pub judged: bool,
     pub elapsed_s: f64,
+    /// Over the bus: the largest distance (m) of the base and of the tool (in base_link) from the recorded
+    /// states while the actions played.
+    pub base_error_m: Option<f64>,
+    pub tool_error_m: Option<f64>,
 }
 
 /// Plays the recorded actions of episode `index` in the simulator on scene `seed` (the one it was recorded
 /// on), one per policy step, and judges the result. After the last action the targets hold.
 pub fn run(dataset: &Path, index: usize, seed: u64) -> Result<RunOutcome> {
-    let d = Dataset::open(dataset)?;
-    let frames = d.load_episode(index)?;
-    let task = task_of(&d.episodes()[index].task)?;
-    let mut actions = Vec::with_capacity(frames.len());
-    for (k, f) in frames.iter().enumerate() {
-        let a: [f32; 13] = f.action.as_slice().try_into().map_err(|_| {
-            anyhow::anyhow!("frame {k}: action has {} values, not 13", f.action.len())
-        })?;
-        if !a.iter().all(|v| v.is_finite()) {
-            bail!("frame {k}: the recorded action is not finite");
-        }
-        actions.push(TeleopCommand::from_action(&a));
-    }
+    let (task, recorded) = recorded_actions(dataset, index)?;
+    let actions: Vec<TeleopCommand> = recorded.iter().map(TeleopCommand::from_action).collect();
     let mut next = 0;
     let outcome = run_episode(
         task,
@@ -86,6 +121,9 @@ pub fn run(dataset: &Path, index: usize, seed: u64) -> Result<RunOutcome> {
         seed,
         actions: actions.len(),
         success: outcome.metrics.success,
+        judged: true,
         elapsed_s: outcome.metrics.elapsed_s,
+        base_error_m: None,
+        tool_error_m: None,
     })
 }

@@ -2,7 +2,8 @@
 //! the phone's clutch mapping, the phone page's server, and keyboard teleop.
 
 pub mod clutch;
-pub mod episode;
+/// The episode state machine lives in the wire contract (`bus::episode`); re-exported for the station.
+pub use bus::episode;
 pub mod keys;
 pub mod station;
 pub mod terminal;

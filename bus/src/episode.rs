@@ -1,12 +1,13 @@
 //! Episodes: idle -> one controller in charge (teleop, policy, expert, replay) -> ended -> reset -> idle.
 //! Every transition is an `EpisodeEvent` on `<robot>/episode/event`, which is how the daemons learn who may
-//! command them (stack.md section 5).
+//! command them (stack.md section 5). Part of the wire contract: the operator station, the evaluation and
+//! `replay run` announce episodes the same way.
 
 use std::time::Duration;
 
-use bus::msg::tidybot_msgs::{EpisodeEvent, SimEpisode, SimReset};
-use bus::msg::Header;
-use bus::{BusError, Node, Publisher, Qos};
+use crate::msg::tidybot_msgs::{EpisodeEvent, SimEpisode, SimReset};
+use crate::msg::Header;
+use crate::{BusError, Node, Publisher, Qos};
 
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum EpisodeState {
