@@ -249,11 +249,10 @@ impl Recorder {
     fn on_event(&mut self, event: EpisodeEvent) -> Result<Option<Recorded>> {
         match event.kind {
             EpisodeEvent::START => {
-                // A START without an END before it: the last one was cut short.
+                // The last episode, if still open: ended within its grace (it keeps its verdict), or never
+                // ended (cut short).
                 let cut = match self.take.take() {
-                    Some(old) => {
-                        Some(self.finish(old, false, "cut short: a new episode started")?)
-                    }
+                    Some(old) => Some(self.finish_ended(old)?),
                     None => None,
                 };
                 self.begin(event)?;
@@ -431,14 +430,22 @@ impl Recorder {
         if !complete {
             return Ok(None);
         }
-        let (success, detail) = (end.success, end.detail.clone());
         let take = self.take.take().expect("checked above");
-        let verdict = match (success, detail.is_empty()) {
+        Ok(Some(self.finish_ended(take)?))
+    }
+
+    /// Finishes an episode with the verdict of its END, or as cut short if it has none.
+    fn finish_ended(&mut self, take: Take) -> Result<Recorded> {
+        let Some((end, _)) = &take.ending else {
+            return self.finish(take, false, "cut short: a new episode started");
+        };
+        let success = end.success;
+        let verdict = match (success, end.detail.is_empty()) {
             (true, true) => "success".to_string(),
             (false, true) => "failure".to_string(),
-            (_, false) => detail,
+            (_, false) => end.detail.clone(),
         };
-        Ok(Some(self.finish(take, success, &verdict)?))
+        self.finish(take, success, &verdict)
     }
 
     /// Lock-stepped, the daemons publish a tick's state after answering it: the last frame's may still be

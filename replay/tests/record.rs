@@ -300,15 +300,28 @@ fn the_recorder_keeps_demonstrations_records_every_episode_and_survives_sigterm_
         assert_eq!(frame.action[12], 0.5);
     }
 
+    // An END followed at once by the next START (within the END's grace) keeps its verdict.
+    robot.event(EpisodeEvent::START, 3, 17, "teleop", false);
+    for k in 0..3 {
+        robot.frame(k);
+    }
+    robot.clock_s += 0.1;
+    robot.event(EpisodeEvent::END, 3, 17, "none", true);
     // SIGTERM mid-episode: the episode's recording is finished, marked, and kept out of the dataset.
-    robot.event(EpisodeEvent::START, 3, 14, "teleop", false);
+    robot.event(EpisodeEvent::START, 4, 14, "teleop", false);
+    let quick = robot.report();
+    assert_eq!(
+        (quick["verdict"].as_str(), quick["dataset_episode"].as_str()),
+        ("success", "1"),
+        "{quick:?}"
+    );
     robot.frame(0);
     robot.frame(1);
     std::thread::sleep(Duration::from_millis(300));
     let (ok, summary) = recorder.terminate();
     assert!(ok, "{summary}");
-    assert_eq!(summary["episodes"], 4, "{summary}");
-    assert_eq!(summary["demonstrations"], 1, "{summary}");
+    assert_eq!(summary["episodes"], 5, "{summary}");
+    assert_eq!(summary["demonstrations"], 2, "{summary}");
     let report = robot.report();
     assert_eq!(report["verdict"], "interrupted: the recorder was stopped");
     assert_eq!(
@@ -318,23 +331,23 @@ fn the_recorder_keeps_demonstrations_records_every_episode_and_survives_sigterm_
     );
     let interrupted = rerun_listing(&rrd_dir.join("episode_seed_000014.rrd"));
     assert!(interrupted.contains("camera/base"), "{interrupted}");
-    assert_eq!(Dataset::open(&dataset).unwrap().episodes().len(), 1);
+    assert_eq!(Dataset::open(&dataset).unwrap().episodes().len(), 2);
 
     // A new recorder appends; SIGKILL in the middle of the next episode loses nothing finished.
     let recorder = RecorderProcess::spawn(port, &rrd_dir, &dataset);
     robot.wait_for_recorder();
-    let second = robot.episode(4, 15, "teleop", 3, true);
-    assert_eq!(second["dataset_episode"], "1", "{second:?}");
-    robot.event(EpisodeEvent::START, 5, 16, "teleop", false);
+    let second = robot.episode(5, 15, "teleop", 3, true);
+    assert_eq!(second["dataset_episode"], "2", "{second:?}");
+    robot.event(EpisodeEvent::START, 6, 16, "teleop", false);
     robot.frame(0);
     robot.frame(1);
     recorder.kill();
     let (episodes, frames) = replay::verify::with_our_reader(&dataset).unwrap();
-    assert_eq!((episodes, frames), (2, 8));
+    assert_eq!((episodes, frames), (3, 11));
     let report = replay::verify::with_pyarrow(&dataset, &replay::verify::default_python()).unwrap();
     assert_eq!(
         (report["episodes"].as_u64(), report["frames"].as_u64()),
-        (Some(2), Some(8)),
+        (Some(3), Some(11)),
         "{report}"
     );
     assert!(
