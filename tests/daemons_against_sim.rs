@@ -19,20 +19,7 @@ const POINTING_DOWN: [f64; 4] = [1.0, 0.0, 0.0, 0.0];
 fn base_and_arm_daemons_drive_the_simulated_robot_across_processes() {
     let port = bus::session::free_loopback_port().unwrap();
     let hub = loopback_endpoint(port);
-    let _sim = Proc::spawn(
-        &binary("sim"),
-        &[
-            "serve",
-            "--mode",
-            "router",
-            "--listen",
-            &hub,
-            "--task",
-            "lift_cube",
-            "--max-wall-s",
-            "90",
-        ],
-    );
+    let _sim = common::sim_router(&hub, 90, &[]);
     // The daemons start once the hub listens (a client cannot open a session without its router).
     let teleop = client_when_up("teleop", port, Duration::from_secs(30));
     let client = [

@@ -61,19 +61,10 @@ fn a_recorded_expert_episode_shows_in_rerun_and_succeeds_again_when_replayed() {
     // lock-stepped on simulated time (an open-loop replay on the wall clock drifts on a loaded machine).
     let port = bus::session::free_loopback_port().unwrap();
     let hub = loopback_endpoint(port);
-    let _sim = Proc::spawn(
-        &binary("sim"),
-        &[
-            "serve",
-            "--mode",
-            "router",
-            "--listen",
-            &hub,
-            "--task",
-            "lift_cube",
-            "--max-wall-s",
-            "120",
-        ],
+    let _sim = common::sim_router(
+        &hub,
+        120,
+        &["--clock", "sim", "--lockstep", "base,arm,replay"],
     );
     let _observer = common::client_when_up("observer", port, Duration::from_secs(30));
     let client = ["--mode", "client", "--connect", &hub];
@@ -95,6 +86,7 @@ fn a_recorded_expert_episode_shows_in_rerun_and_succeeds_again_when_replayed() {
             "--seed",
             "1003",
             "--bus",
+            "--lockstep",
         ][..],
         &client,
     ]

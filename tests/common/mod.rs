@@ -103,3 +103,21 @@ pub fn collect_expert(task: &str, seed: u64, episodes: u64, out: &std::path::Pat
     .finish(Duration::from_secs(120 * episodes));
     assert!(ok && collected["collected"] == episodes, "{collected}");
 }
+
+/// `sim serve` on `lift_cube` as the robot's router on `hub`, stopping by itself after `max_wall_s`, with
+/// `extra` flags (e.g. `--clock sim --lockstep ...`).
+pub fn sim_router(hub: &str, max_wall_s: u32, extra: &[&str]) -> Proc {
+    let limit = max_wall_s.to_string();
+    let args = [
+        "serve",
+        "--mode",
+        "router",
+        "--listen",
+        hub,
+        "--task",
+        "lift_cube",
+        "--max-wall-s",
+        &limit,
+    ];
+    Proc::spawn(&binary("sim"), &[&args[..], extra].concat())
+}
