@@ -44,20 +44,14 @@ pub fn show(dataset: &Path, index: usize, out: &Path) -> Result<PathBuf> {
 }
 
 /// A recorded episode's task, its actions (each checked: 13 finite values) and the state at each.
-pub struct Recorded {
+pub struct RecordedEpisode {
     pub task: Task,
     pub actions: Vec<[f32; ACTION_DIM]>,
     pub states: Vec<Vec<f32>>,
 }
 
-/// The task and the recorded actions of episode `index`, each checked (13 finite values).
-pub fn recorded_actions(dataset: &Path, index: usize) -> Result<(Task, Vec<[f32; ACTION_DIM]>)> {
-    let r = recorded_episode(dataset, index)?;
-    Ok((r.task, r.actions))
-}
-
-/// Episode `index` of `dataset` as [`Recorded`].
-pub fn recorded_episode(dataset: &Path, index: usize) -> Result<Recorded> {
+/// Episode `index` of `dataset` as a [`RecordedEpisode`].
+pub fn recorded_episode(dataset: &Path, index: usize) -> Result<RecordedEpisode> {
     let d = Dataset::open(dataset)?;
     let frames = d.load_episode(index)?;
     let task = task_of(&d.episodes()[index].task)?;
@@ -75,7 +69,7 @@ pub fn recorded_episode(dataset: &Path, index: usize) -> Result<Recorded> {
         }
         actions.push(a);
     }
-    Ok(Recorded {
+    Ok(RecordedEpisode {
         task,
         actions,
         states,
@@ -101,8 +95,13 @@ pub struct RunOutcome {
 /// Plays the recorded actions of episode `index` in the simulator on scene `seed` (the one it was recorded
 /// on), one per policy step, and judges the result. After the last action the targets hold.
 pub fn run(dataset: &Path, index: usize, seed: u64) -> Result<RunOutcome> {
-    let (task, recorded) = recorded_actions(dataset, index)?;
-    let actions: Vec<TeleopCommand> = recorded.iter().map(TeleopCommand::from_action).collect();
+    let recorded = recorded_episode(dataset, index)?;
+    let task = recorded.task;
+    let actions: Vec<TeleopCommand> = recorded
+        .actions
+        .iter()
+        .map(TeleopCommand::from_action)
+        .collect();
     let mut next = 0;
     let outcome = run_episode(
         task,

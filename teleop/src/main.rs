@@ -29,25 +29,15 @@ enum Command {
     /// HTTPS in front of this), or on a desktop for on-screen controls.
     Web {
         #[command(flatten)]
-        session: bus::SessionConfig,
+        station: StationArgs,
         /// Where the page listens (loopback by default; the phone's network interface to use a phone).
         #[arg(long, default_value = "127.0.0.1:8080")]
         listen: std::net::SocketAddr,
-        #[arg(long, default_value = "cube_to_bin")]
-        task: Task,
-        /// Scene seed of the first episode (a reset moves to the next).
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
     },
     /// Keyboard teleop in this terminal (the key map is printed; Esc quits).
     Keys {
         #[command(flatten)]
-        session: bus::SessionConfig,
-        #[arg(long, default_value = "cube_to_bin")]
-        task: Task,
-        /// Scene seed of the first episode (a reset moves to the next).
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
+        station: StationArgs,
     },
     /// Collects demonstrations into a dataset; the last line is a JSON summary.
     Collect {
@@ -67,33 +57,38 @@ enum Command {
     },
 }
 
+/// What an operator station needs, whichever device drives it: the bus, the task, the first scene.
+#[derive(clap::Args)]
+struct StationArgs {
+    #[command(flatten)]
+    session: bus::SessionConfig,
+    #[arg(long, default_value = "cube_to_bin")]
+    task: Task,
+    /// Scene seed of the first episode (a reset moves to the next).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
 /// Recording rate: the policy's (10 Hz).
 const FPS: f64 = 10.0;
 
 fn main() -> Result<()> {
     match Cli::parse().command {
-        Command::Web {
-            session,
-            listen,
-            task,
-            seed,
-        } => {
+        Command::Web { station, listen } => {
             bus::logging::init();
-            let node = bus::Node::open(teleop::web::CONTROLLER, &session)?;
-            let server = teleop::web::WebTeleop::spawn(listen, node, &task.to_string(), seed)?;
+            let node = bus::Node::open(teleop::web::CONTROLLER, &station.session)?;
+            let task = station.task.to_string();
+            let server = teleop::web::WebTeleop::spawn(listen, node, &task, station.seed)?;
             eprintln!("teleop page on http://{}/", server.address());
             server.wait();
             Ok(())
         }
-        Command::Keys {
-            session,
-            task,
-            seed,
-        } => {
+        Command::Keys { station } => {
             bus::logging::init();
             let stop = bus::shutdown::on_terminate()?;
-            let node = bus::Node::open(teleop::station::CONTROLLER, &session)?;
-            let mut station = teleop::station::Station::new(node, &task.to_string(), seed)?;
+            let node = bus::Node::open(teleop::station::CONTROLLER, &station.session)?;
+            let task = station.task.to_string();
+            let mut station = teleop::station::Station::new(node, &task, station.seed)?;
             teleop::terminal::run(&mut station, &stop)
         }
         Command::Collect {

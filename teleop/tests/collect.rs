@@ -94,9 +94,9 @@ fn committed(out: &Path) -> u64 {
         .unwrap_or(0)
 }
 
-#[test]
-fn sigterm_stops_collection_after_the_episode_in_progress() {
-    let out = scratch("sigterm");
+/// Starts a 500-episode collection into `out` and returns once it has committed `episodes` episodes (or a
+/// minute has passed).
+fn long_collection(out: &Path, stdout: Stdio, episodes: u64) -> std::process::Child {
     let child = Command::new(TELEOP)
         .args([
             "collect",
@@ -107,15 +107,22 @@ fn sigterm_stops_collection_after_the_episode_in_progress() {
             "500",
         ])
         .arg("--out")
-        .arg(&out)
-        .stdout(Stdio::piped())
+        .arg(out)
+        .stdout(stdout)
         .stderr(Stdio::null())
         .spawn()
         .expect("teleop runs");
     let deadline = Instant::now() + Duration::from_secs(60);
-    while committed(&out) < 2 && Instant::now() < deadline {
+    while committed(out) < episodes && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(5));
     }
+    child
+}
+
+#[test]
+fn sigterm_stops_collection_after_the_episode_in_progress() {
+    let out = scratch("sigterm");
+    let child = long_collection(&out, Stdio::piped(), 2);
     let at_signal = committed(&out);
     let sent = Command::new("kill")
         .args(["-TERM", &child.id().to_string()])
@@ -146,26 +153,8 @@ fn sigterm_stops_collection_after_the_episode_in_progress() {
 #[test]
 fn sigkill_mid_collection_keeps_every_finished_episode() {
     let out = scratch("sigkill");
-    let mut child = Command::new(TELEOP)
-        .args([
-            "collect",
-            "--expert",
-            "--task",
-            "lift_cube",
-            "--episodes",
-            "500",
-            "--out",
-        ])
-        .arg(&out)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("teleop runs");
-    let deadline = Instant::now() + Duration::from_secs(60);
+    let mut child = long_collection(&out, Stdio::null(), 3);
     let committed = || committed(&out);
-    while committed() < 3 && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(5));
-    }
     // Somewhere inside the next episode (or its writes).
     std::thread::sleep(Duration::from_millis(37));
     child.kill().unwrap(); // SIGKILL

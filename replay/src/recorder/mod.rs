@@ -13,14 +13,16 @@
 //! or not at all (`DatasetWriter::append`). A stop (SIGINT/SIGTERM) finishes the recording of the episode
 //! in progress, marked interrupted, and keeps it out of the dataset.
 
-use std::collections::{BTreeMap, VecDeque};
+mod pairing;
+
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
-use bus::layout::{observation_state, ActionTargets, ACTION_DIM, STATE_DIM};
-use bus::lockstep::{Lockstep, Stamped};
+use bus::layout::observation_state;
+use bus::lockstep::Lockstep;
 use bus::msg::diagnostic_msgs::KeyValue;
 use bus::msg::sensor_msgs::Image;
 use bus::msg::tidybot_msgs::{
@@ -31,6 +33,7 @@ use bus::{Camera, Delivery, Node, Publisher, Qos, Subscriber};
 
 use crate::rrd::EpisodeRecorder;
 use crate::writer::{DatasetWriter, Episode, Frame, RgbImage};
+use pairing::{answering_action, rgb_of, History};
 
 /// The recorder's node name (`<robot>/status/recorder`, `<robot>/alive/recorder`).
 pub const NODE_NAME: &str = "recorder";
@@ -43,8 +46,6 @@ const END_GRACE: Duration = Duration::from_millis(300);
 const LAST_STATE_WAIT: Duration = Duration::from_secs(2);
 /// Frames kept while no episode runs, or waiting for their second image.
 const MAX_UNPAIRED: usize = 32;
-/// Stamped messages kept to pair with frames (several seconds of the fastest stream).
-const HISTORY: usize = 512;
 
 #[derive(Debug, Clone)]
 pub struct RecorderConfig {
@@ -54,66 +55,6 @@ pub struct RecorderConfig {
     pub dataset: Option<PathBuf>,
     /// Follow the simulator's ticks (`bus::lockstep`).
     pub lockstep: bool,
-}
-
-/// The recent messages of one stream, oldest first, to find the one that belongs to a frame.
-struct History<M: bus::Message + Stamped> {
-    subscriber: Subscriber<M>,
-    kept: VecDeque<M>,
-}
-
-impl<M: bus::Message + Stamped> History<M> {
-    fn new(node: &Node, key: &str) -> Result<Self> {
-        Ok(Self {
-            subscriber: node.subscriber(key, Delivery::Fifo(HISTORY))?,
-            kept: VecDeque::new(),
-        })
-    }
-
-    fn take_in(&mut self) {
-        for r in self.subscriber.drain() {
-            self.kept.push_back(r.msg);
-        }
-        while self.kept.len() > HISTORY {
-            self.kept.pop_front();
-        }
-    }
-
-    /// The newest stamped at or before `t`.
-    fn at_or_before(&self, t: Time) -> Option<&M> {
-        self.kept.iter().rev().find(|m| m.stamp() <= t)
-    }
-
-    /// The first stamped after `t`, else the newest at or before it.
-    fn answer_to(&self, t: Time) -> Option<&M> {
-        self.kept
-            .iter()
-            .find(|m| m.stamp() > t)
-            .or_else(|| self.at_or_before(t))
-    }
-
-    fn newest_stamp(&self) -> Option<Time> {
-        self.kept.back().map(|m| m.stamp())
-    }
-}
-
-/// An 8-bit RGB image from the bus, or why it is not one.
-fn rgb_of(image: &Image) -> Result<RgbImage, String> {
-    let expected = image.width as usize * image.height as usize * 3;
-    if image.encoding != "rgb8" || image.data.len() != expected {
-        return Err(format!(
-            "a {}x{} `{}` image of {} bytes is not rgb8",
-            image.width,
-            image.height,
-            image.encoding,
-            image.data.len()
-        ));
-    }
-    Ok(RgbImage {
-        width: image.width,
-        height: image.height,
-        rgb: image.data.clone(),
-    })
 }
 
 /// One episode being recorded.
@@ -169,7 +110,8 @@ pub struct Recorder {
     take: Option<Take>,
     /// Frames left out: an unreadable image, or no robot state yet.
     pub frames_dropped: u64,
-    node: Node,
+    /// Keeps the session (and so the subscriptions) open.
+    _node: Node,
     _alive: bus::liveliness::AliveToken,
 }
 
@@ -198,7 +140,7 @@ impl Recorder {
             take: None,
             frames_dropped: 0,
             _alive: node.declare_alive()?,
-            node,
+            _node: node,
             config,
         })
     }
@@ -549,37 +491,6 @@ impl Recorder {
             tracing::warn!("status not published: {e}");
         }
     }
-
-    pub fn node(&self) -> &Node {
-        &self.node
-    }
-}
-
-/// The action that answered a frame: the commanded targets where a command says them, and where it does
-/// not (no command yet, a velocity or joint command) the robot's own pose, which is what "stay" means.
-fn answering_action(
-    state: &[f64; STATE_DIM],
-    base: Option<&BaseCommand>,
-    arm: Option<&ArmCommand>,
-) -> [f32; ACTION_DIM] {
-    let mut targets = ActionTargets {
-        base: [state[0], state[1], state[2]],
-        tool_position: [state[3], state[4], state[5]],
-        tool_quaternion: [state[6], state[7], state[8], state[9]],
-        gripper: state[10],
-    };
-    if let Some(b) = base.filter(|b| b.mode == BaseCommand::MODE_POSE) {
-        targets.base = b.target;
-    }
-    if let Some(a) = arm {
-        if a.mode == ArmCommand::MODE_TOOL_POSE {
-            let (p, q) = (&a.tool_pose.position, &a.tool_pose.orientation);
-            targets.tool_position = [p.x, p.y, p.z];
-            targets.tool_quaternion = [q.x, q.y, q.z, q.w];
-        }
-        targets.gripper = a.gripper;
-    }
-    targets.to_action()
 }
 
 /// Where the recording of an episode on scene `seed` goes (evaluations name their episodes by scene).
@@ -605,33 +516,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_frame_without_commands_holds_the_robot_where_it_is() {
-        let state = [0.1, 0.2, 0.3, 0.4, 0.0, 0.5, 0.0, 0.0, 0.0, 1.0, 0.25];
-        let action = answering_action(&state, None, None);
-        assert_eq!(&action[..6], &[0.1, 0.2, 0.3, 0.4, 0.0, 0.5]);
-        // The identity rotation's first two rows.
-        assert_eq!(&action[6..12], &[1.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
-        assert_eq!(action[12], 0.25);
-        let base = BaseCommand {
-            mode: BaseCommand::MODE_VELOCITY,
-            target: [9.0; 3],
-            ..Default::default()
-        };
-        let arm = ArmCommand {
-            mode: ArmCommand::MODE_JOINTS,
-            gripper: 1.0,
-            ..Default::default()
-        };
-        let action = answering_action(&state, Some(&base), Some(&arm));
-        assert_eq!(
-            &action[..6],
-            &[0.1, 0.2, 0.3, 0.4, 0.0, 0.5],
-            "velocity and joint commands name no pose"
-        );
-        assert_eq!(action[12], 1.0);
-    }
-
-    #[test]
     fn an_existing_recording_is_never_overwritten() {
         let dir = tempfile::tempdir().unwrap();
         let first = free_path(dir.path(), 7);
@@ -639,17 +523,5 @@ mod tests {
         std::fs::write(&first, b"x").unwrap();
         let second = free_path(dir.path(), 7);
         assert!(second.ends_with("episode_seed_000007.1.rrd"));
-    }
-
-    #[test]
-    fn an_image_that_is_not_rgb8_is_refused_with_the_reason() {
-        let image = Image {
-            width: 2,
-            height: 2,
-            encoding: "rgb8".into(),
-            data: vec![0; 11],
-            ..Default::default()
-        };
-        assert!(rgb_of(&image).unwrap_err().contains("11 bytes"));
     }
 }
