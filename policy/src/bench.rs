@@ -1,18 +1,21 @@
 //! `policy bench`: batch-1 latency of every sampler's network work, parameter counts, peak memory, training
 //! throughput and reduced-precision inference, per preset. Weights are seeded random: latency does not depend
-//! on their values. The UNet rows take observation features as given; the encoder row measures the `lite` camera
-//! encoder (the `paper` ResNet-18 is not built yet).
+//! on their values. The UNet rows take observation features as given; the encoder row encodes one new frame of
+//! every camera; the end-to-end row is what `policy serve` pays per chunk (`inference::Policy`: the new frame
+//! encoded, the older one cached, CP-1, unnormalised).
 
 use std::time::Instant;
 
 use anyhow::Result;
-use candle_core::{DType, Device};
+use candle_core::{DType, Device, Tensor};
 use candle_nn::VarMap;
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::rngs::StdRng;
 use serde::Serialize;
 
+use crate::checkpoint::{Checkpoint, CheckpointMeta, NetworkKind, Normalizers, FORMAT_VERSION};
 use crate::config::PolicyConfig;
+use crate::inference::Policy;
 use crate::loss::teacher_loss;
 use crate::nn::init::SeededVarMap;
 use crate::nn::inventory::ParamInventory;
@@ -20,9 +23,12 @@ use crate::nn::observation::ObservationEncoder;
 use crate::nn::store::{frozen_builder, frozen_tensors};
 use crate::nn::vision::Crop;
 use crate::nn::ConditionalUnet1D;
+use crate::normalizer::Normalizer;
 use crate::optim::OptimConfig;
 use crate::rng;
-use crate::sampler::{sample_consistency, sample_ddim, sample_ddpm, sample_heun, SampleConfig};
+use crate::sampler::{
+    sample_consistency, sample_ddim, sample_ddpm, sample_heun, SampleConfig, SamplerKind,
+};
 use crate::schedule::ddpm::DdpmSchedule;
 use crate::schedule::karras::huber_c;
 
@@ -46,8 +52,10 @@ pub struct PresetReport {
     pub teacher_train_steps_per_s: f64,
     pub train_batch: usize,
     /// Encoding one new frame of every camera (what a server does per request; the older frame is cached).
-    /// None where the preset's encoder is not built yet.
+    /// None for a preset without cameras.
     pub encoder_new_frame: Option<Timing>,
+    /// One new frame of every camera encoded, then CP-1 on the cached window (the server's path per chunk).
+    pub cp1_end_to_end: Option<Timing>,
 }
 
 fn time_runs(runs: usize, bar: &ProgressBar, mut f: impl FnMut() -> Result<()>) -> Result<Timing> {
@@ -77,15 +85,25 @@ fn count(config: &crate::nn::UnetConfig) -> Result<usize> {
 pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Result<PresetReport> {
     let dev = Device::Cpu;
     let (tcfg, scfg) = (cfg.teacher_unet(), cfg.student_unet());
+    // Trainable variables for the training row; the sampler rows run the same weights frozen, as a loaded
+    // checkpoint does (and so through the inference kernels).
     let teacher_vars = VarMap::new();
-    let teacher = ConditionalUnet1D::new(
+    let trainable_teacher = ConditionalUnet1D::new(
         &tcfg,
         SeededVarMap::builder(&teacher_vars, 1, DType::F32, &dev),
     )?;
+    let teacher = ConditionalUnet1D::new(
+        &tcfg,
+        frozen_builder(frozen_tensors(&teacher_vars), DType::F32, &dev),
+    )?;
     let student_vars = VarMap::new();
-    let student = ConditionalUnet1D::new(
+    ConditionalUnet1D::new(
         &scfg,
         SeededVarMap::builder(&student_vars, 2, DType::F32, &dev),
+    )?;
+    let student = ConditionalUnet1D::new(
+        &scfg,
+        frozen_builder(frozen_tensors(&student_vars), DType::F32, &dev),
     )?;
     let obs = rng::randn(&mut rng::seeded(3), (1, tcfg.obs_dim), &dev)?;
     let sample_cfg = SampleConfig {
@@ -156,7 +174,15 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
     let obs_b = rng::randn(&mut r, (batch, tcfg.obs_dim), &dev)?;
     let c = huber_c(cfg.horizon, cfg.action_dim);
     let train = time_runs(slow_runs, bar, || {
-        let loss = teacher_loss(&teacher, &edm, &x0, &obs_b, cfg.distill.distance, c, &mut r)?;
+        let loss = teacher_loss(
+            &trainable_teacher,
+            &edm,
+            &x0,
+            &obs_b,
+            cfg.distill.distance,
+            c,
+            &mut r,
+        )?;
         opt.set_learning_rate(ocfg.lr * crate::optim::lr_factor(1000, ocfg.warmup_steps, 10_000));
         opt.backward_step(&loss)?;
         Ok(())
@@ -164,25 +190,48 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
     // Encoder: one new frame per camera, centre crop, batch 1.
     bar.set_message(format!("{} encoder", cfg.name));
     let enc_vars = VarMap::new();
-    let encoder_new_frame =
-        match ObservationEncoder::new(cfg, SeededVarMap::builder(&enc_vars, 5, DType::F32, &dev)) {
-            Ok(enc) => {
-                let size = cfg.observation.image_size;
-                let frame = rng::randn(&mut r, (1, 3, size, size), &dev)?;
-                Some(time_runs(runs, bar, || {
-                    for c in 0..cfg.observation.cameras.len() {
-                        enc.encode_camera(c, &frame, Crop::Center)?;
-                    }
-                    Ok(())
-                })?)
+    let encoder =
+        ObservationEncoder::new(cfg, SeededVarMap::builder(&enc_vars, 5, DType::F32, &dev))
+            .and_then(|_| {
+                ObservationEncoder::new(
+                    cfg,
+                    frozen_builder(frozen_tensors(&enc_vars), DType::F32, &dev),
+                )
+            })
+            .ok();
+    let size = cfg.observation.image_size;
+    let frame = rng::randn(&mut r, (1, 3, size, size), &dev)?;
+    let encoder_new_frame = match &encoder {
+        Some(enc) => Some(time_runs(runs, bar, || {
+            for c in 0..cfg.observation.cameras.len() {
+                enc.encode_camera(c, &frame, Crop::Center)?;
             }
-            Err(_) => {
-                bar.inc(runs as u64);
-                None
-            }
-        };
+            Ok(())
+        })?),
+        None => {
+            bar.inc(runs as u64);
+            None
+        }
+    };
+    bar.set_message(format!("{} end to end", cfg.name));
+    let cp1_end_to_end = match &encoder {
+        Some(_) => Some(end_to_end_cp1(
+            cfg,
+            &student_vars,
+            &enc_vars,
+            &frame,
+            &sample_cfg,
+            runs,
+            bar,
+        )?),
+        None => {
+            bar.inc(runs as u64);
+            None
+        }
+    };
     Ok(PresetReport {
         encoder_new_frame,
+        cp1_end_to_end,
         preset: cfg.name.clone(),
         teacher_params: count(&tcfg)?,
         student_params: count(&scfg)?,
@@ -192,6 +241,52 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
         teacher_train_steps_per_s: 1e3 / train.median_ms,
         train_batch: batch,
     })
+}
+
+/// `policy serve`'s work per chunk with the student's and the encoder's weights: a new frame of every camera
+/// (and the state) pushed, the older frame kept from the last push, CP-1, unnormalised.
+#[allow(clippy::too_many_arguments)]
+fn end_to_end_cp1(
+    cfg: &PolicyConfig,
+    student_vars: &VarMap,
+    encoder_vars: &VarMap,
+    frame: &Tensor,
+    sample_cfg: &SampleConfig,
+    runs: usize,
+    bar: &ProgressBar,
+) -> Result<Timing> {
+    let meta = CheckpointMeta {
+        format_version: FORMAT_VERSION,
+        kind: NetworkKind::ConsistencyStudent,
+        step: 0,
+        seed: 0,
+        config: cfg.clone(),
+    };
+    let state_dim = cfg.observation.state_dim;
+    let normalizers = Normalizers {
+        state: unit_normalizer("state", state_dim)?,
+        action: unit_normalizer("action", cfg.action_dim)?,
+    };
+    let ckpt = Checkpoint::from_varmap(meta, normalizers, student_vars).with_encoder(encoder_vars);
+    let mut policy = Policy::from_checkpoint(&ckpt, DType::F32, &Device::Cpu)?;
+    let images = vec![frame.clone(); cfg.observation.cameras.len()];
+    let state = vec![0.0; state_dim];
+    let mut rng = rng::seeded(6);
+    let mut stamp = 0.0;
+    policy.push_frame(stamp, &images, &state)?; // the older frame of the first window
+    time_runs(runs, bar, || {
+        stamp += 0.1;
+        policy.push_frame(stamp, &images, &state)?;
+        policy.sample(SamplerKind::Cp1, sample_cfg, &mut rng)?;
+        Ok(())
+    })
+}
+
+/// The identity on [-1, 1] for `d` dimensions named `<prefix>_<i>` (the bench's weights are random anyway).
+fn unit_normalizer(prefix: &str, d: usize) -> Result<Normalizer> {
+    let names: Vec<String> = (0..d).map(|i| format!("{prefix}_{i}")).collect();
+    let names: Vec<&str> = names.iter().map(String::as_str).collect();
+    Ok(Normalizer::fit(&names, &[vec![-1.0; d], vec![1.0; d]])?)
 }
 
 /// Peak resident memory of this process (Linux `VmHWM`), in MiB.
@@ -207,7 +302,7 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
         .iter()
         .map(|p| PolicyConfig::preset(p))
         .collect::<Result<_, _>>()?;
-    let per_preset = 4 * runs + 3 * (runs / 4).max(3) + runs;
+    let per_preset = 4 * runs + 3 * (runs / 4).max(3) + 2 * runs;
     let bar = ProgressBar::new((per_preset * configs.len()) as u64).with_style(
         ProgressStyle::with_template("{msg:>16} [{bar:30}] {pos}/{len}").expect("valid template"),
     );
@@ -238,7 +333,13 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
                 "| {} | encoder: one new frame of each camera | - | {:.2} | {:.2} |",
                 r.preset, t.median_ms, t.p90_ms
             ),
-            None => println!("| {} | encoder | - | not built yet | |", r.preset),
+            None => println!("| {} | encoder | - | no cameras | |", r.preset),
+        }
+        if let Some(t) = &r.cp1_end_to_end {
+            println!(
+                "| {} | cp1 end to end: new frame encoded + CP-1 | 1 | {:.2} | {:.2} |",
+                r.preset, t.median_ms, t.p90_ms
+            );
         }
     }
     println!("\n| preset | teacher params | student params | DDIM-15 / CP-1 | bf16 CP-1 max change | teacher train steps/s (batch 64) |");

@@ -11,6 +11,7 @@ use policy::checkpoint::{
 use policy::config::PolicyConfig;
 use policy::nn::init::SeededVarMap;
 use policy::nn::inventory::ParamInventory;
+use policy::nn::store::{frozen_builder, frozen_tensors};
 use policy::nn::{ConditionalUnet1D, Mode};
 use policy::normalizer::Normalizer;
 use policy::rng;
@@ -39,7 +40,11 @@ fn normalizers() -> Normalizers {
     }
 }
 
-fn saved(kind: NetworkKind, name: &str) -> (std::path::PathBuf, ConditionalUnet1D, PolicyConfig) {
+/// A checkpoint of a seeded teacher saved to a fresh directory, with the network, its config and its variables.
+fn saved(
+    kind: NetworkKind,
+    name: &str,
+) -> (std::path::PathBuf, ConditionalUnet1D, PolicyConfig, VarMap) {
     let config = small_config();
     let meta = CheckpointMeta {
         format_version: FORMAT_VERSION,
@@ -58,7 +63,7 @@ fn saved(kind: NetworkKind, name: &str) -> (std::path::PathBuf, ConditionalUnet1
     Checkpoint::from_varmap(meta, normalizers(), &vars)
         .save(&dir)
         .unwrap();
-    (dir, net, config)
+    (dir, net, config, vars)
 }
 
 #[test]
@@ -85,7 +90,7 @@ fn presets_parse_and_the_paper_unet_has_about_67m_parameters() {
 
 #[test]
 fn a_saved_network_loads_with_identical_outputs() {
-    let (dir, net, config) = saved(NetworkKind::EdmTeacher, "roundtrip");
+    let (dir, net, config, vars) = saved(NetworkKind::EdmTeacher, "roundtrip");
     let ckpt = Checkpoint::load(&dir, &DEV).unwrap();
     assert_eq!(ckpt.meta.step, 7);
     assert_eq!(ckpt.normalizers, normalizers());
@@ -99,13 +104,24 @@ fn a_saved_network_loads_with_identical_outputs() {
     let t = Tensor::new(&[10.0f32, -200.0], &DEV).unwrap();
     let a = net.forward(&x, &t, None, &obs, &mut Mode::Eval).unwrap();
     let b = loaded.forward(&x, &t, None, &obs, &mut Mode::Eval).unwrap();
-    assert_eq!(common::max_abs_diff(&a, &b), 0.0);
+    // Loaded weights run the inference kernels (nn/im2col.rs), the trained variables the differentiable
+    // convolutions: the two sum in different orders, so they agree to rounding, not bit for bit.
+    let diff = common::max_abs_diff(&a, &b);
+    assert!(diff < 1e-5, "inference and training paths differ by {diff}");
+    // The file itself loses nothing: the same weights, frozen without a round trip, give identical outputs.
+    let frozen = ConditionalUnet1D::new(
+        &config.teacher_unet(),
+        frozen_builder(frozen_tensors(&vars), DType::F32, &DEV),
+    )
+    .unwrap();
+    let c = frozen.forward(&x, &t, None, &obs, &mut Mode::Eval).unwrap();
+    assert_eq!(common::max_abs_diff(&b, &c), 0.0);
     std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]
 fn a_teacher_checkpoint_is_not_a_student() {
-    let (dir, _, _) = saved(NetworkKind::EdmTeacher, "mismatch");
+    let (dir, _, _, _) = saved(NetworkKind::EdmTeacher, "mismatch");
     let ckpt = Checkpoint::load(&dir, &DEV).unwrap();
     let student = ckpt.meta.config.student_unet();
     match ckpt.unet_tensors(&student) {
@@ -119,7 +135,7 @@ fn a_teacher_checkpoint_is_not_a_student() {
 
 #[test]
 fn corrupt_and_incomplete_checkpoints_are_clear_errors() {
-    let (dir, _, _) = saved(NetworkKind::Ddpm, "corrupt");
+    let (dir, _, _, _) = saved(NetworkKind::Ddpm, "corrupt");
     // a missing tensor is named
     let mut ckpt = Checkpoint::load(&dir, &DEV).unwrap();
     ckpt.tensors.remove("model.final_conv.1.bias");
@@ -156,7 +172,7 @@ fn corrupt_and_incomplete_checkpoints_are_clear_errors() {
 
 #[test]
 fn reduced_precision_weights_load() {
-    let (dir, net, config) = saved(NetworkKind::EdmTeacher, "bf16");
+    let (dir, net, config, _) = saved(NetworkKind::EdmTeacher, "bf16");
     let ckpt = Checkpoint::load(&dir, &DEV).unwrap();
     let half = ckpt.frozen_unet(DType::BF16, &DEV).unwrap();
     let mut r = rng::seeded(3);

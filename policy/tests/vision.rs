@@ -215,3 +215,47 @@ fn paper_encoder_is_robomimic_sized() {
     let f = enc.encode_camera(0, &img, Crop::Center).unwrap();
     assert_eq!(f.dims(), &[1, 64]);
 }
+
+#[test]
+fn paper_encoder_inference_kernels_agree_with_the_training_path() {
+    // Frozen weights on the CPU in f32 run nn/im2col.rs (and nn/skinny.rs where few positions remain, as in
+    // layer3/layer4); trainable variables run the differentiable convolution. Batch 1 is the server's case,
+    // batch 3 a frozen encoder in distillation.
+    let paper = policy::config::PolicyConfig::preset("paper").unwrap();
+    let vars = VarMap::new();
+    let trained = policy::nn::observation::ObservationEncoder::new(
+        &paper,
+        SeededVarMap::builder(&vars, 4, DType::F32, &DEV),
+    )
+    .unwrap();
+    let frozen = policy::nn::observation::ObservationEncoder::new(
+        &paper,
+        frozen_builder(policy::nn::store::frozen_tensors(&vars), DType::F32, &DEV),
+    )
+    .unwrap();
+    for b in [1, 3] {
+        let img = rng::randn(&mut rng::seeded(b as u64), (b, 3, 84, 84), &DEV).unwrap();
+        let want = trained.encode_camera(1, &img, Crop::Center).unwrap();
+        let got = frozen.encode_camera(1, &img, Crop::Center).unwrap();
+        let scale = want
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        let diff = (want - got)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!(scale > 0.0, "features are all zero: nothing compared");
+        assert!(
+            diff <= 1e-4 * scale.max(1.0),
+            "batch {b}: paths differ by {diff} (scale {scale})"
+        );
+    }
+}

@@ -4,10 +4,12 @@
 //! pass feeds it a transposed gradient as the kernel, so the weight gradient of every conv1d is wrong for
 //! batch > 1 (reproduced in `tests/gradients.rs`); its `conv_transpose1d` has no backward at all. These
 //! versions use only slices, stacks, 2-D matmuls and reshapes, whose gradients are right, and keep PyTorch's weight
-//! layouts and names (`weight`, `bias`).
+//! layouts and names (`weight`, `bias`). Without a gradient on the CPU in f32, Conv1d goes through `im2col.rs`.
 
 use candle_core::{Result, Tensor};
 use candle_nn::{Init, VarBuilder};
+
+use super::im2col::{self, Geometry};
 
 pub(super) fn uniform_bound(fan_in: usize) -> Init {
     let b = 1.0 / (fan_in as f64).sqrt();
@@ -76,6 +78,11 @@ impl Conv1d {
         let (p, s) = (self.0.padding, self.0.stride);
         if l + 2 * p < k {
             candle_core::bail!("conv1d: length {l} with padding {p} is shorter than kernel {k}");
+        }
+        if im2col::applies(x, &self.0.weight) {
+            let g = Geometry::one_d(c_in, l, k, s, p);
+            return im2col::conv_forward(&x.unsqueeze(2)?, &self.0.weight, Some(&self.0.bias), &g)?
+                .squeeze(2);
         }
         let l_out = (l + 2 * p - k) / s + 1;
         // Tap kk needs x_padded[kk + s j] for j < l_out: a contiguous run of s * l_out elements from kk, of which

@@ -6,12 +6,14 @@
 //! `index_select` (whose backward is one `index_add`), and the gathered rows meet the weight in a single 2-D
 //! matmul, which candle runs through `gemm` at matmul speed. The weight keeps PyTorch's layout
 //! (C_out, C_in, K, K) and names (`weight`, `bias`), so checkpoints load unchanged. Where no gradient can flow
-//! (inference) candle's own forward runs instead: without a backward to pay for it is as fast or faster.
+//! (inference, a frozen encoder) on the CPU in f32, `im2col.rs` runs instead; in other dtypes and on other
+//! devices, candle's own forward.
 
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
 use super::conv::uniform_bound;
+use super::im2col::{self, Geometry};
 
 /// Conv2d(C_in -> C_out, K x K, stride, padding), with or without a bias.
 pub struct Conv2d {
@@ -76,8 +78,12 @@ impl Conv2d {
         if h + 2 * p < k || w + 2 * p < k {
             candle_core::bail!("conv2d: {h}x{w} input with padding {p} is smaller than kernel {k}");
         }
+        if im2col::applies(x, &self.weight) {
+            let g = Geometry::square(c_in, h, w, k, s, p);
+            return im2col::conv_forward(x, &self.weight, self.bias.as_ref(), &g);
+        }
         if !(self.weight.track_op() || x.track_op()) {
-            // No gradient will flow (inference, a frozen encoder): candle's forward is as fast or faster.
+            // No gradient will flow in another dtype or on another device: candle's own forward.
             let y = x.conv2d(&self.weight, p, s, 1, 1)?;
             return match &self.bias {
                 Some(bias) => y.broadcast_add(&bias.reshape((1, c_out, 1, 1))?),

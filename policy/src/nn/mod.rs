@@ -4,11 +4,13 @@
 pub mod blocks;
 pub mod conv;
 pub mod conv2d;
+pub mod im2col;
 pub mod init;
 pub mod inventory;
 pub mod mode;
 pub mod observation;
 pub mod resnet;
+pub mod skinny;
 pub mod store;
 pub mod unet;
 pub mod vision;
