@@ -2,9 +2,10 @@
 //! the FiLM-conditioned residual block.
 
 use candle_core::{DType, Module, Result, Tensor, D};
-use candle_nn::{GroupNorm, Linear, VarBuilder};
+use candle_nn::{Linear, VarBuilder};
 
 use super::conv::{Conv1d, ConvTranspose1d};
+use super::norm::{Activation, GroupNormAct};
 use super::Mode;
 
 /// Mish(x) = x tanh(softplus(x)) with a softplus that cannot overflow: relu(x) + ln(1 + e^-|x|).
@@ -17,7 +18,7 @@ pub fn mish(x: &Tensor) -> Result<Tensor> {
 /// Conv1d -> GroupNorm -> Mish. Names: `block.0` (conv), `block.1` (group norm).
 pub struct Conv1dBlock {
     conv: Conv1d,
-    norm: GroupNorm,
+    norm: GroupNormAct,
 }
 
 impl Conv1dBlock {
@@ -29,12 +30,12 @@ impl Conv1dBlock {
         vb: VarBuilder,
     ) -> Result<Self> {
         let conv = Conv1d::new(c_in, c_out, kernel, 1, kernel / 2, vb.pp("block.0"))?;
-        let norm = candle_nn::group_norm(n_groups, c_out, 1e-5, vb.pp("block.1"))?;
+        let norm = GroupNormAct::new(n_groups, c_out, 1e-5, Activation::Mish, vb.pp("block.1"))?;
         Ok(Self { conv, norm })
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        mish(&self.norm.forward(&self.conv.forward(x)?)?)
+        self.norm.forward(&self.conv.forward(x)?)
     }
 }
 

@@ -8,6 +8,7 @@ pub mod im2col;
 pub mod init;
 pub mod inventory;
 pub mod mode;
+pub mod norm;
 pub mod observation;
 pub mod resnet;
 pub mod skinny;

@@ -2,11 +2,12 @@
 //! (`policy.md` 6.1). The `lite` trunk is a small stride-2 CNN that trains on two CPU cores.
 
 use candle_core::{DType, Module, Result, Tensor, D};
-use candle_nn::{GroupNorm, Linear, VarBuilder};
+use candle_nn::{Linear, VarBuilder};
 use rand::rngs::StdRng;
 use rand::Rng;
 
 use super::conv2d::Conv2d;
+use super::norm::{Activation, GroupNormAct};
 
 /// Where a crop is taken.
 pub enum Crop<'a> {
@@ -113,7 +114,7 @@ impl SpatialSoftmax {
 
 /// The `lite` trunk: 3x3 stride-2 convolutions, each followed by GroupNorm and ReLU.
 pub struct SmallCnn {
-    layers: Vec<(Conv2d, GroupNorm)>,
+    layers: Vec<(Conv2d, GroupNormAct)>,
 }
 
 impl SmallCnn {
@@ -123,8 +124,13 @@ impl SmallCnn {
         for (i, &c) in channels.iter().enumerate() {
             let conv = Conv2d::new(c_in, c, 3, 2, 1, vb.pp(format!("layers.{i}.conv")))?;
             // C/16 groups as robomimic's GroupNorm swap, at least one.
-            let norm =
-                candle_nn::group_norm((c / 16).max(1), c, 1e-5, vb.pp(format!("layers.{i}.norm")))?;
+            let norm = GroupNormAct::new(
+                (c / 16).max(1),
+                c,
+                1e-5,
+                Activation::Relu,
+                vb.pp(format!("layers.{i}.norm")),
+            )?;
             layers.push((conv, norm));
             c_in = c;
         }
@@ -134,7 +140,7 @@ impl SmallCnn {
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let mut h = x.clone();
         for (conv, norm) in &self.layers {
-            h = norm.forward(&conv.forward(&h)?)?.relu()?;
+            h = norm.forward(&conv.forward(&h)?)?;
         }
         Ok(h)
     }
