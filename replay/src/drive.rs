@@ -25,8 +25,6 @@ const SETTLE: Duration = Duration::from_secs(1);
 const JUDGE_LIMIT: Duration = Duration::from_secs(2);
 /// Longest wall-clock wait for a simulator tick.
 const TICK_LIMIT: Duration = Duration::from_secs(60);
-/// How long daemons that just came up take to learn of a new controller.
-const CONTROLLER_GRACE: Duration = Duration::from_millis(500);
 /// How long the daemons may take to show up.
 const DAEMONS_LIMIT: Duration = Duration::from_secs(30);
 
@@ -111,8 +109,7 @@ pub fn run_on_bus(
             bail!("the {daemon} daemon is not up (waited {DAEMONS_LIMIT:?} for <robot>/alive/{daemon})");
         }
     }
-    // Running daemons report their state; then they need a moment to see this controller's liveliness
-    // token (a daemon just started has not yet, and would hold the robot through the first actions).
+    // Running daemons report their state: then they are subscribed to the episode events and the commands.
     let deadline = Instant::now() + DAEMONS_LIMIT;
     while base_state.get().is_none() || arm_state.get().is_none() {
         if Instant::now() > deadline {
@@ -120,7 +117,6 @@ pub fn run_on_bus(
         }
         std::thread::sleep(Duration::from_millis(10));
     }
-    std::thread::sleep(CONTROLLER_GRACE);
     let mut pacer = Pacer::new(&node, lockstep)?;
     let mut operator = EpisodeOperator::new(node, &task.to_string(), seed)?;
     fn error(what: &'static str) -> impl Fn(String) -> anyhow::Error {
