@@ -1,5 +1,6 @@
-//! Child processes of a session: started from this same executable (or its siblings) and always stopped, even
-//! when the parent returns early with an error.
+//! Child processes of a session: started from this same executable (or its siblings) and always stopped: when
+//! the parent returns early with an error (drop), and when it is killed before it can drop them (the kernel's
+//! parent-death signal).
 
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -25,8 +26,7 @@ impl ChildProcess {
         );
         let out =
             std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
-        let child = Command::new(&path)
-            .args(args)
+        let child = die_with_parent(Command::new(&path).args(args))
             .stdin(Stdio::null())
             .stdout(out.try_clone()?)
             .stderr(out)
@@ -41,8 +41,7 @@ impl ChildProcess {
     /// Runs this executable again with `args` (a node of the session).
     pub fn spawn_self(name: &str, args: &[String]) -> Result<Self> {
         let exe: PathBuf = std::env::current_exe().context("locating the stack executable")?;
-        let child = Command::new(&exe)
-            .args(args)
+        let child = die_with_parent(Command::new(&exe).args(args))
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::inherit())
@@ -53,6 +52,33 @@ impl ChildProcess {
             child,
         })
     }
+}
+
+/// Makes the child get SIGTERM when this process dies, however it dies (a SIGTERM or SIGKILL to the launcher
+/// alone, which runs no destructor), so no simulator, daemon or server outlives its session. Linux sends the
+/// signal when the *thread* that started the child ends: every session starts its children from the main
+/// thread.
+fn die_with_parent(command: &mut Command) -> &mut Command {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::unix::process::CommandExt;
+        let parent = std::process::id() as libc::pid_t;
+        // SAFETY: between fork and exec the closure calls only async-signal-safe functions (prctl, getppid)
+        // and allocates nothing.
+        unsafe {
+            command.pre_exec(move || {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                // The parent may have died before the prctl: then nobody would send the signal.
+                if libc::getppid() != parent {
+                    return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
+                }
+                Ok(())
+            });
+        }
+    }
+    command
 }
 
 impl ChildProcess {

@@ -164,6 +164,29 @@ fn a_distilled_policy_drives_the_simulated_robot_and_every_rollout_is_recorded()
 
 /// The children of process `pid` whose executable is named `name` (from /proc).
 fn children_named(pid: u32, name: &str) -> Vec<u32> {
+    children(pid)
+        .into_iter()
+        .filter(|(_, comm)| comm == name)
+        .map(|(child, _)| child)
+        .collect()
+}
+
+/// Whether process `pid` still runs (a zombie waiting for its reaper does not).
+fn running(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .ok()
+        .and_then(|stat| {
+            let close = stat.rfind(')')?;
+            stat[close + 1..]
+                .split_whitespace()
+                .next()
+                .map(|s| s != "Z")
+        })
+        .unwrap_or(false)
+}
+
+/// The children of process `pid` with their executable names (from /proc).
+fn children(pid: u32) -> Vec<(u32, String)> {
     let mut found = Vec::new();
     for entry in std::fs::read_dir("/proc").unwrap().flatten() {
         let Ok(child) = entry.file_name().to_string_lossy().parse::<u32>() else {
@@ -178,8 +201,8 @@ fn children_named(pid: u32, name: &str) -> Vec<u32> {
         };
         let comm = &stat[open + 1..close];
         let ppid = stat[close + 1..].split_whitespace().nth(1);
-        if comm == name && ppid == Some(&pid.to_string()) {
-            found.push(child);
+        if ppid == Some(&pid.to_string()) {
+            found.push((child, comm.to_string()));
         }
     }
     found
@@ -187,44 +210,11 @@ fn children_named(pid: u32, name: &str) -> Vec<u32> {
 
 #[test]
 fn killing_the_policy_server_stops_the_robot_and_fails_only_that_episode() {
-    let ckpt = Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/lite-cp-lift-cube");
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("eval");
-    let mut eval = Proc::stack(&[
-        "eval",
-        "--ckpt",
-        ckpt.to_str().unwrap(),
-        "--sampler",
-        "cp1",
-        "--task",
-        "lift_cube",
-        "--episodes",
-        "2",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let mut eval = eval_rolling(&out, "2");
     let pid = eval.child().id();
-    // The first episode's recording is open once its rollout runs; a chunk or two later, kill the server.
-    let deadline = std::time::Instant::now() + Duration::from_secs(180);
-    let rolling = || {
-        std::fs::read_dir(&out)
-            .map(|d| {
-                d.flatten()
-                    .any(|e| e.file_name().to_string_lossy().ends_with(".partial.rrd"))
-            })
-            .unwrap_or(false)
-    };
-    while !rolling() {
-        assert!(
-            std::time::Instant::now() < deadline,
-            "the first episode never started"
-        );
-        assert!(
-            eval.child().try_wait().unwrap().is_none(),
-            "eval ended early"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    // A chunk or two into the first episode, kill the server.
     std::thread::sleep(Duration::from_millis(1500));
     let servers = children_named(pid, "policy");
     assert_eq!(servers.len(), 1, "one policy server: {servers:?}");
@@ -254,6 +244,74 @@ fn killing_the_policy_server_stops_the_robot_and_fails_only_that_episode() {
         out.join("logs/policy.1.log").is_file(),
         "the server was restarted"
     );
+}
+
+/// Starts `stack eval` on the committed checkpoint and waits until its first rollout runs.
+fn eval_rolling(out: &Path, episodes: &str) -> Proc {
+    let ckpt = Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/lite-cp-lift-cube");
+    let mut eval = Proc::stack(&[
+        "eval",
+        "--ckpt",
+        ckpt.to_str().unwrap(),
+        "--sampler",
+        "cp1",
+        "--task",
+        "lift_cube",
+        "--episodes",
+        episodes,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    // The first episode's recording is open once its rollout runs.
+    let deadline = std::time::Instant::now() + Duration::from_secs(180);
+    let rolling = || {
+        std::fs::read_dir(out)
+            .map(|d| {
+                d.flatten()
+                    .any(|e| e.file_name().to_string_lossy().ends_with(".partial.rrd"))
+            })
+            .unwrap_or(false)
+    };
+    while !rolling() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the first episode never started"
+        );
+        assert!(
+            eval.child().try_wait().unwrap().is_none(),
+            "eval ended early"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    eval
+}
+
+#[test]
+fn killing_the_evaluation_stops_every_process_it_started() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("eval");
+    let mut eval = eval_rolling(&out, "1");
+    let pid = eval.child().id();
+    let started = children(pid);
+    let names: Vec<&str> = started.iter().map(|(_, n)| n.as_str()).collect();
+    for name in ["sim", "base", "arm", "executor", "policy", "replay"] {
+        assert!(names.contains(&name), "no {name} among {names:?}");
+    }
+    // SIGKILL: the launcher runs no destructor, so only the parent-death signal can stop its children.
+    eval.child().kill().unwrap();
+    eval.child().wait().unwrap();
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    loop {
+        let left: Vec<&(u32, String)> = started.iter().filter(|(p, _)| running(*p)).collect();
+        if left.is_empty() {
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "still running 20 s after the launcher was killed: {left:?}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
 }
 
 #[test]

@@ -289,6 +289,59 @@ fn unit_normalizer(prefix: &str, d: usize) -> Result<Normalizer> {
     Ok(Normalizer::fit(&names, &[vec![-1.0; d], vec![1.0; d]])?)
 }
 
+/// One product shape timed through candle's matmul (gemm) and through `nn::skinny`.
+#[derive(Debug, Clone, Serialize)]
+pub struct KernelTiming {
+    pub rows: usize,
+    pub depth: usize,
+    pub columns: usize,
+    pub gemm: Timing,
+    pub skinny: Timing,
+}
+
+/// The batch-1 shapes of the `paper` networks: the UNet's deepest and middle levels (kernel 5 at 4 and 8
+/// time steps, 1024 and 512 channels), its first level (16 steps), ResNet-18's layer4 and layer3 (9 and 25
+/// positions), and a FiLM linear layer (one column).
+fn bench_kernels(runs: usize, bar: &ProgressBar) -> Result<Vec<KernelTiming>> {
+    let dev = Device::Cpu;
+    let mut r = rng::seeded(7);
+    let shapes = [
+        (1024, 5120, 4),
+        (512, 2560, 8),
+        (256, 1280, 16),
+        (512, 4608, 9),
+        (256, 2304, 25),
+        (2048, 534, 1),
+    ];
+    shapes
+        .iter()
+        .map(|&(rows, depth, columns)| {
+            let w = rng::randn(&mut r, (rows, depth), &dev)?;
+            let x = rng::randn(&mut r, (depth, columns), &dev)?;
+            let gemm = time_runs(runs, bar, || {
+                w.matmul(&x)?;
+                Ok(())
+            })?;
+            let (wv, xt) = (
+                w.flatten_all()?.to_vec1::<f32>()?,
+                x.t()?.flatten_all()?.to_vec1::<f32>()?,
+            );
+            let mut y = vec![0f32; rows * columns];
+            let skinny = time_runs(runs, bar, || {
+                crate::nn::skinny::matmul_wide(&wv, rows, depth, &xt, columns, &mut y);
+                Ok(())
+            })?;
+            Ok(KernelTiming {
+                rows,
+                depth,
+                columns,
+                gemm,
+                skinny,
+            })
+        })
+        .collect()
+}
+
 /// Peak resident memory of this process (Linux `VmHWM`), in MiB.
 pub fn peak_memory_mib() -> Option<f64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -303,13 +356,16 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
         .map(|p| PolicyConfig::preset(p))
         .collect::<Result<_, _>>()?;
     let per_preset = 4 * runs + 3 * (runs / 4).max(3) + 2 * runs;
-    let bar = ProgressBar::new((per_preset * configs.len()) as u64).with_style(
+    let kernel_runs = 2 * 6 * runs;
+    let bar = ProgressBar::new((per_preset * configs.len() + kernel_runs) as u64).with_style(
         ProgressStyle::with_template("{msg:>16} [{bar:30}] {pos}/{len}").expect("valid template"),
     );
     let reports: Vec<PresetReport> = configs
         .iter()
         .map(|c| bench_preset(c, runs, &bar))
         .collect::<Result<_>>()?;
+    bar.set_message("kernels");
+    let kernels = bench_kernels(runs, &bar)?;
     bar.finish_and_clear();
     let peak = peak_memory_mib();
 
@@ -362,6 +418,23 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
             r.teacher_train_steps_per_s
         );
     }
+    println!(
+        "\nWeight x columns products at batch 1 (why `nn::skinny` takes up to {} columns):\n",
+        crate::nn::skinny::MAX_COLUMNS
+    );
+    println!("| weight | columns | gemm ms | skinny ms | skinny weight GB/s |");
+    println!("|---|---:|---:|---:|---:|");
+    for k in &kernels {
+        println!(
+            "| {} x {} | {} | {:.3} | {:.3} | {:.1} |",
+            k.rows,
+            k.depth,
+            k.columns,
+            k.gemm.median_ms,
+            k.skinny.median_ms,
+            (k.rows * k.depth * 4) as f64 / k.skinny.median_ms / 1e6
+        );
+    }
     if let Some(p) = peak {
         println!("\npeak memory: {p:.0} MiB");
     }
@@ -377,7 +450,7 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
             .collect();
         println!(
             "{}",
-            serde_json::json!({"bench": keyed, "peak_memory_mib": peak})
+            serde_json::json!({"bench": keyed, "kernels": kernels, "peak_memory_mib": peak})
         );
     }
     Ok(())

@@ -9,7 +9,7 @@
 
 use rayon::prelude::*;
 
-/// Columns up to which the kernel beats `gemm` here (measured: policy bench, `examples` in the notes).
+/// Columns up to which the kernel beats `gemm` here (`policy bench` prints both for the networks' shapes).
 pub const MAX_COLUMNS: usize = 16;
 
 /// Rows of W per parallel task: large enough that a task outweighs its scheduling.
