@@ -3,8 +3,9 @@
 # `lite` DDPM baseline and EDM teacher (the same schedule: 1200-step cosine, stopped after TEACHER_STEPS),
 # the consistency student distilled from the teacher, then `stack compare` over EPISODES held-out scenes.
 # Every stage is skipped when its output is complete, and a stopped training run continues with --resume, so
-# the whole thing can span sessions. On two cores: about 25 min per teacher, 17 min for the student, and
-# for lift_cube about an hour of evaluation (DDPM-100 and Heun dominate); cube_to_bin episodes are 3x longer.
+# the whole thing can span sessions. On two cores (session 7, with the inference kernels): about 2 min for
+# the 100 demonstrations, 7 to 9 min per teacher and 8 min for the student on one thread each, and for
+# cube_to_bin about 25 s per evaluated episode with the fast samplers, 1 to 2 min with DDPM-100 and Heun.
 #
 # usage: scripts/compare.sh [lift_cube|cube_to_bin]      (WORK=dir to keep the models elsewhere)
 set -euo pipefail
