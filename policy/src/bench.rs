@@ -39,6 +39,14 @@ pub struct Timing {
     pub runs: usize,
 }
 
+/// CP-1 in a reduced precision: its time, and the largest change of the chunk (normalised units) from f32.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReducedPrecision {
+    pub dtype: String,
+    pub timing: Timing,
+    pub max_abs_change: f32,
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct PresetReport {
     pub preset: String,
@@ -46,9 +54,8 @@ pub struct PresetReport {
     pub student_params: usize,
     /// sampler -> network time per chunk
     pub samplers: Vec<(String, usize, Timing)>,
-    pub cp1_bf16: Timing,
-    /// Largest change of the CP-1 chunk (normalised units) from f32 to bf16 weights and activations.
-    pub cp1_bf16_max_abs_change: f32,
+    /// CP-1 with the student's weights and activations in bf16, then in f16.
+    pub cp1_reduced: Vec<ReducedPrecision>,
     pub teacher_train_steps_per_s: f64,
     pub train_batch: usize,
     /// Encoding one new frame of every camera (what a server does per request; the older frame is cached).
@@ -148,22 +155,29 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
         sample_heun(&teacher, &edm, &obs, &sample_cfg, r).map(drop)
     })?;
 
-    // Reduced precision: the same student in bf16.
-    bar.set_message(format!("{} cp1 bf16", cfg.name));
-    let low = ConditionalUnet1D::new(
-        &scfg,
-        frozen_builder(frozen_tensors(&student_vars), DType::BF16, &dev),
-    )?;
-    let obs_low = obs.to_dtype(DType::BF16)?;
-    let cp1_bf16 = time_runs(runs, bar, || {
-        sample_consistency(&low, &edm, &obs_low, &sample_cfg, 1, &mut r)?;
-        Ok(())
-    })?;
-    // Same initial noise for both precisions.
+    // Reduced precision: the same student in bf16 and in f16, against f32 from the same initial noise.
     let full = sample_consistency(&student, &edm, &obs, &sample_cfg, 1, &mut rng::seeded(9))?;
-    let half = sample_consistency(&low, &edm, &obs_low, &sample_cfg, 1, &mut rng::seeded(9))?
-        .to_dtype(DType::F32)?;
-    let change = (full - half)?.abs()?.max_all()?.to_scalar::<f32>()?;
+    let mut cp1_reduced = Vec::new();
+    for dtype in [DType::BF16, DType::F16] {
+        bar.set_message(format!("{} cp1 {dtype:?}", cfg.name));
+        let low = ConditionalUnet1D::new(
+            &scfg,
+            frozen_builder(frozen_tensors(&student_vars), dtype, &dev),
+        )?;
+        let obs_low = obs.to_dtype(dtype)?;
+        let timing = time_runs(runs, bar, || {
+            sample_consistency(&low, &edm, &obs_low, &sample_cfg, 1, &mut r)?;
+            Ok(())
+        })?;
+        let half = sample_consistency(&low, &edm, &obs_low, &sample_cfg, 1, &mut rng::seeded(9))?
+            .to_dtype(DType::F32)?;
+        let change = (&full - half)?.abs()?.max_all()?.to_scalar::<f32>()?;
+        cp1_reduced.push(ReducedPrecision {
+            dtype: format!("{dtype:?}").to_lowercase(),
+            timing,
+            max_abs_change: change,
+        });
+    }
 
     // Teacher training throughput at batch 64.
     bar.set_message(format!("{} train", cfg.name));
@@ -236,8 +250,7 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
         teacher_params: count(&tcfg)?,
         student_params: count(&scfg)?,
         samplers,
-        cp1_bf16,
-        cp1_bf16_max_abs_change: change,
+        cp1_reduced,
         teacher_train_steps_per_s: 1e3 / train.median_ms,
         train_batch: batch,
     })
@@ -355,7 +368,7 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
         .iter()
         .map(|p| PolicyConfig::preset(p))
         .collect::<Result<_, _>>()?;
-    let per_preset = 4 * runs + 3 * (runs / 4).max(3) + 2 * runs;
+    let per_preset = 5 * runs + 3 * (runs / 4).max(3) + 2 * runs;
     let kernel_runs = 2 * 6 * runs;
     let bar = ProgressBar::new((per_preset * configs.len() + kernel_runs) as u64).with_style(
         ProgressStyle::with_template("{msg:>16} [{bar:30}] {pos}/{len}").expect("valid template"),
@@ -380,10 +393,12 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
                 r.preset, t.median_ms, t.p90_ms
             );
         }
-        println!(
-            "| {} | cp1 bf16 | 1 | {:.2} | {:.2} |",
-            r.preset, r.cp1_bf16.median_ms, r.cp1_bf16.p90_ms
-        );
+        for low in &r.cp1_reduced {
+            println!(
+                "| {} | cp1 {} | 1 | {:.2} | {:.2} |",
+                r.preset, low.dtype, low.timing.median_ms, low.timing.p90_ms
+            );
+        }
         match &r.encoder_new_frame {
             Some(t) => println!(
                 "| {} | encoder: one new frame of each camera | - | {:.2} | {:.2} |",
@@ -398,7 +413,7 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
             );
         }
     }
-    println!("\n| preset | teacher params | student params | DDIM-15 / CP-1 | bf16 CP-1 max change | teacher train steps/s (batch 64) |");
+    println!("\n| preset | teacher params | student params | DDIM-15 / CP-1 | CP-1 max change bf16 / f16 | teacher train steps/s (batch 64) |");
     println!("|---|---:|---:|---:|---:|---:|");
     for r in &reports {
         let ms = |n: &str| {
@@ -408,13 +423,18 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
                 .map(|s| s.2.median_ms)
                 .unwrap_or(f64::NAN)
         };
+        let changes: Vec<String> = r
+            .cp1_reduced
+            .iter()
+            .map(|l| format!("{:.4}", l.max_abs_change))
+            .collect();
         println!(
-            "| {} | {} | {} | {:.1}x | {:.4} | {:.2} |",
+            "| {} | {} | {} | {:.1}x | {} | {:.2} |",
             r.preset,
             r.teacher_params,
             r.student_params,
             ms("ddim15") / ms("cp1"),
-            r.cp1_bf16_max_abs_change,
+            changes.join(" / "),
             r.teacher_train_steps_per_s
         );
     }
