@@ -266,7 +266,15 @@ fn goals(rows: &[(Method, Value)]) -> String {
             cp1["success_rate"].as_f64().unwrap_or(0.0),
             heun["success_rate"].as_f64().unwrap_or(0.0),
         );
-        let verdict = if a >= b - 0.05 { "met" } else { "not met" };
+        // A teacher that never succeeds gives nothing to be close to: 0 % against 0 % says only that the
+        // models have not learned the task.
+        let verdict = if b == 0.0 {
+            "not established (the teacher succeeds on no scene)"
+        } else if a >= b - 0.05 {
+            "met"
+        } else {
+            "not met"
+        };
         out += &format!(
             "\n- CP-1 within 5 points of the teacher: **{verdict}** ({:.0} % against {:.0} %, over {} and {} scenes).\n",
             100.0 * a,
@@ -353,6 +361,15 @@ mod tests {
         let text = goals(&rows);
         assert!(text.contains("teacher: **not met**"), "{text}");
         assert!(text.contains("DDIM-15: **not met** (8.0x)"), "{text}");
+        let rows = [
+            row(SamplerKind::Heun, 0.0, 900.0),
+            row(SamplerKind::Cp1, 0.0, 5.0),
+        ];
+        assert!(
+            goals(&rows).contains("teacher: **not established"),
+            "{}",
+            goals(&rows)
+        );
     }
 
     #[test]
