@@ -171,41 +171,34 @@ fn children_named(pid: u32, name: &str) -> Vec<u32> {
         .collect()
 }
 
+/// Process `pid`'s executable name and the fields after it (state, ppid, ...) from /proc/PID/stat.
+fn stat(pid: u32) -> Option<(String, Vec<String>)> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // pid (comm) state ppid ...: comm may hold spaces, so split after its closing parenthesis.
+    let (open, close) = (stat.find('(')?, stat.rfind(')')?);
+    let rest = stat[close + 1..]
+        .split_whitespace()
+        .map(String::from)
+        .collect();
+    Some((stat[open + 1..close].to_string(), rest))
+}
+
 /// Whether process `pid` still runs (a zombie waiting for its reaper does not).
 fn running(pid: u32) -> bool {
-    std::fs::read_to_string(format!("/proc/{pid}/stat"))
-        .ok()
-        .and_then(|stat| {
-            let close = stat.rfind(')')?;
-            stat[close + 1..]
-                .split_whitespace()
-                .next()
-                .map(|s| s != "Z")
-        })
-        .unwrap_or(false)
+    stat(pid).is_some_and(|(_, rest)| rest.first().is_some_and(|state| state != "Z"))
 }
 
 /// The children of process `pid` with their executable names (from /proc).
 fn children(pid: u32) -> Vec<(u32, String)> {
-    let mut found = Vec::new();
-    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(child) = entry.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{child}/stat")) else {
-            continue;
-        };
-        // pid (comm) state ppid ...: comm may hold spaces, so split after its closing parenthesis.
-        let (Some(open), Some(close)) = (stat.find('('), stat.rfind(')')) else {
-            continue;
-        };
-        let comm = &stat[open + 1..close];
-        let ppid = stat[close + 1..].split_whitespace().nth(1);
-        if ppid == Some(&pid.to_string()) {
-            found.push((child, comm.to_string()));
-        }
-    }
-    found
+    std::fs::read_dir("/proc")
+        .unwrap()
+        .flatten()
+        .filter_map(|entry| entry.file_name().to_string_lossy().parse::<u32>().ok())
+        .filter_map(|child| {
+            let (comm, rest) = stat(child)?;
+            (rest.get(1) == Some(&pid.to_string())).then_some((child, comm))
+        })
+        .collect()
 }
 
 #[test]

@@ -237,21 +237,8 @@ fn paper_encoder_inference_kernels_agree_with_the_training_path() {
         let img = rng::randn(&mut rng::seeded(b as u64), (b, 3, 84, 84), &DEV).unwrap();
         let want = trained.encode_camera(1, &img, Crop::Center).unwrap();
         let got = frozen.encode_camera(1, &img, Crop::Center).unwrap();
-        let scale = want
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
-        let diff = (want - got)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let scale = common::max_abs(&want);
+        let diff = common::max_abs_diff(&want, &got);
         assert!(scale > 0.0, "features are all zero: nothing compared");
         assert!(
             diff <= 1e-4 * scale.max(1.0),

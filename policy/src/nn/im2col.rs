@@ -8,9 +8,9 @@
 //! no copy of the weight and lands channels-first. Only where no gradient is needed: training goes through
 //! the differentiable versions in `conv.rs` and `conv2d.rs`.
 
-use candle_core::{DType, Device, Result, Storage, Tensor};
+use candle_core::{Result, Tensor};
 
-use super::skinny;
+use super::{cpu_f32, skinny};
 
 /// The shape of one convolution: input channels and size, kernel, stride and zero padding per axis.
 #[derive(Debug, Clone, Copy)]
@@ -78,10 +78,7 @@ impl Geometry {
 
 /// Whether the fast path applies: a CPU tensor in f32 through which no gradient flows.
 pub fn applies(x: &Tensor, weight: &Tensor) -> bool {
-    matches!(x.device(), Device::Cpu)
-        && x.dtype() == DType::F32
-        && weight.dtype() == DType::F32
-        && !(x.track_op() || weight.track_op())
+    cpu_f32::inference(&[x, weight])
 }
 
 /// x: (B, C_in, H, W); weight: (C_out, C_in, K_h, K_w) or (C_out, C_in, K) in PyTorch's layout; bias (C_out).
@@ -108,10 +105,10 @@ pub fn conv_forward(
     let depth = g.c_in * g.kh * g.kw;
     let mut y = if n <= skinny::MAX_COLUMNS {
         // A few output positions: stream the weight once against all of them.
-        let cols_t = with_cpu_slice(x, |data| gather_rows(data, b, g))?;
+        let cols_t = cpu_f32::with_slice(x, |data| gather_rows(data, b, g))?;
         let weight = weight.contiguous()?;
         let mut y = vec![0f32; c_out * n];
-        with_cpu_slice(&weight, |w| {
+        cpu_f32::with_slice(&weight, |w| {
             skinny::matmul_wide(w, c_out, depth, &cols_t, n, &mut y)
         })?;
         Tensor::from_vec(y, (c_out, n), x.device())?
@@ -119,7 +116,7 @@ pub fn conv_forward(
         let cols = if g.is_pointwise() && b == 1 {
             x.reshape((g.c_in, n))?
         } else {
-            let cols = with_cpu_slice(x, |data| gather_columns(data, b, g))?;
+            let cols = cpu_f32::with_slice(x, |data| gather_columns(data, b, g))?;
             Tensor::from_vec(cols, (depth, n), x.device())?
         };
         weight.reshape((c_out, depth))?.matmul(&cols)?
@@ -133,17 +130,6 @@ pub fn conv_forward(
     } else {
         y.permute((1, 0, 2, 3))?.contiguous()
     }
-}
-
-/// Runs `f` on a CPU tensor's f32 elements in row-major order.
-fn with_cpu_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Result<R> {
-    let t = t.contiguous()?;
-    let (storage, layout) = t.storage_and_layout();
-    let Storage::Cpu(cpu) = &*storage else {
-        candle_core::bail!("im2col: not a CPU tensor");
-    };
-    let data = &cpu.as_slice::<f32>()?[layout.start_offset()..][..t.elem_count()];
-    Ok(f(data))
 }
 
 /// The column matrix (taps x positions), the right operand of `W @ cols`: row r = (c, ky, kx), in the
@@ -227,6 +213,7 @@ fn gather_rows(data: &[f32], b: usize, g: &Geometry) -> Vec<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use candle_core::{DType, Device};
 
     /// The direct definition of a convolution, for comparison.
     fn reference(x: &[f32], b: usize, w: &[f32], c_out: usize, g: &Geometry) -> Vec<f32> {

@@ -4,6 +4,7 @@
 pub mod blocks;
 pub mod conv;
 pub mod conv2d;
+pub mod cpu_f32;
 pub mod im2col;
 pub mod init;
 pub mod inventory;

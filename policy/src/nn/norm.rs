@@ -6,10 +6,11 @@
 //! version is about 17 tensor operations, each allocating and walking the whole tensor, and at batch 1 those
 //! operations cost more than the UNet's arithmetic between its weight reads.
 
-use candle_core::{DType, Device, Module, Result, Storage, Tensor};
+use candle_core::{Module, Result, Tensor};
 use candle_nn::{Init, VarBuilder};
 
 use super::blocks::mish;
+use super::cpu_f32;
 
 /// What follows the normalisation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -71,10 +72,7 @@ impl GroupNormAct {
 
     /// x: (B, C, ...) -> the same shape.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let inference = matches!(x.device(), Device::Cpu)
-            && x.dtype() == DType::F32
-            && self.weight.dtype() == DType::F32
-            && !(x.track_op() || self.weight.track_op() || self.bias.track_op());
+        let inference = cpu_f32::inference(&[x, &self.weight, &self.bias]);
         if inference && x.rank() >= 3 && x.dim(1)? == self.weight.dim(0)? {
             self.fused(x)
         } else {
@@ -83,19 +81,29 @@ impl GroupNormAct {
     }
 
     fn fused(&self, x: &Tensor) -> Result<Tensor> {
-        let x = x.contiguous()?;
         let (b, c) = (x.dim(0)?, x.dim(1)?);
         let per_channel = x.elem_count() / (b * c);
         let per_group = c / self.groups;
         let gamma = self.weight.to_vec1::<f32>()?;
         let beta = self.bias.to_vec1::<f32>()?;
-        let (storage, layout) = x.storage_and_layout();
-        let Storage::Cpu(cpu) = &*storage else {
-            candle_core::bail!("group norm: not a CPU tensor");
-        };
-        let data = &cpu.as_slice::<f32>()?[layout.start_offset()..][..x.elem_count()];
-        let mut out = vec![0f32; data.len()];
         let group_len = per_group * per_channel;
+        let out = cpu_f32::with_slice(x, |data| {
+            self.normalise(data, group_len, per_channel, &gamma, &beta)
+        })?;
+        Tensor::from_vec(out, x.shape(), x.device())
+    }
+
+    /// GroupNorm + activation over contiguous (B, C, ...) elements, one group of `group_len` at a time.
+    fn normalise(
+        &self,
+        data: &[f32],
+        group_len: usize,
+        per_channel: usize,
+        gamma: &[f32],
+        beta: &[f32],
+    ) -> Vec<f32> {
+        let per_group = group_len / per_channel;
+        let mut out = vec![0f32; data.len()];
         for (g, (src, dst)) in data
             .chunks_exact(group_len)
             .zip(out.chunks_exact_mut(group_len))
@@ -120,8 +128,7 @@ impl GroupNormAct {
                 }
             }
         }
-        drop(storage);
-        Tensor::from_vec(out, x.shape(), x.device())
+        out
     }
 }
 
@@ -130,6 +137,7 @@ mod tests {
     use super::*;
     use crate::nn::init::SeededVarMap;
     use crate::nn::store::{frozen_builder, frozen_tensors};
+    use candle_core::{DType, Device};
     use candle_nn::VarMap;
 
     #[test]
