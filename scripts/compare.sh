@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # The comparison report (docs/comparison_<task>.md) from nothing: 100 scripted-expert demonstrations, the
-# `lite` DDPM baseline and EDM teacher (the same schedule: 1200-step cosine, stopped after TEACHER_STEPS),
-# the consistency student distilled from the teacher, then `stack compare` over EPISODES held-out scenes.
+# `lite` DDPM baseline and EDM teacher (the same cosine schedule of TEACHER_SCHEDULE steps, stopped after
+# TEACHER_STEPS; the two train at once, one thread each, logs in WORK/<model>.log), the consistency student
+# distilled from the teacher for STUDENT_STEPS, then `stack compare` over EPISODES held-out scenes.
 # Every stage is skipped when its output is complete, and a stopped training run continues with --resume, so
-# the whole thing can span sessions. On two cores (session 7, with the inference kernels): about 2 min for
-# the 100 demonstrations, 7 to 9 min per teacher and 8 min for the student on one thread each, and for
-# cube_to_bin about 25 s per evaluated episode with the fast samplers, 1 to 2 min with DDPM-100 and Heun.
+# the whole thing can span sessions. On two cores (session 8, with the inference kernels): about 2 min for
+# the 100 demonstrations; a teacher trains at about 1.5 steps/s (batch 16) while the other trains beside it;
+# the student distils at about 0.6 steps/s; for cube_to_bin about 25 s per evaluated episode with the fast
+# samplers, 1 to 2 min with DDPM-100 and Heun.
 #
 # usage: scripts/compare.sh [lift_cube|cube_to_bin]      (WORK=dir to keep the models elsewhere)
 set -euo pipefail
@@ -16,6 +18,8 @@ work="${WORK:-/var/tmp/tidybot-compare/$task}"
 episodes="${EPISODES:-50}"
 slow_episodes="${SLOW_EPISODES:-$episodes}" # DDPM-100 and Heun: about 25x and 40x the time of CP-1 per chunk
 teacher_steps="${TEACHER_STEPS:-500}"
+teacher_schedule="${TEACHER_SCHEDULE:-1200}"
+student_steps="${STUDENT_STEPS:-300}"
 cargo test --workspace --locked --no-run # the binaries, with the test command's features (README)
 bin="$CARGO_TARGET_DIR/debug"
 mkdir -p "$work"
@@ -28,18 +32,23 @@ teacher() { # method, output directory
   if [ ! -f "$2/report.json" ]; then
     resume=()
     [ -f "$2/train_state.json" ] && resume=(--resume)
-    "$bin/policy" train --config lite --method "$1" --dataset "$work/demos" --out "$2" \
-      --steps 1200 --batch-size 16 --lr 3e-4 --warmup-steps 100 --seed 1 \
-      --validate-every 100 --checkpoint-every 100 --stop-after "$teacher_steps" "${resume[@]}"
+    RAYON_NUM_THREADS=1 "$bin/policy" train --config lite --method "$1" --dataset "$work/demos" --out "$2" \
+      --steps "$teacher_schedule" --batch-size 16 --lr 3e-4 --warmup-steps 100 --seed 1 \
+      --validate-every 100 --checkpoint-every 100 --stop-after "$teacher_steps" "${resume[@]}" >"$2.log" 2>&1
   fi
 }
-teacher ddpm "$work/ddpm"
-teacher edm "$work/teacher"
+echo "training the DDPM baseline and the EDM teacher (logs: $work/ddpm.log, $work/teacher.log)"
+teacher ddpm "$work/ddpm" &
+ddpm_job=$!
+teacher edm "$work/teacher" &
+teacher_job=$!
+wait "$ddpm_job" || { echo "DDPM training failed, see $work/ddpm.log" >&2; exit 1; }
+wait "$teacher_job" || { echo "EDM teacher training failed, see $work/teacher.log" >&2; exit 1; }
 if [ ! -f "$work/student/report.json" ]; then
   resume=()
   [ -f "$work/student/train_state.json" ] && resume=(--resume)
   "$bin/policy" distill --teacher "$work/teacher" --dataset "$work/demos" --out "$work/student" \
-    --steps 300 --batch-size 16 --lr 1e-4 --warmup-steps 30 --seed 2 \
+    --steps "$student_steps" --batch-size 16 --lr 1e-4 --warmup-steps 30 --seed 2 \
     --validate-every 100 --checkpoint-every 100 "${resume[@]}"
 fi
 

@@ -57,6 +57,7 @@ fn run_eval(args: &eval::EvalArgs) -> Result<()> {
 }
 
 fn main() -> Result<()> {
+    policy::memory::retain_freed_memory(); // in-process evaluation runs the policy here
     bus::logging::init();
     match Cli::parse().command {
         Command::Bus(cmd) => bus_tools::run(cmd),

@@ -71,6 +71,9 @@ struct StateFile {
     counters: StateCounters,
     kind: NetworkKind,
     options: FitOptions,
+    /// The report up to the saved step (absent in states saved before it was kept).
+    #[serde(default)]
+    history: TrainReport,
 }
 
 const STATE_TENSORS: &str = "train_state.safetensors";
@@ -153,6 +156,7 @@ impl Job<'_> {
             counters,
             kind: self.kind,
             options: self.options.clone(),
+            history: trainer.history().clone(),
         };
         crate::checkpoint::write_atomically(&self.out.join(STATE_JSON), |p| {
             std::fs::write(p, serde_json::to_string_pretty(&file).expect("plain data"))
@@ -202,6 +206,7 @@ impl Job<'_> {
         trainer
             .restore(file.counters, &tensors)
             .with_context(|| format!("restoring {}", path.display()))?;
+        trainer.restore_history(file.history);
         Ok(())
     }
 

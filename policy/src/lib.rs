@@ -11,6 +11,7 @@ pub mod device;
 pub mod fit;
 pub mod inference;
 pub mod loss;
+pub mod memory;
 pub mod nn;
 pub mod normalizer;
 pub mod optim;

@@ -167,6 +167,7 @@ fn load_config(name: &str) -> Result<PolicyConfig> {
 }
 
 fn main() -> Result<()> {
+    policy::memory::retain_freed_memory();
     match Cli::parse().command {
         Command::Train {
             config,

@@ -105,6 +105,32 @@ impl AdamW {
             let Some(g) = grads.get(s.var.as_tensor()) else {
                 continue;
             };
+            if in_place::applies(&s.var, g) {
+                let g = g.contiguous()?;
+                s.m.inplace_op2(
+                    &g,
+                    &in_place::Moment {
+                        beta: c.beta1,
+                        square: false,
+                    },
+                )?;
+                s.v.inplace_op2(
+                    &g,
+                    &in_place::Moment {
+                        beta: c.beta2,
+                        square: true,
+                    },
+                )?;
+                let step = in_place::Step {
+                    decay,
+                    lr: self.lr,
+                    bias1,
+                    bias2,
+                    eps: c.eps,
+                };
+                s.var.inplace_op3(s.m.as_tensor(), s.v.as_tensor(), &step)?;
+                continue;
+            }
             let m = ((s.m.as_tensor() * c.beta1)? + (g * (1.0 - c.beta1))?)?;
             let v = ((s.v.as_tensor() * c.beta2)? + (g.sqr()? * (1.0 - c.beta2))?)?;
             let m_hat = (&m / bias1)?;
@@ -154,6 +180,115 @@ impl AdamW {
     }
 }
 
+/// The update as three passes over memory in place, for f32 variables on the CPU. The tensor expression
+/// above allocates a dozen temporaries per variable and was a sixth of a `lite` training step.
+mod in_place {
+    use candle_core::{bail, CpuStorage, InplaceOp2, InplaceOp3, Layout, Result, Tensor, Var};
+
+    pub fn applies(var: &Var, grad: &Tensor) -> bool {
+        var.device().is_cpu()
+            && var.dtype() == candle_core::DType::F32
+            && grad.dtype() == candle_core::DType::F32
+            && var.is_contiguous()
+    }
+
+    fn slice<'a>(s: &'a CpuStorage, l: &Layout, name: &str) -> Result<&'a [f32]> {
+        match (s, l.contiguous_offsets()) {
+            (CpuStorage::F32(v), Some((a, b))) => Ok(&v[a..b]),
+            _ => bail!("{name}: needs a contiguous f32 tensor"),
+        }
+    }
+
+    fn slice_mut<'a>(s: &'a mut CpuStorage, l: &Layout, name: &str) -> Result<&'a mut [f32]> {
+        match (s, l.contiguous_offsets()) {
+            (CpuStorage::F32(v), Some((a, b))) => Ok(&mut v[a..b]),
+            _ => bail!("{name}: needs a contiguous f32 tensor"),
+        }
+    }
+
+    /// A moment estimate: m <- beta m + (1 - beta) g, or with g squared.
+    pub struct Moment {
+        pub beta: f64,
+        pub square: bool,
+    }
+
+    impl InplaceOp2 for Moment {
+        fn name(&self) -> &'static str {
+            "adamw-moment"
+        }
+
+        fn cpu_fwd(
+            &self,
+            m: &mut CpuStorage,
+            lm: &Layout,
+            g: &CpuStorage,
+            lg: &Layout,
+        ) -> Result<()> {
+            let (m, g) = (slice_mut(m, lm, self.name())?, slice(g, lg, self.name())?);
+            if m.len() != g.len() {
+                bail!(
+                    "adamw-moment: {} moments for {} gradients",
+                    m.len(),
+                    g.len()
+                );
+            }
+            let (keep, add) = (self.beta as f32, (1.0 - self.beta) as f32);
+            if self.square {
+                m.iter_mut()
+                    .zip(g)
+                    .for_each(|(m, g)| *m = *m * keep + g * g * add);
+            } else {
+                m.iter_mut()
+                    .zip(g)
+                    .for_each(|(m, g)| *m = *m * keep + g * add);
+            }
+            Ok(())
+        }
+    }
+
+    /// The decoupled-decay step: w <- w decay - lr m_hat / (sqrt(v_hat) + eps).
+    pub struct Step {
+        pub decay: f64,
+        pub lr: f64,
+        pub bias1: f64,
+        pub bias2: f64,
+        pub eps: f64,
+    }
+
+    impl InplaceOp3 for Step {
+        fn name(&self) -> &'static str {
+            "adamw-step"
+        }
+
+        fn cpu_fwd(
+            &self,
+            w: &mut CpuStorage,
+            lw: &Layout,
+            m: &CpuStorage,
+            lm: &Layout,
+            v: &CpuStorage,
+            lv: &Layout,
+        ) -> Result<()> {
+            let w = slice_mut(w, lw, self.name())?;
+            let (m, v) = (slice(m, lm, self.name())?, slice(v, lv, self.name())?);
+            if w.len() != m.len() || w.len() != v.len() {
+                bail!(
+                    "adamw-step: {} weights, {} and {} moments",
+                    w.len(),
+                    m.len(),
+                    v.len()
+                );
+            }
+            let (decay, lr, eps) = (self.decay as f32, self.lr as f32, self.eps as f32);
+            let (inv1, inv2) = ((1.0 / self.bias1) as f32, (1.0 / self.bias2) as f32);
+            for ((w, m), v) in w.iter_mut().zip(m).zip(v) {
+                *w = *w * decay - lr * (m * inv1) / ((v * inv2).sqrt() + eps);
+            }
+            Ok(())
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -172,9 +307,16 @@ mod tests {
         assert!((f - 0.146).abs() < 0.01, "{f}");
     }
 
-    /// Same trajectory as candle's AdamW, which implements PyTorch's update.
+    /// Same trajectory as candle's AdamW, which implements PyTorch's update: in f32 through the in-place
+    /// update, in f64 through the tensor expression.
     #[test]
     fn matches_candles_adamw() {
+        for dtype in [candle_core::DType::F32, candle_core::DType::F64] {
+            matches_candles_adamw_in(dtype);
+        }
+    }
+
+    fn matches_candles_adamw_in(dtype: candle_core::DType) {
         use candle_nn::Optimizer;
         let dev = Device::Cpu;
         let cfg = OptimConfig {
@@ -183,7 +325,10 @@ mod tests {
             ..Default::default()
         };
         let ours_map = VarMap::new();
-        let w0 = Tensor::new(&[1.0f32, -2.0, 0.5], &dev).unwrap();
+        let w0 = Tensor::new(&[1.0f32, -2.0, 0.5], &dev)
+            .unwrap()
+            .to_dtype(dtype)
+            .unwrap();
         let ours_var = Var::from_tensor(&w0).unwrap();
         ours_map
             .data()
@@ -203,7 +348,10 @@ mod tests {
             },
         )
         .unwrap();
-        let target = Tensor::new(&[0.3f32, 0.1, -0.4], &dev).unwrap();
+        let target = Tensor::new(&[0.3f32, 0.1, -0.4], &dev)
+            .unwrap()
+            .to_dtype(dtype)
+            .unwrap();
         for _ in 0..20 {
             let loss = |v: &Var| (v.as_tensor() - &target).unwrap().sqr().unwrap().sum_all();
             ours.backward_step(&loss(&ours_var).unwrap()).unwrap();
@@ -215,9 +363,11 @@ mod tests {
             .unwrap()
             .max_all()
             .unwrap()
-            .to_scalar::<f32>()
+            .to_dtype(candle_core::DType::F64)
+            .unwrap()
+            .to_scalar::<f64>()
             .unwrap();
-        assert!(d < 1e-6, "{d}");
+        assert!(d < 1e-6, "{dtype:?}: {d}");
         assert_eq!(ours.updates(), 20);
         let state = ours.state();
         assert_eq!(state.len(), 2);

@@ -81,7 +81,8 @@ pub struct RunConfig {
     pub stop_after: Option<usize>,
 }
 
-/// What a run produced.
+/// What a run produced. A run resumed from a saved state reports the whole run: the losses and time of
+/// the parts before travel in the state (`Trainer::history`).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct TrainReport {
     /// Mean training loss per validation interval (or over the whole run).
@@ -89,6 +90,7 @@ pub struct TrainReport {
     /// (step, validation loss).
     pub validation: Vec<(usize, f64)>,
     pub steps_per_s: f64,
+    /// Wall time of the training loop, all parts together.
     pub seconds: f64,
 }
 
@@ -112,6 +114,8 @@ pub struct Trainer {
     opt: AdamW,
     ema: Option<Ema>,
     step: usize,
+    /// The report so far, saved with every checkpoint so that a resumed run reports all of it.
+    history: TrainReport,
 }
 
 impl Trainer {
@@ -122,12 +126,23 @@ impl Trainer {
             opt: AdamW::new(vars, run.optim)?,
             ema: run.ema.map(|(power, max)| Ema::new(power, max)),
             step: 0,
+            history: TrainReport::default(),
         })
     }
 
     /// Steps done so far.
     pub fn step(&self) -> usize {
         self.step
+    }
+
+    /// Losses, validation and time up to the current step (to save beside `state`).
+    pub fn history(&self) -> &TrainReport {
+        &self.history
+    }
+
+    /// Continues the report of the run a state came from (`history` of the run that saved it).
+    pub fn restore_history(&mut self, history: TrainReport) {
+        self.history = history;
     }
 
     pub fn ema(&self) -> Option<&Ema> {
@@ -218,7 +233,10 @@ impl Trainer {
         let run = self.run.clone();
         let start = std::time::Instant::now();
         let first = self.step;
-        let mut report = TrainReport::default();
+        // Earlier parts of this run: their time, and how many steps that time covers (a state saved before
+        // histories were kept has none, so its steps are left out of the rate).
+        let seconds_before = self.history.seconds;
+        let steps_before = self.history.steps_per_s * seconds_before;
         let (mut acc, mut n) = (0.0, 0usize);
         bar.set_length(run.steps as u64);
         bar.set_position(first as u64);
@@ -241,19 +259,27 @@ impl Trainer {
             n += 1;
             bar.inc(1);
             let rate = (self.step - first) as f64 / start.elapsed().as_secs_f64();
+            self.history.seconds = seconds_before + start.elapsed().as_secs_f64();
+            self.history.steps_per_s =
+                (steps_before + (self.step - first) as f64) / self.history.seconds.max(1e-9);
             bar.set_message(format!("loss {:.4} | {rate:.2} steps/s", acc / n as f64));
             let last = self.step == end;
             if (run.validate_every > 0 && self.step % run.validate_every == 0) || last {
-                report.train_losses.push(acc / n as f64);
+                self.history.train_losses.push(acc / n as f64);
                 (acc, n) = (0.0, 0);
                 let validation = validate(self)?;
                 if let Some(v) = validation {
                     bar.println(format!("step {}: validation loss {v:.4}", self.step));
-                    report.validation.push((self.step, v));
+                    self.history.validation.push((self.step, v));
                 }
                 if bar.is_hidden() {
                     // No terminal (a nohup'd run): the log still shows how training goes.
-                    let train = report.train_losses.last().copied().unwrap_or(f64::NAN);
+                    let train = self
+                        .history
+                        .train_losses
+                        .last()
+                        .copied()
+                        .unwrap_or(f64::NAN);
                     let val = validation.map_or("-".to_string(), |v| format!("{v:.4}"));
                     eprintln!(
                         "step {}/{}: train loss {train:.4}, validation loss {val}, {rate:.2} steps/s",
@@ -265,9 +291,7 @@ impl Trainer {
                 checkpoint(self)?;
             }
         }
-        report.seconds = start.elapsed().as_secs_f64();
-        report.steps_per_s = (self.step - first) as f64 / report.seconds.max(1e-9);
-        Ok(report)
+        Ok(self.history.clone())
     }
 }
 

@@ -163,7 +163,7 @@ fn a_stopped_and_resumed_run_ends_where_the_uninterrupted_one_does() {
         stop_after: Some(5),
         ..options(8)
     };
-    train_teacher(
+    let part = train_teacher(
         &config,
         Method::Edm,
         &root,
@@ -178,7 +178,7 @@ fn a_stopped_and_resumed_run_ends_where_the_uninterrupted_one_does() {
         serde_json::from_str(&std::fs::read_to_string(split.join("train_state.json")).unwrap())
             .unwrap();
     assert_eq!(state["counters"]["step"], 5);
-    train_teacher(
+    let resumed = train_teacher(
         &config,
         Method::Edm,
         &root,
@@ -189,6 +189,16 @@ fn a_stopped_and_resumed_run_ends_where_the_uninterrupted_one_does() {
         &hidden(),
     )
     .unwrap();
+    // The resumed run reports the whole run: the first part's validations (and the one at its stop), then
+    // its own, with the same losses as the uninterrupted run at the same steps, and both parts' time.
+    let steps: Vec<usize> = resumed.report.validation.iter().map(|v| v.0).collect();
+    assert_eq!(steps, [3, 5, 6, 8]);
+    for (step, loss) in &report.report.validation {
+        let same = resumed.report.validation.iter().find(|v| v.0 == *step);
+        assert_eq!(same.map(|v| v.1), Some(*loss), "validation at step {step}");
+    }
+    assert!(resumed.report.seconds > part.report.seconds);
+    assert_eq!(resumed.report.train_losses.len(), 4);
     tensors_equal(
         &straight.join("model.safetensors"),
         &split.join("model.safetensors"),

@@ -1,0 +1,25 @@
+//! The allocator setting that tensor work needs on Linux.
+//!
+//! Every candle operation allocates its output. glibc serves blocks over its mmap threshold (128 KiB at
+//! first; one `lite` activation at batch 16 is several MB) with a fresh mapping, and hands the free top of
+//! the heap back to the kernel once it passes the trim threshold. A training step therefore faulted its
+//! whole working set in again, page by page: a third of a `lite` teacher step was page faults. Keeping freed
+//! memory for reuse made that step about 1.6x faster on the 2-core machine (1.2 -> 2.0 steps/s, measured
+//! with the same settings as environment variables). Results do not change: the allocator does no
+//! arithmetic. The cost is that the resident size stays at its peak.
+
+/// Keeps freed memory in the process for the next allocation instead of returning it to the kernel. Call
+/// once at start, before other threads exist; a no-op off glibc.
+pub fn retain_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        // glibc's largest mmap threshold on 64-bit (HEAP_MAX_SIZE / 2); larger blocks still get their own
+        // mapping.
+        const MMAP_THRESHOLD: libc::c_int = 32 << 20;
+        // SAFETY: mallopt only sets glibc's malloc parameters; it is called before any thread allocates.
+        unsafe {
+            libc::mallopt(libc::M_MMAP_THRESHOLD, MMAP_THRESHOLD);
+            libc::mallopt(libc::M_TRIM_THRESHOLD, libc::c_int::MAX);
+        }
+    }
+}
