@@ -44,7 +44,7 @@ impl ConvParams {
 
     /// y (B, C_out, L) + bias per channel.
     fn add_bias(&self, y: &Tensor) -> Result<Tensor> {
-        y.broadcast_add(&self.bias.reshape((1, self.bias.dim(0)?, 1))?)
+        super::channel::scale_shift(y, None, &self.bias)
     }
 }
 

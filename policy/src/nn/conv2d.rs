@@ -110,13 +110,16 @@ impl Conv2d {
             .weight
             .permute((0, 2, 3, 1))?
             .reshape((c_out, k * k * c_in))?;
-        let mut y = rows.matmul(&w2.t()?)?;
-        if let Some(bias) = &self.bias {
-            y = y.broadcast_add(&bias.reshape((1, c_out))?)?;
-        }
-        y.reshape((b, h_out, w_out, c_out))?
+        let y = rows
+            .matmul(&w2.t()?)?
+            .reshape((b, h_out, w_out, c_out))?
             .permute((0, 3, 1, 2))?
-            .contiguous()
+            .contiguous()?;
+        match &self.bias {
+            // After the permute, where each channel is a contiguous run and the bias gradient is cheap.
+            Some(bias) => super::channel::scale_shift(&y, None, bias),
+            None => Ok(y),
+        }
     }
 }
 

@@ -2,6 +2,7 @@
 //! converted to safetensors load by name).
 
 pub mod blocks;
+pub mod channel;
 pub mod conv;
 pub mod conv2d;
 pub mod cpu_f32;

@@ -1,16 +1,16 @@
 //! GroupNorm and the activation after it, as one module: every GroupNorm in Diffusion Policy's UNet is
 //! followed by Mish, and in ResNet-18 and the `lite` CNN mostly by ReLU.
 //!
-//! Training goes through candle's GroupNorm and the activation as tensor ops, which are differentiable. At
-//! inference (the CPU in f32, no gradient) the same arithmetic runs in two passes over the data: candle's
+//! Training goes through candle's GroupNorm arithmetic and the activation as tensor ops, which are
+//! differentiable; the affine step is `channel::scale_shift`, whose gradient is cheap. At inference (the CPU in f32, no gradient) the same arithmetic runs in two passes over the data: candle's
 //! version is about 17 tensor operations, each allocating and walking the whole tensor, and at batch 1 those
 //! operations cost more than the UNet's arithmetic between its weight reads.
 
-use candle_core::{Module, Result, Tensor};
+use candle_core::{Result, Tensor};
 use candle_nn::{Init, VarBuilder};
 
 use super::blocks::mish;
-use super::cpu_f32;
+use super::{channel, cpu_f32};
 
 /// What follows the normalisation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -41,7 +41,6 @@ impl Activation {
 
 /// GroupNorm(groups, channels) with affine weight and bias (names `weight`, `bias`), then `act`.
 pub struct GroupNormAct {
-    norm: candle_nn::GroupNorm,
     weight: Tensor,
     bias: Tensor,
     groups: usize,
@@ -59,9 +58,7 @@ impl GroupNormAct {
     ) -> Result<Self> {
         let weight = vb.get_with_hints(channels, "weight", Init::Const(1.))?;
         let bias = vb.get_with_hints(channels, "bias", Init::Const(0.))?;
-        let norm = candle_nn::GroupNorm::new(weight.clone(), bias.clone(), channels, groups, eps)?;
         Ok(Self {
-            norm,
             weight,
             bias,
             groups,
@@ -76,8 +73,36 @@ impl GroupNormAct {
         if inference && x.rank() >= 3 && x.dim(1)? == self.weight.dim(0)? {
             self.fused(x)
         } else {
-            self.act.tensor(self.norm.forward(x)?)
+            self.act.tensor(self.differentiable(x)?)
         }
+    }
+
+    /// candle's GroupNorm (`candle_nn::GroupNorm::forward`, in f32 for half types), its affine step
+    /// replaced by `channel::scale_shift`.
+    fn differentiable(&self, x: &Tensor) -> Result<Tensor> {
+        let dims = x.dims();
+        if dims.len() < 3 || dims[1] != self.weight.dim(0)? || dims[1] % self.groups != 0 {
+            candle_core::bail!(
+                "GroupNorm({} groups, {} channels): input of shape {dims:?}",
+                self.groups,
+                self.weight.dim(0)?
+            );
+        }
+        let group_len = x.elem_count() / (dims[0] * self.groups);
+        let dtype = x.dtype();
+        let internal = match dtype {
+            candle_core::DType::F16 | candle_core::DType::BF16 => candle_core::DType::F32,
+            d => d,
+        };
+        let grouped = x
+            .reshape((dims[0], self.groups, group_len))?
+            .to_dtype(internal)?;
+        let mean = (grouped.sum_keepdim(2)? / group_len as f64)?;
+        let centred = grouped.broadcast_sub(&mean)?;
+        let var = (centred.sqr()?.sum_keepdim(2)? / group_len as f64)?;
+        let normed = centred.broadcast_div(&(var + self.eps)?.sqrt()?)?;
+        let normed = normed.to_dtype(dtype)?.reshape(dims)?;
+        channel::scale_shift(&normed, Some(&self.weight), &self.bias)
     }
 
     fn fused(&self, x: &Tensor) -> Result<Tensor> {
