@@ -4,10 +4,11 @@
 # TEACHER_STEPS; the two train at once, one thread each, logs in WORK/<model>.log), the consistency student
 # distilled from the teacher for STUDENT_STEPS, then `stack compare` over EPISODES held-out scenes.
 # Every stage is skipped when its output is complete, and a stopped training run continues with --resume, so
-# the whole thing can span sessions. On two cores (session 8, with the inference kernels): about 2 min for
-# the 100 demonstrations; a teacher trains at about 1.5 steps/s (batch 16) while the other trains beside it;
-# the student distils at about 0.6 steps/s; for cube_to_bin about 25 s per evaluated episode with the fast
-# samplers, 1 to 2 min with DDPM-100 and Heun.
+# the whole thing can span sessions. On two cores (session 8): about 2 min for the 100 demonstrations; a
+# teacher trains at 2.4 steps/s (batch 16) while the other trains beside it (4 steps/s alone), so
+# TEACHER_SCHEDULE=3000 TEACHER_STEPS=3000 takes about 20 min; the student distils at 1.7 steps/s
+# (STUDENT_STEPS=1000: 10 min). An evaluated lift_cube episode takes 8 to 30 s depending on the sampler; a
+# cube_to_bin one about 25 s with the fast samplers, 1 to 2 min with DDPM-100 and Heun.
 #
 # usage: scripts/compare.sh [lift_cube|cube_to_bin]      (WORK=dir to keep the models elsewhere)
 set -euo pipefail

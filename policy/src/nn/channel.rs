@@ -39,12 +39,19 @@ pub fn scale_shift(x: &Tensor, scale: Option<&Tensor>, shift: &Tensor) -> Result
     }
 }
 
-/// The (B, C, S) view of a contiguous (B, C, ...) tensor's data, and the C-vectors beside it.
+/// A contiguous (B, C, ...) tensor's data as runs of one channel, and the C-vectors that go with it.
+struct ChannelView<'a> {
+    data: &'a [f32],
+    vectors: Vec<&'a [f32]>,
+    /// The length of one channel's run: the product of the dimensions after C.
+    per_channel: usize,
+}
+
 fn slices<'a>(
     x: (&'a CpuStorage, &Layout),
     vectors: &[(&'a CpuStorage, &Layout)],
     name: &str,
-) -> Result<(&'a [f32], Vec<&'a [f32]>, usize)> {
+) -> Result<ChannelView<'a>> {
     let f32_slice = |(s, l): (&'a CpuStorage, &Layout)| -> Result<&'a [f32]> {
         match (s, l.contiguous_offsets()) {
             (CpuStorage::F32(v), Some((a, b))) => Ok(&v[a..b]),
@@ -63,8 +70,12 @@ fn slices<'a>(
             f32_slice(v)
         })
         .collect::<Result<Vec<_>>>()?;
-    let per_channel = if b * c == 0 { 0 } else { data.len() / (b * c) };
-    Ok((data, vectors, per_channel))
+    let per_channel = data.len().checked_div(b * c).unwrap_or(0);
+    Ok(ChannelView {
+        data,
+        vectors,
+        per_channel,
+    })
 }
 
 /// y = x * scale[c] + shift[c], over channel runs of `per_channel` values.
@@ -97,8 +108,8 @@ impl CustomOp2 for Shift {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (x, v, per_channel) = slices((s1, l1), &[(s2, l2)], self.name())?;
-        let y = affine(x, None, v[0], per_channel);
+        let v = slices((s1, l1), &[(s2, l2)], self.name())?;
+        let y = affine(v.data, None, v.vectors[0], v.per_channel);
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
 
@@ -133,8 +144,8 @@ impl CustomOp3 for ScaleShift {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (x, v, per_channel) = slices((s1, l1), &[(s2, l2), (s3, l3)], self.name())?;
-        let y = affine(x, Some(v[0]), v[1], per_channel);
+        let v = slices((s1, l1), &[(s2, l2), (s3, l3)], self.name())?;
+        let y = affine(v.data, Some(v.vectors[0]), v.vectors[1], v.per_channel);
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
 
@@ -169,8 +180,9 @@ impl CustomOp2 for ChannelSums {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (grad, _, per_channel) = slices((s1, l1), &[], self.name())?;
-        let (x, _, _) = slices((s2, l2), &[], self.name())?;
+        let grad_view = slices((s1, l1), &[], self.name())?;
+        let (grad, per_channel) = (grad_view.data, grad_view.per_channel);
+        let x = slices((s2, l2), &[], self.name())?.data;
         if x.len() != grad.len() {
             bail!(
                 "channel-sums: {} gradients for {} inputs",
