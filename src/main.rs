@@ -41,6 +41,9 @@ enum Command {
     Demo {
         #[arg(long, default_value_t = 3)]
         episodes: u64,
+        /// cp1 (one network evaluation per chunk) or cp3 (three; more successful with the committed model).
+        #[arg(long, value_enum, default_value = "cp1")]
+        sampler: policy::sampler::SamplerKind,
         /// Where the recordings go.
         #[arg(long, default_value = "demo")]
         out: std::path::PathBuf,
@@ -70,9 +73,14 @@ fn main() -> Result<()> {
             println!("{report}");
             Ok(())
         }
-        Command::Demo { episodes, out } => {
+        Command::Demo {
+            episodes,
+            sampler,
+            out,
+        } => {
             let demo = eval::EvalArgs::demo();
             let args = eval::EvalArgs {
+                sampler,
                 scenes: eval::Scenes {
                     episodes,
                     ..demo.scenes
