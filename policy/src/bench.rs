@@ -58,6 +58,9 @@ pub struct PresetReport {
     pub cp1_reduced: Vec<ReducedPrecision>,
     pub teacher_train_steps_per_s: f64,
     pub train_batch: usize,
+    /// A whole teacher training step at batch 16 as `policy train` runs it: both cameras' two frames
+    /// through the trainable encoder (random crops), the EDM loss, backward, AdamW. None without cameras.
+    pub full_train_steps_per_s: Option<f64>,
     /// Encoding one new frame of every camera (what a server does per request; the older frame is cached).
     /// None for a preset without cameras.
     pub encoder_new_frame: Option<Timing>,
@@ -243,7 +246,16 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
             None
         }
     };
+    bar.set_message(format!("{} train, encoder", cfg.name));
+    let full_train = match &encoder {
+        Some(_) => Some(full_teacher_step(cfg, slow_runs, bar)?),
+        None => {
+            bar.inc(slow_runs as u64);
+            None
+        }
+    };
     Ok(PresetReport {
+        full_train_steps_per_s: full_train.map(|t| 1e3 / t.median_ms),
         encoder_new_frame,
         cp1_end_to_end,
         preset: cfg.name.clone(),
@@ -253,6 +265,50 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
         cp1_reduced,
         teacher_train_steps_per_s: 1e3 / train.median_ms,
         train_batch: batch,
+    })
+}
+
+/// The batch size of the whole-step training row: `scripts/compare.sh`'s.
+const FULL_TRAIN_BATCH: usize = 16;
+
+/// One teacher training step as `policy train --method edm` takes it, on random images, states and actions.
+fn full_teacher_step(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Result<Timing> {
+    let dev = Device::Cpu;
+    let vars = VarMap::new();
+    let vb = SeededVarMap::builder(&vars, 7, DType::F32, &dev);
+    let net = ConditionalUnet1D::new(&cfg.teacher_unet(), vb.pp("model"))?;
+    let encoder = ObservationEncoder::new(cfg, vb)?;
+    let mut opt = crate::optim::AdamW::new(&vars, OptimConfig::default())?;
+    let mut r = rng::seeded(8);
+    let (b, size) = (FULL_TRAIN_BATCH, cfg.observation.image_size);
+    let mut uniform = |shape: &[usize]| -> Result<Tensor> {
+        Ok(rng::randn(&mut r, shape, &dev)?.clamp(-1f32, 1f32)?)
+    };
+    let mut images = Vec::new();
+    let mut states = Vec::new();
+    for _ in 0..cfg.n_obs_steps {
+        let per_camera = (0..cfg.observation.cameras.len())
+            .map(|_| uniform(&[b, 3, size, size]))
+            .collect::<Result<Vec<_>>>()?;
+        images.push(per_camera);
+        states.push(uniform(&[b, cfg.observation.state_dim])?);
+    }
+    let actions = uniform(&[b, cfg.horizon, cfg.action_dim])?;
+    let c = huber_c(cfg.horizon, cfg.action_dim);
+    let mut step_rng = rng::seeded(9);
+    time_runs(runs, bar, || {
+        let obs = encoder.encode_window(&images, &states, Crop::Random(&mut step_rng))?;
+        let loss = teacher_loss(
+            &net,
+            &cfg.edm,
+            &actions,
+            &obs,
+            cfg.distill.distance,
+            c,
+            &mut step_rng,
+        )?;
+        opt.backward_step(&loss)?;
+        Ok(())
     })
 }
 
@@ -368,7 +424,7 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
         .iter()
         .map(|p| PolicyConfig::preset(p))
         .collect::<Result<_, _>>()?;
-    let per_preset = 5 * runs + 3 * (runs / 4).max(3) + 2 * runs;
+    let per_preset = 5 * runs + 4 * (runs / 4).max(3) + 2 * runs;
     let kernel_runs = 2 * 6 * runs;
     let bar = ProgressBar::new((per_preset * configs.len() + kernel_runs) as u64).with_style(
         ProgressStyle::with_template("{msg:>16} [{bar:30}] {pos}/{len}").expect("valid template"),
@@ -413,8 +469,8 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
             );
         }
     }
-    println!("\n| preset | teacher params | student params | DDIM-15 / CP-1 | CP-1 max change bf16 / f16 | teacher train steps/s (batch 64) |");
-    println!("|---|---:|---:|---:|---:|---:|");
+    println!("\n| preset | teacher params | student params | DDIM-15 / CP-1 | CP-1 max change bf16 / f16 | teacher train steps/s (UNet only, batch 64) | teacher train steps/s (encoder included, batch {FULL_TRAIN_BATCH}) |");
+    println!("|---|---:|---:|---:|---:|---:|---:|");
     for r in &reports {
         let ms = |n: &str| {
             r.samplers
@@ -428,8 +484,11 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
             .iter()
             .map(|l| format!("{:.4}", l.max_abs_change))
             .collect();
+        let full = r
+            .full_train_steps_per_s
+            .map_or("-".to_string(), |v| format!("{v:.2}"));
         println!(
-            "| {} | {} | {} | {:.1}x | {} | {:.2} |",
+            "| {} | {} | {} | {:.1}x | {} | {:.2} | {full} |",
             r.preset,
             r.teacher_params,
             r.student_params,
