@@ -185,25 +185,13 @@ impl AdamW {
 mod in_place {
     use candle_core::{bail, CpuStorage, InplaceOp2, InplaceOp3, Layout, Result, Tensor, Var};
 
+    use crate::nn::cpu_f32::{storage_slice, storage_slice_mut};
+
     pub fn applies(var: &Var, grad: &Tensor) -> bool {
         var.device().is_cpu()
             && var.dtype() == candle_core::DType::F32
             && grad.dtype() == candle_core::DType::F32
             && var.is_contiguous()
-    }
-
-    fn slice<'a>(s: &'a CpuStorage, l: &Layout, name: &str) -> Result<&'a [f32]> {
-        match (s, l.contiguous_offsets()) {
-            (CpuStorage::F32(v), Some((a, b))) => Ok(&v[a..b]),
-            _ => bail!("{name}: needs a contiguous f32 tensor"),
-        }
-    }
-
-    fn slice_mut<'a>(s: &'a mut CpuStorage, l: &Layout, name: &str) -> Result<&'a mut [f32]> {
-        match (s, l.contiguous_offsets()) {
-            (CpuStorage::F32(v), Some((a, b))) => Ok(&mut v[a..b]),
-            _ => bail!("{name}: needs a contiguous f32 tensor"),
-        }
     }
 
     /// A moment estimate: m <- beta m + (1 - beta) g, or with g squared.
@@ -224,7 +212,10 @@ mod in_place {
             g: &CpuStorage,
             lg: &Layout,
         ) -> Result<()> {
-            let (m, g) = (slice_mut(m, lm, self.name())?, slice(g, lg, self.name())?);
+            let (m, g) = (
+                storage_slice_mut(m, lm, self.name())?,
+                storage_slice(g, lg, self.name())?,
+            );
             if m.len() != g.len() {
                 bail!(
                     "adamw-moment: {} moments for {} gradients",
@@ -269,8 +260,11 @@ mod in_place {
             v: &CpuStorage,
             lv: &Layout,
         ) -> Result<()> {
-            let w = slice_mut(w, lw, self.name())?;
-            let (m, v) = (slice(m, lm, self.name())?, slice(v, lv, self.name())?);
+            let w = storage_slice_mut(w, lw, self.name())?;
+            let (m, v) = (
+                storage_slice(m, lm, self.name())?,
+                storage_slice(v, lv, self.name())?,
+            );
             if w.len() != m.len() || w.len() != v.len() {
                 bail!(
                     "adamw-step: {} weights, {} and {} moments",

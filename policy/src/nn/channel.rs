@@ -52,12 +52,7 @@ fn slices<'a>(
     vectors: &[(&'a CpuStorage, &Layout)],
     name: &str,
 ) -> Result<ChannelView<'a>> {
-    let f32_slice = |(s, l): (&'a CpuStorage, &Layout)| -> Result<&'a [f32]> {
-        match (s, l.contiguous_offsets()) {
-            (CpuStorage::F32(v), Some((a, b))) => Ok(&v[a..b]),
-            _ => bail!("{name}: needs contiguous f32 tensors"),
-        }
-    };
+    let f32_slice = |(s, l): (&'a CpuStorage, &Layout)| super::cpu_f32::storage_slice(s, l, name);
     let data = f32_slice(x)?;
     let dims = x.1.dims();
     let (b, c) = (dims[0], dims[1]);
