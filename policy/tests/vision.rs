@@ -246,3 +246,48 @@ fn paper_encoder_inference_kernels_agree_with_the_training_path() {
         );
     }
 }
+
+#[test]
+fn paper_encoder_trains_end_to_end() {
+    // A backward pass through both ResNet-18 trunks reaches every parameter (candle's max pool 3/2 has no
+    // backward; the trunk's training path pools through strided views instead).
+    let paper = policy::config::PolicyConfig::preset("paper").unwrap();
+    let vars = VarMap::new();
+    let encoder = policy::nn::observation::ObservationEncoder::new(
+        &paper,
+        SeededVarMap::builder(&vars, 5, DType::F32, &DEV),
+    )
+    .unwrap();
+    let img = rng::randn(&mut rng::seeded(6), (2, 3, 84, 84), &DEV).unwrap();
+    let features = encoder.encode_camera(0, &img, Crop::Center).unwrap();
+    let grads = features
+        .sqr()
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap();
+    let camera_vars: Vec<_> = vars
+        .data()
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|(name, _)| name.contains("base"))
+        .map(|(name, v)| (name.clone(), v.clone()))
+        .collect();
+    assert!(
+        !camera_vars.is_empty(),
+        "no parameters of the base camera's trunk"
+    );
+    for (name, var) in &camera_vars {
+        let g = grads
+            .get(var.as_tensor())
+            .unwrap_or_else(|| panic!("no gradient for {name}"));
+        assert!(common::max_abs(g).is_finite(), "{name}");
+    }
+    let conv1 = camera_vars
+        .iter()
+        .find(|(n, _)| n.contains("nets.0.weight"))
+        .expect("the first convolution");
+    assert!(common::max_abs(grads.get(conv1.1.as_tensor()).unwrap()) > 0.0);
+}

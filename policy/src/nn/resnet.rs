@@ -92,12 +92,83 @@ impl ResNet18 {
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let h = self.norm1.forward(&self.conv1.forward(x)?)?;
-        // max pool 3 / stride 2 / padding 1: after the ReLU every value is >= 0, so zero padding is as good
-        // as -inf padding (candle's max_pool2d has no padding).
-        let h = h
-            .pad_with_zeros(2, 1, 1)?
-            .pad_with_zeros(3, 1, 1)?
-            .max_pool2d_with_stride(3, 2)?;
+        let h = max_pool_3_stride_2(&h)?;
         self.layers.iter().try_fold(h, |h, block| block.forward(&h))
+    }
+}
+
+/// torchvision's max pool (kernel 3, stride 2, padding 1) over (B, C, H, W) values that are all >= 0 (it
+/// follows a ReLU), so zero padding is as good as -inf padding (candle's max_pool2d has none).
+fn max_pool_3_stride_2(h: &Tensor) -> Result<Tensor> {
+    let padded = h.pad_with_zeros(2, 1, 1)?.pad_with_zeros(3, 1, 1)?;
+    if !padded.track_op() {
+        return padded.max_pool2d_with_stride(3, 2);
+    }
+    // candle has no backward for a pool whose window is wider than its stride: in training, the maximum of
+    // the nine window taps, each a strided view (`maximum` has a backward; where two taps tie, both get the
+    // gradient, which after a ReLU happens at exact zeros, whose gradient the ReLU stops anyway).
+    let (b, c, hp, wp) = padded.dims4()?;
+    let (ho, wo) = ((hp - 3) / 2 + 1, (wp - 3) / 2 + 1);
+    // One more zero row and column, so that every tap can take 2 x out values before keeping every other one;
+    // the added ones are never kept.
+    let padded = padded.pad_with_zeros(2, 0, 1)?.pad_with_zeros(3, 0, 1)?;
+    let tap = |dy: usize, dx: usize| -> Result<Tensor> {
+        padded
+            .narrow(2, dy, 2 * ho)?
+            .narrow(3, dx, 2 * wo)?
+            .reshape((b, c, ho, 2, wo, 2))?
+            .narrow(3, 0, 1)?
+            .narrow(5, 0, 1)?
+            .reshape((b, c, ho, wo))
+    };
+    let mut out = tap(0, 0)?;
+    for (dy, dx) in (0..3).flat_map(|dy| (0..3).map(move |dx| (dy, dx))).skip(1) {
+        out = out.maximum(&tap(dy, dx)?)?;
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use candle_core::{Device, Var};
+
+    use super::*;
+
+    /// The training path of the pool equals candle's pool (the inference path) on odd and even sizes, and
+    /// passes a gradient back to its input, which candle's own pool refuses to. Inputs are positive, as after
+    /// the ReLU (strictly, to keep ties out of the gradient's sum).
+    #[test]
+    fn max_pool_trains_and_matches_candles() {
+        for (h, w) in [(38, 38), (7, 10)] {
+            let x = crate::rng::randn(
+                &mut crate::rng::seeded(h as u64),
+                (2, 3, h, w),
+                &Device::Cpu,
+            )
+            .unwrap()
+            .abs()
+            .unwrap()
+            .affine(1.0, 0.1)
+            .unwrap();
+            let want = max_pool_3_stride_2(&x).unwrap();
+            let var = Var::from_tensor(&x).unwrap();
+            let got = max_pool_3_stride_2(var.as_tensor()).unwrap();
+            assert_eq!(got.dims(), want.dims());
+            let diff: f32 = (&got - &want)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar()
+                .unwrap();
+            assert_eq!(diff, 0.0, "{h}x{w}");
+            let grads = got.sum_all().unwrap().backward().unwrap();
+            let g = grads.get(&var).expect("a gradient reaches the input");
+            // Positive values never tie with the padding (and tie with each other with probability 0), so
+            // each output's gradient goes whole to the one input it took its value from.
+            let total: f32 = g.sum_all().unwrap().to_scalar().unwrap();
+            assert_eq!(total, got.elem_count() as f32);
+        }
     }
 }
