@@ -21,4 +21,7 @@ pub mod sampler;
 pub mod schedule;
 pub mod serve;
 pub mod train;
+
+#[cfg(test)]
+mod testing;
 pub mod warm_start;

@@ -351,16 +351,7 @@ mod tests {
             ours.backward_step(&loss(&ours_var).unwrap()).unwrap();
             theirs.backward_step(&loss(&theirs_var).unwrap()).unwrap();
         }
-        let d = (ours_var.as_tensor() - theirs_var.as_tensor())
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_dtype(candle_core::DType::F64)
-            .unwrap()
-            .to_scalar::<f64>()
-            .unwrap();
+        let d = crate::testing::max_abs_diff(ours_var.as_tensor(), theirs_var.as_tensor());
         assert!(d < 1e-6, "{dtype:?}: {d}");
         assert_eq!(ours.updates(), 20);
         let state = ours.state();

@@ -211,29 +211,10 @@ mod tests {
     use super::*;
     use candle_core::{Device, Var};
 
-    fn randn(shape: &[usize], seed: u64) -> Tensor {
-        let n: usize = shape.iter().product();
-        let mut state = seed;
-        let data: Vec<f32> = (0..n)
-            .map(|_| {
-                state = state
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                ((state >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-            })
-            .collect();
-        Tensor::from_vec(data, shape, &Device::Cpu).unwrap()
-    }
+    use crate::testing::max_abs_diff;
 
-    fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
-        (a - b)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar()
-            .unwrap()
+    fn randn(shape: &[usize], seed: u64) -> Tensor {
+        crate::rng::randn(&mut crate::rng::seeded(seed), shape, &Device::Cpu).unwrap()
     }
 
     /// The custom ops against the broadcast expression: values and every gradient, with and without a
@@ -256,7 +237,7 @@ mod tests {
             let reference = y
                 .broadcast_add(&shift.reshape((1, 4, 1, 1)).unwrap())
                 .unwrap();
-            assert!(max_diff(&ours, &reference) < 1e-6);
+            assert!(max_abs_diff(&ours, &reference) < 1e-6);
             let loss = |t: &Tensor| (t * &weights).unwrap().sum_all().unwrap();
             let (g_ours, g_ref) = (
                 loss(&ours).backward().unwrap(),
@@ -269,10 +250,10 @@ mod tests {
             for v in vars {
                 let (a, b) = (g_ours.get(v).unwrap(), g_ref.get(v).unwrap());
                 assert!(
-                    max_diff(a, b) < 1e-5,
+                    max_abs_diff(a, b) < 1e-5,
                     "gradient of {:?}: {}",
                     v.dims(),
-                    max_diff(a, b)
+                    max_abs_diff(a, b)
                 );
             }
         }

@@ -2,9 +2,10 @@
 //! followed by Mish, and in ResNet-18 and the `lite` CNN mostly by ReLU.
 //!
 //! Training goes through candle's GroupNorm arithmetic and the activation as tensor ops, which are
-//! differentiable; the affine step is `channel::scale_shift`, whose gradient is cheap. At inference (the CPU in f32, no gradient) the same arithmetic runs in two passes over the data: candle's
-//! version is about 17 tensor operations, each allocating and walking the whole tensor, and at batch 1 those
-//! operations cost more than the UNet's arithmetic between its weight reads.
+//! differentiable; the affine step is `channel::scale_shift`, whose gradient is cheap. At inference (the CPU
+//! in f32, no gradient) the same arithmetic runs in two passes over the data: candle's version is about 17
+//! tensor operations, each allocating and walking the whole tensor, and at batch 1 those operations cost
+//! more than the UNet's arithmetic between its weight reads.
 
 use candle_core::{Result, Tensor};
 use candle_nn::{Init, VarBuilder};
@@ -200,14 +201,7 @@ mod tests {
                 let want = trainable.forward(&x).unwrap();
                 let got = frozen.forward(&x).unwrap();
                 assert_eq!(want.dims(), got.dims());
-                let diff = (want - got)
-                    .unwrap()
-                    .abs()
-                    .unwrap()
-                    .max_all()
-                    .unwrap()
-                    .to_scalar::<f32>()
-                    .unwrap();
+                let diff = crate::testing::max_abs_diff(&want, &got);
                 assert!(diff < 1e-5, "{act:?} {shape:?}: {diff}");
             }
         }

@@ -154,14 +154,7 @@ mod tests {
             let var = Var::from_tensor(&x).unwrap();
             let got = max_pool_3_stride_2(var.as_tensor()).unwrap();
             assert_eq!(got.dims(), want.dims());
-            let diff: f32 = (&got - &want)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .max_all()
-                .unwrap()
-                .to_scalar()
-                .unwrap();
+            let diff = crate::testing::max_abs_diff(&got, &want);
             assert_eq!(diff, 0.0, "{h}x{w}");
             let grads = got.sum_all().unwrap().backward().unwrap();
             let g = grads.get(&var).expect("a gradient reaches the input");
