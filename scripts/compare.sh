@@ -10,7 +10,8 @@
 # (STUDENT_STEPS=1000: 10 min). An evaluated lift_cube episode takes 8 to 30 s depending on the sampler; a
 # cube_to_bin one about 25 s with the fast samplers, 1 to 2 min with DDPM-100 and Heun.
 #
-# usage: scripts/compare.sh [lift_cube|cube_to_bin]      (WORK=dir to keep the models elsewhere)
+# usage: scripts/compare.sh [lift_cube|cube_to_bin]      (WORK=dir to keep the models elsewhere, BIN=dir for
+# binaries copied from target/debug)
 set -euo pipefail
 source "$(dirname "$0")/env.sh"
 cd "$REPO_ROOT"
@@ -21,8 +22,13 @@ slow_episodes="${SLOW_EPISODES:-$episodes}" # DDPM-100 and Heun: about 25x and 4
 teacher_steps="${TEACHER_STEPS:-500}"
 teacher_schedule="${TEACHER_SCHEDULE:-1200}"
 student_steps="${STUDENT_STEPS:-300}"
-cargo test --workspace --locked --no-run # the binaries, with the test command's features (README)
-bin="$CARGO_TARGET_DIR/debug"
+# BIN=dir runs binaries copied elsewhere, so a run that spans hours is not changed by rebuilds meanwhile.
+if [ -n "${BIN:-}" ]; then
+  bin="$BIN"
+else
+  cargo test --workspace --locked --no-run # the binaries, with the test command's features (README)
+  bin="$CARGO_TARGET_DIR/debug"
+fi
 mkdir -p "$work"
 
 if [ ! -f "$work/demos/meta/info.json" ]; then
