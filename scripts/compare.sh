@@ -22,6 +22,7 @@ slow_episodes="${SLOW_EPISODES:-$episodes}" # DDPM-100 and Heun: about 25x and 4
 teacher_steps="${TEACHER_STEPS:-500}"
 teacher_schedule="${TEACHER_SCHEDULE:-1200}"
 student_steps="${STUDENT_STEPS:-300}"
+keep_every="${KEEP_EVERY:-0}" # also keep the teachers' checkpoints of every this many steps (WORK/<model>/steps/)
 # BIN=dir runs binaries copied elsewhere, so a run that spans hours is not changed by rebuilds meanwhile.
 if [ -n "${BIN:-}" ]; then
   bin="$BIN"
@@ -41,7 +42,8 @@ teacher() { # method, output directory
     [ -f "$2/train_state.json" ] && resume=(--resume)
     RAYON_NUM_THREADS=1 "$bin/policy" train --config lite --method "$1" --dataset "$work/demos" --out "$2" \
       --steps "$teacher_schedule" --batch-size 16 --lr 3e-4 --warmup-steps 100 --seed 1 \
-      --validate-every 100 --checkpoint-every 100 --stop-after "$teacher_steps" "${resume[@]}" >"$2.log" 2>&1
+      --validate-every 100 --checkpoint-every 100 --keep-every "$keep_every" --stop-after "$teacher_steps" \
+      "${resume[@]}" >"$2.log" 2>&1
   fi
 }
 echo "training the DDPM baseline and the EDM teacher (logs: $work/ddpm.log, $work/teacher.log)"

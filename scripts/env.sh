@@ -7,3 +7,14 @@ export CARGO_INCREMENTAL="${CARGO_INCREMENTAL:-0}"
 export ZENOH_RUNTIME="${ZENOH_RUNTIME:-(rx: (worker_threads: 1))}"
 REPO_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 export REPO_ROOT
+# Cargo fingerprints workspace crates relative to the workspace root, so after another checkout (a CI clone)
+# built into the shared target dir, this checkout's older sources look up to date, and the test binaries keep
+# the other checkout's compile-time paths (env!("CARGO_MANIFEST_DIR")), which may be gone by then. When the
+# last checkout to use the target dir was another one, touching this one's tracked files makes Cargo rebuild
+# the workspace crates (the dependencies stay built).
+last_checkout="$CARGO_TARGET_DIR/.last-checkout"
+if [ "$(cat "$last_checkout" 2>/dev/null || echo "$REPO_ROOT")" != "$REPO_ROOT" ]; then
+  (cd "$REPO_ROOT" && git ls-files -z | xargs -0 touch -c) || true
+fi
+mkdir -p "$CARGO_TARGET_DIR" && echo "$REPO_ROOT" >"$last_checkout"
+unset last_checkout

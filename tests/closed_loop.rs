@@ -26,6 +26,7 @@ fn options(steps: usize) -> FitOptions {
         checkpoint_every: 0,
         validation_every_kth_episode: 0,
         stop_after: None,
+        keep_every: 0,
     }
 }
 

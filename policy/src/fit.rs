@@ -47,6 +47,10 @@ pub struct FitOptions {
     /// Stop after this step with the state saved, as if interrupted (`--resume` continues the same run).
     #[serde(default)]
     pub stop_after: Option<usize>,
+    /// Also keep the deployable checkpoint of every this many steps in `OUT/steps/<step>` (0: none), to
+    /// evaluate how success grows with training. A multiple of `checkpoint_every`, the steps that save.
+    #[serde(default)]
+    pub keep_every: usize,
 }
 
 impl Default for FitOptions {
@@ -61,8 +65,33 @@ impl Default for FitOptions {
             checkpoint_every: 500,
             validation_every_kth_episode: 10,
             stop_after: None,
+            keep_every: 0,
         }
     }
+}
+
+impl FitOptions {
+    /// Settings that cannot run, refused before any data is loaded.
+    pub fn check(&self) -> Result<()> {
+        if self.batch_size == 0 {
+            bail!("batch size 0");
+        }
+        if self.keep_every > 0
+            && (self.checkpoint_every == 0 || self.keep_every % self.checkpoint_every != 0)
+        {
+            bail!(
+                "keep every {} steps: not a multiple of checkpoint every {}, so those steps never save",
+                self.keep_every,
+                self.checkpoint_every
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Where a run in `out` keeps the checkpoint of `step` (`FitOptions::keep_every`).
+pub fn kept_checkpoint_dir(out: &Path, step: usize) -> PathBuf {
+    out.join("steps").join(format!("{step:06}"))
 }
 
 /// What `train_state.json` holds: enough to refuse a resume with different settings.
@@ -163,13 +192,19 @@ impl Job<'_> {
                 .map_err(|e| e.to_string())
         })
         .map_err(|e| err(e.into()))?;
-        Checkpoint {
+        let checkpoint = Checkpoint {
             meta: self.meta(trainer.step()),
             normalizers: self.normalizers.clone(),
             tensors,
+        };
+        checkpoint.save(self.out).map_err(|e| err(e.into()))?;
+        let keep = self.options.keep_every;
+        if keep > 0 && trainer.step() % keep == 0 {
+            checkpoint
+                .save(&kept_checkpoint_dir(self.out, trainer.step()))
+                .map_err(|e| err(e.into()))?;
         }
-        .save(self.out)
-        .map_err(|e| err(e.into()))
+        Ok(())
     }
 
     /// Restores the trainer from `out`'s training state, which must come from a run with these settings.
@@ -192,6 +227,7 @@ impl Job<'_> {
         (saved.checkpoint_every, now.checkpoint_every) = (0, 0);
         (saved.validate_every, now.validate_every) = (0, 0);
         (saved.stop_after, now.stop_after) = (None, None);
+        (saved.keep_every, now.keep_every) = (0, 0);
         if saved != now {
             bail!(
                 "{}: saved with {:?}, resumed with {:?}",
@@ -298,6 +334,7 @@ pub fn train_teacher(
     device: &Device,
     bar: &indicatif::ProgressBar,
 ) -> Result<FitReport> {
+    options.check()?;
     let data = DemoData::load(dataset, config, &indicatif::ProgressBar::hidden())?;
     let (train, val) = data.split_validation(options.validation_every_kth_episode);
     let job = Job {
@@ -398,6 +435,7 @@ pub fn distill(
     device: &Device,
     bar: &indicatif::ProgressBar,
 ) -> Result<FitReport> {
+    options.check()?;
     let teacher_ckpt = Checkpoint::load(teacher_dir, device)?;
     if teacher_ckpt.meta.kind != NetworkKind::EdmTeacher {
         bail!(

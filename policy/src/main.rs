@@ -50,6 +50,10 @@ struct FitArgs {
     /// Stop after this step with the state saved; `--resume` later continues to the same result.
     #[arg(long)]
     stop_after: Option<usize>,
+    /// Also keep the checkpoint of every this many steps in OUT/steps/<step> (0: none; a multiple of
+    /// --checkpoint-every).
+    #[arg(long, default_value_t = 0)]
+    keep_every: usize,
     /// cpu or cuda:N (needs the `cuda` feature).
     #[arg(long, default_value = "cpu")]
     device: String,
@@ -67,6 +71,7 @@ impl FitArgs {
             checkpoint_every: self.checkpoint_every,
             validation_every_kth_episode: self.validation_every_kth_episode,
             stop_after: self.stop_after,
+            keep_every: self.keep_every,
         }
     }
 }

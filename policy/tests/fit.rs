@@ -1,5 +1,6 @@
 //! Training jobs on a real (small) LeRobot dataset written by `replay`'s writer: batches have the policy's
-//! shapes, a stopped and resumed run ends bit-identical to an uninterrupted one, distillation produces a
+//! shapes, a stopped and resumed run ends bit-identical to an uninterrupted one (which keeps the checkpoints
+//! of the steps asked for), distillation produces a
 //! consistency checkpoint that samples, and bad input is a clear error.
 
 mod common;
@@ -10,7 +11,7 @@ use candle_core::{DType, Device};
 use policy::checkpoint::{Checkpoint, NetworkKind};
 use policy::config::PolicyConfig;
 use policy::dataset::{window_spec, DemoData};
-use policy::fit::{distill, train_teacher, FitOptions, Method};
+use policy::fit::{distill, kept_checkpoint_dir, train_teacher, FitOptions, Method};
 use policy::sample::sample_once;
 use policy::sampler::{InitialNoise, SamplerKind};
 use replay::{DatasetWriter, Episode, Frame, RgbImage};
@@ -79,6 +80,7 @@ fn options(steps: usize) -> FitOptions {
         checkpoint_every: 0,
         validation_every_kth_episode: 3,
         stop_after: None,
+        keep_every: 0,
     }
 }
 
@@ -140,11 +142,17 @@ fn a_stopped_and_resumed_run_ends_where_the_uninterrupted_one_does() {
     let root = dataset(tmp.path());
     let config = tiny_config();
     let straight = tmp.path().join("straight");
+    // Saving more often and keeping the checkpoints of steps 4 and 8 changes nothing in the run.
+    let keeping = FitOptions {
+        checkpoint_every: 2,
+        keep_every: 4,
+        ..options(8)
+    };
     let report = train_teacher(
         &config,
         Method::Edm,
         &root,
-        &options(8),
+        &keeping,
         &straight,
         false,
         &DEV,
@@ -157,6 +165,37 @@ fn a_stopped_and_resumed_run_ends_where_the_uninterrupted_one_does() {
         "validation at 3, 6 and 8"
     );
     assert_eq!(report.validation_episodes, 1);
+    let kept: Vec<PathBuf> = walk(&straight.join("steps"))
+        .into_iter()
+        .filter(|p| p.ends_with("config.json"))
+        .collect();
+    assert_eq!(kept.len(), 2, "{kept:?}");
+    for step in [4, 8] {
+        let dir = kept_checkpoint_dir(&straight, step);
+        let ckpt = Checkpoint::load(&dir, &DEV).unwrap();
+        assert_eq!(ckpt.meta.step, step as u64);
+    }
+    tensors_equal(
+        &kept_checkpoint_dir(&straight, 8).join("model.safetensors"),
+        &straight.join("model.safetensors"),
+    );
+    let never_saved = FitOptions {
+        checkpoint_every: 2,
+        keep_every: 3,
+        ..options(8)
+    };
+    let err = train_teacher(
+        &config,
+        Method::Edm,
+        &root,
+        &never_saved,
+        &tmp.path().join("refused"),
+        false,
+        &DEV,
+        &hidden(),
+    )
+    .unwrap_err();
+    assert!(format!("{err:#}").contains("keep every 3"), "{err:#}");
 
     let split = tmp.path().join("split");
     let first = FitOptions {
