@@ -162,14 +162,16 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
         "{} held-out scenes (seeds {}..{}), each rollout over the distributed stack (sim, base, arm, executor \
          and policy server as processes on Zenoh, lock-stepped on simulated time, so success does not depend \
          on the machine). Latency is the wall-clock network time of one chunk (the encoder runs once per frame, \
-         outside it), measured on this machine: {}.{slow_note}\n\n",
+         outside it), measured on this machine: {}.{slow_note} \"Grasped the cube\" counts the episodes in \
+         which the gripper took hold of the cube at least once (the simulator's judge), to tell the failures \
+         that never grasp from those that lose the cube later.\n\n",
         args.scenes.episodes,
         args.scenes.seed,
         args.scenes.seed + args.scenes.episodes.saturating_sub(1),
         machine()
     );
-    md += "| method | network evaluations per chunk | success | inference per chunk, p50 / p90 (ms) | p50 vs DDIM-15 |\n";
-    md += "|---|---|---|---|---|\n";
+    md += "| method | network evaluations per chunk | success | grasped the cube | inference per chunk, p50 / p90 (ms) | p50 vs DDIM-15 |\n";
+    md += "|---|---|---|---|---|---|\n";
     let p50 = |s: &Value| s["latency_ms"]["p50"].as_f64();
     let ddim_p50 = rows
         .iter()
@@ -192,8 +194,12 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
             (Some(d), Some(x)) if d > 0.0 => format!("{:.1}x slower", x / d),
             _ => "-".into(),
         };
+        // Summaries written before grasps were counted have no such field.
+        let grasped = s["grasped"]
+            .as_u64()
+            .map_or("-".into(), |g| format!("{g}/{}", s["episodes"]));
         md += &format!(
-            "| {} | {evals} | {}/{} ({:.0} % +- {:.0} %) | {latency} | {speedup} |\n",
+            "| {} | {evals} | {}/{} ({:.0} % +- {:.0} %) | {grasped} | {latency} | {speedup} |\n",
             method.label,
             s["successes"],
             s["episodes"],

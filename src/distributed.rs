@@ -507,6 +507,12 @@ impl Session {
                 break Ending::Judged(judged);
             }
         };
+        // The judge's counts so far, also when the policy was lost (the simulator still answers then).
+        let judged = match &ending {
+            Ending::Judged(j) => Some(j.clone()),
+            Ending::PolicyLost { .. } => op.judge().ok(),
+        };
+        let (grasps, max_cube_lift_m) = judged.map_or((0, 0.0), |j| (j.grasps, j.max_cube_lift_m));
         let (success, elapsed_s, failure, robot_held) = match &ending {
             Ending::Judged(j) => (j.success, j.elapsed_s, None, None),
             Ending::PolicyLost { robot_held } => {
@@ -535,6 +541,8 @@ impl Session {
             steps: rollout.steps,
             elapsed_s,
             chunks: rollout.chunks,
+            grasps,
+            max_cube_lift_m,
             digest: rollout.digest.hex(),
             recording,
             failure,

@@ -87,6 +87,10 @@ pub struct EpisodeResult {
     pub steps: usize,
     pub elapsed_s: f64,
     pub chunks: usize,
+    /// How often the gripper took hold of the cube, and the highest the cube got above its start (metres):
+    /// where a failed episode went wrong (never grasped, grasped and dropped, ...).
+    pub grasps: u32,
+    pub max_cube_lift_m: f64,
     /// The simulator's digest of the whole rollout (world states and images): equal digests, equal rollouts.
     pub digest: String,
     pub recording: PathBuf,
@@ -106,6 +110,8 @@ pub struct EvalSummary {
     pub success_rate: f64,
     /// Standard error of the success rate, sqrt(p (1 - p) / n).
     pub stderr: f64,
+    /// Episodes in which the gripper took hold of the cube at least once.
+    pub grasped: usize,
     /// Wall-clock time of one chunk's inference (network work on the cached frames).
     pub latency_ms: Option<Percentiles>,
     pub executor: Counters,
@@ -126,6 +132,10 @@ impl EvalSummary {
             self.episodes,
             100.0 * self.success_rate,
             100.0 * self.stderr
+        );
+        out += &format!(
+            "grasped the cube in {}/{} episodes\n",
+            self.grasped, self.episodes
         );
         if let Some(l) = &self.latency_ms {
             out += &format!(
@@ -209,6 +219,7 @@ pub fn run(args: &EvalArgs, bar: &indicatif::ProgressBar) -> Result<EvalSummary>
         successes,
         success_rate: p,
         stderr: (p * (1.0 - p) / n.max(1) as f64).sqrt(),
+        grasped: results.iter().filter(|r| r.grasps > 0).count(),
         latency_ms: Percentiles::of(&latencies),
         executor: counters,
         recordings: results.iter().map(|r| r.recording.clone()).collect(),
@@ -299,6 +310,8 @@ fn episode(
         steps: outcome.steps,
         elapsed_s: m.elapsed_s,
         chunks,
+        grasps: m.grasps,
+        max_cube_lift_m: m.max_cube_lift_m,
         digest: outcome.digest.clone(),
         recording,
         failure: None,

@@ -116,6 +116,7 @@ fn a_distilled_policy_drives_the_simulated_robot_and_every_rollout_is_recorded()
     assert!(summary["latency_ms"]["p50"].as_f64().unwrap() > 0.0);
     let result = &summary["results"][0];
     assert!(result["failure"].is_null(), "{result}");
+    assert_judged(&summary);
     let steps = result["steps"].as_u64().unwrap();
     let ex = &summary["executor"];
     assert_eq!(ex["chunks_refused"], 0, "{ex}");
@@ -140,6 +141,7 @@ fn a_distilled_policy_drives_the_simulated_robot_and_every_rollout_is_recorded()
     // The same policy in one process, through the same executor schedule.
     let out = tmp.path().join("eval-in-process");
     let summary = eval(&student, &out, &["--in-process"]);
+    assert_judged(&summary);
     let steps = summary["results"][0]["steps"].as_u64().unwrap();
     let ex = &summary["executor"];
     assert_eq!(ex["chunks_refused"], 0, "{ex}");
@@ -161,6 +163,24 @@ fn a_distilled_policy_drives_the_simulated_robot_and_every_rollout_is_recorded()
         again["results"][0]["digest"],
         summary["results"][0]["digest"]
     );
+}
+
+/// Each episode carries the judge's grasp count and highest cube lift; the summary counts the episodes that
+/// grasped.
+fn assert_judged(summary: &serde_json::Value) {
+    let results = summary["results"].as_array().unwrap();
+    let grasped = results
+        .iter()
+        .filter(|r| r["grasps"].as_u64().unwrap() > 0)
+        .count();
+    assert_eq!(
+        summary["grasped"].as_u64(),
+        Some(grasped as u64),
+        "{summary}"
+    );
+    for r in results {
+        assert!(r["max_cube_lift_m"].as_f64().unwrap() >= 0.0, "{r}");
+    }
 }
 
 /// The children of process `pid` whose executable is named `name` (from /proc).
