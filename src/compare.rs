@@ -210,12 +210,17 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
     md += &goals(rows);
     md += "\n## The models\n\n| checkpoint | kind | trained on | steps x batch | time | steps/s |\n|---|---|---|---|---|---|\n";
     let mut seen = Vec::new();
+    let mut commands = Vec::new();
     for (method, _) in rows {
         if seen.contains(&method.ckpt) {
             continue;
         }
         seen.push(method.ckpt.clone());
-        md += &match training(&method.ckpt) {
+        let trained = training(&method.ckpt);
+        if let Some(t) = &trained {
+            commands.push(training_command(&method.ckpt, t, &args.teacher));
+        }
+        md += &match trained {
             Some(t) => format!(
                 "| `{}` | {} | `{}` ({} episodes, {} frames) | {} x {} | {:.0} min | {:.2} |\n",
                 method.ckpt.display(),
@@ -237,6 +242,11 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
                 method.ckpt.display()
             ),
         };
+    }
+    if !commands.is_empty() {
+        md += "\nTrained with (`scripts/compare.sh` runs these):\n\n```\n";
+        md += &commands.join("\n");
+        md += "\n```\n";
     }
     md += &format!(
         "\nRegenerate: `stack compare --ddpm {} --teacher {} --student {} --task {} --episodes {} --seed {} --out {}{}{}` \
@@ -261,6 +271,50 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
         std::fs::write(path, &md).with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(md)
+}
+
+/// The `policy` command that trained the checkpoint in `ckpt`, from its `report.json` (`t`). A student's
+/// report names its teacher; one written before reports did is taken to come from `teacher`.
+fn training_command(ckpt: &Path, t: &Value, teacher: &Path) -> String {
+    let o = &t["options"];
+    let config = std::fs::read_to_string(ckpt.join("config.json"))
+        .ok()
+        .and_then(|text| serde_json::from_str::<Value>(&text).ok())
+        .and_then(|meta| meta["config"]["name"].as_str().map(String::from))
+        .unwrap_or_else(|| "?".into());
+    let head = match t["kind"].as_str() {
+        Some("consistency_student") => format!(
+            "policy distill --teacher {}",
+            t["teacher"]
+                .as_str()
+                .map_or(teacher.display().to_string(), String::from)
+        ),
+        Some("ddpm") => format!("policy train --config {config} --method ddpm"),
+        _ => format!("policy train --config {config} --method edm"),
+    };
+    let mut line = format!(
+        "{head} --dataset {} --out {} --steps {} --batch-size {} --lr {} --warmup-steps {} --seed {}",
+        t["dataset"].as_str().unwrap_or("?"),
+        ckpt.display(),
+        o["steps"],
+        o["batch_size"],
+        o["lr"],
+        o["warmup_steps"],
+        o["seed"],
+    );
+    if o["validation_every_kth_episode"].as_u64() != Some(10) {
+        line += &format!(
+            " --validation-every-kth-episode {}",
+            o["validation_every_kth_episode"]
+        );
+    }
+    // A run stopped before the end of its schedule is a different model from the whole run.
+    if let Some(stop) = o["stop_after"].as_u64() {
+        if Some(stop) < o["steps"].as_u64() {
+            line += &format!(" --stop-after {stop}");
+        }
+    }
+    line
 }
 
 /// The paper's two claims, checked on these numbers.
@@ -375,6 +429,47 @@ mod tests {
             goals(&rows).contains("teacher: **not established"),
             "{}",
             goals(&rows)
+        );
+    }
+
+    #[test]
+    fn each_model_is_listed_with_the_command_that_trained_it() {
+        let report = |kind: &str, stop: Value| {
+            serde_json::json!({"kind": kind, "dataset": "demos", "options": {"steps": 3000,
+                "batch_size": 16, "lr": 0.0003, "warmup_steps": 100, "seed": 1,
+                "validation_every_kth_episode": 10, "stop_after": stop}})
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let meta = serde_json::json!({"config": {"name": "lite"}});
+        std::fs::write(dir.path().join("config.json"), meta.to_string()).unwrap();
+        let line = training_command(dir.path(), &report("ddpm", 3000.into()), Path::new("t"));
+        let want = format!(
+            "policy train --config lite --method ddpm --dataset demos --out {} --steps 3000 \
+             --batch-size 16 --lr 0.0003 --warmup-steps 100 --seed 1",
+            dir.path().display()
+        );
+        assert_eq!(line, want);
+        let stopped = training_command(
+            dir.path(),
+            &report("edm_teacher", 700.into()),
+            Path::new("t"),
+        );
+        assert!(
+            stopped.contains("--method edm") && stopped.ends_with(" --stop-after 700"),
+            "{stopped}"
+        );
+        // A student names its teacher, else the comparison's teacher is taken.
+        let mut student = report("consistency_student", Value::Null);
+        let line = training_command(dir.path(), &student, Path::new("t"));
+        assert!(
+            line.starts_with("policy distill --teacher t --dataset"),
+            "{line}"
+        );
+        student["teacher"] = "elsewhere".into();
+        let line = training_command(dir.path(), &student, Path::new("t"));
+        assert!(
+            line.starts_with("policy distill --teacher elsewhere "),
+            "{line}"
         );
     }
 

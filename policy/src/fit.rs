@@ -129,6 +129,10 @@ pub struct FitReport {
     pub validation_episodes: usize,
     pub train_frames: usize,
     pub report: TrainReport,
+    /// The teacher a student was distilled from (absent for teachers, and in reports written before it was
+    /// kept).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub teacher: Option<PathBuf>,
 }
 
 /// The pieces every job shares: the data, its windows and normalisers, and where results go.
@@ -310,6 +314,7 @@ impl Job<'_> {
             validation_episodes: self.val.map_or(0, |v| v.num_episodes()),
             train_frames: self.train.num_frames(),
             report,
+            teacher: None,
         };
         Ok(fit)
     }
@@ -524,5 +529,9 @@ pub fn distill(
         Ok(d.loss(&batch.actions, &obs, &cfg, r)?.total)
     };
     let report = job.fit(&mut trainer, bar, &encoder_tensors, loss_of)?;
-    write_report(out, dataset, job.report(report)?)
+    let fit = FitReport {
+        teacher: Some(teacher_dir.to_path_buf()),
+        ..job.report(report)?
+    };
+    write_report(out, dataset, fit)
 }

@@ -297,6 +297,11 @@ fn distillation_gives_a_consistency_checkpoint_that_samples() {
     .unwrap();
     assert_eq!(report.kind, NetworkKind::ConsistencyStudent);
     assert!(report.report.train_losses.iter().all(|l| l.is_finite()));
+    // report.json names the teacher (`stack compare` lists the command that made each model).
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(student.join("report.json")).unwrap())
+            .unwrap();
+    assert_eq!(written["teacher"].as_str(), teacher.to_str());
 
     let ckpt = Checkpoint::load(&student, &DEV).unwrap();
     assert_eq!(ckpt.meta.kind, NetworkKind::ConsistencyStudent);
