@@ -13,7 +13,7 @@ use std::time::Duration;
 use candle_core::Device;
 use common::Proc;
 use policy::config::PolicyConfig;
-use policy::fit::{distill, train_teacher, FitOptions, Method};
+use policy::fit::{distill, train_teacher, FitOptions, Method, StudentOverrides};
 
 fn options(steps: usize) -> FitOptions {
     FitOptions {
@@ -97,7 +97,10 @@ fn a_distilled_policy_drives_the_simulated_robot_and_every_rollout_is_recorded()
     distill(
         &teacher,
         &data,
-        Some(20),
+        &StudentOverrides {
+            bins: Some(20),
+            ..Default::default()
+        },
         &options(2),
         &student,
         false,

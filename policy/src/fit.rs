@@ -428,12 +428,39 @@ fn raw_teacher_tensors(
     Ok(raw)
 }
 
-/// Distils the EDM teacher at `teacher_dir` into a consistency student (CTM-local), `bins` Karras bins.
+/// Departures of a student from its teacher's config (for ablations); the student's checkpoint records them.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StudentOverrides {
+    /// Karras bins N of the student's mesh.
+    pub bins: Option<usize>,
+    /// Weight of the DSM term (policy.md 3.6, beta of the paper's Eq. 8; 1 by default, 0 switches it off).
+    pub dsm_weight: Option<f64>,
+}
+
+impl StudentOverrides {
+    fn apply(&self, config: &mut PolicyConfig) -> Result<()> {
+        if let Some(b) = self.bins {
+            if b < 2 {
+                bail!("a mesh of {b} bins: the student needs at least 2");
+            }
+            config.edm.bins = b;
+        }
+        if let Some(w) = self.dsm_weight {
+            if !(w.is_finite() && w >= 0.0) {
+                bail!("DSM weight {w}: needs a finite weight >= 0");
+            }
+            config.distill.dsm_weight = w;
+        }
+        Ok(())
+    }
+}
+
+/// Distils the EDM teacher at `teacher_dir` into a consistency student (CTM-local).
 #[allow(clippy::too_many_arguments)]
 pub fn distill(
     teacher_dir: &Path,
     dataset: &Path,
-    bins: Option<usize>,
+    overrides: &StudentOverrides,
     options: &FitOptions,
     out: &Path,
     resume: bool,
@@ -450,9 +477,7 @@ pub fn distill(
         );
     }
     let mut config = teacher_ckpt.meta.config.clone();
-    if let Some(b) = bins {
-        config.edm.bins = b;
-    }
+    overrides.apply(&mut config)?;
     let raw = raw_teacher_tensors(teacher_dir, &teacher_ckpt, device)?;
     let unet: HashMap<String, Tensor> =
         crate::checkpoint::checked_unet_tensors(&raw, &config.teacher_unet())?;

@@ -95,6 +95,9 @@ enum Command {
         /// Karras bins N of the student's mesh (default: the teacher's config).
         #[arg(long)]
         bins: Option<usize>,
+        /// Weight of the DSM term beside the CTM term (default: the teacher's config, 1; 0 switches it off).
+        #[arg(long)]
+        dsm_weight: Option<f64>,
         #[command(flatten)]
         fit: FitArgs,
     },
@@ -195,13 +198,18 @@ fn main() -> Result<()> {
             bar.finish();
             println!("{}", serde_json::to_string(&report)?);
         }
-        Command::Distill { teacher, bins, fit } => {
+        Command::Distill {
+            teacher,
+            bins,
+            dsm_weight,
+            fit,
+        } => {
             let device = policy::device::parse(&fit.device)?;
             let bar = policy::train::progress_bar("distill");
             let report = policy::fit::distill(
                 &teacher,
                 &fit.dataset,
-                bins,
+                &policy::fit::StudentOverrides { bins, dsm_weight },
                 &fit.options(),
                 &fit.out,
                 fit.resume,

@@ -11,7 +11,9 @@ use candle_core::{DType, Device};
 use policy::checkpoint::{Checkpoint, NetworkKind};
 use policy::config::PolicyConfig;
 use policy::dataset::{window_spec, DemoData};
-use policy::fit::{distill, kept_checkpoint_dir, train_teacher, FitOptions, Method};
+use policy::fit::{
+    distill, kept_checkpoint_dir, train_teacher, FitOptions, Method, StudentOverrides,
+};
 use policy::sample::sample_once;
 use policy::sampler::{InitialNoise, SamplerKind};
 use replay::{DatasetWriter, Episode, Frame, RgbImage};
@@ -287,7 +289,10 @@ fn distillation_gives_a_consistency_checkpoint_that_samples() {
     let report = distill(
         &teacher,
         &root,
-        Some(20),
+        &StudentOverrides {
+            bins: Some(20),
+            dsm_weight: Some(0.5),
+        },
         &options(4),
         &student,
         false,
@@ -306,6 +311,38 @@ fn distillation_gives_a_consistency_checkpoint_that_samples() {
     let ckpt = Checkpoint::load(&student, &DEV).unwrap();
     assert_eq!(ckpt.meta.kind, NetworkKind::ConsistencyStudent);
     assert_eq!(ckpt.meta.config.edm.bins, 20);
+    assert_eq!(ckpt.meta.config.distill.dsm_weight, 0.5);
+    for (bad, says) in [
+        (
+            StudentOverrides {
+                dsm_weight: Some(f64::NAN),
+                ..Default::default()
+            },
+            "DSM weight NaN",
+        ),
+        (
+            StudentOverrides {
+                bins: Some(1),
+                ..Default::default()
+            },
+            "1 bins",
+        ),
+    ] {
+        let out = tmp.path().join("refused");
+        let err = distill(
+            &teacher,
+            &root,
+            &bad,
+            &options(4),
+            &out,
+            false,
+            &DEV,
+            &hidden(),
+        )
+        .unwrap_err();
+        assert!(format!("{err:#}").contains(says), "{err:#}");
+        assert!(!out.exists(), "nothing written for a refused run");
+    }
     // The frozen encoder ships with the student, unchanged from the teacher's raw weights.
     let teacher_raw =
         candle_core::safetensors::load(teacher.join("train_state.safetensors"), &DEV).unwrap();
@@ -420,7 +457,7 @@ fn distillation_gives_a_consistency_checkpoint_that_samples() {
     let err = distill(
         &student,
         &root,
-        None,
+        &StudentOverrides::default(),
         &options(2),
         &tmp.path().join("x"),
         false,
