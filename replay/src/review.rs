@@ -106,7 +106,7 @@ pub fn run(dataset: &Path, index: usize, seed: u64) -> Result<RunOutcome> {
     let outcome = run_episode(
         task,
         seed,
-        EpisodeOptions { image_size: None },
+        EpisodeOptions::states_only(),
         |_, _| {
             let command = actions.get(next).copied();
             next += 1;

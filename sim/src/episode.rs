@@ -24,12 +24,27 @@ pub struct StepRecord<'a> {
 pub struct EpisodeOptions {
     /// Render both cameras at every step at this size.
     pub image_size: Option<(u32, u32)>,
+    /// Keep stepping this long after the task succeeds (0: stop at success, as evaluation does). A
+    /// demonstration cut at the judge's threshold ends mid-motion (lift_cube's at 10 cm of a 14-19 cm lift),
+    /// and a policy trained on it learns to stop at the threshold, often just short of it.
+    pub after_success_s: f64,
 }
 
 impl Default for EpisodeOptions {
     fn default() -> Self {
         Self {
             image_size: Some(crate::world::POLICY_IMAGE),
+            after_success_s: 0.0,
+        }
+    }
+}
+
+impl EpisodeOptions {
+    /// Without images (the dynamics are the same), stopping at success.
+    pub fn states_only() -> Self {
+        Self {
+            image_size: None,
+            ..Self::default()
         }
     }
 }
@@ -105,7 +120,11 @@ pub fn run_episode(
     let mut digest = EpisodeDigest::new();
     let mut step = 0;
     let mut command: Option<TeleopCommand> = None;
-    while !world.done() {
+    let over = |world: &World| match world.metrics().success_time_s {
+        Some(t) => world.time_s() >= t + options.after_success_s - 1e-9,
+        None => world.done(),
+    };
+    while !over(&world) {
         let images = options
             .image_size
             .map(|(w, h)| Camera::ALL.map(|c| world.render(c, w, h)));
@@ -133,7 +152,7 @@ pub fn run_episode(
             let low_level = stack.command(world.robot(), &action);
             world.step(&low_level);
             digest.add_world(&world);
-            if world.done() {
+            if over(&world) {
                 break;
             }
         }

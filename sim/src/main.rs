@@ -180,6 +180,7 @@ fn expert(task: Task, episodes: u64, seed: u64, no_images: bool) -> Result<()> {
     bar.set_prefix(format!("expert {task}"));
     let options = EpisodeOptions {
         image_size: (!no_images).then_some(sim::world::POLICY_IMAGE),
+        ..EpisodeOptions::default()
     };
     let mut digest = EpisodeDigest::new();
     let (mut successes, mut total_time) = (0u64, 0.0);
@@ -220,6 +221,7 @@ fn sheet(task: Task, seed: u64, out: &std::path::Path, size: u32, every: usize) 
         seed,
         EpisodeOptions {
             image_size: Some((size, size)),
+            ..EpisodeOptions::default()
         },
         |record| {
             if let Some(images) = record.images {
@@ -261,12 +263,8 @@ fn bench(seconds: f64, json: bool) -> Result<()> {
     let start = Instant::now();
     let (mut ticks, mut seed) = (0.0, 0);
     while start.elapsed().as_secs_f64() < seconds {
-        let outcome = run_expert_episode(
-            Task::CubeToBin,
-            seed,
-            EpisodeOptions { image_size: None },
-            |_| {},
-        );
+        let outcome =
+            run_expert_episode(Task::CubeToBin, seed, EpisodeOptions::states_only(), |_| {});
         ticks += outcome.metrics.elapsed_s / sim::world::CONTROL_DT;
         seed += 1;
     }

@@ -5,7 +5,7 @@ use sim::episode::{run_expert_episode, EpisodeOptions};
 use sim::Task;
 
 fn success_rate(task: Task, seeds: std::ops::Range<u64>) -> (f64, Vec<u64>) {
-    let options = EpisodeOptions { image_size: None };
+    let options = EpisodeOptions::states_only();
     let n = seeds.end - seeds.start;
     let failed: Vec<u64> = seeds
         .filter(|&seed| {
@@ -31,7 +31,7 @@ fn expert_solves_lift_cube() {
 
 #[test]
 fn expert_episodes_carry_the_cube_and_differ_between_seeds() {
-    let options = EpisodeOptions { image_size: None };
+    let options = EpisodeOptions::states_only();
     let a = run_expert_episode(Task::CubeToBin, 1, options, |_| {});
     let b = run_expert_episode(Task::CubeToBin, 2, options, |_| {});
     assert!(a.metrics.success && b.metrics.success);
@@ -40,6 +40,33 @@ fn expert_episodes_carry_the_cube_and_differ_between_seeds() {
     assert!(a.metrics.base_distance_m > 0.5, "{:?}", a.metrics);
     assert!(a.metrics.max_cube_lift_m > 0.1);
     assert_ne!(a.digest, b.digest);
+}
+
+#[test]
+fn a_demonstration_can_go_on_past_success_to_finish_its_motion() {
+    let cut = run_expert_episode(Task::LiftCube, 3, EpisodeOptions::states_only(), |_| {});
+    let mut last_z = Vec::new();
+    let options = EpisodeOptions {
+        after_success_s: 1.0,
+        ..EpisodeOptions::states_only()
+    };
+    let longer = run_expert_episode(Task::LiftCube, 3, options, |r| last_z.push(r.state[5]));
+    assert!(cut.metrics.success && longer.metrics.success);
+    // The same rollout up to success, then ten more 10 Hz steps.
+    assert_eq!(longer.steps, cut.steps + 10);
+    assert_eq!(longer.metrics.success_time_s, cut.metrics.success_time_s);
+    // At success the lift is at the judge's 10 cm; the expert's goes on to 14-19 cm.
+    assert!(
+        cut.metrics.max_cube_lift_m < sim::task::LIFT_HEIGHT + 0.02,
+        "{:?}",
+        cut.metrics
+    );
+    assert!(
+        longer.metrics.max_cube_lift_m > cut.metrics.max_cube_lift_m + 0.02,
+        "{:?}",
+        longer.metrics
+    );
+    assert!(last_z[longer.steps - 1] > last_z[cut.steps - 1]);
 }
 
 #[test]

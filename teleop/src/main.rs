@@ -54,6 +54,10 @@ enum Command {
         /// The dataset directory (created, or appended to).
         #[arg(long)]
         out: PathBuf,
+        /// Seconds the expert goes on after the task succeeds, recorded: a demonstration cut at the success
+        /// threshold ends mid-motion, and a policy learns to stop at the threshold (often just short of it).
+        #[arg(long, default_value_t = 1.0)]
+        after_success_s: f64,
     },
 }
 
@@ -97,16 +101,30 @@ fn main() -> Result<()> {
             task,
             seed,
             out,
+            after_success_s,
         } => {
             if !expert {
                 bail!("only --expert collection exists so far");
             }
-            collect(task, episodes, seed, &out)
+            if !(after_success_s.is_finite() && after_success_s >= 0.0) {
+                bail!("--after-success-s {after_success_s}: needs a finite number of seconds >= 0");
+            }
+            let options = EpisodeOptions {
+                after_success_s,
+                ..EpisodeOptions::default()
+            };
+            collect(task, episodes, seed, &out, options)
         }
     }
 }
 
-fn collect(task: Task, episodes: u64, seed: u64, out: &std::path::Path) -> Result<()> {
+fn collect(
+    task: Task,
+    episodes: u64,
+    seed: u64,
+    out: &std::path::Path,
+    options: EpisodeOptions,
+) -> Result<()> {
     let size = sim::world::POLICY_IMAGE;
     let mut writer = DatasetWriter::create_or_append(out, FPS, size)?;
     let bar = ProgressBar::new(episodes).with_style(ProgressStyle::with_template(
@@ -132,7 +150,7 @@ fn collect(task: Task, episodes: u64, seed: u64, out: &std::path::Path) -> Resul
             EpisodeRecorder::create(&rrd_dir, &format!("{task}-seed-{episode_seed}"))?;
         recording.event(0, 0.0, &format!("start {task} seed {episode_seed}"))?;
         let mut recorded: Result<()> = Ok(());
-        let outcome = run_expert_episode(task, episode_seed, EpisodeOptions::default(), |record| {
+        let outcome = run_expert_episode(task, episode_seed, options, |record| {
             let Some(images) = record.images else { return };
             let frame = Frame {
                 state: record.state.to_vec(),

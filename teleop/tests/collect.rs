@@ -15,6 +15,10 @@ fn scratch(name: &str) -> PathBuf {
 }
 
 fn collect(out: &Path, episodes: u32, seed: u32) -> serde_json::Value {
+    collect_with(out, episodes, seed, &[])
+}
+
+fn collect_with(out: &Path, episodes: u32, seed: u32, extra: &[&str]) -> serde_json::Value {
     let output = Command::new(TELEOP)
         .args(["collect", "--expert", "--task", "lift_cube"])
         .args([
@@ -23,6 +27,7 @@ fn collect(out: &Path, episodes: u32, seed: u32) -> serde_json::Value {
             "--seed",
             &seed.to_string(),
         ])
+        .args(extra)
         .arg("--out")
         .arg(out)
         .output()
@@ -82,7 +87,23 @@ fn expert_demonstrations_fill_and_extend_a_lerobot_dataset() {
             "episode {i} never closes the gripper"
         );
     }
+    // Each demonstration goes on 1 s (10 frames) past success by default, so the lift is seen to its end.
+    let cut = scratch("collect-cut");
+    collect_with(&cut, 1, 0, &["--after-success-s", "0"]);
+    let cut_frames = replay::Dataset::open(&cut)
+        .unwrap()
+        .load_episode(0)
+        .unwrap();
+    assert_eq!(d.load_episode(0).unwrap().len(), cut_frames.len() + 10);
+    let refused = Command::new(TELEOP)
+        .args(["collect", "--expert", "--after-success-s=-1", "--out"])
+        .arg(scratch("collect-refused"))
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("--after-success-s"));
     std::fs::remove_dir_all(&out).ok();
+    std::fs::remove_dir_all(&cut).ok();
 }
 
 /// The number of episodes `meta/info.json` commits to (0 before the first).
