@@ -22,6 +22,8 @@ slow_episodes="${SLOW_EPISODES:-$episodes}" # DDPM-100 and Heun: about 25x and 4
 teacher_steps="${TEACHER_STEPS:-500}"
 teacher_schedule="${TEACHER_SCHEDULE:-1200}"
 student_steps="${STUDENT_STEPS:-300}"
+# AFTER_SUCCESS_S: how long each demonstration goes on past success (teleop collect --after-success-s; the
+# reports of sessions 7-9 were trained on demonstrations collected before it existed, i.e. 0).
 keep_every="${KEEP_EVERY:-0}" # also keep the teachers' checkpoints of every this many steps (WORK/<model>/steps/)
 # BIN=dir runs binaries copied elsewhere, so a run that spans hours is not changed by rebuilds meanwhile.
 if [ -n "${BIN:-}" ]; then
@@ -33,7 +35,8 @@ fi
 mkdir -p "$work"
 
 if [ ! -f "$work/demos/meta/info.json" ]; then
-  "$bin/teleop" collect --expert --episodes 100 --task "$task" --seed 1000 --out "$work/demos"
+  "$bin/teleop" collect --expert --episodes 100 --task "$task" --seed 1000 --out "$work/demos" \
+    --after-success-s "${AFTER_SUCCESS_S:-1}"
 fi
 
 teacher() { # method, output directory
