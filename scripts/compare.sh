@@ -25,13 +25,7 @@ student_steps="${STUDENT_STEPS:-300}"
 # AFTER_SUCCESS_S: how long each demonstration goes on past success (teleop collect --after-success-s; the
 # reports of sessions 7-9 were trained on demonstrations collected before it existed, i.e. 0).
 keep_every="${KEEP_EVERY:-0}" # also keep the teachers' checkpoints of every this many steps (WORK/<model>/steps/)
-# BIN=dir runs binaries copied elsewhere, so a run that spans hours is not changed by rebuilds meanwhile.
-if [ -n "${BIN:-}" ]; then
-  bin="$BIN"
-else
-  cargo test --workspace --locked --no-run # the binaries, with the test command's features (README)
-  bin="$CARGO_TARGET_DIR/debug"
-fi
+bin="$(stack_binaries)" # BIN=dir: binaries copied elsewhere, so a run of hours is not changed by rebuilds
 mkdir -p "$work"
 
 if [ ! -f "$work/demos/meta/info.json" ]; then

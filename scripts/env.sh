@@ -18,3 +18,13 @@ if [ "$(cat "$last_checkout" 2>/dev/null || echo "$REPO_ROOT")" != "$REPO_ROOT" 
 fi
 mkdir -p "$CARGO_TARGET_DIR" && echo "$REPO_ROOT" >"$last_checkout"
 unset last_checkout
+
+# Where the stack's binaries are: $BIN when set (copies that rebuilds leave alone, for runs of hours), else
+# target/debug, built first with the test command's features (README).
+stack_binaries() {
+  if [ -n "${BIN:-}" ]; then
+    echo "$BIN"
+  else
+    (cd "$REPO_ROOT" && cargo test --workspace --locked --no-run >&2) && echo "$CARGO_TARGET_DIR/debug"
+  fi
+}

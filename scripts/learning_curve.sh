@@ -13,12 +13,7 @@ sampler="${2:?usage: scripts/learning_curve.sh MODEL SAMPLER [TASK]}"
 task="${3:-lift_cube}"
 episodes="${EPISODES:-50}"
 seed="${SEED:-0}"
-if [ -n "${BIN:-}" ]; then
-  bin="$BIN"
-else
-  (cd "$REPO_ROOT" && cargo test --workspace --locked --no-run)
-  bin="$CARGO_TARGET_DIR/debug"
-fi
+bin="$(stack_binaries)"
 [ -f "$model/config.json" ] || { echo "$model is not a checkpoint (no config.json)" >&2; exit 1; }
 mkdir -p "$model/curve"
 

@@ -507,20 +507,22 @@ impl Session {
                 break Ending::Judged(judged);
             }
         };
-        // The judge's counts so far, also when the policy was lost (the simulator still answers then).
-        let judged = match &ending {
-            Ending::Judged(j) => Some(j.clone()),
-            Ending::PolicyLost { .. } => op.judge().ok(),
-        };
-        let (grasps, max_cube_lift_m) = judged.map_or((0, 0.0), |j| (j.grasps, j.max_cube_lift_m));
-        let (success, elapsed_s, failure, robot_held) = match &ending {
-            Ending::Judged(j) => (j.success, j.elapsed_s, None, None),
+        // `judged` carries the judge's counts, also when the policy was lost (the simulator still answers).
+        let (success, elapsed_s, failure, robot_held, judged) = match ending {
+            Ending::Judged(j) => (j.success, j.elapsed_s, None, None, Some(j)),
             Ending::PolicyLost { robot_held } => {
                 let elapsed = op.held.header.stamp.as_secs_f64() - start_s;
                 let reason = "the policy server died mid-rollout".to_string();
-                (false, elapsed, Some(reason), Some(*robot_held))
+                (
+                    false,
+                    elapsed,
+                    Some(reason),
+                    Some(robot_held),
+                    op.judge().ok(),
+                )
             }
         };
+        let (grasps, max_cube_lift_m) = judged.map_or((0, 0.0), |j| (j.grasps, j.max_cube_lift_m));
         let verdict = match (&failure, success) {
             (Some(reason), _) => format!("failure: {reason}"),
             (None, true) => "success".into(),

@@ -12,7 +12,7 @@ use policy::checkpoint::{Checkpoint, NetworkKind};
 use policy::config::PolicyConfig;
 use policy::dataset::{window_spec, DemoData};
 use policy::fit::{
-    distill, kept_checkpoint_dir, train_teacher, FitOptions, Method, StudentOverrides,
+    distill, kept_checkpoint_dir, train_teacher, FitOptions, FitReport, Method, StudentOverrides,
 };
 use policy::sample::sample_once;
 use policy::sampler::{InitialNoise, SamplerKind};
@@ -86,6 +86,25 @@ fn options(steps: usize) -> FitOptions {
     }
 }
 
+/// Trains (or resumes) the tiny EDM teacher on `root` into `out`.
+fn train_edm(
+    root: &Path,
+    options: &FitOptions,
+    out: &Path,
+    resume: bool,
+) -> anyhow::Result<FitReport> {
+    train_teacher(
+        &tiny_config(),
+        Method::Edm,
+        root,
+        options,
+        out,
+        resume,
+        &DEV,
+        &hidden(),
+    )
+}
+
 fn hidden() -> indicatif::ProgressBar {
     indicatif::ProgressBar::hidden()
 }
@@ -142,7 +161,6 @@ fn batches_have_the_policy_shapes_and_normalised_values() {
 fn a_stopped_and_resumed_run_ends_where_the_uninterrupted_one_does() {
     let tmp = tempfile::tempdir().unwrap();
     let root = dataset(tmp.path());
-    let config = tiny_config();
     let straight = tmp.path().join("straight");
     // Saving more often and keeping the checkpoints of steps 4 and 8 changes nothing in the run.
     let keeping = FitOptions {
@@ -150,17 +168,7 @@ fn a_stopped_and_resumed_run_ends_where_the_uninterrupted_one_does() {
         keep_every: 4,
         ..options(8)
     };
-    let report = train_teacher(
-        &config,
-        Method::Edm,
-        &root,
-        &keeping,
-        &straight,
-        false,
-        &DEV,
-        &hidden(),
-    )
-    .unwrap();
+    let report = train_edm(&root, &keeping, &straight, false).unwrap();
     assert_eq!(
         report.report.validation.len(),
         3,
@@ -186,17 +194,7 @@ fn a_stopped_and_resumed_run_ends_where_the_uninterrupted_one_does() {
         keep_every: 3,
         ..options(8)
     };
-    let err = train_teacher(
-        &config,
-        Method::Edm,
-        &root,
-        &never_saved,
-        &tmp.path().join("refused"),
-        false,
-        &DEV,
-        &hidden(),
-    )
-    .unwrap_err();
+    let err = train_edm(&root, &never_saved, &tmp.path().join("refused"), false).unwrap_err();
     assert!(format!("{err:#}").contains("keep every 3"), "{err:#}");
 
     let split = tmp.path().join("split");
@@ -204,32 +202,12 @@ fn a_stopped_and_resumed_run_ends_where_the_uninterrupted_one_does() {
         stop_after: Some(5),
         ..options(8)
     };
-    let part = train_teacher(
-        &config,
-        Method::Edm,
-        &root,
-        &first,
-        &split,
-        false,
-        &DEV,
-        &hidden(),
-    )
-    .unwrap();
+    let part = train_edm(&root, &first, &split, false).unwrap();
     let state: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(split.join("train_state.json")).unwrap())
             .unwrap();
     assert_eq!(state["counters"]["step"], 5);
-    let resumed = train_teacher(
-        &config,
-        Method::Edm,
-        &root,
-        &options(8),
-        &split,
-        true,
-        &DEV,
-        &hidden(),
-    )
-    .unwrap();
+    let resumed = train_edm(&root, &options(8), &split, true).unwrap();
     // The resumed run reports the whole run: the first part's validations (and the one at its stop), then
     // its own, with the same losses as the uninterrupted run at the same steps, and both parts' time.
     let steps: Vec<usize> = resumed.report.validation.iter().map(|v| v.0).collect();
@@ -254,17 +232,7 @@ fn a_stopped_and_resumed_run_ends_where_the_uninterrupted_one_does() {
         lr: 5e-4,
         ..options(8)
     };
-    let err = train_teacher(
-        &config,
-        Method::Edm,
-        &root,
-        &other,
-        &split,
-        true,
-        &DEV,
-        &hidden(),
-    )
-    .unwrap_err();
+    let err = train_edm(&root, &other, &split, true).unwrap_err();
     assert!(format!("{err:#}").contains("train_state.json"), "{err:#}");
 }
 
@@ -272,19 +240,8 @@ fn a_stopped_and_resumed_run_ends_where_the_uninterrupted_one_does() {
 fn distillation_gives_a_consistency_checkpoint_that_samples() {
     let tmp = tempfile::tempdir().unwrap();
     let root = dataset(tmp.path());
-    let config = tiny_config();
     let teacher = tmp.path().join("teacher");
-    train_teacher(
-        &config,
-        Method::Edm,
-        &root,
-        &options(4),
-        &teacher,
-        false,
-        &DEV,
-        &hidden(),
-    )
-    .unwrap();
+    train_edm(&root, &options(4), &teacher, false).unwrap();
     let student = tmp.path().join("student");
     let report = distill(
         &teacher,
