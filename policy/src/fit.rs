@@ -435,6 +435,9 @@ pub struct StudentOverrides {
     pub bins: Option<usize>,
     /// Weight of the DSM term (policy.md 3.6, beta of the paper's Eq. 8; 1 by default, 0 switches it off).
     pub dsm_weight: Option<f64>,
+    /// Dropout probability at every residual block of the student (policy.md 2.3: 0.2). The `lite` UNet is
+    /// 50x smaller than the paper's, so whether the paper's dropout suits it is an ablation to run.
+    pub dropout: Option<f64>,
 }
 
 impl StudentOverrides {
@@ -450,6 +453,12 @@ impl StudentOverrides {
                 bail!("DSM weight {w}: needs a finite weight >= 0");
             }
             config.distill.dsm_weight = w;
+        }
+        if let Some(p) = self.dropout {
+            if !(0.0..1.0).contains(&p) {
+                bail!("dropout {p}: needs a probability in [0, 1)");
+            }
+            config.distill.dropout = p;
         }
         Ok(())
     }

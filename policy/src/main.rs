@@ -98,6 +98,9 @@ enum Command {
         /// Weight of the DSM term beside the CTM term (default: the teacher's config, 1; 0 switches it off).
         #[arg(long)]
         dsm_weight: Option<f64>,
+        /// Dropout at every residual block of the student (default: the teacher's config, 0.2).
+        #[arg(long)]
+        dropout: Option<f64>,
         #[command(flatten)]
         fit: FitArgs,
     },
@@ -202,6 +205,7 @@ fn main() -> Result<()> {
             teacher,
             bins,
             dsm_weight,
+            dropout,
             fit,
         } => {
             let device = policy::device::parse(&fit.device)?;
@@ -209,7 +213,11 @@ fn main() -> Result<()> {
             let report = policy::fit::distill(
                 &teacher,
                 &fit.dataset,
-                &policy::fit::StudentOverrides { bins, dsm_weight },
+                &policy::fit::StudentOverrides {
+                    bins,
+                    dsm_weight,
+                    dropout,
+                },
                 &fit.options(),
                 &fit.out,
                 fit.resume,

@@ -249,6 +249,7 @@ fn distillation_gives_a_consistency_checkpoint_that_samples() {
         &StudentOverrides {
             bins: Some(20),
             dsm_weight: Some(0.5),
+            dropout: Some(0.0),
         },
         &options(4),
         &student,
@@ -269,6 +270,7 @@ fn distillation_gives_a_consistency_checkpoint_that_samples() {
     assert_eq!(ckpt.meta.kind, NetworkKind::ConsistencyStudent);
     assert_eq!(ckpt.meta.config.edm.bins, 20);
     assert_eq!(ckpt.meta.config.distill.dsm_weight, 0.5);
+    assert_eq!(ckpt.meta.config.distill.dropout, 0.0);
     for (bad, says) in [
         (
             StudentOverrides {
@@ -283,6 +285,13 @@ fn distillation_gives_a_consistency_checkpoint_that_samples() {
                 ..Default::default()
             },
             "1 bins",
+        ),
+        (
+            StudentOverrides {
+                dropout: Some(1.0),
+                ..Default::default()
+            },
+            "dropout 1",
         ),
     ] {
         let out = tmp.path().join("refused");
