@@ -24,6 +24,9 @@ teacher_schedule="${TEACHER_SCHEDULE:-1200}"
 student_steps="${STUDENT_STEPS:-300}"
 # AFTER_SUCCESS_S: how long each demonstration goes on past success (teleop collect --after-success-s; the
 # reports of sessions 7-9 were trained on demonstrations collected before it existed, i.e. 0).
+# STUDENT_DROPOUT: the student's dropout (policy distill --dropout; 0 as in the `lite` preset, which a teacher
+# trained before session 10 does not record: it says 0.2, the paper's value, which costs the lite student
+# half its success).
 keep_every="${KEEP_EVERY:-0}" # also keep the teachers' checkpoints of every this many steps (WORK/<model>/steps/)
 bin="$(stack_binaries)" # BIN=dir: binaries copied elsewhere, so a run of hours is not changed by rebuilds
 mkdir -p "$work"
@@ -55,7 +58,7 @@ if [ ! -f "$work/student/report.json" ]; then
   [ -f "$work/student/train_state.json" ] && resume=(--resume)
   "$bin/policy" distill --teacher "$work/teacher" --dataset "$work/demos" --out "$work/student" \
     --steps "$student_steps" --batch-size 16 --lr 1e-4 --warmup-steps 30 --seed 2 \
-    --validate-every 100 --checkpoint-every 100 "${resume[@]}"
+    --dropout "${STUDENT_DROPOUT:-0}" --validate-every 100 --checkpoint-every 100 "${resume[@]}"
 fi
 
 "$bin/stack" compare --ddpm "$work/ddpm" --teacher "$work/teacher" --student "$work/student" \

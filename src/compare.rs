@@ -275,20 +275,45 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
 
 /// The `policy` command that trained the checkpoint in `ckpt`, from its `report.json` (`t`). A student's
 /// report names its teacher; one written before reports did is taken to come from `teacher`.
+/// The policy config a checkpoint directory records (`config.json`'s `config`), if it reads.
+fn recorded_config(dir: &Path) -> Option<Value> {
+    let text = std::fs::read_to_string(dir.join("config.json")).ok()?;
+    let mut meta: Value = serde_json::from_str(&text).ok()?;
+    Some(meta["config"].take())
+}
+
+/// `policy distill`'s options for where the student's config departs from its teacher's (the ablations).
+fn student_override_args(student: &Value, teacher: &Value) -> String {
+    let mut args = String::new();
+    for (flag, pointer) in [
+        ("--bins", "/edm/bins"),
+        ("--dsm-weight", "/distill/dsm_weight"),
+        ("--dropout", "/distill/dropout"),
+    ] {
+        match student.pointer(pointer) {
+            Some(value) if Some(value) != teacher.pointer(pointer) => {
+                args += &format!(" {flag} {value}");
+            }
+            _ => {}
+        }
+    }
+    args
+}
+
 fn training_command(ckpt: &Path, t: &Value, teacher: &Path) -> String {
     let o = &t["options"];
-    let config = std::fs::read_to_string(ckpt.join("config.json"))
-        .ok()
-        .and_then(|text| serde_json::from_str::<Value>(&text).ok())
-        .and_then(|meta| meta["config"]["name"].as_str().map(String::from))
-        .unwrap_or_else(|| "?".into());
+    let recorded = recorded_config(ckpt).unwrap_or(Value::Null);
+    let config = recorded["name"].as_str().unwrap_or("?");
     let head = match t["kind"].as_str() {
-        Some("consistency_student") => format!(
-            "policy distill --teacher {}",
-            t["teacher"]
+        Some("consistency_student") => {
+            let teacher = t["teacher"]
                 .as_str()
-                .map_or(teacher.display().to_string(), String::from)
-        ),
+                .map_or(teacher.to_path_buf(), PathBuf::from);
+            let overrides = recorded_config(&teacher)
+                .map(|tc| student_override_args(&recorded, &tc))
+                .unwrap_or_default();
+            format!("policy distill --teacher {}{overrides}", teacher.display())
+        }
         Some("ddpm") => format!("policy train --config {config} --method ddpm"),
         _ => format!("policy train --config {config} --method edm"),
     };
@@ -469,6 +494,28 @@ mod tests {
         let line = training_command(dir.path(), &student, Path::new("t"));
         assert!(
             line.starts_with("policy distill --teacher elsewhere "),
+            "{line}"
+        );
+        // Where the student's config departs from its teacher's, the options that made it are listed.
+        let teacher = tempfile::tempdir().unwrap();
+        let config = |bins: u64, dropout: f64| {
+            serde_json::json!({"config": {"name": "lite", "edm": {"bins": bins},
+                "distill": {"dsm_weight": 1.0, "dropout": dropout}}})
+            .to_string()
+        };
+        std::fs::write(teacher.path().join("config.json"), config(80, 0.2)).unwrap();
+        std::fs::write(dir.path().join("config.json"), config(80, 0.0)).unwrap();
+        student["teacher"] = teacher.path().to_str().unwrap().into();
+        let line = training_command(dir.path(), &student, Path::new("t"));
+        let want = format!(
+            "--teacher {} --dropout 0.0 --dataset",
+            teacher.path().display()
+        );
+        assert!(line.contains(&want), "{line}");
+        std::fs::write(dir.path().join("config.json"), config(20, 0.2)).unwrap();
+        let line = training_command(dir.path(), &student, Path::new("t"));
+        assert!(
+            line.contains(" --bins 20 --dataset") && !line.contains("--dropout"),
             "{line}"
         );
     }

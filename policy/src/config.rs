@@ -65,7 +65,9 @@ pub struct DistillConfig {
     pub distance: Distance,
     pub ctm_weight: f64,
     pub dsm_weight: f64,
-    /// Dropout at every residual block of the student.
+    /// Dropout at every residual block of the student: 0.2 in `paper` (policy.md 2.3). `lite` has 0: on its
+    /// 50x smaller UNet the ablation (`policy distill --dropout`, README) took CP-1 on `lift_cube` from 42 %
+    /// to 74 % and CP-3 from 38 % to 84 %, with the same teacher, steps and seed.
     pub dropout: f64,
     /// Target network decay mu (0: a stop-gradient copy).
     pub target_decay: f64,

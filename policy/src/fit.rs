@@ -435,8 +435,7 @@ pub struct StudentOverrides {
     pub bins: Option<usize>,
     /// Weight of the DSM term (policy.md 3.6, beta of the paper's Eq. 8; 1 by default, 0 switches it off).
     pub dsm_weight: Option<f64>,
-    /// Dropout probability at every residual block of the student (policy.md 2.3: 0.2). The `lite` UNet is
-    /// 50x smaller than the paper's, so whether the paper's dropout suits it is an ablation to run.
+    /// Dropout probability at every residual block of the student (`DistillConfig::dropout`).
     pub dropout: Option<f64>,
 }
 

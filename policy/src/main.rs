@@ -98,7 +98,7 @@ enum Command {
         /// Weight of the DSM term beside the CTM term (default: the teacher's config, 1; 0 switches it off).
         #[arg(long)]
         dsm_weight: Option<f64>,
-        /// Dropout at every residual block of the student (default: the teacher's config, 0.2).
+        /// Dropout at every residual block of the student (default: the teacher's config; `lite` 0, `paper` 0.2).
         #[arg(long)]
         dropout: Option<f64>,
         #[command(flatten)]
