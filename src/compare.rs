@@ -273,8 +273,6 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
     Ok(md)
 }
 
-/// The `policy` command that trained the checkpoint in `ckpt`, from its `report.json` (`t`). A student's
-/// report names its teacher; one written before reports did is taken to come from `teacher`.
 /// The policy config a checkpoint directory records (`config.json`'s `config`), if it reads.
 fn recorded_config(dir: &Path) -> Option<Value> {
     let text = std::fs::read_to_string(dir.join("config.json")).ok()?;
@@ -300,6 +298,9 @@ fn student_override_args(student: &Value, teacher: &Value) -> String {
     args
 }
 
+/// The `policy` command that trained the checkpoint in `ckpt`, from its `report.json` (`t`). A student's
+/// report names its teacher (one written before reports did is taken to come from `teacher`), and the options
+/// by which its config departs from that teacher's are listed.
 fn training_command(ckpt: &Path, t: &Value, teacher: &Path) -> String {
     let o = &t["options"];
     let recorded = recorded_config(ckpt).unwrap_or(Value::Null);
