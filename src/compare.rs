@@ -9,6 +9,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::Args;
 use policy::checkpoint::Checkpoint;
+use policy::config::PolicyConfig;
+use policy::fit::StudentOverrides;
 use policy::sampler::{InitialNoise, SamplerKind};
 use serde_json::Value;
 
@@ -273,7 +275,7 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
     Ok(md)
 }
 
-/// The policy config a checkpoint directory records (`config.json`'s `config`), if it reads.
+/// The policy config a checkpoint directory records (`config.json`'s `config`), read without its weights.
 fn recorded_config(dir: &Path) -> Option<Value> {
     let text = std::fs::read_to_string(dir.join("config.json")).ok()?;
     let mut meta: Value = serde_json::from_str(&text).ok()?;
@@ -281,21 +283,13 @@ fn recorded_config(dir: &Path) -> Option<Value> {
 }
 
 /// `policy distill`'s options for where the student's config departs from its teacher's (the ablations).
-fn student_override_args(student: &Value, teacher: &Value) -> String {
-    let mut args = String::new();
-    for (flag, pointer) in [
-        ("--bins", "/edm/bins"),
-        ("--dsm-weight", "/distill/dsm_weight"),
-        ("--dropout", "/distill/dropout"),
-    ] {
-        match student.pointer(pointer) {
-            Some(value) if Some(value) != teacher.pointer(pointer) => {
-                args += &format!(" {flag} {value}");
-            }
-            _ => {}
-        }
-    }
-    args
+fn student_override_args(student: &Value, teacher_dir: &Path) -> Option<String> {
+    let typed = |v: Value| serde_json::from_value::<PolicyConfig>(v).ok();
+    let (student, teacher) = (
+        typed(student.clone())?,
+        typed(recorded_config(teacher_dir)?)?,
+    );
+    Some(StudentOverrides::between(&teacher, &student).cli_args())
 }
 
 /// The `policy` command that trained the checkpoint in `ckpt`, from its `report.json` (`t`). A student's
@@ -310,9 +304,7 @@ fn training_command(ckpt: &Path, t: &Value, teacher: &Path) -> String {
             let teacher = t["teacher"]
                 .as_str()
                 .map_or(teacher.to_path_buf(), PathBuf::from);
-            let overrides = recorded_config(&teacher)
-                .map(|tc| student_override_args(&recorded, &tc))
-                .unwrap_or_default();
+            let overrides = student_override_args(&recorded, &teacher).unwrap_or_default();
             format!("policy distill --teacher {}{overrides}", teacher.display())
         }
         Some("ddpm") => format!("policy train --config {config} --method ddpm"),
@@ -499,10 +491,11 @@ mod tests {
         );
         // Where the student's config departs from its teacher's, the options that made it are listed.
         let teacher = tempfile::tempdir().unwrap();
-        let config = |bins: u64, dropout: f64| {
-            serde_json::json!({"config": {"name": "lite", "edm": {"bins": bins},
-                "distill": {"dsm_weight": 1.0, "dropout": dropout}}})
-            .to_string()
+        let config = |bins: usize, dropout: f64| {
+            let mut config = PolicyConfig::preset("lite").unwrap();
+            config.edm.bins = bins;
+            config.distill.dropout = dropout;
+            serde_json::json!({ "config": config }).to_string()
         };
         std::fs::write(teacher.path().join("config.json"), config(80, 0.2)).unwrap();
         std::fs::write(dir.path().join("config.json"), config(80, 0.0)).unwrap();

@@ -461,6 +461,31 @@ impl StudentOverrides {
         }
         Ok(())
     }
+
+    /// The overrides that made `student`'s config from `teacher`'s: what `policy distill` was given.
+    pub fn between(teacher: &PolicyConfig, student: &PolicyConfig) -> Self {
+        let changed = |t: f64, s: f64| (t != s).then_some(s);
+        Self {
+            bins: (teacher.edm.bins != student.edm.bins).then_some(student.edm.bins),
+            dsm_weight: changed(teacher.distill.dsm_weight, student.distill.dsm_weight),
+            dropout: changed(teacher.distill.dropout, student.distill.dropout),
+        }
+    }
+
+    /// As `policy distill` options, each with a leading space ("" for none).
+    pub fn cli_args(&self) -> String {
+        let mut args = String::new();
+        if let Some(b) = self.bins {
+            args += &format!(" --bins {b}");
+        }
+        if let Some(w) = self.dsm_weight {
+            args += &format!(" --dsm-weight {w:?}");
+        }
+        if let Some(p) = self.dropout {
+            args += &format!(" --dropout {p:?}");
+        }
+        args
+    }
 }
 
 /// Distils the EDM teacher at `teacher_dir` into a consistency student (CTM-local).
