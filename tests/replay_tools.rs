@@ -100,8 +100,10 @@ fn a_recorded_expert_episode_shows_in_rerun_and_succeeds_again_when_replayed() {
     );
     assert_eq!(over_bus["actions"], replayed["actions"]);
     // The daemons reproduce the recorded motion closely (open loop: no feedback corrects them).
+    // 1 cm here since the simulated servos follow the arm daemon's trajectory with its velocity fed forward
+    // (up to 3.6 cm before, trailing it by the braking distance); the base daemon's own profile adds 1.5 cm.
     assert!(
-        over_bus["tool_error_m"].as_f64().unwrap() < 0.06,
+        over_bus["tool_error_m"].as_f64().unwrap() < 0.025,
         "{over_bus}"
     );
 

@@ -27,7 +27,7 @@ use bus::service::Service;
 use bus::{Camera, Delivery, ManualClock, Node, Publisher, Qos, SessionConfig, Subscriber, Time};
 use safety::StatusReporter;
 
-use crate::robot::LowLevelCommand;
+use crate::robot::{stream_velocity, LowLevelCommand};
 use crate::scene::Task;
 use crate::world::{World, CONTROL_DT};
 
@@ -74,6 +74,13 @@ impl Default for ServerConfig {
 /// Name of the simulator's node (`<robot>/alive/sim`, `<robot>/status/sim`).
 pub const NODE_NAME: &str = "sim";
 
+/// The velocity of the stream of joint targets two consecutive hardware commands belong to (see
+/// [`stream_velocity`]), over the time between the reports they answer.
+fn streamed_velocity(previous: &ArmCommand, next: &ArmCommand, control_dt: f64) -> [f64; 7] {
+    let gap = next.header.stamp.seconds_since(previous.header.stamp);
+    stream_velocity(&previous.joints, &next.joints, gap, control_dt)
+}
+
 /// A command and the simulated time it arrived.
 struct Held<C> {
     command: C,
@@ -107,6 +114,8 @@ pub struct SimServer {
     _token: bus::liveliness::AliveToken,
     base_held: Option<Held<BaseCommand>>,
     arm_held: Option<Held<ArmCommand>>,
+    /// How fast the held arm targets were moving when the newest arrived (rad/s): the servos' feedforward.
+    arm_target_velocity: [f64; 7],
     /// Newest command stamp seen from each lock-stepped client.
     answered: std::collections::BTreeMap<String, Time>,
 }
@@ -176,6 +185,7 @@ impl SimServer {
             reset_at: None,
             base_held: None,
             arm_held: None,
+            arm_target_velocity: [0.0; 7],
             answered: Default::default(),
             node,
             config,
@@ -341,6 +351,12 @@ impl SimServer {
         } else if !(cmd.joints.iter().all(|v| v.is_finite()) && cmd.gripper.is_finite()) {
             self.reject("non_finite", "hw/arm/cmd with a NaN or infinite target");
         } else {
+            self.arm_target_velocity = match &self.arm_held {
+                Some(previous) => {
+                    streamed_velocity(&previous.command, &cmd, self.config.control_dt)
+                }
+                None => [0.0; 7],
+            };
             self.arm_held = Some(Held {
                 command: cmd,
                 at_s: self.elapsed_s,
@@ -364,6 +380,10 @@ impl SimServer {
         if let Some(held) = &self.arm_held {
             command.joint_targets = held.command.joints;
             command.gripper = held.command.gripper;
+            // Only a target that came in since the last tick is moving; one left standing is a target to stop at.
+            if self.elapsed_s - held.at_s < 0.5 * self.config.control_dt {
+                command.joint_velocities = self.arm_target_velocity;
+            }
         }
         command
     }

@@ -97,6 +97,8 @@ impl InProcessStack {
         LowLevelCommand {
             base_velocity: self.base_velocity(state, &target.base_target),
             joint_targets: self.joint_targets(state, &target.arm_target),
+            // Targets that jump once per policy step and then stand: the servos' braking curve does the rest.
+            joint_velocities: [0.0; 7],
             gripper: target.gripper.clamp(0.0, 1.0),
         }
     }

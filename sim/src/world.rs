@@ -125,8 +125,9 @@ impl World {
     pub fn step_for(&mut self, command: &LowLevelCommand, dt: f64) {
         let substeps = (dt / PHYSICS_DT).ceil().max(1.0) as usize;
         let h = dt / substeps as f64;
-        for _ in 0..substeps {
-            self.robot.step(command, &self.limits, h);
+        for substep in 1..=substeps {
+            let now = command.earlier_by(dt - substep as f64 * h);
+            self.robot.step(&now, &self.limits, h);
             let previous_tool = self.tool;
             self.tool = self.body.frames(&self.robot).tool;
             self.update_grasp(&previous_tool, h);

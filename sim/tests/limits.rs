@@ -15,13 +15,17 @@ fn command() -> impl Strategy<Value = LowLevelCommand> {
     (
         proptest::array::uniform3(value()),
         proptest::array::uniform7(value()),
+        proptest::array::uniform7(value()),
         value(),
     )
-        .prop_map(|(base_velocity, joint_targets, gripper)| LowLevelCommand {
-            base_velocity,
-            joint_targets,
-            gripper,
-        })
+        .prop_map(
+            |(base_velocity, joint_targets, joint_velocities, gripper)| LowLevelCommand {
+                base_velocity,
+                joint_targets,
+                joint_velocities,
+                gripper,
+            },
+        )
 }
 
 proptest! {
@@ -52,7 +56,14 @@ proptest! {
                     let a = (v - before.joint_velocities[i]) / dt;
                     let at_stop = limits.joints.position[i]
                         .is_some_and(|(lo, hi)| state.joints[i] <= lo || state.joints[i] >= hi);
-                    prop_assert!(at_stop || a.abs() <= limits.joints.acceleration[i] * (1.0 + 1e-9), "joint {i} accel {a}");
+                    // A servo following a moving target has headroom to close its tracking error.
+                    let headroom = if command.joint_velocities[i] != 0.0 && command.is_finite() {
+                        sim::robot::STREAM_TRACKING_HEADROOM
+                    } else {
+                        1.0
+                    };
+                    let a_max = limits.joints.acceleration[i] * headroom;
+                    prop_assert!(at_stop || a.abs() <= a_max * (1.0 + 1e-9), "joint {i} accel {a}");
                 }
                 prop_assert!((0.0..=1.0).contains(&state.gripper));
                 prop_assert!((state.gripper - before.gripper).abs() <= limits.gripper_speed * dt + 1e-12);
