@@ -100,10 +100,16 @@ fn a_recorded_expert_episode_shows_in_rerun_and_succeeds_again_when_replayed() {
     );
     assert_eq!(over_bus["actions"], replayed["actions"]);
     // The daemons reproduce the recorded motion closely (open loop: no feedback corrects them).
-    // 1 cm here since the simulated servos follow the arm daemon's trajectory with its velocity fed forward
-    // (up to 3.6 cm before, trailing it by the braking distance); the base daemon's own profile adds 1.5 cm.
+    // Under 1 cm at the tool since the simulated servos follow the arm daemon's trajectory with its velocity
+    // fed forward (up to 3.6 cm before, trailing it by the braking distance), and 3 mm at the base since the
+    // base daemon drives to a pose on the stand-in's law (1.5 cm before, on its own trajectory); what is left
+    // is the bus's tick of delay.
     assert!(
-        over_bus["tool_error_m"].as_f64().unwrap() < 0.025,
+        over_bus["tool_error_m"].as_f64().unwrap() < 0.02,
+        "{over_bus}"
+    );
+    assert!(
+        over_bus["base_error_m"].as_f64().unwrap() < 0.01,
         "{over_bus}"
     );
 

@@ -99,28 +99,13 @@ pub const RETRACT: [f64; 7] = [
     std::f64::consts::FRAC_PI_2,
 ];
 
-/// `angle` wrapped to (-pi, pi].
-pub fn wrap_angle(angle: f64) -> f64 {
-    let two_pi = std::f64::consts::TAU;
-    let mut a = angle.rem_euclid(two_pi);
-    if a > std::f64::consts::PI {
-        a -= two_pi;
-    }
-    a
-}
+/// `angle` wrapped to (-pi, pi] (shared with the base, whose headings wrap the same way).
+pub use motion::wrap_angle;
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use std::f64::consts::PI;
-
-    #[test]
-    fn wrap_angle_lands_in_half_open_interval() {
-        assert_eq!(wrap_angle(PI), PI);
-        assert!((wrap_angle(-PI) - PI).abs() < 1e-12);
-        assert!((wrap_angle(3.0 * PI + 0.1) - (-PI + 0.1)).abs() < 1e-12);
-        assert!((wrap_angle(0.3) - 0.3).abs() < 1e-15);
-    }
 
     #[test]
     fn limits_come_from_the_urdf() {

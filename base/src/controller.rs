@@ -1,8 +1,10 @@
-//! The base controller without I/O: checks commands, keeps the episode's odometry frame, runs the trajectory
-//! generator toward the goal, brakes when told to, and turns the result into a body-frame twist.
+//! The base controller without I/O: checks commands, keeps the episode's odometry frame, drives to a pose
+//! target on the braking curve from the measured pose (`motion::approach_twist`, the law the simulator's
+//! in-process stand-in records demonstrations with), runs the trajectory generator for velocity commands and
+//! stops, and turns the result into a body-frame twist.
 
 use bus::msg::tidybot_msgs::{BaseCommand, BaseState};
-use motion::{Limits, MotionState, Otg, Progress};
+use motion::{approach_twist, wrap_angle, Limits, MotionState, Otg, Progress};
 
 use crate::driver::BaseFeedback;
 
@@ -16,8 +18,6 @@ pub struct BaseConfig {
     /// A pose target farther than this from where the base is now is refused (m): a typo or a corrupt
     /// command, not a plan.
     pub max_step_m: f64,
-    /// Gain pulling the trajectory back onto the measured pose (1/s): absorbs tracking error.
-    pub tracking_gain: f64,
     pub command_timeout_s: f64,
     /// Lock-stepped with the simulator: a command takes effect at the first driver report stamped after it
     /// (`bus::lockstep::DeferredCommands`).
@@ -34,7 +34,6 @@ impl Default for BaseConfig {
             dt: 0.01,
             workspace_radius_m: 5.0,
             max_step_m: 3.0,
-            tracking_gain: 2.0,
             command_timeout_s: safety::COMMAND_TIMEOUT_S,
             lockstep: false,
         }
@@ -76,15 +75,6 @@ pub struct BaseController {
     /// Whether the trajectory starts from a measured state yet.
     anchored: bool,
     mode: u8,
-}
-
-fn wrap(a: f64) -> f64 {
-    let two_pi = std::f64::consts::TAU;
-    let mut w = a.rem_euclid(two_pi);
-    if w > std::f64::consts::PI {
-        w -= two_pi;
-    }
-    w
 }
 
 impl BaseController {
@@ -177,7 +167,7 @@ impl BaseController {
                     ));
                 }
                 // Turn the short way: the heading target nearest the current (unwrapped) heading.
-                Ok(Goal::Pose([x, y, here[2] + wrap(theta - here[2])]))
+                Ok(Goal::Pose([x, y, here[2] + wrap_angle(theta - here[2])]))
             }
             BaseCommand::MODE_VELOCITY => {
                 let l = &self.config.limits.velocity;
@@ -219,7 +209,7 @@ impl BaseController {
             }
             (None, Goal::Pose(target)) => {
                 self.mode = BaseState::MODE_POSE;
-                self.otg.step_to_position(&target)
+                return self.approach(&target);
             }
             (None, Goal::Velocity(body)) => {
                 self.mode = BaseState::MODE_VELOCITY;
@@ -245,25 +235,32 @@ impl BaseController {
                 return [0.0; 3];
             }
         };
-        self.twist_for(
-            &planned,
-            stop.is_none() && matches!(self.goal, Goal::Pose(_)),
-        )
+        self.twist_for(&planned)
     }
 
-    /// The planned odom velocity (plus a pull onto the plan when tracking a pose), in the base frame and
-    /// within the velocity limits.
-    fn twist_for(&self, planned: &MotionState<3>, track: bool) -> [f64; 3] {
-        let k = if track {
-            self.config.tracking_gain
-        } else {
-            0.0
-        };
+    /// One period toward a pose target: the braking-curve twist from the measured pose, changed from the
+    /// measured twist by at most one period's acceleration (what the base can follow). The trajectory
+    /// generator is kept on the measured state, so a stop or a velocity command goes on from here.
+    fn approach(&mut self, target: &[f64; 3]) -> [f64; 3] {
+        let limits = &self.config.limits;
+        let wanted = approach_twist(&self.measured.position, target, limits);
+        let now = self.body_twist(&self.measured.velocity);
+        self.otg.reset(self.measured);
+        std::array::from_fn(|i| {
+            let dv = limits.acceleration[i] * self.config.dt;
+            now[i] + (wanted[i] - now[i]).clamp(-dv, dv)
+        })
+    }
+
+    /// The planned odom velocity in the base frame, within the velocity limits.
+    fn twist_for(&self, planned: &MotionState<3>) -> [f64; 3] {
         let l = &self.config.limits.velocity;
-        let odom: [f64; 3] = std::array::from_fn(|i| {
-            let error = planned.position[i] - self.measured.position[i];
-            (planned.velocity[i] + k * error).clamp(-l[i], l[i])
-        });
+        let odom: [f64; 3] = std::array::from_fn(|i| planned.velocity[i].clamp(-l[i], l[i]));
+        self.body_twist(&odom)
+    }
+
+    /// An odom-frame velocity in the base frame at the measured heading.
+    fn body_twist(&self, odom: &[f64; 3]) -> [f64; 3] {
         let (s, c) = self.measured.position[2].sin_cos();
         [
             c * odom[0] + s * odom[1],

@@ -8,6 +8,9 @@
 
 use rsruckig::prelude::*;
 
+pub mod approach;
+pub use approach::{approach_speed, approach_twist, wrap_angle};
+
 /// Per-axis limits (units of the axis per second, per second squared).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Limits<const N: usize> {

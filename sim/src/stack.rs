@@ -46,17 +46,6 @@ impl TeleopCommand {
     }
 }
 
-/// Per-axis speed toward a target that can still stop on it: the braking curve sqrt(2 a d), limited by the
-/// velocity limit, and linear near the target so the base settles instead of chattering.
-fn approach_speed(error: f64, v_max: f64, a_max: f64) -> f64 {
-    const SETTLE_GAIN: f64 = 3.0;
-    let d = error.abs();
-    error.signum()
-        * v_max
-            .min((2.0 * a_max * d).sqrt() * 0.95)
-            .min(SETTLE_GAIN * d)
-}
-
 pub struct InProcessStack {
     ik: IkSolver,
     base_limits: BaseLimits,
@@ -103,22 +92,14 @@ impl InProcessStack {
         }
     }
 
+    /// The base daemon's pose law (`motion::approach_twist`), from the true pose.
     fn base_velocity(&self, state: &RobotState, target: &[f64; 3]) -> [f64; 3] {
-        let [x, y, theta] = state.base_pose;
-        let error = [
-            target[0] - x,
-            target[1] - y,
-            arm::joints::wrap_angle(target[2] - theta),
-        ];
         let l = &self.base_limits;
-        let world: [f64; 3] =
-            std::array::from_fn(|i| approach_speed(error[i], l.velocity[i], l.acceleration[i]));
-        let (s, c) = theta.sin_cos();
-        [
-            c * world[0] + s * world[1],
-            -s * world[0] + c * world[1],
-            world[2],
-        ]
+        let limits = motion::Limits {
+            velocity: l.velocity,
+            acceleration: l.acceleration,
+        };
+        motion::approach_twist(&state.base_pose, target, &limits)
     }
 
     fn joint_targets(&mut self, state: &RobotState, target: &Pose) -> [f64; 7] {
