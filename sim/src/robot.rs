@@ -116,6 +116,13 @@ impl RobotState {
         }
     }
 
+    /// The base velocity in the odometry frame (what the base's driver reports): vx, vy (m/s), omega (rad/s).
+    pub fn base_velocity_in_odom(&self) -> [f64; 3] {
+        let (s, c) = self.base_pose[2].sin_cos();
+        let [vx, vy, wz] = self.base_velocity;
+        [c * vx - s * vy, s * vx + c * vy, wz]
+    }
+
     /// Advances the robot by `dt` under `command`, within every limit. A non-finite command is ignored.
     pub fn step(&mut self, command: &LowLevelCommand, limits: &RobotLimits, dt: f64) {
         let command = if command.is_finite() {
@@ -213,9 +220,10 @@ pub const STREAM_TRACKING_HEADROOM: f64 = 2.0;
 /// One step of a position-tracking axis: toward `target` (where it should be at the end of the step, moving at
 /// `target_velocity`) at most at `v_max`, braking within `a_max` so it arrives (a few milliradians past at
 /// most: the braking curve is sampled once per step). A target standing still (the in-process stand-in's,
-/// which jumps once per policy step) is approached on the braking curve, accelerating within `a_max`. A moving one (the daemon's trajectory) is followed with its velocity fed
-/// forward, so a feasible trajectory is tracked to within a few millimetres at the tool instead of trailing it
-/// by the braking distance v^2 / 2a (3 cm at the arm's lifting speed); see [`STREAM_TRACKING_HEADROOM`].
+/// which jumps once per policy step) is approached on the braking curve, accelerating within `a_max`. A
+/// moving one (the daemon's trajectory) is followed with its velocity fed forward, so a feasible trajectory is
+/// tracked to within a few millimetres at the tool instead of trailing it by the braking distance v^2 / 2a
+/// (3 cm at the arm's lifting speed); see [`STREAM_TRACKING_HEADROOM`].
 /// Returns the new position and velocity.
 fn track_position(
     q: f64,

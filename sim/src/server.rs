@@ -74,13 +74,6 @@ impl Default for ServerConfig {
 /// Name of the simulator's node (`<robot>/alive/sim`, `<robot>/status/sim`).
 pub const NODE_NAME: &str = "sim";
 
-/// The velocity of the stream of joint targets two consecutive hardware commands belong to (see
-/// [`stream_velocity`]), over the time between the reports they answer.
-fn streamed_velocity(previous: &ArmCommand, next: &ArmCommand, control_dt: f64) -> [f64; 7] {
-    let gap = next.header.stamp.seconds_since(previous.header.stamp);
-    stream_velocity(&previous.joints, &next.joints, gap, control_dt)
-}
-
 /// A command and the simulated time it arrived.
 struct Held<C> {
     command: C,
@@ -351,10 +344,16 @@ impl SimServer {
         } else if !(cmd.joints.iter().all(|v| v.is_finite()) && cmd.gripper.is_finite()) {
             self.reject("non_finite", "hw/arm/cmd with a NaN or infinite target");
         } else {
+            // Consecutive targets over the time between the reports they answer.
             self.arm_target_velocity = match &self.arm_held {
-                Some(previous) => {
-                    streamed_velocity(&previous.command, &cmd, self.config.control_dt)
-                }
+                Some(previous) => stream_velocity(
+                    &previous.command.joints,
+                    &cmd.joints,
+                    cmd.header
+                        .stamp
+                        .seconds_since(previous.command.header.stamp),
+                    self.config.control_dt,
+                ),
                 None => [0.0; 7],
             };
             self.arm_held = Some(Held {
@@ -417,14 +416,12 @@ impl SimServer {
     fn publish_state(&mut self) -> Result<()> {
         let stamp = self.now();
         let r = *self.world.robot();
-        let (s, c) = r.base_pose[2].sin_cos();
-        let [vx, vy, wz] = r.base_velocity;
         let age = |at: Option<f64>| at.map(|t| self.elapsed_s - t).unwrap_or(f64::INFINITY);
         let base_age = age(self.base_held.as_ref().map(|h| h.at_s));
         let base = BaseState {
             header: Header::new(stamp, "odom"),
             pose: r.base_pose,
-            velocity: [c * vx - s * vy, s * vx + c * vy, wz],
+            velocity: r.base_velocity_in_odom(),
             target: r.base_pose,
             command_age_s: base_age.min(1e9),
             mode: if base_age <= self.config.command_timeout.as_secs_f64() {

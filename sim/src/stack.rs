@@ -48,7 +48,8 @@ impl TeleopCommand {
 
 pub struct InProcessStack {
     ik: IkSolver,
-    base_limits: BaseLimits,
+    /// The simulated base's limits, as the pose law takes them.
+    base_limits: motion::Limits<3>,
     /// The last IK answer and its target, reused while the target does not move.
     last: Option<(Pose, [f64; 7])>,
 }
@@ -63,7 +64,13 @@ impl InProcessStack {
     pub fn new() -> Self {
         Self {
             ik: IkSolver::gen3(),
-            base_limits: BaseLimits::default(),
+            base_limits: {
+                let l = BaseLimits::default();
+                motion::Limits {
+                    velocity: l.velocity,
+                    acceleration: l.acceleration,
+                }
+            },
             last: None,
         }
     }
@@ -94,12 +101,7 @@ impl InProcessStack {
 
     /// The base daemon's pose law (`motion::approach_twist`), from the true pose.
     fn base_velocity(&self, state: &RobotState, target: &[f64; 3]) -> [f64; 3] {
-        let l = &self.base_limits;
-        let limits = motion::Limits {
-            velocity: l.velocity,
-            acceleration: l.acceleration,
-        };
-        motion::approach_twist(&state.base_pose, target, &limits)
+        motion::approach_twist(&state.base_pose, target, &self.base_limits)
     }
 
     fn joint_targets(&mut self, state: &RobotState, target: &Pose) -> [f64; 7] {

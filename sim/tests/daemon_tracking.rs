@@ -17,13 +17,10 @@ use sim::world::{World, CONTROL_DT};
 /// What the daemons' drivers read from the simulated robot.
 fn feedback(robot: &RobotState, time_s: f64) -> (BaseFeedback, ArmFeedback) {
     let stamp = Time::from_secs_f64(time_s);
-    // The simulator reports the base velocity in the odometry frame.
-    let (s, c) = robot.base_pose[2].sin_cos();
-    let [vx, vy, wz] = robot.base_velocity;
     let base = BaseFeedback {
         stamp,
         pose: robot.base_pose,
-        velocity: [c * vx - s * vy, s * vx + c * vy, wz],
+        velocity: robot.base_velocity_in_odom(),
     };
     let arm = ArmFeedback {
         stamp,
