@@ -89,6 +89,26 @@ pub fn ddpm_loss(
     (eps - noise)?.sqr()?.mean_all()
 }
 
+/// Noise levels of the DSM term: half Karras positions U[0, position_max] over the noisy part of the schedule,
+/// half log-normal, the log-normal ones raised to sigma_min. The term jumps each sample to sigma_min, and
+/// from below sigma_min that jump runs backwards: G = (s/t) x + (1 - s/t) g puts weight s/t > 1 on the noisy
+/// input (4x at sigma = 0.005), while lambda(sigma) ~ 1/sigma^2 (40000x there). The 1.2 % of log-normal draws
+/// below 0.02 taught a jump inference never makes, and the deep ones gave single-step losses near 30 against
+/// 0.03 (step 1916 of a seed-2 run), a gradient that also inflates AdamW's second moment for thousands of
+/// steps. At sigma_min itself the jump is the identity, so a raised draw adds no gradient.
+fn dsm_sigmas(rng: &mut StdRng, edm: &Edm, b: usize, position_max: f64) -> Vec<f64> {
+    let first = b.div_ceil(2);
+    let mut sigmas: Vec<f64> = (0..first)
+        .map(|_| edm.karras_position(rng.random_range(0.0..position_max)))
+        .collect();
+    sigmas.extend(
+        lognormal_sigmas(rng, edm, b - first)
+            .into_iter()
+            .map(|s| s.max(edm.sigma_min)),
+    );
+    sigmas
+}
+
 /// Settings of the distillation loss.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct CtmLossConfig {
@@ -193,12 +213,7 @@ impl Distillation<'_> {
         };
         let ctm = distance(&(pred - target)?, cfg.distance, c)?.mean_all()?;
 
-        // DSM term: half Karras positions over the noisy part of the schedule, half log-normal.
-        let first = b.div_ceil(2);
-        let mut sigmas: Vec<f64> = (0..first)
-            .map(|_| edm.karras_position(rng.random_range(0.0..cfg.dsm_position_max)))
-            .collect();
-        sigmas.extend(lognormal_sigmas(rng, edm, b - first));
+        let sigmas = dsm_sigmas(rng, edm, b, cfg.dsm_position_max);
         let noise = rng::randn(rng, x0.shape(), dev)?;
         let x_sigma = (x0 + noise.broadcast_mul(&per_sample(&sigmas, dev)?)?)?;
         let pred = student_jump(
@@ -215,5 +230,30 @@ impl Distillation<'_> {
 
         let total = ((&ctm * cfg.ctm_weight)? + (&dsm * cfg.dsm_weight)?)?;
         Ok(CtmLoss { total, ctm, dsm })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dsm_sigmas_stay_at_or_above_sigma_min_and_keep_the_log_normal_half() {
+        let edm = Edm::default();
+        let mut rng = crate::rng::seeded(7);
+        let (mut raised, mut below_one) = (0, 0);
+        for _ in 0..2000 {
+            let sigmas = dsm_sigmas(&mut rng, &edm, 16, 0.7);
+            assert_eq!(sigmas.len(), 16);
+            assert!(sigmas.iter().all(|&s| s >= edm.sigma_min), "{sigmas:?}");
+            // The Karras half stays on the noisy part of the mesh.
+            let floor = edm.karras_position(0.7);
+            assert!(sigmas[..8].iter().all(|&s| s >= floor), "{sigmas:?}");
+            raised += sigmas[8..].iter().filter(|&&s| s == edm.sigma_min).count();
+            below_one += sigmas[8..].iter().filter(|&&s| s < 1.0).count();
+        }
+        // About 1.2 % of 16000 log-normal draws fall below sigma_min; most are under 1.
+        assert!((100..300).contains(&raised), "{raised} raised");
+        assert!(below_one > 12000, "{below_one} below 1");
     }
 }

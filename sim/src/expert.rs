@@ -46,6 +46,20 @@ struct Style {
     lift: f64,
 }
 
+/// Where the base stops for the arm to work: ranges of the distance ahead of the base centre and of the
+/// sideways offset (metres). A policy ends `cube_to_bin`'s drives of up to 1.2 m several centimetres away from
+/// where the expert stops (up to 9 cm sideways and 0.48-0.68 m ahead at its first grasp in the CP-1 rollouts
+/// of `docs/comparison_cube_to_bin.md`, against the expert's 3 cm), and its arm, having only seen the narrow
+/// spread, then closes the gripper where the cube usually is. So that task's demonstrations stop over a wider
+/// spread, and show the arm reaching for the cube where it is. `lift_cube`'s drives are a few centimetres and
+/// keep the narrow spread (the draws are the same, so its demonstrations are unchanged).
+fn stand_off_spread(task: Task) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
+    match task {
+        Task::CubeToBin => (0.52..0.68, -0.08..0.08),
+        Task::LiftCube => (0.57..0.63, -0.03..0.03),
+    }
+}
+
 pub struct Expert {
     task: Task,
     style: Style,
@@ -103,9 +117,10 @@ struct Goal {
 impl Expert {
     pub fn new(task: Task, seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xE4BE_7000_0000_0000);
+        let (reach, lateral) = stand_off_spread(task);
         let style = Style {
-            reach: rng.random_range(0.57..0.63),
-            lateral: rng.random_range(-0.03..0.03),
+            reach: rng.random_range(reach),
+            lateral: rng.random_range(lateral),
             heading_offset: rng.random_range(-0.12..0.12),
             hand_speed: rng.random_range(0.20..0.32),
             base_speed: rng.random_range(0.35..0.48),

@@ -1,5 +1,6 @@
-//! `sim`: the simulator's command line. `expert` scores the scripted expert, `sheet` writes a contact sheet of
-//! an expert episode, `bench` measures physics and rendering speed, `serve` runs it on the bus.
+//! `sim`: the simulator's command line. `expert` scores the scripted expert, `scene` prints what a seed puts
+//! where, `sheet` writes a contact sheet of an expert episode, `bench` measures physics and rendering speed,
+//! `serve` runs it on the bus.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -42,6 +43,17 @@ enum Command {
         /// Skip rendering (faster; the digest then covers states only).
         #[arg(long)]
         no_images: bool,
+    },
+    /// Prints the scene each seed names (cube, bin and table placements in the odometry frame the robot starts
+    /// at), one JSON object per line: where the objects of an evaluation's rollouts were.
+    Scene {
+        #[arg(long, default_value = "cube_to_bin")]
+        task: Task,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Seeds seed..seed+episodes.
+        #[arg(long, default_value_t = 1)]
+        episodes: u64,
     },
     /// Writes a PNG contact sheet of both cameras over one expert episode.
     Sheet {
@@ -104,6 +116,17 @@ fn main() -> Result<()> {
             seed,
             no_images,
         } => expert(task, episodes, seed, no_images),
+        Command::Scene {
+            task,
+            seed,
+            episodes,
+        } => {
+            for k in 0..episodes {
+                let scene = sim::scene::SceneSpec::generate(task, seed + k);
+                println!("{}", serde_json::to_string(&scene)?);
+            }
+            Ok(())
+        }
         Command::Sheet {
             task,
             seed,

@@ -77,3 +77,47 @@ fn two_runs_of_the_cli_give_the_same_digest() {
     assert_eq!(a, cli_digest("5"));
     assert_ne!(a, cli_digest("6"));
 }
+
+#[test]
+fn scene_cli_prints_the_scene_each_seed_names() {
+    let output = Command::new(env!("CARGO_BIN_EXE_sim"))
+        .args([
+            "scene",
+            "--task",
+            "cube_to_bin",
+            "--seed",
+            "5",
+            "--episodes",
+            "3",
+        ])
+        .output()
+        .expect("sim runs");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let lines: Vec<sim::SceneSpec> = String::from_utf8(output.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("one scene per line"))
+        .collect();
+    assert_eq!(lines.len(), 3);
+    // serde_json's default float parsing may miss the last bit, so placements compare to 1e-12 m.
+    let close = |a: &sim::scene::Placement, b: &sim::scene::Placement| {
+        [a.x - b.x, a.y - b.y, a.yaw - b.yaw]
+            .iter()
+            .all(|d| d.abs() < 1e-12)
+    };
+    for (k, printed) in lines.iter().enumerate() {
+        let scene = sim::SceneSpec::generate(Task::CubeToBin, 5 + k as u64);
+        assert_eq!((printed.task, printed.seed), (scene.task, scene.seed));
+        assert!(close(&printed.cube, &scene.cube), "{printed:?}\n{scene:?}");
+        assert!(close(&printed.bin, &scene.bin), "{printed:?}\n{scene:?}");
+        assert!(
+            close(&printed.table, &scene.table),
+            "{printed:?}\n{scene:?}"
+        );
+    }
+    assert_ne!(lines[0].cube, lines[1].cube);
+}

@@ -90,3 +90,45 @@ fn a_released_cube_falls_and_settles() {
         rest.z
     );
 }
+
+/// Where the cube stands in the base frame (ahead, sideways; metres) when the expert first closes the gripper.
+fn cube_in_base_frame_at_first_close(task: Task, seed: u64) -> [f64; 2] {
+    let scene = sim::SceneSpec::generate(task, seed);
+    let mut at_close = None;
+    let outcome = run_expert_episode(task, seed, EpisodeOptions::states_only(), |r| {
+        if at_close.is_none() && r.action.gripper > 0.5 {
+            at_close = Some([r.state[0] as f64, r.state[1] as f64, r.state[2] as f64]);
+        }
+    });
+    assert!(outcome.metrics.success, "seed {seed}");
+    let [x, y, theta] = at_close.expect("the expert closes the gripper");
+    let (dx, dy) = (scene.cube.x - x, scene.cube.y - y);
+    let (s, c) = theta.sin_cos();
+    [c * dx + s * dy, -s * dx + c * dy]
+}
+
+#[test]
+fn cube_to_bin_demonstrations_grasp_from_a_wide_spread_of_base_stops() {
+    // A policy's base stops up to 9 cm sideways of the expert's (sim::expert::stand_off_spread): the
+    // demonstrations must show grasps from there, lift_cube's keep their narrow spread.
+    let spread = |task| {
+        let at: Vec<[f64; 2]> = (0..30)
+            .map(|seed| cube_in_base_frame_at_first_close(task, seed))
+            .collect();
+        let range = |k: usize| {
+            let v = at.iter().map(|p| p[k]);
+            v.clone().fold(f64::MIN, f64::max) - v.fold(f64::MAX, f64::min)
+        };
+        (range(0), range(1))
+    };
+    let (ahead, sideways) = spread(Task::CubeToBin);
+    assert!(
+        ahead > 0.11 && sideways > 0.11,
+        "cube_to_bin: {ahead} ahead, {sideways} sideways"
+    );
+    let (ahead, sideways) = spread(Task::LiftCube);
+    assert!(
+        ahead < 0.07 && sideways < 0.07,
+        "lift_cube: {ahead} ahead, {sideways} sideways"
+    );
+}
