@@ -122,6 +122,7 @@ impl Processes {
         let mut a = vec![
             "record".to_string(),
             "--lockstep".to_string(),
+            "--sim-scene".to_string(),
             "--rrd-dir".to_string(),
             args.out.display().to_string(),
         ];

@@ -239,6 +239,9 @@ fn episode(
     driver.reset(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x5eed);
     let id = format!("eval-{}-{:?}-seed-{seed}", args.scenes.task, args.sampler).to_lowercase();
     let recorder = RefCell::new(EpisodeRecorder::create(&args.out, &id)?);
+    recorder
+        .borrow_mut()
+        .scene(&sim::SceneSpec::generate(args.scenes.task, seed))?;
     recorder.borrow_mut().event(
         0,
         0.0,

@@ -65,6 +65,8 @@ fn assert_recording(summary: &serde_json::Value, out: &Path) {
         "world/predicted/tool_path",
         "policy/latency_ms",
         "events",
+        "world/scene/cube",
+        "world/scene/bin",
     ] {
         assert!(
             listing.contains(entity),

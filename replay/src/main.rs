@@ -70,6 +70,10 @@ enum Command {
         /// Follow the simulator's ticks (`sim serve --clock sim --lockstep ...,recorder`).
         #[arg(long)]
         lockstep: bool,
+        /// The robot is `sim serve`: draw the scene each episode's task and seed name (cube, bin, table) into
+        /// its recording. Leave it off on a real robot, whose scene no seed names.
+        #[arg(long)]
+        sim_scene: bool,
     },
     /// meta/stats.json as a table (mean and std per component); `--json` prints it whole.
     Stats {
@@ -119,6 +123,7 @@ fn main() -> Result<()> {
             rrd_dir,
             dataset,
             lockstep,
+            sim_scene,
         } => {
             bus::logging::init();
             let stop = bus::shutdown::on_terminate()?;
@@ -133,6 +138,7 @@ fn main() -> Result<()> {
                 rrd_dir,
                 dataset,
                 lockstep,
+                sim_scene,
             };
             let mut recorder = replay::recorder::Recorder::new(node, config)?;
             let recorded = recorder.run(&stop)?;

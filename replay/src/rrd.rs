@@ -127,6 +127,58 @@ impl EpisodeRecorder {
         Ok(())
     }
 
+    /// The simulated scene as it starts: cube, bin and table as static boxes under `world/scene/`, in the
+    /// odometry frame the paths are drawn in, so a rollout can be read against where the cube really was
+    /// (a grasp that closed beside it, a bin the base never turned to).
+    pub fn scene(&mut self, scene: &sim::SceneSpec) -> Result<()> {
+        use sim::scene::props;
+        let rec = self.stream();
+        let boxed = |placement: &sim::scene::Placement,
+                     z: f64,
+                     half: [f64; 3],
+                     rgb: [u8; 3],
+                     label: &str| {
+            rerun::Boxes3D::from_centers_and_half_sizes(
+                [[placement.x as f32, placement.y as f32, z as f32]],
+                [[half[0] as f32, half[1] as f32, half[2] as f32]],
+            )
+            .with_rotation_axis_angles([rerun::RotationAxisAngle::new(
+                [0.0, 0.0, 1.0],
+                rerun::Angle::from_radians(placement.yaw as f32),
+            )])
+            .with_colors([rerun::Color::from_rgb(rgb[0], rgb[1], rgb[2])])
+            .with_labels([label.to_string()])
+        };
+        let cube = props::CUBE_HALF;
+        rec.log_static(
+            "world/scene/cube",
+            &boxed(&scene.cube, cube, [cube; 3], [220, 30, 30], "cube (start)"),
+        )?;
+        let bin_half_height = props::BIN_HEIGHT / 2.0;
+        rec.log_static(
+            "world/scene/bin",
+            &boxed(
+                &scene.bin,
+                bin_half_height,
+                [props::BIN_HALF, props::BIN_HALF, bin_half_height],
+                [40, 80, 220],
+                "bin",
+            ),
+        )?;
+        let top = props::TABLE_TOP / 2.0;
+        rec.log_static(
+            "world/scene/table",
+            &boxed(
+                &scene.table,
+                props::TABLE_HEIGHT - top,
+                [props::TABLE_HALF[0], props::TABLE_HALF[1], top],
+                [140, 100, 60],
+                "table",
+            ),
+        )?;
+        Ok(())
+    }
+
     /// An episode event (start, end, success, ...).
     pub fn event(&mut self, step: i64, robot_time_s: f64, text: &str) -> Result<()> {
         self.at(step, robot_time_s);

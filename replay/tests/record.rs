@@ -270,6 +270,8 @@ fn the_recorder_keeps_demonstrations_records_every_episode_and_survives_sigterm_
     ] {
         assert!(listing.contains(entity), "{entity} missing:\n{listing}");
     }
+    // Without --sim-scene (a real robot) no seed names the scene, and none is drawn.
+    assert!(!listing.contains("world/scene"), "{listing}");
 
     // The policy's episode and a failed one are recordings only.
     let policy = robot.episode(1, 12, "policy", 3, true);

@@ -149,6 +149,7 @@ fn collect(
         let mut recording =
             EpisodeRecorder::create(&rrd_dir, &format!("{task}-seed-{episode_seed}"))?;
         recording.event(0, 0.0, &format!("start {task} seed {episode_seed}"))?;
+        recording.scene(&sim::SceneSpec::generate(task, episode_seed))?;
         let mut recorded: Result<()> = Ok(());
         let outcome = run_expert_episode(task, episode_seed, options, |record| {
             let Some(images) = record.images else { return };

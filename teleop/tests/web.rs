@@ -67,6 +67,7 @@ fn the_phone_page_drives_the_simulated_robot_in_a_real_browser() {
         rrd_dir: recordings.path().join("rrd"),
         dataset: Some(recordings.path().join("demos")),
         lockstep: false,
+        sim_scene: true,
     };
     let recorder = {
         let flag = robot.stop.clone();

@@ -55,6 +55,8 @@ pub struct RecorderConfig {
     pub dataset: Option<PathBuf>,
     /// Follow the simulator's ticks (`bus::lockstep`).
     pub lockstep: bool,
+    /// The episodes are the simulator's: draw the scene each START's task and seed name into its `.rrd`.
+    pub sim_scene: bool,
 }
 
 /// One episode being recorded.
@@ -244,6 +246,12 @@ impl Recorder {
                 start.task, start.seed, start.controller
             ),
         )?;
+        if self.config.sim_scene {
+            match start.task.parse::<sim::Task>() {
+                Ok(task) => recorder.scene(&sim::SceneSpec::generate(task, start.seed))?,
+                Err(e) => tracing::warn!("no scene drawn for episode `{id}`: {e}"),
+            }
+        }
         // Frames up to the START belong to the last episode (a lock-stepped START is stamped with the
         // last tick of the one before).
         let from = start.header.stamp;
