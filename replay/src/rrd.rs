@@ -1,7 +1,7 @@
 //! One rerun recording (`.rrd`) per episode: both cameras, the state and the commanded action as scalars,
-//! base and tool paths in 3-D, and episode events, on two explicit timelines (`step` and `robot_time`). The
-//! file appears under its name only once complete (rerun writes its footer when the stream is dropped), so a
-//! killed process leaves no half-written recording behind a real name.
+//! base and tool paths in 3-D, episode events and, from the simulator, its scene, on two explicit timelines
+//! (`step` and `robot_time`). The file appears under its name only once complete (rerun writes its footer
+//! when the stream is dropped), so a killed process leaves no half-written recording behind a real name.
 
 use std::path::{Path, PathBuf};
 
