@@ -41,17 +41,10 @@ fn same_seed_gives_identical_states_and_images_in_process() {
     }
 }
 
-fn cli_digest(seed: &str) -> String {
+/// Runs the `sim` CLI with `args`, asserts it succeeded, and returns what it printed.
+fn sim_cli(args: &[&str]) -> String {
     let output = Command::new(env!("CARGO_BIN_EXE_sim"))
-        .args([
-            "expert",
-            "--task",
-            "lift_cube",
-            "--episodes",
-            "2",
-            "--seed",
-            seed,
-        ])
+        .args(args)
         .output()
         .expect("sim runs");
     assert!(
@@ -59,7 +52,19 @@ fn cli_digest(seed: &str) -> String {
         "{}",
         String::from_utf8_lossy(&output.stderr)
     );
-    let stdout = String::from_utf8(output.stdout).unwrap();
+    String::from_utf8(output.stdout).unwrap()
+}
+
+fn cli_digest(seed: &str) -> String {
+    let stdout = sim_cli(&[
+        "expert",
+        "--task",
+        "lift_cube",
+        "--episodes",
+        "2",
+        "--seed",
+        seed,
+    ]);
     let last = stdout.lines().last().expect("a summary line");
     let summary: serde_json::Value = serde_json::from_str(last).expect("the last line is JSON");
     for key in ["task", "episodes", "successes", "success_rate", "digest"] {
@@ -80,25 +85,16 @@ fn two_runs_of_the_cli_give_the_same_digest() {
 
 #[test]
 fn scene_cli_prints_the_scene_each_seed_names() {
-    let output = Command::new(env!("CARGO_BIN_EXE_sim"))
-        .args([
-            "scene",
-            "--task",
-            "cube_to_bin",
-            "--seed",
-            "5",
-            "--episodes",
-            "3",
-        ])
-        .output()
-        .expect("sim runs");
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let lines: Vec<sim::SceneSpec> = String::from_utf8(output.stdout)
-        .unwrap()
+    let stdout = sim_cli(&[
+        "scene",
+        "--task",
+        "cube_to_bin",
+        "--seed",
+        "5",
+        "--episodes",
+        "3",
+    ]);
+    let lines: Vec<sim::SceneSpec> = stdout
         .lines()
         .map(|l| serde_json::from_str(l).expect("one scene per line"))
         .collect();
