@@ -71,6 +71,12 @@ pub struct DistillConfig {
     pub dropout: f64,
     /// Target network decay mu (0: a stop-gradient copy).
     pub target_decay: f64,
+    /// Deploy an exponential moving average of the student's weights (Diffusion Policy's, power 0.75, as the
+    /// teacher's) instead of its raw weights. The reference has no evaluation EMA for the student (policy.md
+    /// 3.4), and off is the default; on the `lite` student, whose success moves by 10 points between
+    /// checkpoints 1000 steps apart, it is the ablation `policy distill --ema` (README).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub eval_ema: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

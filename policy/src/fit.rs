@@ -157,7 +157,8 @@ impl Job<'_> {
                 warmup_steps: self.options.warmup_steps,
                 ..OptimConfig::default()
             },
-            // Diffusion Policy's EMA (policy.md 1.7); the student deploys its raw weights (3.4).
+            // Diffusion Policy's EMA (policy.md 1.7); the student deploys its raw weights (3.4) unless
+            // `DistillConfig::eval_ema`.
             ema: ema.then_some((0.75, 0.9999)),
             validate_every: self.options.validate_every,
             stop_after: self.options.stop_after,
@@ -238,6 +239,19 @@ impl Job<'_> {
                 json.display(),
                 file.options,
                 self.options
+            );
+        }
+        // The policy config (e.g. a student's --dropout or --ema) shapes the run as much as the options do.
+        let meta_path = self.out.join("config.json");
+        let saved: CheckpointMeta = std::fs::read_to_string(&meta_path)
+            .map_err(anyhow::Error::from)
+            .and_then(|t| Ok(serde_json::from_str(&t)?))
+            .with_context(|| format!("--resume: {} is not readable", meta_path.display()))?;
+        if saved.config != self.config {
+            bail!(
+                "{}: saved with another policy config than this run's (a student's --bins, --dsm-weight, \
+                 --dropout or --ema, or an edited preset)",
+                meta_path.display()
             );
         }
         let path = self.out.join(STATE_TENSORS);
@@ -437,6 +451,8 @@ pub struct StudentOverrides {
     pub dsm_weight: Option<f64>,
     /// Dropout probability at every residual block of the student (`DistillConfig::dropout`).
     pub dropout: Option<f64>,
+    /// Deploy the EMA of the student's weights (`DistillConfig::eval_ema`).
+    pub eval_ema: bool,
 }
 
 impl StudentOverrides {
@@ -459,6 +475,7 @@ impl StudentOverrides {
             }
             config.distill.dropout = p;
         }
+        config.distill.eval_ema |= self.eval_ema;
         Ok(())
     }
 
@@ -469,6 +486,7 @@ impl StudentOverrides {
             bins: (teacher.edm.bins != student.edm.bins).then_some(student.edm.bins),
             dsm_weight: changed(teacher.distill.dsm_weight, student.distill.dsm_weight),
             dropout: changed(teacher.distill.dropout, student.distill.dropout),
+            eval_ema: student.distill.eval_ema && !teacher.distill.eval_ema,
         }
     }
 
@@ -483,6 +501,9 @@ impl StudentOverrides {
         }
         if let Some(p) = self.dropout {
             args += &format!(" --dropout {p:?}");
+        }
+        if self.eval_ema {
+            args += " --ema";
         }
         args
     }
@@ -554,7 +575,7 @@ pub fn distill(
         &config.student_unet(),
         SeededVarMap::builder(&student_vars, options.seed, DType::F32, device).pp("model"),
     )?;
-    let mut trainer = Trainer::new(&student_vars, &job.run_config(false))?;
+    let mut trainer = Trainer::new(&student_vars, &job.run_config(config.distill.eval_ema))?;
     if resume {
         job.resume(&mut trainer)?;
     }

@@ -101,6 +101,10 @@ enum Command {
         /// Dropout at every residual block of the student (default: the teacher's config; `lite` 0, `paper` 0.2).
         #[arg(long)]
         dropout: Option<f64>,
+        /// Deploy an exponential moving average of the student's weights (as the teacher's: power 0.75)
+        /// rather than the raw weights, which the reference deploys.
+        #[arg(long)]
+        ema: bool,
         #[command(flatten)]
         fit: FitArgs,
     },
@@ -206,6 +210,7 @@ fn main() -> Result<()> {
             bins,
             dsm_weight,
             dropout,
+            ema,
             fit,
         } => {
             let device = policy::device::parse(&fit.device)?;
@@ -217,6 +222,7 @@ fn main() -> Result<()> {
                     bins,
                     dsm_weight,
                     dropout,
+                    eval_ema: ema,
                 },
                 &fit.options(),
                 &fit.out,

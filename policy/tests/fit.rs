@@ -250,6 +250,7 @@ fn distillation_gives_a_consistency_checkpoint_that_samples() {
             bins: Some(20),
             dsm_weight: Some(0.5),
             dropout: Some(0.0),
+            ..Default::default()
         },
         &options(4),
         &student,
@@ -432,6 +433,74 @@ fn distillation_gives_a_consistency_checkpoint_that_samples() {
     )
     .unwrap_err();
     assert!(format!("{err:#}").contains("EDM teacher"), "{err:#}");
+}
+
+/// The largest difference between the deployed UNet weights of `student` and its raw training weights.
+fn deployed_minus_raw(student: &Path) -> f64 {
+    let ckpt = Checkpoint::load(student, &DEV).unwrap();
+    let raw =
+        candle_core::safetensors::load(student.join("train_state.safetensors"), &DEV).unwrap();
+    ckpt.tensors
+        .iter()
+        .filter(|(k, _)| k.starts_with("model."))
+        .map(|(k, v)| common::max_abs_diff(v, &raw[&format!("var.{k}")]))
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn an_ema_student_deploys_the_average_of_its_weights() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = dataset(tmp.path());
+    let teacher = tmp.path().join("teacher");
+    train_edm(&root, &options(4), &teacher, false).unwrap();
+    let run = |overrides: StudentOverrides, out: &Path, opts: &FitOptions, resume: bool| {
+        distill(
+            &teacher,
+            &root,
+            &overrides,
+            opts,
+            out,
+            resume,
+            &DEV,
+            &hidden(),
+        )
+    };
+    let ema = StudentOverrides {
+        eval_ema: true,
+        ..Default::default()
+    };
+    let (raw_dir, ema_dir) = (tmp.path().join("raw"), tmp.path().join("ema"));
+    run(StudentOverrides::default(), &raw_dir, &options(4), false).unwrap();
+    run(ema, &ema_dir, &options(4), false).unwrap();
+    // Without --ema the checkpoint is the raw weights (the reference); with it, their average.
+    assert_eq!(deployed_minus_raw(&raw_dir), 0.0);
+    assert!(deployed_minus_raw(&ema_dir) > 0.0);
+    let config = Checkpoint::load(&ema_dir, &DEV).unwrap().meta.config;
+    assert!(config.distill.eval_ema);
+    let teacher_config = Checkpoint::load(&teacher, &DEV).unwrap().meta.config;
+    let overrides = StudentOverrides::between(&teacher_config, &config);
+    assert_eq!(overrides, ema);
+    assert_eq!(overrides.cli_args(), " --ema");
+    // The raw weights train the same with or without the average beside them.
+    let state = |dir: &Path| {
+        candle_core::safetensors::load(dir.join("train_state.safetensors"), &DEV).unwrap()
+    };
+    let (plain, averaged) = (state(&raw_dir), state(&ema_dir));
+    for (name, w) in plain.iter().filter(|(k, _)| k.starts_with("var.")) {
+        assert_eq!(common::max_abs_diff(w, &averaged[name]), 0.0, "{name}");
+    }
+    assert!(averaged.keys().any(|k| k.starts_with("ema.")));
+
+    // Resuming a run with another student config is refused, naming the saved config.
+    let part = tmp.path().join("part");
+    let stop = FitOptions {
+        stop_after: Some(2),
+        ..options(4)
+    };
+    run(StudentOverrides::default(), &part, &stop, false).unwrap();
+    let err = run(ema, &part, &options(4), true).unwrap_err();
+    assert!(format!("{err:#}").contains("config.json"), "{err:#}");
+    run(StudentOverrides::default(), &part, &options(4), true).unwrap();
 }
 
 #[test]
