@@ -2,7 +2,8 @@
 # The comparison report (docs/comparison_<task>.md) from nothing: 100 scripted-expert demonstrations, the
 # `lite` DDPM baseline and EDM teacher (the same cosine schedule of TEACHER_SCHEDULE steps, stopped after
 # TEACHER_STEPS; the two train at once, one thread each, logs in WORK/<model>.log), the consistency student
-# distilled from the teacher for STUDENT_STEPS, then `stack compare` over EPISODES held-out scenes.
+# distilled from the teacher for STUDENT_STEPS (of a STUDENT_SCHEDULE-step schedule, by default the same), then
+# `stack compare` over EPISODES held-out scenes (SLOW_EPISODES of them for DDPM-100 and Heun, by default all).
 # Every stage is skipped when its output is complete, and a stopped training run continues with --resume, so
 # the whole thing can span sessions. On two cores (session 8): about 2 min for the 100 demonstrations; a
 # teacher trains at 2.4 steps/s (batch 16) while the other trains beside it (4 steps/s alone), so
@@ -22,6 +23,7 @@ slow_episodes="${SLOW_EPISODES:-$episodes}" # DDPM-100 and Heun: about 25x and 4
 teacher_steps="${TEACHER_STEPS:-500}"
 teacher_schedule="${TEACHER_SCHEDULE:-1200}"
 student_steps="${STUDENT_STEPS:-300}"
+student_schedule="${STUDENT_SCHEDULE:-$student_steps}" # the student's cosine schedule, stopped after STUDENT_STEPS
 # AFTER_SUCCESS_S: how long each demonstration goes on past success (teleop collect --after-success-s; the
 # reports of sessions 7-9 were trained on demonstrations collected before it existed, i.e. 0).
 # STUDENT_DROPOUT: the student's dropout (policy distill --dropout; 0 as in the `lite` preset, which a teacher
@@ -57,7 +59,7 @@ if [ ! -f "$work/student/report.json" ]; then
   resume=()
   [ -f "$work/student/train_state.json" ] && resume=(--resume)
   "$bin/policy" distill --teacher "$work/teacher" --dataset "$work/demos" --out "$work/student" \
-    --steps "$student_steps" --batch-size 16 --lr 1e-4 --warmup-steps 30 --seed 2 \
+    --steps "$student_schedule" --stop-after "$student_steps" --batch-size 16 --lr 1e-4 --warmup-steps 30 --seed 2 \
     --dropout "${STUDENT_DROPOUT:-0}" --validate-every 100 --checkpoint-every 100 "${resume[@]}"
 fi
 
