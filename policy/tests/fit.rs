@@ -11,9 +11,8 @@ use candle_core::{DType, Device};
 use policy::checkpoint::{Checkpoint, NetworkKind};
 use policy::config::PolicyConfig;
 use policy::dataset::{window_spec, DemoData};
-use policy::fit::{
-    distill, kept_checkpoint_dir, train_teacher, FitOptions, FitReport, Method, StudentOverrides,
-};
+use policy::fit::{distill, kept_checkpoint_dir, train_teacher, FitOptions, FitReport, Method};
+use policy::overrides::StudentOverrides;
 use policy::sample::sample_once;
 use policy::sampler::{InitialNoise, SamplerKind};
 use replay::{DatasetWriter, Episode, Frame, RgbImage};
@@ -103,6 +102,14 @@ fn train_edm(
         &DEV,
         &hidden(),
     )
+}
+
+/// A dataset in `dir` and the tiny EDM teacher trained 4 steps on it: (dataset root, teacher directory).
+fn tiny_teacher(dir: &Path) -> (PathBuf, PathBuf) {
+    let root = dataset(dir);
+    let teacher = dir.join("teacher");
+    train_edm(&root, &options(4), &teacher, false).unwrap();
+    (root, teacher)
 }
 
 fn hidden() -> indicatif::ProgressBar {
@@ -239,9 +246,7 @@ fn a_stopped_and_resumed_run_ends_where_the_uninterrupted_one_does() {
 #[test]
 fn distillation_gives_a_consistency_checkpoint_that_samples() {
     let tmp = tempfile::tempdir().unwrap();
-    let root = dataset(tmp.path());
-    let teacher = tmp.path().join("teacher");
-    train_edm(&root, &options(4), &teacher, false).unwrap();
+    let (root, teacher) = tiny_teacher(tmp.path());
     let student = tmp.path().join("student");
     let report = distill(
         &teacher,
@@ -450,9 +455,7 @@ fn deployed_minus_raw(student: &Path) -> f64 {
 #[test]
 fn an_ema_student_deploys_the_average_of_its_weights() {
     let tmp = tempfile::tempdir().unwrap();
-    let root = dataset(tmp.path());
-    let teacher = tmp.path().join("teacher");
-    train_edm(&root, &options(4), &teacher, false).unwrap();
+    let (root, teacher) = tiny_teacher(tmp.path());
     let run = |overrides: StudentOverrides, out: &Path, opts: &FitOptions, resume: bool| {
         distill(
             &teacher,
