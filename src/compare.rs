@@ -10,7 +10,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use policy::checkpoint::Checkpoint;
 use policy::config::PolicyConfig;
-use policy::fit::StudentOverrides;
+use policy::overrides::StudentOverrides;
 use policy::sampler::{InitialNoise, SamplerKind};
 use serde_json::Value;
 

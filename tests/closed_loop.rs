@@ -13,7 +13,8 @@ use std::time::Duration;
 use candle_core::Device;
 use common::Proc;
 use policy::config::PolicyConfig;
-use policy::fit::{distill, train_teacher, FitOptions, Method, StudentOverrides};
+use policy::fit::{distill, train_teacher, FitOptions, Method};
+use policy::overrides::StudentOverrides;
 
 fn options(steps: usize) -> FitOptions {
     FitOptions {

@@ -142,14 +142,10 @@ impl Checkpoint {
         })
     }
 
-    pub fn load(dir: &Path, device: &Device) -> Result<Self, CheckpointError> {
-        let read = |name: &str| {
-            let path = dir.join(name);
-            std::fs::read_to_string(&path)
-                .map_err(|e| io(&path, e))
-                .map(|t| (path, t))
-        };
-        let (path, text) = read("config.json")?;
+    /// What network the checkpoint in `dir` is and its full policy config (`config.json`), without its weights.
+    pub fn read_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
+        let path = dir.join("config.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| io(&path, e))?;
         let meta: CheckpointMeta =
             serde_json::from_str(&text).map_err(|e| CheckpointError::Corrupt {
                 path: path.clone(),
@@ -158,6 +154,17 @@ impl Checkpoint {
         if meta.format_version != FORMAT_VERSION {
             return Err(CheckpointError::Version(meta.format_version));
         }
+        Ok(meta)
+    }
+
+    pub fn load(dir: &Path, device: &Device) -> Result<Self, CheckpointError> {
+        let read = |name: &str| {
+            let path = dir.join(name);
+            std::fs::read_to_string(&path)
+                .map_err(|e| io(&path, e))
+                .map(|t| (path, t))
+        };
+        let meta = Self::read_meta(dir)?;
         let (path, text) = read("normalizer.json")?;
         let normalizers = serde_json::from_str(&text).map_err(|e| CheckpointError::Corrupt {
             path,

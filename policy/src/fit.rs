@@ -26,6 +26,7 @@ use crate::nn::store::{frozen_builder, frozen_tensors};
 use crate::nn::vision::Crop;
 use crate::nn::ConditionalUnet1D;
 use crate::optim::OptimConfig;
+use crate::overrides::StudentOverrides;
 use crate::schedule::ddpm::DdpmSchedule;
 use crate::schedule::karras::huber_c;
 use crate::train::{RunConfig, StateCounters, TrainReport, Trainer};
@@ -242,16 +243,12 @@ impl Job<'_> {
             );
         }
         // The policy config (e.g. a student's --dropout or --ema) shapes the run as much as the options do.
-        let meta_path = self.out.join("config.json");
-        let saved: CheckpointMeta = std::fs::read_to_string(&meta_path)
-            .map_err(anyhow::Error::from)
-            .and_then(|t| Ok(serde_json::from_str(&t)?))
-            .with_context(|| format!("--resume: {} is not readable", meta_path.display()))?;
+        let saved = Checkpoint::read_meta(self.out).context("--resume")?;
         if saved.config != self.config {
             bail!(
                 "{}: saved with another policy config than this run's (a student's --bins, --dsm-weight, \
                  --dropout or --ema, or an edited preset)",
-                meta_path.display()
+                self.out.join("config.json").display()
             );
         }
         let path = self.out.join(STATE_TENSORS);
@@ -440,73 +437,6 @@ fn raw_teacher_tensors(
         );
     }
     Ok(raw)
-}
-
-/// Departures of a student from its teacher's config (for ablations); the student's checkpoint records them.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct StudentOverrides {
-    /// Karras bins N of the student's mesh.
-    pub bins: Option<usize>,
-    /// Weight of the DSM term (policy.md 3.6, beta of the paper's Eq. 8; 1 by default, 0 switches it off).
-    pub dsm_weight: Option<f64>,
-    /// Dropout probability at every residual block of the student (`DistillConfig::dropout`).
-    pub dropout: Option<f64>,
-    /// Deploy the EMA of the student's weights (`DistillConfig::eval_ema`).
-    pub eval_ema: bool,
-}
-
-impl StudentOverrides {
-    fn apply(&self, config: &mut PolicyConfig) -> Result<()> {
-        if let Some(b) = self.bins {
-            if b < 2 {
-                bail!("a mesh of {b} bins: the student needs at least 2");
-            }
-            config.edm.bins = b;
-        }
-        if let Some(w) = self.dsm_weight {
-            if !(w.is_finite() && w >= 0.0) {
-                bail!("DSM weight {w}: needs a finite weight >= 0");
-            }
-            config.distill.dsm_weight = w;
-        }
-        if let Some(p) = self.dropout {
-            if !(0.0..1.0).contains(&p) {
-                bail!("dropout {p}: needs a probability in [0, 1)");
-            }
-            config.distill.dropout = p;
-        }
-        config.distill.eval_ema |= self.eval_ema;
-        Ok(())
-    }
-
-    /// The overrides that made `student`'s config from `teacher`'s: what `policy distill` was given.
-    pub fn between(teacher: &PolicyConfig, student: &PolicyConfig) -> Self {
-        let changed = |t: f64, s: f64| (t != s).then_some(s);
-        Self {
-            bins: (teacher.edm.bins != student.edm.bins).then_some(student.edm.bins),
-            dsm_weight: changed(teacher.distill.dsm_weight, student.distill.dsm_weight),
-            dropout: changed(teacher.distill.dropout, student.distill.dropout),
-            eval_ema: student.distill.eval_ema && !teacher.distill.eval_ema,
-        }
-    }
-
-    /// As `policy distill` options, each with a leading space ("" for none).
-    pub fn cli_args(&self) -> String {
-        let mut args = String::new();
-        if let Some(b) = self.bins {
-            args += &format!(" --bins {b}");
-        }
-        if let Some(w) = self.dsm_weight {
-            args += &format!(" --dsm-weight {w:?}");
-        }
-        if let Some(p) = self.dropout {
-            args += &format!(" --dropout {p:?}");
-        }
-        if self.eval_ema {
-            args += " --ema";
-        }
-        args
-    }
 }
 
 /// Distils the EDM teacher at `teacher_dir` into a consistency student (CTM-local).

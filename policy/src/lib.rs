@@ -15,6 +15,7 @@ pub mod memory;
 pub mod nn;
 pub mod normalizer;
 pub mod optim;
+pub mod overrides;
 pub mod rng;
 pub mod sample;
 pub mod sampler;

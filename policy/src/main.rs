@@ -218,7 +218,7 @@ fn main() -> Result<()> {
             let report = policy::fit::distill(
                 &teacher,
                 &fit.dataset,
-                &policy::fit::StudentOverrides {
+                &policy::overrides::StudentOverrides {
                     bins,
                     dsm_weight,
                     dropout,
