@@ -26,6 +26,8 @@ student_steps="${STUDENT_STEPS:-300}"
 student_schedule="${STUDENT_SCHEDULE:-$student_steps}" # the student's cosine schedule, stopped after STUDENT_STEPS
 # AFTER_SUCCESS_S: how long each demonstration goes on past success (teleop collect --after-success-s; the
 # reports of sessions 7-9 were trained on demonstrations collected before it existed, i.e. 0).
+# COMMAND_DELAY_TICKS: control ticks each demonstrated command waits before it takes effect (teleop collect
+# --command-delay-ticks; 2 is the distributed stack's timing, 0 the default and every report so far).
 # STUDENT_DROPOUT: the student's dropout (policy distill --dropout; 0 as in the `lite` preset, which a teacher
 # trained before session 10 does not record: it says 0.2, the paper's value, which costs the lite student
 # half its success).
@@ -35,7 +37,7 @@ mkdir -p "$work"
 
 if [ ! -f "$work/demos/meta/info.json" ]; then
   "$bin/teleop" collect --expert --episodes 100 --task "$task" --seed 1000 --out "$work/demos" \
-    --after-success-s "${AFTER_SUCCESS_S:-1}"
+    --after-success-s "${AFTER_SUCCESS_S:-1}" --command-delay-ticks "${COMMAND_DELAY_TICKS:-0}"
 fi
 
 teacher() { # method, output directory

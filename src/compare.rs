@@ -130,6 +130,7 @@ pub fn run(args: &CompareArgs, bar: &indicatif::ProgressBar) -> Result<String> {
                     dtype: "f32".into(),
                     device: "cpu".into(),
                     in_process: false,
+                    command_delay_ticks: 0,
                 };
                 let summary = eval::run(&eval_args, bar)?;
                 eprintln!("{}", summary.table());
@@ -192,6 +193,7 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
             _ => "-".into(),
         };
         let speedup = match (ddim_p50, p50(s)) {
+            _ if method.sampler == SamplerKind::Ddim => "the reference".into(),
             (Some(d), Some(x)) if x > 0.0 && d >= x => format!("{:.1}x faster", d / x),
             (Some(d), Some(x)) if d > 0.0 => format!("{:.1}x slower", x / d),
             _ => "-".into(),

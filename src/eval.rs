@@ -53,6 +53,10 @@ pub struct EvalArgs {
     /// Run the policy and the robot in this process (one loop, no bus) instead of the distributed stack.
     #[arg(long)]
     pub in_process: bool,
+    /// In-process only: control ticks (10 ms) each action waits before it takes effect. 0 applies it at
+    /// once; 2 is the timing of the lock-stepped distributed stack (`sim::episode::BUS_COMMAND_DELAY_TICKS`).
+    #[arg(long, default_value_t = 0)]
+    pub command_delay_ticks: usize,
 }
 
 /// The checkpoint the README demo runs, committed with the repository.
@@ -76,6 +80,7 @@ impl EvalArgs {
             dtype: "f32".into(),
             device: "cpu".into(),
             in_process: false,
+            command_delay_ticks: 0,
         }
     }
 }
@@ -170,6 +175,11 @@ fn rgb(image: &sim::render::Image) -> RgbImage {
 
 pub fn run(args: &EvalArgs, bar: &indicatif::ProgressBar) -> Result<EvalSummary> {
     let start = std::time::Instant::now();
+    if args.command_delay_ticks > 0 && !args.in_process {
+        anyhow::bail!(
+            "--command-delay-ticks applies to --in-process rollouts (the distributed stack has its own timing)"
+        );
+    }
     let device = policy::device::parse(&args.device)?;
     let dtype: DType = policy::device::parse_dtype(&args.dtype)?;
     let ckpt = Checkpoint::load(&args.ckpt, &device)
@@ -255,7 +265,10 @@ fn episode(
     let outcome = run_episode(
         args.scenes.task,
         seed,
-        EpisodeOptions::default(),
+        EpisodeOptions {
+            command_delay_ticks: args.command_delay_ticks,
+            ..EpisodeOptions::default()
+        },
         |_, obs| {
             if failure.is_some() {
                 return None;

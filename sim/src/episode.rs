@@ -1,6 +1,8 @@
 //! Running an episode of the scripted expert in-process: the world, the in-process stand-in for the daemons,
 //! the expert at 10 Hz; both cameras rendered at every step when asked.
 
+use std::collections::VecDeque;
+
 use crate::digest::EpisodeDigest;
 use crate::expert::Expert;
 use crate::render::Image;
@@ -28,13 +30,22 @@ pub struct EpisodeOptions {
     /// demonstration cut at the judge's threshold ends mid-motion (lift_cube's at 10 cm of a 14-19 cm lift),
     /// and a policy trained on it learns to stop at the threshold, often just short of it.
     pub after_success_s: f64,
+    /// Control ticks a step's command waits before it takes effect (0: at once, as the stand-in always ran).
+    /// Over the bus a command takes [`BUS_COMMAND_DELAY_TICKS`]; this puts the same delay into one process.
+    pub command_delay_ticks: usize,
 }
+
+/// How many control ticks after its frame a policy action reaches the simulated robot over the lock-stepped
+/// bus: the executor plays a frame's action on the tick after it (so the chunk computed from that frame is
+/// in), and the daemons apply a command at their first report stamped after it (`bus::lockstep`).
+pub const BUS_COMMAND_DELAY_TICKS: usize = 2;
 
 impl Default for EpisodeOptions {
     fn default() -> Self {
         Self {
             image_size: Some(crate::world::POLICY_IMAGE),
             after_success_s: 0.0,
+            command_delay_ticks: 0,
         }
     }
 }
@@ -107,7 +118,7 @@ pub struct Observation<'a> {
 /// Runs an episode of `task` with `seed` driven by `source` at the policy rate (10 Hz) until success or the
 /// time limit. `source` sees the world (the scripted expert is privileged) and the observation, and returns
 /// the step's command, or None to keep the previous one (the robot starts holding its initial pose).
-/// `on_step` sees every step with the command in force.
+/// `on_step` sees every step with the command given at it (in force from `options.command_delay_ticks` on).
 pub fn run_episode(
     task: Task,
     seed: u64,
@@ -120,6 +131,10 @@ pub fn run_episode(
     let mut digest = EpisodeDigest::new();
     let mut step = 0;
     let mut command: Option<TeleopCommand> = None;
+    // Commands on their way to the robot (the tick each takes effect), and the one in force.
+    let mut in_flight: VecDeque<(usize, TeleopCommand)> = VecDeque::new();
+    let mut in_force = stack.holding(world.robot());
+    let mut tick = 0;
     let over = |world: &World| match world.metrics().success_time_s {
         Some(t) => world.time_s() >= t + options.after_success_s - 1e-9,
         None => world.done(),
@@ -148,10 +163,19 @@ pub fn run_episode(
             state: observation.state,
             action,
         });
+        in_flight.push_back((tick + options.command_delay_ticks, action));
         for _ in 0..TICKS_PER_STEP {
-            let low_level = stack.command(world.robot(), &action);
+            while let Some(&(due, arrived)) = in_flight.front() {
+                if due > tick {
+                    break;
+                }
+                in_force = arrived;
+                in_flight.pop_front();
+            }
+            let low_level = stack.command(world.robot(), &in_force);
             world.step(&low_level);
             digest.add_world(&world);
+            tick += 1;
             if over(&world) {
                 break;
             }

@@ -58,6 +58,11 @@ enum Command {
         /// threshold ends mid-motion, and a policy learns to stop at the threshold (often just short of it).
         #[arg(long, default_value_t = 1.0)]
         after_success_s: f64,
+        /// Control ticks (10 ms) each expert command waits before it takes effect: 2 gives the demonstrations
+        /// the timing a policy meets over the lock-stepped bus (`sim::episode::BUS_COMMAND_DELAY_TICKS`);
+        /// 0 (the default) applies them at once, as every dataset before this option.
+        #[arg(long, default_value_t = 0)]
+        command_delay_ticks: usize,
     },
 }
 
@@ -102,6 +107,7 @@ fn main() -> Result<()> {
             seed,
             out,
             after_success_s,
+            command_delay_ticks,
         } => {
             if !expert {
                 bail!("only --expert collection exists so far");
@@ -111,6 +117,7 @@ fn main() -> Result<()> {
             }
             let options = EpisodeOptions {
                 after_success_s,
+                command_delay_ticks,
                 ..EpisodeOptions::default()
             };
             collect(task, episodes, seed, &out, options)
