@@ -169,6 +169,45 @@ fn a_distilled_policy_drives_the_simulated_robot_and_every_rollout_is_recorded()
         again["results"][0]["digest"],
         summary["results"][0]["digest"]
     );
+
+    // The bus's command delay in one process: the flag reaches the rollout; the distributed stack, which has
+    // its own timing, refuses it.
+    let delayed = eval(
+        &student,
+        &tmp.path().join("eval-in-process-delayed"),
+        &["--in-process", "--command-delay-ticks", "2"],
+    );
+    assert_judged(&delayed);
+    assert_ne!(
+        delayed["results"][0]["digest"],
+        summary["results"][0]["digest"]
+    );
+    let refused = std::process::Command::new(env!("CARGO_BIN_EXE_stack"))
+        .args([
+            "eval",
+            "--ckpt",
+            student.to_str().unwrap(),
+            "--sampler",
+            "cp1",
+        ])
+        .args([
+            "--task",
+            "lift_cube",
+            "--episodes",
+            "1",
+            "--command-delay-ticks",
+            "2",
+        ])
+        .arg("--out")
+        .arg(tmp.path().join("eval-delayed-bus"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        !refused.status.success()
+            && stderr.contains("--command-delay-ticks applies to --in-process"),
+        "{stderr}"
+    );
 }
 
 /// Each episode carries the judge's grasp count and highest cube lift; the summary counts the episodes that
