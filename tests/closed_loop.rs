@@ -31,7 +31,8 @@ fn options(steps: usize) -> FitOptions {
     }
 }
 
-fn eval(student: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
+/// `stack eval` of `student` on one `lift_cube` scene (seed 7) into `out`, then `extra`.
+fn eval_args<'a>(student: &'a Path, out: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {
     let args = [
         "eval",
         "--ckpt",
@@ -47,7 +48,12 @@ fn eval(student: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
         "--out",
         out.to_str().unwrap(),
     ];
-    let (ok, summary) = Proc::stack(&[&args[..], extra].concat()).finish(Duration::from_secs(300));
+    [&args[..], extra].concat()
+}
+
+fn eval(student: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
+    let (ok, summary) =
+        Proc::stack(&eval_args(student, out, extra)).finish(Duration::from_secs(300));
     assert!(ok, "stack eval failed: {summary}");
     summary
 }
@@ -182,24 +188,13 @@ fn a_distilled_policy_drives_the_simulated_robot_and_every_rollout_is_recorded()
         delayed["results"][0]["digest"],
         summary["results"][0]["digest"]
     );
+    let bus_out = tmp.path().join("eval-delayed-bus");
     let refused = std::process::Command::new(env!("CARGO_BIN_EXE_stack"))
-        .args([
-            "eval",
-            "--ckpt",
-            student.to_str().unwrap(),
-            "--sampler",
-            "cp1",
-        ])
-        .args([
-            "--task",
-            "lift_cube",
-            "--episodes",
-            "1",
-            "--command-delay-ticks",
-            "2",
-        ])
-        .arg("--out")
-        .arg(tmp.path().join("eval-delayed-bus"))
+        .args(eval_args(
+            &student,
+            &bus_out,
+            &["--command-delay-ticks", "2"],
+        ))
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&refused.stderr);

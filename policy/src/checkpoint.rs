@@ -82,6 +82,15 @@ fn io(path: &Path, e: impl std::fmt::Display) -> CheckpointError {
     }
 }
 
+/// A checkpoint's JSON file: missing or unreadable is an I/O error, unparsable a corrupt checkpoint.
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, CheckpointError> {
+    let text = std::fs::read_to_string(path).map_err(|e| io(path, e))?;
+    serde_json::from_str(&text).map_err(|e| CheckpointError::Corrupt {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })
+}
+
 /// Writes `path` through a temporary file in the same directory and a rename.
 pub(crate) fn write_atomically(
     path: &Path,
@@ -144,13 +153,7 @@ impl Checkpoint {
 
     /// What network the checkpoint in `dir` is and its full policy config (`config.json`), without its weights.
     pub fn read_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
-        let path = dir.join("config.json");
-        let text = std::fs::read_to_string(&path).map_err(|e| io(&path, e))?;
-        let meta: CheckpointMeta =
-            serde_json::from_str(&text).map_err(|e| CheckpointError::Corrupt {
-                path: path.clone(),
-                reason: e.to_string(),
-            })?;
+        let meta: CheckpointMeta = read_json(&dir.join("config.json"))?;
         if meta.format_version != FORMAT_VERSION {
             return Err(CheckpointError::Version(meta.format_version));
         }
@@ -158,18 +161,8 @@ impl Checkpoint {
     }
 
     pub fn load(dir: &Path, device: &Device) -> Result<Self, CheckpointError> {
-        let read = |name: &str| {
-            let path = dir.join(name);
-            std::fs::read_to_string(&path)
-                .map_err(|e| io(&path, e))
-                .map(|t| (path, t))
-        };
         let meta = Self::read_meta(dir)?;
-        let (path, text) = read("normalizer.json")?;
-        let normalizers = serde_json::from_str(&text).map_err(|e| CheckpointError::Corrupt {
-            path,
-            reason: e.to_string(),
-        })?;
+        let normalizers = read_json(&dir.join("normalizer.json"))?;
         let path = dir.join("model.safetensors");
         if !path.is_file() {
             return Err(io(&path, "no such file"));
