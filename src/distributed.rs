@@ -61,7 +61,14 @@ struct Processes {
 }
 
 impl Processes {
-    fn start(args: &EvalArgs, image_size: usize, logs: &Path) -> Result<(Self, u16)> {
+    /// `image_size` and `n_action_steps` come from the checkpoint: the cameras render what its encoder
+    /// takes, and the executor plays as many rows per chunk as the policy server waits between chunks.
+    fn start(
+        args: &EvalArgs,
+        image_size: usize,
+        n_action_steps: usize,
+        logs: &Path,
+    ) -> Result<(Self, u16)> {
         std::fs::create_dir_all(logs).with_context(|| format!("creating {}", logs.display()))?;
         let port = free_loopback_port().context("finding a free loopback port")?;
         let hub = loopback_endpoint(port);
@@ -112,7 +119,12 @@ impl Processes {
                 &logs.join(format!("{daemon}.log")),
             )?);
         }
-        let mut a = vec!["run".to_string(), "--lockstep".to_string()];
+        let mut a = vec![
+            "run".to_string(),
+            "--lockstep".to_string(),
+            "--n-action-steps".to_string(),
+            n_action_steps.to_string(),
+        ];
         a.extend(client(&[]));
         others.push(ChildProcess::spawn_sibling(
             "executor",
@@ -441,8 +453,13 @@ impl Session {
     /// Starts every process and waits until all are up.
     pub fn start(args: &EvalArgs, ckpt: &Checkpoint) -> Result<Self> {
         let logs = args.out.join("logs");
-        let image_size = ckpt.meta.config.observation.image_size;
-        let (mut processes, port) = Processes::start(args, image_size, &logs)?;
+        let config = &ckpt.meta.config;
+        let (mut processes, port) = Processes::start(
+            args,
+            config.observation.image_size,
+            config.n_action_steps,
+            &logs,
+        )?;
         let mut operator = Operator::open(port, &args.scenes.task.to_string())?;
         operator.wait_for_nodes(&mut processes, START_LIMIT)?;
         let ticks_per_period = ticks_per_period(POLICY_DT, operator.held.dt);

@@ -88,7 +88,11 @@ fn a_distilled_policy_drives_the_simulated_robot_and_every_rollout_is_recorded()
     let data = tmp.path().join("demos");
     common::collect_expert("lift_cube", 1000, 2, &data);
 
-    let config = PolicyConfig::preset("tiny").unwrap();
+    // Six rows per chunk rather than the presets' eight: the executor must take its schedule from the
+    // checkpoint, as the policy server does, or every chunk would overlap the one before.
+    let mut config = PolicyConfig::preset("tiny").unwrap();
+    config.n_action_steps = 6;
+    let rows = config.n_action_steps as u64;
     let hidden = indicatif::ProgressBar::hidden();
     let teacher = tmp.path().join("teacher");
     train_teacher(
@@ -134,11 +138,13 @@ fn a_distilled_policy_drives_the_simulated_robot_and_every_rollout_is_recorded()
     assert_eq!(ex["chunks_refused"], 0, "{ex}");
     assert_eq!(ex["underruns"], 0, "{ex}");
     assert_eq!(ex["actions_skipped"], 0, "{ex}");
+    assert_eq!(ex["overlaps"], 0, "{ex}");
+    assert_eq!(ex["reserve_ticks"], 0, "{ex}");
     // The first frame (step 1) brings the first chunk; from then on one action per period up to the last
     // frame, where the episode is judged over.
     assert_eq!(ex["actions_played"].as_u64().unwrap(), steps - 1, "{ex}");
     assert!(
-        result["chunks"].as_u64().unwrap() >= (steps - 1) / 8,
+        result["chunks"].as_u64().unwrap() >= (steps - 1) / rows,
         "{result}"
     );
     assert_recording(&summary, &out);
@@ -161,7 +167,7 @@ fn a_distilled_policy_drives_the_simulated_robot_and_every_rollout_is_recorded()
     assert_eq!(ex["actions_played"].as_u64().unwrap(), steps, "{ex}");
     assert_eq!(
         ex["chunks_accepted"].as_u64().unwrap(),
-        steps.div_ceil(8),
+        steps.div_ceil(rows),
         "{ex}"
     );
     assert_eq!(ex["actions_skipped"], 0, "{ex}");

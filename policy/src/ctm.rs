@@ -16,7 +16,7 @@ pub struct CtmIndices {
 }
 
 /// Which consistency objective (`policy.md` "consistency objective").
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum Objective {
     /// u one mesh step after t (the default).

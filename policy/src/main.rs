@@ -105,6 +105,9 @@ enum Command {
         /// rather than the raw weights, which the reference deploys.
         #[arg(long)]
         ema: bool,
+        /// The consistency objective (default: the teacher's config, ctm-local).
+        #[arg(long, value_enum)]
+        objective: Option<policy::ctm::Objective>,
         #[command(flatten)]
         fit: FitArgs,
     },
@@ -211,6 +214,7 @@ fn main() -> Result<()> {
             dsm_weight,
             dropout,
             ema,
+            objective,
             fit,
         } => {
             let device = policy::device::parse(&fit.device)?;
@@ -223,6 +227,7 @@ fn main() -> Result<()> {
                     dsm_weight,
                     dropout,
                     eval_ema: ema,
+                    objective,
                 },
                 &fit.options(),
                 &fit.out,

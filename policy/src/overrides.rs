@@ -1,9 +1,10 @@
 //! Departures of a student's policy config from its teacher's (`policy distill --bins/--dsm-weight/--dropout/
-//! --ema`): applied before distillation, recovered from the two checkpoints for the comparison report.
+//! --ema/--objective`): applied before distillation, recovered from the two checkpoints for the comparison report.
 
 use anyhow::{bail, Result};
 
 use crate::config::PolicyConfig;
+use crate::ctm::Objective;
 
 /// Departures of a student from its teacher's config (for ablations); the student's checkpoint records them.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -16,6 +17,9 @@ pub struct StudentOverrides {
     pub dropout: Option<f64>,
     /// Deploy the EMA of the student's weights (`DistillConfig::eval_ema`).
     pub eval_ema: bool,
+    /// The consistency objective (`policy.md`: CTM-local by default; plain consistency distillation trains
+    /// only the jumps to sigma_min, the only ones the samplers take).
+    pub objective: Option<Objective>,
 }
 
 impl StudentOverrides {
@@ -39,6 +43,9 @@ impl StudentOverrides {
             config.distill.dropout = p;
         }
         config.distill.eval_ema |= self.eval_ema;
+        if let Some(o) = self.objective {
+            config.distill.objective = o;
+        }
         Ok(())
     }
 
@@ -50,6 +57,8 @@ impl StudentOverrides {
             dsm_weight: changed(teacher.distill.dsm_weight, student.distill.dsm_weight),
             dropout: changed(teacher.distill.dropout, student.distill.dropout),
             eval_ema: student.distill.eval_ema && !teacher.distill.eval_ema,
+            objective: (teacher.distill.objective != student.distill.objective)
+                .then_some(student.distill.objective),
         }
     }
 
@@ -68,6 +77,40 @@ impl StudentOverrides {
         if self.eval_ema {
             args += " --ema";
         }
+        if let Some(o) = self.objective {
+            let name = clap::ValueEnum::to_possible_value(&o).expect("every objective has a name");
+            args += &format!(" --objective {}", name.get_name());
+        }
         args
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn overrides_survive_the_round_trip_to_the_command_line() {
+        let teacher = PolicyConfig::preset("tiny").unwrap();
+        let overrides = StudentOverrides {
+            bins: Some(20),
+            dsm_weight: Some(2.0),
+            objective: Some(Objective::ConsistencyDistillation),
+            ..Default::default()
+        };
+        let mut student = teacher.clone();
+        overrides.apply(&mut student).unwrap();
+        assert_eq!(
+            student.distill.objective,
+            Objective::ConsistencyDistillation
+        );
+        let recovered = StudentOverrides::between(&teacher, &student);
+        assert_eq!(recovered, overrides);
+        assert_eq!(
+            recovered.cli_args(),
+            " --bins 20 --dsm-weight 2.0 --objective consistency-distillation"
+        );
+        // The teacher's own objective is no departure.
+        assert_eq!(StudentOverrides::between(&teacher, &teacher).cli_args(), "");
     }
 }

@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 use candle_core::{DType, Device};
 use policy::checkpoint::{Checkpoint, NetworkKind};
 use policy::config::PolicyConfig;
+use policy::ctm::Objective;
 use policy::dataset::{window_spec, DemoData};
 use policy::fit::{distill, kept_checkpoint_dir, train_teacher, FitOptions, FitReport, Method};
 use policy::overrides::StudentOverrides;
@@ -255,6 +256,7 @@ fn distillation_gives_a_consistency_checkpoint_that_samples() {
             bins: Some(20),
             dsm_weight: Some(0.5),
             dropout: Some(0.0),
+            objective: Some(Objective::ConsistencyDistillation),
             ..Default::default()
         },
         &options(4),
@@ -277,6 +279,10 @@ fn distillation_gives_a_consistency_checkpoint_that_samples() {
     assert_eq!(ckpt.meta.config.edm.bins, 20);
     assert_eq!(ckpt.meta.config.distill.dsm_weight, 0.5);
     assert_eq!(ckpt.meta.config.distill.dropout, 0.0);
+    assert_eq!(
+        ckpt.meta.config.distill.objective,
+        Objective::ConsistencyDistillation
+    );
     for (bad, says) in [
         (
             StudentOverrides {
