@@ -82,7 +82,11 @@ fn setup() -> Setup {
 impl Setup {
     fn latest(&self) -> ArmState {
         std::thread::sleep(Duration::from_millis(30));
-        self.state.latest().expect("arm state flows").msg
+        // A loaded machine (the test command runs tests in parallel) may leave 30 ms without a report.
+        self.state
+            .latest_within(Duration::from_secs(2))
+            .expect("arm state flows")
+            .msg
     }
 
     fn stream(&self, cmd: &ArmCommand, duration: Duration) {

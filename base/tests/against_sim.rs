@@ -109,8 +109,7 @@ impl Rig {
         std::thread::sleep(Duration::from_millis(30));
         // A loaded machine (the test command runs tests in parallel) may leave 30 ms without a report.
         self.state
-            .latest()
-            .or_else(|| self.state.recv_timeout(Duration::from_secs(2)))
+            .latest_within(Duration::from_secs(2))
             .expect("base state flows")
             .msg
     }

@@ -267,6 +267,12 @@ impl<M: Message> Subscriber<M> {
         self.inbox.drain().pop()
     }
 
+    /// The newest queued sample or, with none queued, the next one to arrive within `timeout`: a fresh
+    /// sample from a periodic publisher even when a loaded machine delays it past its period.
+    pub fn latest_within(&self, timeout: Duration) -> Option<Received<M>> {
+        self.latest().or_else(|| self.recv_timeout(timeout))
+    }
+
     pub fn stats(&self) -> StatsSnapshot {
         self.stats.snapshot()
     }
