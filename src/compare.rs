@@ -42,6 +42,10 @@ pub struct CompareArgs {
     /// many as the others); their rows then cover the first N scenes only.
     #[arg(long)]
     pub slow_episodes: Option<u64>,
+    /// Rows of each chunk played before the next, for every method (`stack eval --n-action-steps`; default:
+    /// each checkpoint's n_action_steps).
+    #[arg(long)]
+    pub n_action_steps: Option<usize>,
 }
 
 /// Whether a sampler is one of the many-step ones `--slow-episodes` applies to.
@@ -102,6 +106,12 @@ fn cached(path: &Path, ckpt: &Path, args: &CompareArgs, episodes: u64) -> Option
         && summary["task"].as_str() == Some(&args.scenes.task.to_string())
         && summary["episodes"].as_u64() == Some(episodes)
         && summary["results"][0]["seed"].as_u64() == Some(args.scenes.seed);
+    // The execution horizon asked for and the one played; summaries from before it was recorded played the
+    // checkpoint's own.
+    let trained = recorded_config(ckpt).and_then(|c| c["n_action_steps"].as_u64());
+    let wanted = args.n_action_steps.map(|n| n as u64).or(trained);
+    let played = summary["n_action_steps"].as_u64().or(trained);
+    let same = same && wanted == played;
     same.then_some(summary)
 }
 
@@ -131,6 +141,7 @@ pub fn run(args: &CompareArgs, bar: &indicatif::ProgressBar) -> Result<String> {
                     device: "cpu".into(),
                     in_process: false,
                     command_delay_ticks: 0,
+                    n_action_steps: args.n_action_steps,
                 };
                 let summary = eval::run(&eval_args, bar)?;
                 eprintln!("{}", summary.table());
@@ -161,11 +172,17 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
         ),
         _ => String::new(),
     };
+    let horizon_note = args.n_action_steps.map_or(String::new(), |n| {
+        format!(
+            " Every method plays {n} rows of each chunk before the next (`--n-action-steps {n}`; the \
+             checkpoints were trained with the preset's 8)."
+        )
+    });
     md += &format!(
         "{} held-out scenes (seeds {}..{}), each rollout over the distributed stack (sim, base, arm, executor \
          and policy server as processes on Zenoh, lock-stepped on simulated time, so success does not depend \
          on the machine). Latency is the wall-clock network time of one chunk (the encoder runs once per frame, \
-         outside it), measured on this machine: {}.{slow_note} \"Grasped the cube\" counts the episodes in \
+         outside it), measured on this machine: {}.{slow_note}{horizon_note} \"Grasped the cube\" counts the episodes in \
          which the gripper took hold of the cube at least once (the simulator's judge), to tell the failures \
          that never grasp from those that lose the cube later.\n\n",
         args.scenes.episodes,
@@ -253,7 +270,7 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
         md += "\n```\n";
     }
     md += &format!(
-        "\nRegenerate: `stack compare --ddpm {} --teacher {} --student {} --task {} --episodes {} --seed {} --out {}{}{}` \
+        "\nRegenerate: `stack compare --ddpm {} --teacher {} --student {} --task {} --episodes {} --seed {} --out {}{}{}{}` \
          (`scripts/compare.sh` trains the three checkpoints first when they are missing). Per-episode results, \
          recordings and process logs are under the `--out` directory.\n",
         args.ddpm.display(),
@@ -265,6 +282,9 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
         args.out.display(),
         args.slow_episodes
             .map(|n| format!(" --slow-episodes {n}"))
+            .unwrap_or_default(),
+        args.n_action_steps
+            .map(|n| format!(" --n-action-steps {n}"))
             .unwrap_or_default(),
         args.report
             .as_ref()
@@ -407,6 +427,7 @@ mod tests {
             report: None,
             samplers: vec![],
             slow_episodes: None,
+            n_action_steps: None,
         }
     }
 
@@ -536,6 +557,19 @@ mod tests {
         };
         assert!(cached(&path, Path::new("s"), &elsewhere, 50).is_none());
         assert!(cached(&dir.path().join("missing.json"), Path::new("s"), &a, 50).is_none());
+        // A summary played at another execution horizon is not reused.
+        let horizon = |n: Option<usize>| CompareArgs {
+            n_action_steps: n,
+            ..a.clone()
+        };
+        assert!(cached(&path, Path::new("s"), &horizon(Some(14)), 50).is_none());
+        let long = dir.path().join("long.json");
+        let mut played_14 = summary.clone();
+        played_14["n_action_steps"] = 14.into();
+        std::fs::write(&long, played_14.to_string()).unwrap();
+        assert!(cached(&long, Path::new("s"), &horizon(Some(14)), 50).is_some());
+        assert!(cached(&long, Path::new("s"), &horizon(Some(8)), 50).is_none());
+        assert!(cached(&long, Path::new("s"), &a, 50).is_none());
         let few = CompareArgs {
             slow_episodes: Some(5),
             ..a.clone()

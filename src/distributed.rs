@@ -159,6 +159,8 @@ impl Processes {
             &args.dtype,
             "--device",
             &args.device,
+            "--n-action-steps",
+            &n_action_steps.to_string(),
         ]
         .iter()
         .map(|s| s.to_string())

@@ -57,6 +57,10 @@ pub struct EvalArgs {
     /// once; 2 is the timing of the lock-stepped distributed stack (`sim::episode::BUS_COMMAND_DELAY_TICKS`).
     #[arg(long, default_value_t = 0)]
     pub command_delay_ticks: usize,
+    /// Rows of each chunk played before the next (the execution horizon; default: the checkpoint's
+    /// n_action_steps, 8 in both presets). The policy server and the executor both get it.
+    #[arg(long)]
+    pub n_action_steps: Option<usize>,
 }
 
 /// The checkpoint the README demo runs, committed with the repository.
@@ -81,6 +85,7 @@ impl EvalArgs {
             device: "cpu".into(),
             in_process: false,
             command_delay_ticks: 0,
+            n_action_steps: None,
         }
     }
 }
@@ -111,6 +116,8 @@ pub struct EvalSummary {
     pub sampler: SamplerKind,
     pub task: String,
     pub episodes: usize,
+    /// Rows of each chunk played before the next (the checkpoint's n_action_steps unless overridden).
+    pub n_action_steps: usize,
     pub successes: usize,
     pub success_rate: f64,
     /// Standard error of the success rate, sqrt(p (1 - p) / n).
@@ -182,8 +189,11 @@ pub fn run(args: &EvalArgs, bar: &indicatif::ProgressBar) -> Result<EvalSummary>
     }
     let device = policy::device::parse(&args.device)?;
     let dtype: DType = policy::device::parse_dtype(&args.dtype)?;
-    let ckpt = Checkpoint::load(&args.ckpt, &device)
+    let mut ckpt = Checkpoint::load(&args.ckpt, &device)
         .with_context(|| format!("loading {}", args.ckpt.display()))?;
+    if let Some(n) = args.n_action_steps {
+        ckpt.meta.config.set_execution_horizon(n)?;
+    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     bar.set_length(args.scenes.episodes);
@@ -226,6 +236,7 @@ pub fn run(args: &EvalArgs, bar: &indicatif::ProgressBar) -> Result<EvalSummary>
         sampler: args.sampler,
         task: args.scenes.task.to_string(),
         episodes: n,
+        n_action_steps: ckpt.meta.config.n_action_steps,
         successes,
         success_rate: p,
         stderr: (p * (1.0 - p) / n.max(1) as f64).sqrt(),

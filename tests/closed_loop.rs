@@ -148,6 +148,24 @@ fn a_distilled_policy_drives_the_simulated_robot_and_every_rollout_is_recorded()
         "{result}"
     );
     assert_recording(&summary, &out);
+    assert_eq!(summary["n_action_steps"], rows);
+
+    // A shorter execution horizon at deployment: policy server and executor both switch to it.
+    let short = eval(
+        &student,
+        &tmp.path().join("eval-horizon-4"),
+        &["--n-action-steps", "4"],
+    );
+    assert_eq!(short["n_action_steps"], 4);
+    let ex = &short["executor"];
+    assert_eq!(ex["overlaps"], 0, "{ex}");
+    assert_eq!(ex["reserve_ticks"], 0, "{ex}");
+    assert_eq!(ex["underruns"], 0, "{ex}");
+    let short_steps = short["results"][0]["steps"].as_u64().unwrap();
+    assert!(
+        short["results"][0]["chunks"].as_u64().unwrap() >= (short_steps - 1) / 4,
+        "{short}"
+    );
 
     // Simulated time waits for inference and every hop is lock-stepped: the same seeds give the same
     // rollout, however long each chunk took.
@@ -207,6 +225,17 @@ fn a_distilled_policy_drives_the_simulated_robot_and_every_rollout_is_recorded()
     assert!(
         !refused.status.success()
             && stderr.contains("--command-delay-ticks applies to --in-process"),
+        "{stderr}"
+    );
+    // A horizon longer than the chunk holds is refused before anything starts.
+    let long_out = tmp.path().join("eval-horizon-16");
+    let refused = std::process::Command::new(env!("CARGO_BIN_EXE_stack"))
+        .args(eval_args(&student, &long_out, &["--n-action-steps", "16"]))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        !refused.status.success() && stderr.contains("n_action_steps 16: needs 1 to 15 rows"),
         "{stderr}"
     );
 }

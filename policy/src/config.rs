@@ -171,6 +171,24 @@ impl PolicyConfig {
         Ok(())
     }
 
+    /// Plays `n` rows of every chunk before the next (the execution horizon) in place of the
+    /// `n_action_steps` this config was trained with. A deployment choice: the rows are already in each
+    /// chunk, and only training windows (`policy::dataset::window_spec`) read the trained value. Refused where
+    /// the rows do not fit the horizon after the observation rows.
+    pub fn set_execution_horizon(&mut self, n: usize) -> Result<(), ConfigError> {
+        let fits = n >= 1 && self.n_obs_steps + n <= self.horizon + 1;
+        if !fits {
+            return Err(ConfigError::Invalid(format!(
+                "n_action_steps {n}: needs 1 to {} rows (horizon {}, {} observation steps)",
+                self.horizon + 1 - self.n_obs_steps,
+                self.horizon,
+                self.n_obs_steps
+            )));
+        }
+        self.n_action_steps = n;
+        Ok(())
+    }
+
     /// Features per observation frame: one block per camera plus the proprio state.
     pub fn frame_features(&self) -> usize {
         self.observation.cameras.len() * self.observation.encoder.feature_dim()
@@ -199,5 +217,27 @@ impl PolicyConfig {
     /// The consistency student's UNet: s-conditioned, dropout at every block.
     pub fn student_unet(&self) -> UnetConfig {
         self.unet(true, self.distill.dropout, self.distill.dropout)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_execution_horizon_fits_the_chunk_after_its_observation_rows() {
+        let mut config = PolicyConfig::preset("lite").unwrap();
+        // Horizon 16 with 2 observation steps: row 1 is "now", so up to 15 rows can be played.
+        config.set_execution_horizon(15).unwrap();
+        assert_eq!(config.n_action_steps, 15);
+        for bad in [0, 16] {
+            let err = config.set_execution_horizon(bad).unwrap_err().to_string();
+            assert!(err.contains(&format!("n_action_steps {bad}")), "{err}");
+            assert!(err.contains("1 to 15 rows"), "{err}");
+        }
+        assert_eq!(
+            config.n_action_steps, 15,
+            "a refused horizon changes nothing"
+        );
     }
 }

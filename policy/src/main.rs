@@ -158,6 +158,10 @@ enum Command {
         /// inference, so results do not depend on how fast this machine is.
         #[arg(long)]
         lockstep: bool,
+        /// Frames between chunks, the rows of each chunk the executor plays (default: the checkpoint's
+        /// n_action_steps); give the executor the same.
+        #[arg(long)]
+        n_action_steps: Option<usize>,
         #[command(flatten)]
         session: bus::SessionConfig,
     },
@@ -272,6 +276,7 @@ fn main() -> Result<()> {
             device,
             max_skew_s,
             lockstep,
+            n_action_steps,
             session,
         } => {
             bus::logging::init();
@@ -284,6 +289,7 @@ fn main() -> Result<()> {
                 seed,
                 max_skew_s,
                 lockstep,
+                n_action_steps,
                 ..Default::default()
             };
             policy::serve::serve(node, &ckpt, options, dtype, &device)?;

@@ -41,6 +41,8 @@ pub struct ServeOptions {
     pub max_skew_s: f64,
     /// Answer the simulator's ticks (`run_lockstep`) rather than polling on the wall clock.
     pub lockstep: bool,
+    /// Frames between chunks (the execution horizon); None: the checkpoint's `n_action_steps`.
+    pub n_action_steps: Option<usize>,
 }
 
 impl Default for ServeOptions {
@@ -52,6 +54,7 @@ impl Default for ServeOptions {
             dt: 0.1,
             max_skew_s: 0.1,
             lockstep: false,
+            n_action_steps: None,
         }
     }
 }
@@ -102,7 +105,10 @@ impl PolicyServer {
         dtype: DType,
         device: &Device,
     ) -> Result<Self> {
-        let config = &ckpt.meta.config;
+        let mut config = ckpt.meta.config.clone();
+        if let Some(n) = options.n_action_steps {
+            config.set_execution_horizon(n)?;
+        }
         let cameras = config
             .observation
             .cameras
@@ -123,7 +129,7 @@ impl PolicyServer {
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Self {
             policy: Policy::from_checkpoint(ckpt, dtype, device)?,
-            sample: sample_config(config, options.initial),
+            sample: sample_config(&config, options.initial),
             rng: crate::rng::seeded(options.seed),
             model_id: ckpt.model_id(),
             n_obs_steps: config.n_obs_steps,
