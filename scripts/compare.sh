@@ -65,5 +65,14 @@ if [ ! -f "$work/student/report.json" ]; then
     --dropout "${STUDENT_DROPOUT:-0}" --validate-every 100 --checkpoint-every 100 "${resume[@]}"
 fi
 
+# N_ACTION_STEPS: rows of each chunk every method plays before the next (stack compare --n-action-steps;
+# default the checkpoints' 8). Evaluations at another horizon go to their own directory.
+horizon=()
+eval_dir="$work/eval"
+if [ -n "${N_ACTION_STEPS:-}" ]; then
+  horizon=(--n-action-steps "$N_ACTION_STEPS")
+  eval_dir="$work/eval_n$N_ACTION_STEPS"
+fi
 "$bin/stack" compare --ddpm "$work/ddpm" --teacher "$work/teacher" --student "$work/student" \
-  --task "$task" --episodes "$episodes" --slow-episodes "$slow_episodes" --seed 0 --out "$work/eval" --report "docs/comparison_$task.md"
+  --task "$task" --episodes "$episodes" --slow-episodes "$slow_episodes" --seed 0 --out "$eval_dir" \
+  --report "docs/comparison_$task.md" "${horizon[@]}"
