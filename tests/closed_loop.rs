@@ -167,6 +167,28 @@ fn a_distilled_policy_drives_the_simulated_robot_and_every_rollout_is_recorded()
         "{short}"
     );
 
+    // Two episodes with a chunk on every frame, so the first episode's last (judged) frame has one too:
+    // that chunk belongs to the old scene and is never played in the new one.
+    let two_out = tmp.path().join("eval-two-episodes");
+    let mut args = eval_args(&student, &two_out, &["--n-action-steps", "1"]);
+    let episodes = args.iter().position(|a| *a == "--episodes").unwrap();
+    args[episodes + 1] = "2";
+    let (ok, two) = Proc::stack(&args).finish(Duration::from_secs(300));
+    assert!(ok, "stack eval failed: {two}");
+    let ex = &two["executor"];
+    assert_eq!(ex["overlaps"], 0, "{ex}");
+    let frames_after_the_first: u64 = two["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["steps"].as_u64().unwrap() - 1)
+        .sum();
+    assert_eq!(
+        ex["actions_played"].as_u64().unwrap(),
+        frames_after_the_first,
+        "{ex}"
+    );
+
     // Simulated time waits for inference and every hop is lock-stepped: the same seeds give the same
     // rollout, however long each chunk took.
     let again = eval(&student, &tmp.path().join("eval-again"), &[]);

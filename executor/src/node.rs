@@ -183,8 +183,11 @@ impl Executor {
                 continue;
             };
             let now = tick.header.stamp;
+            // The simulator resets the scene between two ticks, at the earlier one's time, so a chunk stamped
+            // at that instant was computed from the previous scene's last frame: the new episode starts just
+            // after it (1 us covers the rounding of the tick arithmetic; frames are 100 ms apart).
             let episode_start = Time::from_nanos(
-                now.as_nanos() - (tick.tick as f64 * tick.dt * 1e9).round() as i64,
+                now.as_nanos() - (tick.tick as f64 * tick.dt * 1e9).round() as i64 + 1_000,
             );
             if new_episode {
                 self.schedule.clear();
