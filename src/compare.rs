@@ -174,8 +174,8 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
     };
     let horizon_note = args.n_action_steps.map_or(String::new(), |n| {
         format!(
-            " Every method plays {n} rows of each chunk before the next (`--n-action-steps {n}`; the \
-             checkpoints were trained with the preset's 8)."
+            " Every method plays {n} rows of each chunk before the next (`--n-action-steps {n}`, in \
+             place of the n_action_steps each checkpoint was trained with)."
         )
     });
     md += &format!(

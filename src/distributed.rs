@@ -22,6 +22,7 @@ use bus::session::{free_loopback_port, loopback_endpoint};
 use bus::{Camera, Delivery, Node, SessionConfig, Subscriber};
 use executor::Counters;
 use policy::checkpoint::Checkpoint;
+use policy::config::PolicyConfig;
 use sim::digest::EpisodeDigest;
 
 use crate::eval::{episode_path, EpisodeResult, EvalArgs};
@@ -61,14 +62,10 @@ struct Processes {
 }
 
 impl Processes {
-    /// `image_size` and `n_action_steps` come from the checkpoint: the cameras render what its encoder
-    /// takes, and the executor plays as many rows per chunk as the policy server waits between chunks.
-    fn start(
-        args: &EvalArgs,
-        image_size: usize,
-        n_action_steps: usize,
-        logs: &Path,
-    ) -> Result<(Self, u16)> {
+    /// `config` is the checkpoint's (its execution horizon possibly overridden): the cameras render what its
+    /// encoder takes, and the executor plays as many rows per chunk as the policy server waits between chunks.
+    fn start(args: &EvalArgs, config: &PolicyConfig, logs: &Path) -> Result<(Self, u16)> {
+        let (image_size, n_action_steps) = (config.observation.image_size, config.n_action_steps);
         std::fs::create_dir_all(logs).with_context(|| format!("creating {}", logs.display()))?;
         let port = free_loopback_port().context("finding a free loopback port")?;
         let hub = loopback_endpoint(port);
@@ -455,13 +452,7 @@ impl Session {
     /// Starts every process and waits until all are up.
     pub fn start(args: &EvalArgs, ckpt: &Checkpoint) -> Result<Self> {
         let logs = args.out.join("logs");
-        let config = &ckpt.meta.config;
-        let (mut processes, port) = Processes::start(
-            args,
-            config.observation.image_size,
-            config.n_action_steps,
-            &logs,
-        )?;
+        let (mut processes, port) = Processes::start(args, &ckpt.meta.config, &logs)?;
         let mut operator = Operator::open(port, &args.scenes.task.to_string())?;
         operator.wait_for_nodes(&mut processes, START_LIMIT)?;
         let ticks_per_period = ticks_per_period(POLICY_DT, operator.held.dt);

@@ -235,29 +235,27 @@ fn a_distilled_policy_drives_the_simulated_robot_and_every_rollout_is_recorded()
         summary["results"][0]["digest"]
     );
     let bus_out = tmp.path().join("eval-delayed-bus");
-    let refused = std::process::Command::new(env!("CARGO_BIN_EXE_stack"))
-        .args(eval_args(
-            &student,
-            &bus_out,
-            &["--command-delay-ticks", "2"],
-        ))
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&refused.stderr);
-    assert!(
-        !refused.status.success()
-            && stderr.contains("--command-delay-ticks applies to --in-process"),
-        "{stderr}"
+    assert_refused(
+        &eval_args(&student, &bus_out, &["--command-delay-ticks", "2"]),
+        "--command-delay-ticks applies to --in-process",
     );
     // A horizon longer than the chunk holds is refused before anything starts.
     let long_out = tmp.path().join("eval-horizon-16");
+    assert_refused(
+        &eval_args(&student, &long_out, &["--n-action-steps", "16"]),
+        "n_action_steps 16: needs 1 to 15 rows",
+    );
+}
+
+/// `stack ARGS` fails, saying `says` on stderr.
+fn assert_refused(args: &[&str], says: &str) {
     let refused = std::process::Command::new(env!("CARGO_BIN_EXE_stack"))
-        .args(eval_args(&student, &long_out, &["--n-action-steps", "16"]))
+        .args(args)
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&refused.stderr);
     assert!(
-        !refused.status.success() && stderr.contains("n_action_steps 16: needs 1 to 15 rows"),
+        !refused.status.success() && stderr.contains(says),
         "{stderr}"
     );
 }
