@@ -159,12 +159,13 @@ impl PolicyConfig {
                 self.unet.n_groups
             ));
         }
-        if self.n_obs_steps == 0 || self.n_obs_steps + self.n_action_steps > self.horizon + 1 {
+        if self.n_obs_steps == 0 || self.n_obs_steps > self.horizon {
             return bad(format!(
-                "n_obs_steps {} and n_action_steps {} do not fit horizon {}",
-                self.n_obs_steps, self.n_action_steps, self.horizon
+                "n_obs_steps {} must be 1 to horizon {}",
+                self.n_obs_steps, self.horizon
             ));
         }
+        self.check_execution_horizon(self.n_action_steps)?;
         if self.observation.crop_size > self.observation.image_size {
             return bad("crop_size is larger than image_size".into());
         }
@@ -176,17 +177,24 @@ impl PolicyConfig {
     /// chunk, and only training windows (`policy::dataset::window_spec`) read the trained value. Refused where
     /// the rows do not fit the horizon after the observation rows.
     pub fn set_execution_horizon(&mut self, n: usize) -> Result<(), ConfigError> {
-        let fits = n >= 1 && self.n_obs_steps + n <= self.horizon + 1;
-        if !fits {
-            return Err(ConfigError::Invalid(format!(
-                "n_action_steps {n}: needs 1 to {} rows (horizon {}, {} observation steps)",
-                self.horizon + 1 - self.n_obs_steps,
-                self.horizon,
-                self.n_obs_steps
-            )));
-        }
+        self.check_execution_horizon(n)?;
         self.n_action_steps = n;
         Ok(())
+    }
+
+    /// Rows played per chunk must be at least one (zero would never advance: the executor's schedule and
+    /// the training windows both assume one) and fit the horizon after the first n_obs_steps - 1 rows,
+    /// which lie in the observed past.
+    fn check_execution_horizon(&self, n: usize) -> Result<(), ConfigError> {
+        if n >= 1 && self.n_obs_steps + n <= self.horizon + 1 {
+            return Ok(());
+        }
+        Err(ConfigError::Invalid(format!(
+            "n_action_steps {n}: needs 1 to {} rows (horizon {}, {} observation steps)",
+            (self.horizon + 1).saturating_sub(self.n_obs_steps),
+            self.horizon,
+            self.n_obs_steps
+        )))
     }
 
     /// Features per observation frame: one block per camera plus the proprio state.
@@ -239,5 +247,24 @@ mod tests {
             config.n_action_steps, 15,
             "a refused horizon changes nothing"
         );
+    }
+
+    #[test]
+    fn a_config_file_is_refused_where_its_execution_horizon_is_not_playable() {
+        for (rows, accepted) in [(0, false), (1, true), (15, true), (16, false)] {
+            let mut config = PolicyConfig::preset("lite").unwrap();
+            config.n_action_steps = rows;
+            let json = serde_json::to_string(&config).unwrap();
+            match PolicyConfig::from_json(&json) {
+                Ok(loaded) => {
+                    assert!(accepted, "{rows} rows accepted");
+                    assert_eq!(loaded.n_action_steps, rows);
+                }
+                Err(e) => {
+                    assert!(!accepted, "{rows} rows refused: {e}");
+                    assert!(e.to_string().contains("1 to 15 rows"), "{e}");
+                }
+            }
+        }
     }
 }
