@@ -22,8 +22,8 @@ enum Command {
     Run {
         #[command(flatten)]
         session: bus::SessionConfig,
-        /// Rows of a chunk played before the next chunk is expected (the rest is a reserve).
-        #[arg(long, default_value_t = 8)]
+        /// Rows of a chunk played before the next chunk is expected (the rest is a reserve); at least 1.
+        #[arg(long, default_value_t = 8, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
         n_action_steps: usize,
         /// Policy period (s).
         #[arg(long, default_value_t = 0.1)]
@@ -59,5 +59,18 @@ fn main() -> Result<()> {
                 executor.run(&stop)
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zero_rows_per_chunk_is_refused_rather_than_played_as_one() {
+        let parse = |rows: &str| Cli::try_parse_from(["executor", "run", "--n-action-steps", rows]);
+        assert!(parse("0").is_err());
+        let Command::Run { n_action_steps, .. } = parse("1").unwrap().command;
+        assert_eq!(n_action_steps, 1);
     }
 }
