@@ -67,6 +67,11 @@ pub struct EvalArgs {
 pub const DEMO_CHECKPOINT: &str =
     concat!(env!("CARGO_MANIFEST_DIR"), "/checkpoints/lite-cp-lift-cube");
 
+/// Rows of each chunk the demo plays: 14 of 16, not the 8 the checkpoint was trained with, because its
+/// one-step chunks reach the lift height only in their second half (README, "Playing more of each chunk":
+/// CP-1 150/150 held-out scenes at 14 rows against 132/150 at 8).
+pub const DEMO_N_ACTION_STEPS: usize = 14;
+
 impl EvalArgs {
     /// The demo's settings: the committed checkpoint, CP-1, `lift_cube`, scene seeds 0.. (the demonstrations
     /// it learned from used seeds 1000 and up).
@@ -85,7 +90,7 @@ impl EvalArgs {
             device: "cpu".into(),
             in_process: false,
             command_delay_ticks: 0,
-            n_action_steps: None,
+            n_action_steps: Some(DEMO_N_ACTION_STEPS),
         }
     }
 }
@@ -151,8 +156,8 @@ impl EvalSummary {
         );
         if let Some(l) = &self.latency_ms {
             out += &format!(
-                "inference per chunk: p50 {:.1} ms, p90 {:.1} ms, p99 {:.1} ms over {} chunks\n",
-                l.p50, l.p90, l.p99, l.n
+                "inference per chunk: p50 {:.1} ms, p90 {:.1} ms, p99 {:.1} ms over {} chunks, {} rows played of each\n",
+                l.p50, l.p90, l.p99, l.n, self.n_action_steps
             );
         }
         for r in &self.results {

@@ -41,9 +41,12 @@ enum Command {
     Demo {
         #[arg(long, default_value_t = 3)]
         episodes: u64,
-        /// cp1 (one network evaluation per chunk) or cp3 (three; more successful with the committed model).
+        /// cp1 (one network evaluation per chunk, the more successful with the committed model) or cp3.
         #[arg(long, value_enum, default_value = "cp1")]
         sampler: policy::sampler::SamplerKind,
+        /// Rows of each chunk played before the next (the checkpoint was trained with 8).
+        #[arg(long, default_value_t = eval::DEMO_N_ACTION_STEPS)]
+        n_action_steps: usize,
         /// Where the recordings go.
         #[arg(long, default_value = "demo")]
         out: std::path::PathBuf,
@@ -76,11 +79,13 @@ fn main() -> Result<()> {
         Command::Demo {
             episodes,
             sampler,
+            n_action_steps,
             out,
         } => {
             let demo = eval::EvalArgs::demo();
             let args = eval::EvalArgs {
                 sampler,
+                n_action_steps: Some(n_action_steps),
                 scenes: eval::Scenes {
                     episodes,
                     ..demo.scenes

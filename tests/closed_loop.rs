@@ -443,5 +443,6 @@ fn the_readme_demo_runs_the_committed_checkpoint() {
     assert!(ok, "{summary}");
     assert_eq!(summary["episodes"], 1);
     assert_eq!(summary["sampler"], "cp1");
+    assert_eq!(summary["n_action_steps"], 14, "the demo plays 14 rows");
     assert!(Path::new(summary["recordings"][0].as_str().unwrap()).is_file());
 }
