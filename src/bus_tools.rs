@@ -22,6 +22,8 @@ pub enum BusCommand {
     Recv(RecvArgs),
     /// Echo <robot>/bench/{image,command}/ping back on .../pong until the benchmark node leaves.
     Echo(EchoArgs),
+    /// Relay TCP with a one-way delay and jitter each way (a slow link where the kernel has no netem).
+    DelayProxy(crate::delay_proxy::DelayProxyArgs),
 }
 
 #[derive(Args)]
@@ -72,6 +74,7 @@ pub fn run(cmd: BusCommand) -> Result<()> {
         BusCommand::Send(a) => send(a),
         BusCommand::Recv(a) => recv(a),
         BusCommand::Echo(a) => echo(a),
+        BusCommand::DelayProxy(a) => crate::delay_proxy::serve(&a),
     }
 }
 

@@ -14,7 +14,7 @@ use policy::overrides::StudentOverrides;
 use policy::sampler::{InitialNoise, SamplerKind};
 use serde_json::Value;
 
-use crate::eval::{self, EvalArgs, Scenes};
+use crate::eval::{self, EvalArgs, EvalClock, Scenes};
 
 #[derive(Args, Debug, Clone)]
 pub struct CompareArgs {
@@ -46,6 +46,9 @@ pub struct CompareArgs {
     /// each checkpoint's n_action_steps).
     #[arg(long)]
     pub n_action_steps: Option<usize>,
+    /// The clock every method runs on (`stack eval --clock`).
+    #[arg(long, value_enum, default_value = "sim")]
+    pub clock: EvalClock,
 }
 
 /// Whether a sampler is one of the many-step ones `--slow-episodes` applies to.
@@ -111,7 +114,10 @@ fn cached(path: &Path, ckpt: &Path, args: &CompareArgs, episodes: u64) -> Option
     let trained = recorded_config(ckpt).and_then(|c| c["n_action_steps"].as_u64());
     let wanted = args.n_action_steps.map(|n| n as u64).or(trained);
     let played = summary["n_action_steps"].as_u64().or(trained);
-    let same = same && wanted == played;
+    // Summaries from before the clock was recorded ran lock-stepped.
+    let clock = summary["clock"].as_str().unwrap_or("sim");
+    let same =
+        same && wanted == played && serde_json::to_value(args.clock).ok()?.as_str() == Some(clock);
     same.then_some(summary)
 }
 
@@ -142,6 +148,13 @@ pub fn run(args: &CompareArgs, bar: &indicatif::ProgressBar) -> Result<String> {
                     in_process: false,
                     command_delay_ticks: 0,
                     n_action_steps: args.n_action_steps,
+                    clock: args.clock,
+                    inject_delay_ms: 0,
+                    split_hosts: false,
+                    link_delay_ms: 0.0,
+                    link_jitter_ms: 0.0,
+                    blend_rows: 0,
+                    policy_netns: None,
                 };
                 let summary = eval::run(&eval_args, bar)?;
                 eprintln!("{}", summary.table());
@@ -428,6 +441,7 @@ mod tests {
             samplers: vec![],
             slow_episodes: None,
             n_action_steps: None,
+            clock: EvalClock::Sim,
         }
     }
 

@@ -25,14 +25,14 @@ use policy::checkpoint::Checkpoint;
 use policy::config::PolicyConfig;
 use sim::digest::EpisodeDigest;
 
-use crate::eval::{episode_path, EpisodeResult, EvalArgs};
+use crate::eval::{episode_path, EpisodeResult, EvalArgs, EvalClock};
 use crate::processes::ChildProcess;
 use crate::rollout::POLICY_DT;
 
 /// The operator's node name; the simulator waits for it like for the others.
-const EVAL_NODE: &str = "eval";
+pub(crate) const EVAL_NODE: &str = "eval";
 /// Every lock-stepped node of the session.
-const LOCKSTEPPED: [&str; 6] = [
+pub(crate) const LOCKSTEPPED: [&str; 6] = [
     "base",
     "arm",
     "executor",
@@ -41,20 +41,22 @@ const LOCKSTEPPED: [&str; 6] = [
     EVAL_NODE,
 ];
 /// How long a node may take to come up (the policy server loads its checkpoint first).
-const START_LIMIT: Duration = Duration::from_secs(120);
+pub(crate) const START_LIMIT: Duration = Duration::from_secs(120);
 /// Longest wall-clock wait for the next tick before the simulator counts as gone (longer than the
 /// simulator waits for a slow node, `--lockstep-timeout-ms` below).
 const TICK_LIMIT: Duration = Duration::from_secs(60);
 /// After the policy server is lost, how long (simulated) the robot is watched before the episode ends.
-const LOST_WATCH_S: f64 = 0.5;
+pub(crate) const LOST_WATCH_S: f64 = 0.5;
 /// How long the recorder may take to write an episode's recording after its END.
 const RECORDING_LIMIT: Duration = Duration::from_secs(60);
 
 /// The processes of one session, each stopped when this is dropped.
-struct Processes {
+pub(crate) struct Processes {
     hub: String,
     logs: PathBuf,
     policy_args: Vec<String>,
+    /// The laptop's network namespace, with `--split-hosts`.
+    policy_netns: Option<String>,
     policy: Option<ChildProcess>,
     others: Vec<ChildProcess>,
     /// Restarts of the policy server so far (each gets its own log).
@@ -64,8 +66,17 @@ struct Processes {
 impl Processes {
     /// `config` is the checkpoint's (its execution horizon possibly overridden): the cameras render what its
     /// encoder takes, and the executor plays as many rows per chunk as the policy server waits between chunks.
-    fn start(args: &EvalArgs, config: &PolicyConfig, logs: &Path) -> Result<(Self, u16)> {
+    /// On `EvalClock::Real` nothing is lock-stepped: the simulator runs on the wall clock and every node
+    /// acts on it as on a robot.
+    pub(crate) fn start(
+        args: &EvalArgs,
+        config: &PolicyConfig,
+        logs: &Path,
+    ) -> Result<(Self, u16)> {
         let (image_size, n_action_steps) = (config.observation.image_size, config.n_action_steps);
+        let lockstep = args.clock == EvalClock::Sim;
+        // The flag that lock-steps a node, where the session is lock-stepped.
+        let lockstep_flag: &[&str] = if lockstep { &["--lockstep"] } else { &[] };
         std::fs::create_dir_all(logs).with_context(|| format!("creating {}", logs.display()))?;
         let port = free_loopback_port().context("finding a free loopback port")?;
         let hub = loopback_endpoint(port);
@@ -78,25 +89,35 @@ impl Processes {
         };
         let size = format!("{image_size}x{image_size}");
         let task = args.scenes.task.to_string();
+        let lockstepped = LOCKSTEPPED.join(",");
+        let clock_args: Vec<&str> = if lockstep {
+            vec![
+                "--clock",
+                "sim",
+                "--lockstep",
+                &lockstepped,
+                // Longer than any chunk takes (Heun here: ~7 s): a dead node is noticed by its
+                // liveliness, not by this timeout, and going on without a slow one would break the lockstep.
+                "--lockstep-timeout-ms",
+                "30000",
+            ]
+        } else {
+            vec!["--clock", "real"]
+        };
+        // Two hosts: the router also listens on the robot's end of the link, and the policy server, in the
+        // laptop's namespace, reaches it through a delay proxy there.
+        let link_endpoint = format!("tcp/{}:{port}", crate::split_hosts::ROBOT_ADDRESS);
+        let link_listen: Vec<&str> = match &args.policy_netns {
+            Some(_) => vec!["--listen", &link_endpoint],
+            None => vec![],
+        };
         let sim_args: Vec<String> = [
-            "serve",
-            "--mode",
-            "router",
-            "--listen",
-            &hub,
-            "--clock",
-            "sim",
-            "--lockstep",
-            &LOCKSTEPPED.join(","),
-            // Longer than any chunk takes (Heun here: ~7 s): a dead node is noticed by its
-            // liveliness, not by this timeout, and going on without a slow one would break the lockstep.
-            "--lockstep-timeout-ms",
-            "30000",
-            "--task",
-            &task,
-            "--image-size",
-            &size,
+            &["serve", "--mode", "router", "--listen", &hub][..],
+            &link_listen,
+            &clock_args,
+            &["--task", &task, "--image-size", &size],
         ]
+        .concat()
         .iter()
         .map(|s| s.to_string())
         .collect();
@@ -109,7 +130,9 @@ impl Processes {
         wait_for_listener(port, START_LIMIT)?;
         for daemon in ["base", "arm"] {
             let mut a = vec!["run".to_string()];
-            a.extend(client(&["--controller", "none", "--lockstep"]));
+            a.extend(client(
+                &[&["--controller", "none"][..], lockstep_flag].concat(),
+            ));
             others.push(ChildProcess::spawn_sibling(
                 daemon,
                 &a,
@@ -118,11 +141,12 @@ impl Processes {
         }
         let mut a = vec![
             "run".to_string(),
-            "--lockstep".to_string(),
             "--n-action-steps".to_string(),
             n_action_steps.to_string(),
+            "--blend-rows".to_string(),
+            args.blend_rows.to_string(),
         ];
-        a.extend(client(&[]));
+        a.extend(client(lockstep_flag));
         others.push(ChildProcess::spawn_sibling(
             "executor",
             &a,
@@ -130,20 +154,21 @@ impl Processes {
         )?);
         let mut a = vec![
             "record".to_string(),
-            "--lockstep".to_string(),
             "--sim-scene".to_string(),
             "--rrd-dir".to_string(),
             args.out.display().to_string(),
         ];
-        a.extend(client(&[]));
+        a.extend(client(lockstep_flag));
         others.push(ChildProcess::spawn_sibling(
             "replay",
             &a,
             &logs.join("recorder.log"),
         )?);
+        let delay = args.inject_delay_ms.to_string();
         let mut policy_args: Vec<String> = [
             "serve",
-            "--lockstep",
+            "--inject-delay-ms",
+            &delay,
             "--ckpt",
             &args.ckpt.display().to_string(),
             "--sampler",
@@ -162,10 +187,36 @@ impl Processes {
         .iter()
         .map(|s| s.to_string())
         .collect();
-        policy_args.extend(client(&[]));
+        policy_args.extend(client(lockstep_flag));
+        // Two hosts: the policy server's `--connect` (the hub's loopback address and port) is, in the
+        // laptop's namespace, the delay proxy, which relays across the link to the router.
+        if let Some(ns) = &args.policy_netns {
+            let proxy: Vec<String> = [
+                "bus",
+                "delay-proxy",
+                "--listen",
+                &format!("127.0.0.1:{port}"),
+                "--upstream",
+                &format!("{}:{port}", crate::split_hosts::ROBOT_ADDRESS),
+                "--delay-ms",
+                &args.link_delay_ms.to_string(),
+                "--jitter-ms",
+                &args.link_jitter_ms.to_string(),
+            ]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+            others.push(ChildProcess::spawn_sibling_in(
+                Some(ns),
+                "stack",
+                &proxy,
+                &logs.join("link.log"),
+            )?);
+        }
         let mut processes = Self {
             hub,
             logs: logs.to_path_buf(),
+            policy_netns: args.policy_netns.clone(),
             policy_args,
             policy: None,
             others,
@@ -176,7 +227,7 @@ impl Processes {
     }
 
     /// An error naming the first process that has exited (they all run for the whole session).
-    fn check(&mut self) -> Result<()> {
+    pub(crate) fn check(&mut self) -> Result<()> {
         let logs = self.logs.clone();
         for child in self.policy.iter_mut().chain(self.others.iter_mut()) {
             if let Some(status) = child.exited() {
@@ -190,9 +241,10 @@ impl Processes {
         Ok(())
     }
 
-    fn start_policy(&mut self) -> Result<()> {
+    pub(crate) fn start_policy(&mut self) -> Result<()> {
         let log = self.logs.join(format!("policy.{}.log", self.policy_starts));
-        self.policy = Some(ChildProcess::spawn_sibling(
+        self.policy = Some(ChildProcess::spawn_sibling_in(
+            self.policy_netns.as_deref(),
             "policy",
             &self.policy_args,
             &log,
@@ -203,7 +255,7 @@ impl Processes {
 }
 
 /// Waits until something accepts TCP connections on loopback `port`.
-fn wait_for_listener(port: u16, limit: Duration) -> Result<()> {
+pub(crate) fn wait_for_listener(port: u16, limit: Duration) -> Result<()> {
     let deadline = std::time::Instant::now() + limit;
     let address = std::net::SocketAddr::from(([127, 0, 0, 1], port));
     while std::net::TcpStream::connect_timeout(&address, Duration::from_millis(200)).is_err() {
@@ -331,61 +383,46 @@ impl Operator {
     }
 
     fn counters(&mut self) -> Counters {
-        let Some(status) = self.executor_status.get() else {
-            return Counters::default();
+        self.executor_status
+            .get()
+            .map_or_else(Counters::default, |s| Counters::from_status(&s.values))
+    }
+
+    fn robot_holding(&mut self) -> bool {
+        robot_holding(&mut self.base, &mut self.arm)
+    }
+}
+
+/// Whether the daemons are stopping or stopped (after their controller went away).
+pub(crate) fn robot_holding(base: &mut Newest<BaseState>, arm: &mut Newest<ArmState>) -> bool {
+    let base = base.get().map(|b| b.mode);
+    let arm = arm.get().map(|a| a.mode);
+    matches!(
+        base,
+        Some(BaseState::MODE_BRAKING | BaseState::MODE_IDLE | BaseState::MODE_ESTOP)
+    ) && matches!(arm, Some(ArmState::MODE_HOLDING | ArmState::MODE_ESTOP))
+}
+
+/// The recorder's `.rrd` of episode `index`, once it reports it on `recorded` (lock-stepped, the recorder
+/// finishes an episode at the tick its END was stamped on, which the operator holds meanwhile).
+pub(crate) fn recording_of(recorded: &Subscriber<Status>, index: u32) -> Result<PathBuf> {
+    let deadline = std::time::Instant::now() + RECORDING_LIMIT;
+    loop {
+        let left = deadline.saturating_duration_since(std::time::Instant::now());
+        let Some(report) = recorded.recv_timeout(left) else {
+            bail!("the recorder did not report episode {index} within {RECORDING_LIMIT:?} (logs/recorder.log)");
         };
         let value = |key: &str| {
-            status
-                .values
-                .iter()
-                .find(|kv| kv.key == key)
-                .and_then(|kv| kv.value.parse().ok())
-                .unwrap_or(0)
+            let kv = report.msg.values.iter().find(|kv| kv.key == key);
+            kv.map(|kv| kv.value.clone()).unwrap_or_default()
         };
-        Counters {
-            chunks_accepted: value("chunks_accepted"),
-            chunks_refused: value("chunks_refused"),
-            actions_played: value("actions_played"),
-            actions_skipped: value("actions_skipped"),
-            reserve_ticks: value("reserve_ticks"),
-            underruns: value("underruns"),
-            overlaps: value("overlaps"),
-        }
-    }
-
-    /// Whether the daemons are stopping or stopped (after their controller went away).
-    fn robot_holding(&mut self) -> bool {
-        let base = self.base.get().map(|b| b.mode);
-        let arm = self.arm.get().map(|a| a.mode);
-        matches!(
-            base,
-            Some(BaseState::MODE_BRAKING | BaseState::MODE_IDLE | BaseState::MODE_ESTOP)
-        ) && matches!(arm, Some(ArmState::MODE_HOLDING | ArmState::MODE_ESTOP))
-    }
-}
-
-impl Operator {
-    /// The recorder's `.rrd` of episode `index`, once it reports it (the recorder finishes an episode at the
-    /// tick its END was stamped on, which this operator holds meanwhile).
-    fn recording_of(&mut self, index: u32) -> Result<PathBuf> {
-        let deadline = std::time::Instant::now() + RECORDING_LIMIT;
-        loop {
-            let left = deadline.saturating_duration_since(std::time::Instant::now());
-            let Some(report) = self.recorded.recv_timeout(left) else {
-                bail!("the recorder did not report episode {index} within {RECORDING_LIMIT:?} (logs/recorder.log)");
-            };
-            let value = |key: &str| {
-                let kv = report.msg.values.iter().find(|kv| kv.key == key);
-                kv.map(|kv| kv.value.clone()).unwrap_or_default()
-            };
-            if value("episode_index") == index.to_string() {
-                return Ok(PathBuf::from(value("rrd")));
-            }
+        if value("episode_index") == index.to_string() {
+            return Ok(PathBuf::from(value("rrd")));
         }
     }
 }
 
-fn newest<M: bus::Message>(node: &Node, key: &str) -> Result<Newest<M>> {
+pub(crate) fn newest<M: bus::Message>(node: &Node, key: &str) -> Result<Newest<M>> {
     Ok(Newest::new(node.subscriber(key, Delivery::Latest(1))?))
 }
 
@@ -542,7 +579,7 @@ impl Session {
         op.episodes
             .end(success, &verdict)
             .map_err(|e| anyhow::anyhow!("ending the episode: {e}"))?;
-        let recording = op.recording_of(op.episodes.control().index())?;
+        let recording = recording_of(&op.recorded, op.episodes.control().index())?;
         if failure.is_some() {
             self.processes.start_policy()?;
             self.operator

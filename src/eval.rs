@@ -61,6 +61,44 @@ pub struct EvalArgs {
     /// n_action_steps, 8 in both presets). The policy server and the executor both get it.
     #[arg(long)]
     pub n_action_steps: Option<usize>,
+    /// `sim`: the distributed stack lock-stepped on simulated time (reproducible tables). `real`: on the
+    /// wall clock as on a robot, inference taking the time it takes; the summary adds latency and jitter.
+    #[arg(long, value_enum, default_value = "sim")]
+    pub clock: EvalClock,
+    /// Testing only: the policy server holds every chunk this long (ms) before publishing it.
+    #[arg(long, default_value_t = 0)]
+    pub inject_delay_ms: u64,
+    /// The laptop and the robot as two hosts (`split_hosts`): the policy server in its own network
+    /// namespace, across a veth link with `--link-delay-ms` each way. Needs root; with `--clock real`.
+    #[arg(long)]
+    pub split_hosts: bool,
+    /// One-way delay of the laptop <-> robot link (ms), with `--split-hosts`.
+    #[arg(long, default_value_t = 0.0)]
+    pub link_delay_ms: f64,
+    /// Extra one-way delay, uniform in [0, J] (ms), with `--split-hosts`.
+    #[arg(long, default_value_t = 0.0)]
+    pub link_jitter_ms: f64,
+    /// Rows of each new chunk the executor blends with the chunk it replaces (0: plain switching).
+    #[arg(long, default_value_t = 0)]
+    pub blend_rows: usize,
+    /// Set by `--split-hosts` for the run inside the robot's namespace: the laptop's namespace.
+    #[arg(long, hide = true)]
+    pub policy_netns: Option<String>,
+}
+
+/// The injected delay of a two-host run's link.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct LinkDelay {
+    pub delay_ms: f64,
+    pub jitter_ms: f64,
+}
+
+/// The clock an evaluation runs on.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EvalClock {
+    Sim,
+    Real,
 }
 
 /// The checkpoint the README demo runs, committed with the repository.
@@ -91,6 +129,13 @@ impl EvalArgs {
             in_process: false,
             command_delay_ticks: 0,
             n_action_steps: Some(DEMO_N_ACTION_STEPS),
+            clock: EvalClock::Sim,
+            inject_delay_ms: 0,
+            split_hosts: false,
+            link_delay_ms: 0.0,
+            link_jitter_ms: 0.0,
+            blend_rows: 0,
+            policy_netns: None,
         }
     }
 }
@@ -123,6 +168,12 @@ pub struct EvalSummary {
     pub episodes: usize,
     /// Rows of each chunk played before the next (the checkpoint's n_action_steps unless overridden).
     pub n_action_steps: usize,
+    /// The clock the rollouts ran on (in-process rollouts run on simulated time).
+    pub clock: EvalClock,
+    /// On the wall clock: latency, lateness and jitter (`realtime::WallClockTiming`).
+    pub wall_clock: Option<crate::realtime::WallClockTiming>,
+    /// With `--split-hosts`: the laptop <-> robot link's one-way delay and jitter (ms).
+    pub link: Option<LinkDelay>,
     pub successes: usize,
     pub success_rate: f64,
     /// Standard error of the success rate, sqrt(p (1 - p) / n).
@@ -160,6 +211,39 @@ impl EvalSummary {
                 l.p50, l.p90, l.p99, l.n, self.n_action_steps
             );
         }
+        if let Some(w) = &self.wall_clock {
+            let c = &self.executor;
+            out += &format!(
+                "wall clock: {} rows played, {} skipped as stale, {} reserve ticks, {} underruns\n",
+                c.actions_played, c.actions_skipped, c.reserve_ticks, c.underruns
+            );
+            for (what, p) in [
+                ("observation -> action", &w.obs_to_action_ms),
+                ("row lateness", &w.lateness_ms),
+            ] {
+                if let Some(p) = p {
+                    out += &format!(
+                        "  {what}: p50 {:.1} ms, p90 {:.1} ms, p99 {:.1} ms, max {:.1} ms\n",
+                        p.p50, p.p90, p.p99, p.max
+                    );
+                }
+            }
+            if let Some(j) = &w.tool_jerk_mm {
+                out += &format!(
+                    "  commanded tool path |third difference|: {:.3} mm at chunk switches, {:.3} mm within chunks (ratio {:.2}), peak {:.2} mm\n",
+                    j.at_switches,
+                    j.within_chunks,
+                    j.at_switches / j.within_chunks.max(1e-9),
+                    j.peak_at_switches
+                );
+            }
+            for (name, p) in &w.jitter_ms {
+                out += &format!(
+                    "  {name} control period jitter: p50 {:.2} ms, p99 {:.2} ms, max {:.1} ms\n",
+                    p.p50, p.p99, p.max
+                );
+            }
+        }
         for r in &self.results {
             let verdict = match (&r.failure, r.success) {
                 (Some(reason), _) => format!("failure ({reason})"),
@@ -187,6 +271,14 @@ fn rgb(image: &sim::render::Image) -> RgbImage {
 
 pub fn run(args: &EvalArgs, bar: &indicatif::ProgressBar) -> Result<EvalSummary> {
     let start = std::time::Instant::now();
+    if (args.split_hosts || args.policy_netns.is_some()) && args.clock != EvalClock::Real {
+        anyhow::bail!("--split-hosts needs --clock real (a robot's link does not lock-step)");
+    }
+    if args.in_process && (args.clock == EvalClock::Real || args.inject_delay_ms > 0) {
+        anyhow::bail!(
+            "--clock real and --inject-delay-ms apply to the distributed stack, not --in-process"
+        );
+    }
     if args.command_delay_ticks > 0 && !args.in_process {
         anyhow::bail!(
             "--command-delay-ticks applies to --in-process rollouts (the distributed stack has its own timing)"
@@ -203,6 +295,7 @@ pub fn run(args: &EvalArgs, bar: &indicatif::ProgressBar) -> Result<EvalSummary>
         .with_context(|| format!("creating {}", args.out.display()))?;
     bar.set_length(args.scenes.episodes);
     let (mut results, mut latencies, mut counters) = (Vec::new(), Vec::new(), Counters::default());
+    let mut wall_clock = None;
     let note = |results: &mut Vec<EpisodeResult>, result: EpisodeResult| {
         bar.inc(1);
         results.push(result);
@@ -223,6 +316,15 @@ pub fn run(args: &EvalArgs, bar: &indicatif::ProgressBar) -> Result<EvalSummary>
             counters += driver.schedule().counters();
             note(&mut results, result);
         }
+    } else if args.clock == EvalClock::Real {
+        let mut session = crate::realtime::Session::start(args, &ckpt)?;
+        for k in 0..args.scenes.episodes {
+            let result = session.episode(args, args.scenes.seed + k)?;
+            note(&mut results, result);
+        }
+        counters = session.counters();
+        wall_clock = Some(session.timing());
+        latencies = std::mem::take(&mut session.latencies_ms);
     } else {
         let mut session = crate::distributed::Session::start(args, &ckpt)?;
         for k in 0..args.scenes.episodes {
@@ -242,6 +344,12 @@ pub fn run(args: &EvalArgs, bar: &indicatif::ProgressBar) -> Result<EvalSummary>
         task: args.scenes.task.to_string(),
         episodes: n,
         n_action_steps: ckpt.meta.config.n_action_steps,
+        clock: args.clock,
+        wall_clock,
+        link: args.policy_netns.as_ref().map(|_| LinkDelay {
+            delay_ms: args.link_delay_ms,
+            jitter_ms: args.link_jitter_ms,
+        }),
         successes,
         success_rate: p,
         stderr: (p * (1.0 - p) / n.max(1) as f64).sqrt(),

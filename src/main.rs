@@ -4,10 +4,13 @@
 mod bench;
 mod bus_tools;
 mod compare;
+mod delay_proxy;
 mod distributed;
 mod eval;
 mod processes;
+mod realtime;
 mod rollout;
+mod split_hosts;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -68,6 +71,14 @@ fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Bus(cmd) => bus_tools::run(cmd),
         Command::Bench(cmd) => bench::run(cmd),
+        Command::Eval(args) if args.split_hosts && args.policy_netns.is_none() => {
+            anyhow::ensure!(
+                args.clock == eval::EvalClock::Real,
+                "--split-hosts needs --clock real (a robot's link does not lock-step)"
+            );
+            let status = split_hosts::run()?;
+            std::process::exit(status.code().unwrap_or(1));
+        }
         Command::Eval(args) => run_eval(&args),
         Command::Compare(args) => {
             let bar = policy::train::progress_bar("compare");

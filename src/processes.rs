@@ -17,6 +17,17 @@ impl ChildProcess {
     /// Runs the workspace binary `binary` (built next to this executable) with `args`, its stdout and stderr
     /// into `log`.
     pub fn spawn_sibling(binary: &str, args: &[String], log: &std::path::Path) -> Result<Self> {
+        Self::spawn_sibling_in(None, binary, args, log)
+    }
+
+    /// As `spawn_sibling`, inside network namespace `netns` when given (`ip netns exec`, which execs the
+    /// binary itself: the child is the binary, and dies with this process as any other).
+    pub fn spawn_sibling_in(
+        netns: Option<&str>,
+        binary: &str,
+        args: &[String],
+        log: &std::path::Path,
+    ) -> Result<Self> {
         let exe: PathBuf = std::env::current_exe().context("locating the stack executable")?;
         let path = exe.with_file_name(binary);
         anyhow::ensure!(
@@ -26,7 +37,15 @@ impl ChildProcess {
         );
         let out =
             std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
-        let child = die_with_parent(Command::new(&path).args(args))
+        let mut command = match netns {
+            Some(ns) => {
+                let mut c = Command::new("ip");
+                c.args(["netns", "exec", ns]).arg(&path);
+                c
+            }
+            None => Command::new(&path),
+        };
+        let child = die_with_parent(command.args(args))
             .stdin(Stdio::null())
             .stdout(out.try_clone()?)
             .stderr(out)

@@ -278,54 +278,15 @@ fn assert_judged(summary: &serde_json::Value) {
     }
 }
 
-/// The children of process `pid` whose executable is named `name` (from /proc).
-fn children_named(pid: u32, name: &str) -> Vec<u32> {
-    children(pid)
-        .into_iter()
-        .filter(|(_, comm)| comm == name)
-        .map(|(child, _)| child)
-        .collect()
-}
-
-/// Process `pid`'s executable name and the fields after it (state, ppid, ...) from /proc/PID/stat.
-fn stat(pid: u32) -> Option<(String, Vec<String>)> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    // pid (comm) state ppid ...: comm may hold spaces, so split after its closing parenthesis.
-    let (open, close) = (stat.find('(')?, stat.rfind(')')?);
-    let rest = stat[close + 1..]
-        .split_whitespace()
-        .map(String::from)
-        .collect();
-    Some((stat[open + 1..close].to_string(), rest))
-}
-
-/// Whether process `pid` still runs (a zombie waiting for its reaper does not).
-fn running(pid: u32) -> bool {
-    stat(pid).is_some_and(|(_, rest)| rest.first().is_some_and(|state| state != "Z"))
-}
-
-/// The children of process `pid` with their executable names (from /proc).
-fn children(pid: u32) -> Vec<(u32, String)> {
-    std::fs::read_dir("/proc")
-        .unwrap()
-        .flatten()
-        .filter_map(|entry| entry.file_name().to_string_lossy().parse::<u32>().ok())
-        .filter_map(|child| {
-            let (comm, rest) = stat(child)?;
-            (rest.get(1) == Some(&pid.to_string())).then_some((child, comm))
-        })
-        .collect()
-}
-
 #[test]
 fn killing_the_policy_server_stops_the_robot_and_fails_only_that_episode() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("eval");
-    let mut eval = eval_rolling(&out, "2");
+    let mut eval = common::eval_rolling(&out, "2", &[]);
     let pid = eval.child().id();
     // A chunk or two into the first episode, kill the server.
     std::thread::sleep(Duration::from_millis(1500));
-    let servers = children_named(pid, "policy");
+    let servers = common::children_named(pid, "policy");
     assert_eq!(servers.len(), 1, "one policy server: {servers:?}");
     let status = std::process::Command::new("kill")
         .args(["-KILL", &servers[0].to_string()])
@@ -355,53 +316,13 @@ fn killing_the_policy_server_stops_the_robot_and_fails_only_that_episode() {
     );
 }
 
-/// Starts `stack eval` on the committed checkpoint and waits until its first rollout runs.
-fn eval_rolling(out: &Path, episodes: &str) -> Proc {
-    let ckpt = Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/lite-cp-lift-cube");
-    let mut eval = Proc::stack(&[
-        "eval",
-        "--ckpt",
-        ckpt.to_str().unwrap(),
-        "--sampler",
-        "cp1",
-        "--task",
-        "lift_cube",
-        "--episodes",
-        episodes,
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    // The first episode's recording is open once its rollout runs.
-    let deadline = std::time::Instant::now() + Duration::from_secs(180);
-    let rolling = || {
-        std::fs::read_dir(out)
-            .map(|d| {
-                d.flatten()
-                    .any(|e| e.file_name().to_string_lossy().ends_with(".partial.rrd"))
-            })
-            .unwrap_or(false)
-    };
-    while !rolling() {
-        assert!(
-            std::time::Instant::now() < deadline,
-            "the first episode never started"
-        );
-        assert!(
-            eval.child().try_wait().unwrap().is_none(),
-            "eval ended early"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    eval
-}
-
 #[test]
 fn killing_the_evaluation_stops_every_process_it_started() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("eval");
-    let mut eval = eval_rolling(&out, "1");
+    let mut eval = common::eval_rolling(&out, "1", &[]);
     let pid = eval.child().id();
-    let started = children(pid);
+    let started = common::children(pid);
     let names: Vec<&str> = started.iter().map(|(_, n)| n.as_str()).collect();
     for name in ["sim", "base", "arm", "executor", "policy", "replay"] {
         assert!(names.contains(&name), "no {name} among {names:?}");
@@ -411,7 +332,10 @@ fn killing_the_evaluation_stops_every_process_it_started() {
     eval.child().wait().unwrap();
     let deadline = std::time::Instant::now() + Duration::from_secs(20);
     loop {
-        let left: Vec<&(u32, String)> = started.iter().filter(|(p, _)| running(*p)).collect();
+        let left: Vec<&(u32, String)> = started
+            .iter()
+            .filter(|(p, _)| common::running(*p))
+            .collect();
         if left.is_empty() {
             break;
         }

@@ -140,9 +140,48 @@ impl ActionTargets {
     }
 }
 
+/// `(1 - weight) * from + weight * to` element by element, the base heading along the shorter way round
+/// (the rotation rows are re-orthonormalised when the action becomes targets).
+pub fn blend_actions(
+    from: &[f32; ACTION_DIM],
+    to: &[f32; ACTION_DIM],
+    weight: f32,
+) -> [f32; ACTION_DIM] {
+    let mut out = [0.0; ACTION_DIM];
+    for (i, o) in out.iter_mut().enumerate() {
+        let delta = if i == BASE_THETA {
+            let d = f64::from(to[i] - from[i]);
+            (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) as f32
+                - std::f32::consts::PI
+        } else {
+            to[i] - from[i]
+        };
+        *o = from[i] + weight * delta;
+    }
+    out
+}
+
+/// Index of the base heading in the action.
+const BASE_THETA: usize = 2;
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn blending_goes_the_short_way_round_and_hits_both_ends() {
+        let mut a = [0.0f32; ACTION_DIM];
+        let mut b = [1.0f32; ACTION_DIM];
+        a[BASE_THETA] = 3.0;
+        b[BASE_THETA] = -3.0;
+        let mid = blend_actions(&a, &b, 0.5);
+        assert!((mid[0] - 0.5).abs() < 1e-6);
+        // 3 -> -3 rad is 0.28 rad across +-pi, not 6 rad back through 0.
+        assert!(mid[BASE_THETA].abs() > 3.1, "{}", mid[BASE_THETA]);
+        assert_eq!(blend_actions(&a, &b, 0.0), a);
+        let end = blend_actions(&a, &b, 1.0);
+        assert!((end[BASE_THETA] - (3.0 + 0.283_185)).abs() < 1e-3);
+    }
 
     #[test]
     fn an_action_round_trips_through_its_targets() {

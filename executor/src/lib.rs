@@ -3,5 +3,6 @@
 
 pub mod node;
 pub mod schedule;
+pub mod timing;
 
 pub use schedule::{ChunkSchedule, Counters, DueAction, Refusal};

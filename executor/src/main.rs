@@ -31,6 +31,10 @@ enum Command {
         /// Follow `sim serve --clock sim --lockstep executor,...` tick by tick instead of the wall clock.
         #[arg(long)]
         lockstep: bool,
+        /// Rows of each new chunk blended with the rows of the chunk it replaces, the new one's weight
+        /// rising linearly (LeRobot-style blending at chunk boundaries); 0 switches plainly.
+        #[arg(long, default_value_t = 0)]
+        blend_rows: usize,
     },
 }
 
@@ -42,6 +46,7 @@ fn main() -> Result<()> {
             n_action_steps,
             dt,
             lockstep,
+            blend_rows,
         } => {
             anyhow::ensure!(dt > 0.0 && dt <= 1.0, "--dt must be in (0, 1] s");
             let node = bus::Node::open(NODE_NAME, &session)?;
@@ -49,6 +54,7 @@ fn main() -> Result<()> {
                 n_action_steps,
                 dt,
                 lockstep,
+                blend_rows,
                 ..ExecutorConfig::default()
             };
             let mut executor = Executor::new(node, config)?;

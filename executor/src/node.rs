@@ -2,7 +2,11 @@
 //! base pose target on `<robot>/base/cmd` and a tool pose + gripper on `<robot>/arm/cmd` (source `policy`),
 //! refusals and counters on `<robot>/status/executor`.
 //!
-//! On the wall clock it ticks once per period. Lock-stepped with the simulator (`run_lockstep`) it follows
+//! On the wall clock (`run`) it wakes on the period grid of the chunk in charge, so each row goes out at its
+//! due time, and a chunk that arrives takes over at the first row whose due time has not passed (the rows
+//! it computed for instants already gone are skipped as stale). It follows the episode events: a START or
+//! RESET clears the chunk in charge, and a chunk computed from an observation before the START is refused.
+//! Every played row's lateness and every chunk's observation-to-action latency are reported. Lock-stepped with the simulator (`run_lockstep`) it follows
 //! `<robot>/sim/clock`: a period starts on the tick after the camera frame that opens it, so a chunk computed
 //! from that frame is in, and the action due at the frame's time goes out stamped with the tick's time. The
 //! daemons (also lock-stepped) apply it at their next report; a new scene (the tick's episode counter) clears
@@ -14,11 +18,12 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use bus::layout::ActionTargets;
 use bus::lockstep::{ticks_per_period, Lockstep};
-use bus::msg::tidybot_msgs::{ActionChunk, ArmCommand, BaseCommand, Status};
+use bus::msg::tidybot_msgs::{ActionChunk, ArmCommand, BaseCommand, EpisodeEvent, Status};
 use bus::time::Time;
 use bus::{Delivery, Node, Publisher, Qos, Subscriber};
 
 use crate::schedule::{ChunkSchedule, Counters};
+use crate::timing::PlayTiming;
 
 /// Name of the executor's node (`<robot>/alive/executor`, `<robot>/status/executor`).
 pub const NODE_NAME: &str = "executor";
@@ -33,6 +38,8 @@ pub struct ExecutorConfig {
     pub source: String,
     /// Follow the simulator's ticks (`run_lockstep`) rather than the wall clock.
     pub lockstep: bool,
+    /// Rows of each new chunk blended with the one it replaces (`ChunkSchedule::with_blending`; 0: off).
+    pub blend_rows: usize,
 }
 
 impl Default for ExecutorConfig {
@@ -42,6 +49,7 @@ impl Default for ExecutorConfig {
             dt: 0.1,
             source: "policy".into(),
             lockstep: false,
+            blend_rows: 0,
         }
     }
 }
@@ -69,6 +77,10 @@ pub struct Executor {
     config: ExecutorConfig,
     schedule: ChunkSchedule,
     chunks: Subscriber<ActionChunk>,
+    events: Subscriber<EpisodeEvent>,
+    /// Chunks stamped before this were computed for an earlier scene (wall clock: the last START or RESET).
+    episode_start: Time,
+    timing: PlayTiming,
     base: Publisher<BaseCommand>,
     arm: Publisher<ArmCommand>,
     status: Publisher<Status>,
@@ -81,13 +93,16 @@ impl Executor {
         let keys = node.keys().clone();
         Ok(Self {
             chunks: node.subscriber(&keys.policy_chunk(), Delivery::Fifo(8))?,
+            events: node.subscriber(&keys.episode_event(), Delivery::Fifo(64))?,
+            episode_start: Time::ZERO,
+            timing: PlayTiming::default(),
             base: node.publisher(&keys.base_cmd(), Qos::COMMAND)?,
             arm: node.publisher(&keys.arm_cmd(), Qos::COMMAND)?,
             status: node.publisher(&keys.status(NODE_NAME)?, Qos::STREAM)?,
             // Subscribed to the ticks before going alive: the simulator waits for us from then on.
             lockstep: config.lockstep.then(|| Lockstep::new(&node)).transpose()?,
             _alive: node.declare_alive()?,
-            schedule: ChunkSchedule::new(config.n_action_steps),
+            schedule: ChunkSchedule::new(config.n_action_steps).with_blending(config.blend_rows),
             config,
             node,
         })
@@ -95,6 +110,10 @@ impl Executor {
 
     pub fn counters(&self) -> Counters {
         self.schedule.counters()
+    }
+
+    pub fn timing(&self) -> &PlayTiming {
+        &self.timing
     }
 
     /// One policy period at `now`: take in the chunks that arrived, play the action due.
@@ -135,8 +154,43 @@ impl Executor {
             arm.header.stamp = stamp;
             self.base.publish_stamped(&base)?;
             self.arm.publish_stamped(&arm)?;
+            self.timing.played(&due, now.as_secs_f64());
         }
         Ok(())
+    }
+
+    /// Takes in the episode events: one that puts this executor's `source` in charge (START, HANDOVER)
+    /// opens its episode, and chunks from observations before it no longer count; one that puts anybody
+    /// else in charge (RESET, END, a handover away) leaves nothing to play until the next. Each clears the
+    /// chunk in charge.
+    fn follow_episodes(&mut self) {
+        let events = self.events.drain();
+        let any = !events.is_empty();
+        for event in events {
+            let e = &event.msg;
+            if ![
+                EpisodeEvent::START,
+                EpisodeEvent::HANDOVER,
+                EpisodeEvent::END,
+                EpisodeEvent::RESET,
+            ]
+            .contains(&e.kind)
+            {
+                continue;
+            }
+            self.episode_start = if e.controller == self.config.source {
+                e.header.stamp
+            } else {
+                Time::from_nanos(i64::MAX)
+            };
+            self.schedule.clear();
+            self.timing.restart_path();
+        }
+        // The counters at each transition, so an operator reads an episode's exact figures at its END.
+        if any {
+            let now = self.node.clock().now();
+            self.report(now, Status::OK, "counters", "");
+        }
     }
 
     fn report(&self, now: Time, level: u8, code: &str, message: &str) {
@@ -150,11 +204,11 @@ impl Executor {
             ("underruns", c.underruns),
             ("overlaps", c.overlaps),
         ]
-        .map(|(k, v)| bus::msg::diagnostic_msgs::KeyValue {
-            key: k.into(),
-            value: v.to_string(),
-        })
-        .to_vec();
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .into_iter()
+        .chain(self.timing.status_values())
+        .map(|(key, value)| bus::msg::diagnostic_msgs::KeyValue { key, value })
+        .collect();
         let mut status = Status {
             level,
             node: NODE_NAME.into(),
@@ -191,6 +245,7 @@ impl Executor {
             );
             if new_episode {
                 self.schedule.clear();
+                self.timing.restart_path();
             }
             // Before an episode's first chunk nothing is due (the policy has not seen a frame yet): an idle
             // period, not an underrun.
@@ -207,20 +262,39 @@ impl Executor {
         Ok(())
     }
 
-    /// Ticks once per period of the node's clock (wall time) until `stop`; counters every second.
+    /// Plays on the node's clock (wall time) until `stop`: wakes at the next due instant of the chunk in
+    /// charge or when a chunk arrives, whichever comes first; counters every second.
     pub fn run(&mut self, stop: &AtomicBool) -> Result<()> {
-        let period = Duration::from_secs_f64(self.config.dt);
-        let mut next = std::time::Instant::now();
+        /// Longest sleep: how soon a chunk after an idle spell, or `stop`, is noticed.
+        const IDLE_WAIT: Duration = Duration::from_millis(5);
         let mut last_report = std::time::Instant::now();
+        // The instant the next row is due (None: no chunk in charge, nothing to wait for).
+        let mut next: Option<Time> = None;
         while !stop.load(Ordering::Relaxed) {
-            let now = self.node.clock().now();
-            self.tick(now)?;
+            let clock = self.node.clock().clone();
+            let wait = next.map_or(IDLE_WAIT, |t| {
+                Duration::from_secs_f64(t.seconds_since(clock.now()).clamp(0.0, 0.005))
+            });
+            std::thread::sleep(wait);
+            self.follow_episodes();
+            let now = clock.now();
+            let idle = self.schedule.current_stamp().is_none();
+            let due = next.is_some_and(|t| now >= t);
+            // A chunk after an idle spell plays at once (the start of an episode); otherwise rows go out on
+            // their due instants, the newest chunk in charge at each.
+            if idle || due {
+                let episode_start = self.episode_start;
+                self.period_with(now, now, episode_start, false)?;
+            }
+            if self.schedule.current_stamp().is_none() {
+                next = None;
+            } else if idle || due || next.is_none() {
+                next = self.schedule.next_period_after(now);
+            }
             if last_report.elapsed() >= Duration::from_secs(1) {
                 self.report(now, Status::OK, "counters", "");
                 last_report = std::time::Instant::now();
             }
-            next += period;
-            std::thread::sleep(next.saturating_duration_since(std::time::Instant::now()));
         }
         Ok(())
     }

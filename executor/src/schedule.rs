@@ -50,6 +50,28 @@ pub struct Counters {
     pub overlaps: u64,
 }
 
+impl Counters {
+    /// The counters as the executor's status message carries them (a missing one reads 0).
+    pub fn from_status(values: &[bus::msg::diagnostic_msgs::KeyValue]) -> Self {
+        let value = |key: &str| {
+            values
+                .iter()
+                .find(|kv| kv.key == key)
+                .and_then(|kv| kv.value.parse().ok())
+                .unwrap_or(0)
+        };
+        Self {
+            chunks_accepted: value("chunks_accepted"),
+            chunks_refused: value("chunks_refused"),
+            actions_played: value("actions_played"),
+            actions_skipped: value("actions_skipped"),
+            reserve_ticks: value("reserve_ticks"),
+            underruns: value("underruns"),
+            overlaps: value("overlaps"),
+        }
+    }
+}
+
 impl std::ops::AddAssign for Counters {
     fn add_assign(&mut self, c: Counters) {
         self.chunks_accepted += c.chunks_accepted;
@@ -70,6 +92,11 @@ pub struct DueAction {
     pub index: usize,
     /// When it was due.
     pub due: Time,
+    /// Stamp of the chunk it comes from (the observation it was computed from).
+    pub chunk_stamp: Time,
+    /// Whether it is the first row played of its chunk: its play time minus `chunk_stamp` is the
+    /// observation-to-action latency.
+    pub first_of_chunk: bool,
 }
 
 struct Playing {
@@ -79,12 +106,23 @@ struct Playing {
     actions: Vec<[f32; ACTION_DIM]>,
     /// The next row that may be played (rows before it were played or skipped).
     next: usize,
+    /// Whether a row of it was played.
+    played_any: bool,
 }
 
 impl Playing {
     fn due(&self, k: usize) -> Time {
         let offset = k as f64 - (self.n_obs as f64 - 1.0);
         Time::from_nanos(self.stamp.as_nanos() + (offset * self.dt * 1e9).round() as i64)
+    }
+
+    /// The executable row due exactly at `t` (on this chunk's grid, within a millisecond), if it has one.
+    fn row_due_at(&self, t: Time) -> Option<[f32; ACTION_DIM]> {
+        let periods = t.seconds_since(self.stamp) / self.dt;
+        let k = self.n_obs as f64 - 1.0 + periods.round();
+        let on_grid = (periods - periods.round()).abs() * self.dt < 1e-3;
+        (on_grid && k >= self.n_obs as f64 - 1.0 && (k as usize) < self.actions.len())
+            .then(|| self.actions[k as usize])
     }
 
     /// The newest row due at `now` (None before the first executable row is due).
@@ -104,6 +142,12 @@ pub struct ChunkSchedule {
     n_action_steps: usize,
     playing: Option<Playing>,
     counters: Counters,
+    /// Rows of a new chunk blended with the one it replaced (0: plain switching, the default).
+    blend_rows: usize,
+    /// The chunk replaced last, while its rows are blended into the new one's.
+    replaced: Option<Playing>,
+    /// Rows of the new chunk blended so far.
+    blended: usize,
 }
 
 impl ChunkSchedule {
@@ -113,7 +157,18 @@ impl ChunkSchedule {
             n_action_steps: n_action_steps.max(1),
             playing: None,
             counters: Counters::default(),
+            blend_rows: 0,
+            replaced: None,
+            blended: 0,
         }
+    }
+
+    /// Blends the first `rows` rows a new chunk plays with the rows the chunk it replaced had for the same
+    /// instants, the new one's weight rising linearly (`(i + 1) / (rows + 1)` for its i-th row): LeRobot's
+    /// weighted blending at chunk boundaries. 0 switches plainly.
+    pub fn with_blending(mut self, rows: usize) -> Self {
+        self.blend_rows = rows;
+        self
     }
 
     pub fn counters(&self) -> Counters {
@@ -137,6 +192,7 @@ impl ChunkSchedule {
     /// Forgets the chunk in charge (episode end, e-stop, controller change).
     pub fn clear(&mut self) {
         self.playing = None;
+        self.replaced = None;
     }
 
     /// Takes a new chunk in charge from its first due row, or refuses it (the old one stays in charge).
@@ -193,6 +249,7 @@ impl ChunkSchedule {
             dt: chunk.dt,
             actions,
             next: chunk.n_obs_steps as usize - 1,
+            played_any: false,
         };
         if incoming
             .newest_due(now)
@@ -203,7 +260,8 @@ impl ChunkSchedule {
         if self.executed_rows_left() > 0 {
             self.counters.overlaps += 1;
         }
-        self.playing = Some(incoming);
+        self.replaced = self.playing.replace(incoming);
+        self.blended = 0;
         Ok(())
     }
 
@@ -231,11 +289,40 @@ impl ChunkSchedule {
         if k >= p.n_obs - 1 + reserve_from {
             self.counters.reserve_ticks += 1;
         }
+        let first_of_chunk = !p.played_any;
+        p.played_any = true;
+        let due = p.due(k);
+        let mut action = p.actions[k];
+        if self.blended < self.blend_rows {
+            if let Some(old) = self.replaced.as_ref().and_then(|r| r.row_due_at(due)) {
+                self.blended += 1;
+                let weight = self.blended as f32 / (self.blend_rows + 1) as f32;
+                action = bus::layout::blend_actions(&old, &action, weight);
+            }
+        }
         Some(DueAction {
-            action: p.actions[k],
+            action,
             index: k,
-            due: p.due(k),
+            due,
+            chunk_stamp: p.stamp,
+            first_of_chunk,
         })
+    }
+
+    /// The next instant after `now` on the period grid of the chunk in charge (its rows' due times, and
+    /// after its last row the periods it would have gone on to): when a wall-clock executor next plays or
+    /// counts an underrun. None with no chunk in charge.
+    pub fn next_period_after(&self, now: Time) -> Option<Time> {
+        let p = self.playing.as_ref()?;
+        let elapsed = now.seconds_since(p.stamp);
+        let periods = if elapsed < 0.0 {
+            0.0
+        } else {
+            (elapsed / p.dt + 5e-6).floor() + 1.0
+        };
+        Some(Time::from_nanos(
+            p.stamp.as_nanos() + (periods * p.dt * 1e9).round() as i64,
+        ))
     }
 }
 
@@ -309,6 +396,53 @@ mod tests {
         let c = s.counters();
         assert_eq!(c.reserve_ticks, 1, "row 3 is past n_action_steps = 2");
         assert_eq!(c.underruns, 2, "ticks 3 and 4 had nothing due");
+    }
+
+    #[test]
+    fn the_period_grid_follows_the_chunk_in_charge() {
+        let mut s = ChunkSchedule::new(8);
+        assert_eq!(s.next_period_after(at(1.0)), None);
+        s.accept(&chunk(10.0, 4), at(10.03)).unwrap();
+        assert_eq!(s.next_period_after(at(9.95)), Some(at(10.0)));
+        assert_eq!(s.next_period_after(at(10.03)), Some(at(10.1)));
+        // Exactly on a due time: the next one (the row due now is played at this instant).
+        assert_eq!(s.next_period_after(at(10.1)), Some(at(10.2)));
+        // Past the horizon the grid goes on, so underruns are counted once per period.
+        assert_eq!(s.next_period_after(at(11.05)), Some(at(11.1)));
+        let first = s.tick(at(10.03)).unwrap();
+        assert!(first.first_of_chunk && first.chunk_stamp == at(10.0));
+        assert!(!s.tick(at(10.1)).unwrap().first_of_chunk);
+    }
+
+    #[test]
+    fn blending_eases_from_the_replaced_chunk_into_the_new_one() {
+        let mut s = ChunkSchedule::new(8).with_blending(3);
+        s.accept(&chunk(10.0, 16), at(10.0)).unwrap();
+        s.tick(at(10.0)).unwrap();
+        // A new chunk whose rows are all 100: at 10.3 the old one has row 4 (value 4), the new row 1.
+        let mut new = chunk(10.3, 16);
+        new.actions.iter_mut().for_each(|v| *v = 100.0);
+        s.accept(&new, at(10.3)).unwrap();
+        let gripper = bus::layout::ACTION_DIM - 1;
+        let played: Vec<f32> = (0..5)
+            .map(|i| s.tick(at(10.3 + i as f64 * DT)).unwrap().action[gripper])
+            .collect();
+        // Weights 1/4, 2/4, 3/4 of the new chunk against the old rows 4, 5, 6; then the new chunk alone.
+        let expected = [
+            0.25 * 100.0 + 0.75 * 4.0,
+            0.5 * 100.0 + 0.5 * 5.0,
+            0.75 * 100.0 + 0.25 * 6.0,
+            100.0,
+            100.0,
+        ];
+        for (p, e) in played.iter().zip(expected) {
+            assert!((p - e).abs() < 1e-4, "{played:?} against {expected:?}");
+        }
+        // Without blending the new chunk plays at once.
+        let mut plain = ChunkSchedule::new(8);
+        plain.accept(&chunk(10.0, 16), at(10.0)).unwrap();
+        plain.accept(&new, at(10.3)).unwrap();
+        assert_eq!(plain.tick(at(10.3)).unwrap().action[gripper], 100.0);
     }
 
     #[test]

@@ -10,6 +10,7 @@ pub mod denoiser;
 pub mod device;
 pub mod fit;
 pub mod inference;
+pub mod lead;
 pub mod loss;
 pub mod memory;
 pub mod nn;

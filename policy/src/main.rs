@@ -162,6 +162,10 @@ enum Command {
         /// n_action_steps); give the executor the same.
         #[arg(long)]
         n_action_steps: Option<usize>,
+        /// Testing only: hold every chunk this long (ms) before publishing it, as a slower network would,
+        /// so the executor's handling of late chunks can be exercised.
+        #[arg(long, default_value_t = 0)]
+        inject_delay_ms: u64,
         #[command(flatten)]
         session: bus::SessionConfig,
     },
@@ -277,6 +281,7 @@ fn main() -> Result<()> {
             max_skew_s,
             lockstep,
             n_action_steps,
+            inject_delay_ms,
             session,
         } => {
             bus::logging::init();
@@ -290,6 +295,7 @@ fn main() -> Result<()> {
                 max_skew_s,
                 lockstep,
                 n_action_steps,
+                inject_delay: std::time::Duration::from_millis(inject_delay_ms),
                 ..Default::default()
             };
             policy::serve::serve(node, &ckpt, options, dtype, &device)?;

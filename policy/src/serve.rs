@@ -4,6 +4,11 @@
 //! with the stamp of the newest observation used. `<robot>/policy/info` answers what is being served.
 //! Inputs that are missing, stale or malformed are reported on `<robot>/status/policy`, never used.
 //!
+//! On the wall clock (`run`) it follows the episode events: a START (or HANDOVER) naming `policy` starts a
+//! fresh observation history from the first frame after it and sends that frame's chunk at once; while
+//! anyone else is in charge it sends nothing. Chunks are asked for early by the measured latency
+//! (`lead::ChunkLead`), so the next arrives before the executed rows of the current one run out.
+//!
 //! Lock-stepped with the simulator (`run_lockstep`), it answers every tick of `<robot>/sim/clock`: on a tick
 //! with camera frames it waits for the daemons' states of that tick, infers if a chunk is due, and answers
 //! after publishing, so simulated time waits for the network. A new scene (the tick's episode counter)
@@ -16,14 +21,15 @@ use anyhow::{Context, Result};
 use bus::lockstep::{Lockstep, Newest};
 use bus::msg::diagnostic_msgs::KeyValue;
 use bus::msg::sensor_msgs::{encodings, Image};
-use bus::msg::tidybot_msgs::{ActionChunk, ArmState, BaseState, Status};
+use bus::msg::tidybot_msgs::{ActionChunk, ArmState, BaseState, EpisodeEvent, Status};
 use bus::time::Time;
-use bus::{Camera, Delivery, Node, Publisher, Qos};
+use bus::{Camera, Delivery, Node, Publisher, Qos, Subscriber};
 use candle_core::{DType, Device};
 use rand::rngs::StdRng;
 
 use crate::checkpoint::Checkpoint;
 use crate::inference::Policy;
+use crate::lead::ChunkLead;
 use crate::sample::{image_input, sample_config};
 use crate::sampler::{InitialNoise, SampleConfig, SamplerKind};
 
@@ -43,6 +49,9 @@ pub struct ServeOptions {
     pub lockstep: bool,
     /// Frames between chunks (the execution horizon); None: the checkpoint's `n_action_steps`.
     pub n_action_steps: Option<usize>,
+    /// Extra time every chunk takes before it is published (a deliberately slowed server, for tests of the
+    /// executor's latency handling); zero in use.
+    pub inject_delay: Duration,
 }
 
 impl Default for ServeOptions {
@@ -55,6 +64,7 @@ impl Default for ServeOptions {
             max_skew_s: 0.1,
             lockstep: false,
             n_action_steps: None,
+            inject_delay: Duration::ZERO,
         }
     }
 }
@@ -63,6 +73,8 @@ impl Default for ServeOptions {
 enum Frame {
     Ready {
         stamp: Time,
+        /// When the frame was found complete (node clock).
+        complete_at: Time,
         images: Vec<Vec<u8>>,
         state: Vec<f64>,
     },
@@ -94,6 +106,13 @@ pub struct PolicyServer {
     chunk_due: bool,
     frames_since_chunk: usize,
     chunks_published: u64,
+    /// Stamp of the frame the last chunk came from (wall clock: when the next is due).
+    last_chunk_stamp: Option<Time>,
+    lead: ChunkLead,
+    events: Subscriber<EpisodeEvent>,
+    /// Wall clock: frames stamped before this are not of the episode the policy is in charge of; None
+    /// while somebody else is in charge. Open until the first episode event (a server used on its own).
+    episode_start: Option<Time>,
     node: Node,
 }
 
@@ -150,6 +169,10 @@ impl PolicyServer {
             chunk_due: true,
             frames_since_chunk: 0,
             chunks_published: 0,
+            last_chunk_stamp: None,
+            lead: ChunkLead::default(),
+            events: node.subscriber(&keys.episode_event(), Delivery::Fifo(64))?,
+            episode_start: Some(Time::ZERO),
             options,
             node,
         })
@@ -179,6 +202,18 @@ impl PolicyServer {
             return Frame::Waiting;
         }
         let n = self.image_size;
+        if self.episode_start.is_none_or(|start| stamp <= start) {
+            return Frame::Waiting;
+        }
+        // The cameras publish one after the other: a frame whose other images are older is still coming,
+        // until the lag is more than a camera period could explain.
+        let newest = images.iter().map(|i| i.header.stamp).max().unwrap_or(stamp);
+        let oldest = images.iter().map(|i| i.header.stamp).min().unwrap_or(stamp);
+        if oldest < newest
+            && self.node.clock().now().seconds_since(newest) < self.options.max_skew_s
+        {
+            return Frame::Waiting;
+        }
         for (cam, img) in self.cameras.iter().zip(&images) {
             if img.header.stamp != stamp {
                 return Frame::Refused(
@@ -218,6 +253,7 @@ impl PolicyServer {
         let state = bus::layout::observation_state(&base, &arm).to_vec();
         Frame::Ready {
             stamp,
+            complete_at: self.node.clock().now(),
             images: images.into_iter().map(|i| i.data).collect(),
             state,
         }
@@ -226,7 +262,7 @@ impl PolicyServer {
     /// Takes in a new frame if one is complete and publishes a chunk when one is due; true when it published.
     pub fn poll(&mut self) -> Result<bool> {
         self.answer_info();
-        let (stamp, images, state) = match self.frame() {
+        let (stamp, complete_at, images, state) = match self.frame() {
             Frame::Waiting => return Ok(false),
             Frame::Refused(code, message) => {
                 self.report(Status::WARN, code, &message);
@@ -234,9 +270,10 @@ impl PolicyServer {
             }
             Frame::Ready {
                 stamp,
+                complete_at,
                 images,
                 state,
-            } => (stamp, images, state),
+            } => (stamp, complete_at, images, state),
         };
         self.last_stamp = Some(stamp);
         let inputs = images
@@ -251,13 +288,14 @@ impl PolicyServer {
             return Ok(false);
         }
         self.frames_since_chunk += 1;
-        if !self.chunk_due && self.frames_since_chunk < self.n_action_steps {
+        if !self.chunk_due && !self.next_chunk_due(stamp) {
             return Ok(false);
         }
         let start = Instant::now();
         let chunk = self
             .policy
             .sample(self.options.sampler, &self.sample, &mut self.rng)?;
+        std::thread::sleep(self.options.inject_delay);
         let latency = start.elapsed().as_secs_f64();
         let mut message = chunk.message(self.n_obs_steps, self.options.dt, latency, &self.model_id);
         // The frame's stamp exactly as received, not as rounded through seconds.
@@ -266,7 +304,53 @@ impl PolicyServer {
         self.chunks_published += 1;
         self.frames_since_chunk = 0;
         self.chunk_due = false;
+        self.last_chunk_stamp = Some(stamp);
+        if !self.options.lockstep {
+            let clock = self.node.clock();
+            self.lead.note(
+                complete_at.seconds_since(stamp),
+                clock.now().seconds_since(complete_at),
+            );
+        }
         Ok(true)
+    }
+
+    /// Whether the frame stamped `stamp` is the one the next chunk comes from. Lock-stepped: every
+    /// n_action_steps frames (simulated time waits for inference). On the wall clock: the frame `lead`
+    /// periods before the last chunk's executed rows run out, counted on the stamps (a frame the server
+    /// missed while it was busy does not shift the schedule).
+    fn next_chunk_due(&self, stamp: Time) -> bool {
+        if self.options.lockstep {
+            return self.frames_since_chunk >= self.n_action_steps;
+        }
+        let Some(last) = self.last_chunk_stamp else {
+            return true;
+        };
+        let dt = self.options.dt;
+        let periods = self.lead.periods_between_chunks(self.n_action_steps, dt);
+        stamp.seconds_since(last) >= (periods as f64 - 0.5) * dt
+    }
+
+    /// Wall clock: takes in the episode events (see the module docs).
+    fn follow_episodes(&mut self) {
+        for event in self.events.drain() {
+            let e = &event.msg;
+            if ![
+                EpisodeEvent::START,
+                EpisodeEvent::HANDOVER,
+                EpisodeEvent::END,
+                EpisodeEvent::RESET,
+            ]
+            .contains(&e.kind)
+            {
+                continue;
+            }
+            let in_charge = e.controller == NODE_NAME;
+            if in_charge {
+                self.new_episode(e.episode_index);
+            }
+            self.episode_start = in_charge.then_some(e.header.stamp);
+        }
     }
 
     /// A new scene: no frames, a chunk on the first frame, sampling noise from the episode's own seed.
@@ -274,6 +358,7 @@ impl PolicyServer {
         self.policy.reset();
         self.chunk_due = true;
         self.frames_since_chunk = 0;
+        self.last_chunk_stamp = None;
         self.rng = crate::rng::seeded(
             self.options
                 .seed
@@ -332,6 +417,10 @@ impl PolicyServer {
             ("n_action_steps", self.n_action_steps.to_string()),
             ("frames_encoded", self.policy.frames_encoded().to_string()),
             ("chunks_published", self.chunks_published.to_string()),
+            (
+                "lead_latency_ms",
+                format!("{:.1}", self.lead.latency_s() * 1e3),
+            ),
         ]
         .map(|(key, value)| KeyValue {
             key: key.into(),
@@ -374,6 +463,7 @@ impl PolicyServer {
     /// Polls until `stop`.
     pub fn run(&mut self, stop: &AtomicBool) -> Result<()> {
         while !stop.load(Ordering::Relaxed) {
+            self.follow_episodes();
             if !self.poll()? {
                 std::thread::sleep(Duration::from_millis(2));
             }

@@ -30,9 +30,14 @@ enum Command {
     Web {
         #[command(flatten)]
         station: StationArgs,
-        /// Where the page listens (loopback by default; the phone's network interface to use a phone).
-        #[arg(long, default_value = "127.0.0.1:8080")]
-        listen: std::net::SocketAddr,
+        /// Where the page's HTTP server listens (loopback by default; the phone's network interface to
+        /// use a phone). Not `--listen`: that is the bus session's endpoint.
+        #[arg(
+            long = "http",
+            value_name = "ADDRESS",
+            default_value = "127.0.0.1:8080"
+        )]
+        http: std::net::SocketAddr,
     },
     /// Keyboard teleop in this terminal (the key map is printed; Esc quits).
     Keys {
@@ -83,11 +88,12 @@ const FPS: f64 = 10.0;
 
 fn main() -> Result<()> {
     match Cli::parse().command {
-        Command::Web { station, listen } => {
+        Command::Web { station, http } => {
             bus::logging::init();
             let node = bus::Node::open(teleop::web::CONTROLLER, &station.session)?;
             let task = station.task.to_string();
-            let server = teleop::web::WebTeleop::spawn(listen, node, &task, station.seed)?;
+            let server = teleop::web::WebTeleop::spawn(http, node, &task, station.seed)?;
+            // Flushed at once: a supervisor (or a test) waits for this line to know the page is up.
             eprintln!("teleop page on http://{}/", server.address());
             server.wait();
             Ok(())

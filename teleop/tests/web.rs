@@ -153,3 +153,76 @@ fn the_phone_page_drives_the_simulated_robot_in_a_real_browser() {
         assert!(listing.contains(entity), "{entity} missing:\n{listing}");
     }
 }
+
+/// `teleop web` as the README starts it (the binary, not the library): it comes up, serves the page over
+/// HTTP, and stops when killed. It once panicked at start-up on a flag declared twice.
+#[test]
+fn teleop_web_starts_as_the_readme_says_and_serves_the_page() {
+    use std::io::{BufRead, Read, Write};
+    let robot = SimRobot::start(5);
+    let http = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let address = http.local_addr().unwrap();
+    drop(http);
+    let hub = bus::session::loopback_endpoint(robot.port);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_teleop"))
+        .args([
+            "web",
+            "--mode",
+            "client",
+            "--connect",
+            &hub,
+            "--task",
+            "lift_cube",
+        ])
+        .args(["--http", &address.to_string()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("teleop web starts");
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            let _ = tx.send(line);
+        }
+    });
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let mut said = Vec::new();
+    while !said
+        .iter()
+        .any(|l: &String| l.contains("teleop page on http://"))
+    {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match rx.recv_timeout(left) {
+            Ok(line) => said.push(line),
+            Err(_) => {
+                let _ = child.kill();
+                panic!(
+                    "teleop web did not come up: {said:#?} (exit: {:?})",
+                    child.try_wait()
+                );
+            }
+        }
+    }
+    let mut stream = std::net::TcpStream::connect(address).unwrap();
+    stream
+        .set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    write!(
+        stream,
+        "GET / HTTP/1.1\r\nHost: {address}\r\nConnection: close\r\n\r\n"
+    )
+    .unwrap();
+    let mut page = String::new();
+    stream.read_to_string(&mut page).unwrap();
+    let _ = child.kill();
+    let _ = child.wait();
+    assert!(page.starts_with("HTTP/1.1 200"), "{page}");
+    assert!(
+        page.contains("<html") && page.contains("/ws"),
+        "not the teleop page: {page}"
+    );
+}

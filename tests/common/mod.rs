@@ -121,3 +121,85 @@ pub fn sim_router(hub: &str, max_wall_s: u32, extra: &[&str]) -> Proc {
     ];
     Proc::spawn(&binary("sim"), &[&args[..], extra].concat())
 }
+
+/// The children of process `pid` whose executable is named `name` (from /proc).
+pub fn children_named(pid: u32, name: &str) -> Vec<u32> {
+    children(pid)
+        .into_iter()
+        .filter(|(_, comm)| comm == name)
+        .map(|(child, _)| child)
+        .collect()
+}
+
+/// Process `pid`'s executable name and the fields after it (state, ppid, ...) from /proc/PID/stat.
+pub fn stat(pid: u32) -> Option<(String, Vec<String>)> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // pid (comm) state ppid ...: comm may hold spaces, so split after its closing parenthesis.
+    let (open, close) = (stat.find('(')?, stat.rfind(')')?);
+    let rest = stat[close + 1..]
+        .split_whitespace()
+        .map(String::from)
+        .collect();
+    Some((stat[open + 1..close].to_string(), rest))
+}
+
+/// Whether process `pid` still runs (a zombie waiting for its reaper does not).
+pub fn running(pid: u32) -> bool {
+    stat(pid).is_some_and(|(_, rest)| rest.first().is_some_and(|state| state != "Z"))
+}
+
+/// The children of process `pid` with their executable names (from /proc).
+pub fn children(pid: u32) -> Vec<(u32, String)> {
+    std::fs::read_dir("/proc")
+        .unwrap()
+        .flatten()
+        .filter_map(|entry| entry.file_name().to_string_lossy().parse::<u32>().ok())
+        .filter_map(|child| {
+            let (comm, rest) = stat(child)?;
+            (rest.get(1) == Some(&pid.to_string())).then_some((child, comm))
+        })
+        .collect()
+}
+
+/// Starts `stack eval` on the committed checkpoint (CP-1, `lift_cube`, then `extra`) and waits until its
+/// first rollout runs.
+pub fn eval_rolling(out: &std::path::Path, episodes: &str, extra: &[&str]) -> Proc {
+    let ckpt =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/lite-cp-lift-cube");
+    let args = [
+        "eval",
+        "--ckpt",
+        ckpt.to_str().unwrap(),
+        "--sampler",
+        "cp1",
+        "--task",
+        "lift_cube",
+        "--episodes",
+        episodes,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let mut eval = Proc::stack(&[&args[..], extra].concat());
+    // The first episode's recording is open once its rollout runs.
+    let deadline = std::time::Instant::now() + Duration::from_secs(180);
+    let rolling = || {
+        std::fs::read_dir(out)
+            .map(|d| {
+                d.flatten()
+                    .any(|e| e.file_name().to_string_lossy().ends_with(".partial.rrd"))
+            })
+            .unwrap_or(false)
+    };
+    while !rolling() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the first episode never started"
+        );
+        assert!(
+            eval.child().try_wait().unwrap().is_none(),
+            "eval ended early"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    eval
+}

@@ -1,0 +1,266 @@
+//! How the played rows met the clock: the observation-to-action latency of every chunk (its first row's
+//! play time minus the stamp of the observation it was computed from) and every row's lateness (play time
+//! minus due time, the executor's own control-period jitter). Kept over a bounded window, reported as
+//! percentiles in the executor's status. Beside them, the commanded tool path's jerk: the third difference
+//! of the tool positions of consecutive played rows, at chunk switches (within two rows of a chunk's first
+//! row) against within chunks, to see whether switching chunks jolts the arm.
+
+use std::collections::VecDeque;
+
+use bus::percentiles::Percentiles;
+
+use crate::schedule::DueAction;
+
+/// Samples kept per series: hours of playing at 10 Hz before the oldest are forgotten.
+const WINDOW: usize = 100_000;
+
+#[derive(Debug, Default, Clone)]
+pub struct PlayTiming {
+    obs_to_action_s: VecDeque<f64>,
+    lateness_s: VecDeque<f64>,
+    /// Tool positions of the last rows played in this episode (the newest last), and whether each was a
+    /// chunk's first.
+    recent: VecDeque<([f64; 3], bool)>,
+    /// Per row played with three before it in its episode: |third difference| (mm) and the distance (rows)
+    /// to the nearest chunk switch, as far as known so far (updated as later switches come).
+    jerk: VecDeque<(f64, usize)>,
+}
+
+/// A row this close (rows) to a chunk's first row is at a switch.
+const SWITCH_ROWS: usize = 2;
+
+fn push(series: &mut VecDeque<f64>, value: f64) {
+    if series.len() == WINDOW {
+        series.pop_front();
+    }
+    series.push_back(value);
+}
+
+impl PlayTiming {
+    /// A new episode: the tool path starts again.
+    pub fn restart_path(&mut self) {
+        self.recent.clear();
+    }
+
+    /// Notes one row played at `played_s` (seconds on the robot clock).
+    pub fn played(&mut self, due: &DueAction, played_s: f64) {
+        self.note_path(&due.action, due.first_of_chunk);
+        push(&mut self.lateness_s, played_s - due.due.as_secs_f64());
+        if due.first_of_chunk {
+            push(
+                &mut self.obs_to_action_s,
+                played_s - due.chunk_stamp.as_secs_f64(),
+            );
+        }
+    }
+
+    fn note_path(&mut self, action: &[f32; bus::layout::ACTION_DIM], switch: bool) {
+        let p = bus::layout::ActionTargets::from_action(action).tool_position;
+        if self.recent.len() == 4 {
+            self.recent.pop_front();
+        }
+        self.recent.push_back((p, switch));
+        if switch {
+            // The rows just before a switch are at it too.
+            for (back, entry) in self.jerk.iter_mut().rev().take(SWITCH_ROWS).enumerate() {
+                entry.1 = entry.1.min(back + 1);
+            }
+        }
+        if self.recent.len() < 4 {
+            return;
+        }
+        let q: Vec<[f64; 3]> = self.recent.iter().map(|r| r.0).collect();
+        let third: f64 = (0..3)
+            .map(|i| (q[3][i] - 3.0 * q[2][i] + 3.0 * q[1][i] - q[0][i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        let since_switch = self
+            .recent
+            .iter()
+            .rev()
+            .position(|r| r.1)
+            .unwrap_or(usize::MAX);
+        if self.jerk.len() == WINDOW {
+            self.jerk.pop_front();
+        }
+        self.jerk.push_back((third * 1e3, since_switch));
+    }
+
+    /// Mean |third difference| of the commanded tool path (mm per row^3) at chunk switches and within
+    /// chunks, and the peak at switches; None until both have samples.
+    pub fn jerk_mm(&self) -> Option<PathJerk> {
+        let (at, within): (Vec<_>, Vec<_>) = self.jerk.iter().partition(|(_, d)| *d <= SWITCH_ROWS);
+        let mean = |v: &[&(f64, usize)]| v.iter().map(|e| e.0).sum::<f64>() / v.len() as f64;
+        (!at.is_empty() && !within.is_empty()).then(|| PathJerk {
+            at_switches: mean(&at),
+            within_chunks: mean(&within),
+            peak_at_switches: at.iter().map(|e| e.0).fold(0.0, f64::max),
+            rows: self.jerk.len(),
+        })
+    }
+
+    /// Observation-to-action latency (ms) over the chunks played so far.
+    pub fn obs_to_action_ms(&self) -> Option<Percentiles> {
+        Percentiles::of(
+            &self
+                .obs_to_action_s
+                .iter()
+                .map(|s| s * 1e3)
+                .collect::<Vec<_>>(),
+        )
+    }
+
+    /// Lateness of the played rows behind their due times (ms).
+    pub fn lateness_ms(&self) -> Option<Percentiles> {
+        Percentiles::of(&self.lateness_s.iter().map(|s| s * 1e3).collect::<Vec<_>>())
+    }
+
+    /// The status entries (`<series>_<p50|p90|p99|max>_ms`, `<series>_n`); none for an empty series.
+    pub fn status_values(&self) -> Vec<(String, String)> {
+        let mut values = Vec::new();
+        for (name, p) in [
+            ("obs_to_action", self.obs_to_action_ms()),
+            ("lateness", self.lateness_ms()),
+        ] {
+            let Some(p) = p else { continue };
+            values.push((format!("{name}_n"), p.n.to_string()));
+            for (q, v) in [
+                ("p50", p.p50),
+                ("p90", p.p90),
+                ("p99", p.p99),
+                ("max", p.max),
+            ] {
+                values.push((format!("{name}_{q}_ms"), format!("{v:.3}")));
+            }
+        }
+        if let Some(j) = self.jerk_mm() {
+            for (k, v) in [
+                ("jerk_at_switches_mm", j.at_switches),
+                ("jerk_within_chunks_mm", j.within_chunks),
+                ("jerk_peak_at_switches_mm", j.peak_at_switches),
+                ("jerk_rows", j.rows as f64),
+            ] {
+                values.push((k.to_string(), format!("{v:.4}")));
+            }
+        }
+        values
+    }
+}
+
+/// The commanded tool path's |third difference| (mm per row^3).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct PathJerk {
+    pub at_switches: f64,
+    pub within_chunks: f64,
+    pub peak_at_switches: f64,
+    /// Rows measured.
+    pub rows: usize,
+}
+
+impl PathJerk {
+    /// As `status_values` wrote it; None if absent.
+    pub fn from_status(values: &[bus::msg::diagnostic_msgs::KeyValue]) -> Option<Self> {
+        let get = |key: &str| {
+            values
+                .iter()
+                .find(|kv| kv.key == key)
+                .and_then(|kv| kv.value.parse::<f64>().ok())
+        };
+        Some(Self {
+            at_switches: get("jerk_at_switches_mm")?,
+            within_chunks: get("jerk_within_chunks_mm")?,
+            peak_at_switches: get("jerk_peak_at_switches_mm")?,
+            rows: get("jerk_rows")? as usize,
+        })
+    }
+}
+
+/// The percentiles of `series` as `status_values` wrote them into a status message; None if absent.
+pub fn percentiles_from_status(
+    values: &[bus::msg::diagnostic_msgs::KeyValue],
+    series: &str,
+) -> Option<Percentiles> {
+    let get = |suffix: &str| {
+        let key = format!("{series}_{suffix}");
+        values
+            .iter()
+            .find(|kv| kv.key == key)
+            .and_then(|kv| kv.value.parse::<f64>().ok())
+    };
+    Some(Percentiles {
+        n: get("n")? as usize,
+        p50: get("p50_ms")?,
+        p90: get("p90_ms")?,
+        p99: get("p99_ms")?,
+        max: get("max_ms")?,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bus::time::Time;
+
+    fn row(due_s: f64, chunk_s: f64, first: bool) -> DueAction {
+        DueAction {
+            action: [0.0; bus::layout::ACTION_DIM],
+            index: 1,
+            due: Time::from_secs_f64(due_s),
+            chunk_stamp: Time::from_secs_f64(chunk_s),
+            first_of_chunk: first,
+        }
+    }
+
+    #[test]
+    fn latency_counts_first_rows_only_and_lateness_every_row() {
+        let mut t = PlayTiming::default();
+        t.played(&row(10.0, 10.0, true), 10.030);
+        t.played(&row(10.1, 10.0, false), 10.102);
+        let latency = t.obs_to_action_ms().unwrap();
+        assert_eq!(latency.n, 1);
+        assert!((latency.p50 - 30.0).abs() < 1e-6);
+        let late = t.lateness_ms().unwrap();
+        assert_eq!(late.n, 2);
+        assert!((late.max - 30.0).abs() < 1e-6);
+        let values: Vec<_> = t
+            .status_values()
+            .into_iter()
+            .map(|(key, value)| bus::msg::diagnostic_msgs::KeyValue { key, value })
+            .collect();
+        let read = percentiles_from_status(&values, "obs_to_action").unwrap();
+        assert_eq!((read.n, read.p99), (1, 30.0));
+        assert!(percentiles_from_status(&values, "missing").is_none());
+    }
+
+    #[test]
+    fn a_jolt_at_a_switch_counts_at_switches_not_within_chunks() {
+        let mut t = PlayTiming::default();
+        let mut play = |x: f32, first: bool| {
+            let mut r = row(0.0, 0.0, first);
+            r.action = bus::layout::ActionTargets {
+                base: [0.0; 3],
+                tool_position: [f64::from(x), 0.0, 0.0],
+                tool_quaternion: [0.0, 0.0, 0.0, 1.0],
+                gripper: 0.0,
+            }
+            .to_action();
+            t.played(&r, 0.0);
+        };
+        // A steady glide of 1 mm per row, a 10 mm jump at the second chunk's first row, then steady again.
+        for k in 0..10 {
+            play(k as f32 * 1e-3, k == 0);
+        }
+        for k in 10..20 {
+            play(k as f32 * 1e-3 + 0.01, k == 10);
+        }
+        let j = t.jerk_mm().unwrap();
+        assert!(j.within_chunks < 1e-3, "{j:?}");
+        assert!(j.peak_at_switches > 9.9, "{j:?}");
+        let values: Vec<_> = t
+            .status_values()
+            .into_iter()
+            .map(|(key, value)| bus::msg::diagnostic_msgs::KeyValue { key, value })
+            .collect();
+        assert_eq!(PathJerk::from_status(&values).unwrap().rows, j.rows);
+    }
+}
