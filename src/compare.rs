@@ -111,7 +111,11 @@ fn cached(path: &Path, ckpt: &Path, args: &CompareArgs, episodes: u64) -> Option
         && summary["results"][0]["seed"].as_u64() == Some(args.scenes.seed);
     // The execution horizon asked for and the one played; summaries from before it was recorded played the
     // checkpoint's own.
-    let trained = recorded_config(ckpt).and_then(|c| c["n_action_steps"].as_u64());
+    let trained = recorded_config(ckpt).and_then(|c| {
+        c["deploy_n_action_steps"]
+            .as_u64()
+            .or(c["n_action_steps"].as_u64())
+    });
     let wanted = args.n_action_steps.map(|n| n as u64).or(trained);
     let played = summary["n_action_steps"].as_u64().or(trained);
     // Summaries from before the clock was recorded ran lock-stepped.
@@ -135,27 +139,19 @@ pub fn run(args: &CompareArgs, bar: &indicatif::ProgressBar) -> Result<String> {
                 bar.set_prefix(format!("{} ", method.label));
                 bar.set_position(0);
                 let eval_args = EvalArgs {
-                    ckpt: method.ckpt.clone(),
-                    sampler: method.sampler,
-                    scenes: Scenes {
-                        episodes,
-                        ..args.scenes
-                    },
-                    out: args.out.join(name(method.sampler)),
-                    initial: InitialNoise::Unit,
-                    dtype: "f32".into(),
-                    device: "cpu".into(),
-                    in_process: false,
-                    command_delay_ticks: 0,
                     n_action_steps: args.n_action_steps,
                     clock: args.clock,
-                    inject_delay_ms: 0,
-                    split_hosts: false,
-                    link_delay_ms: 0.0,
-                    link_jitter_ms: 0.0,
-                    blend_rows: 0,
-                    policy_netns: None,
+                    ..EvalArgs::new(
+                        method.ckpt.clone(),
+                        method.sampler,
+                        Scenes {
+                            episodes,
+                            ..args.scenes
+                        },
+                        args.out.join(name(method.sampler)),
+                    )
                 };
+
                 let summary = eval::run(&eval_args, bar)?;
                 eprintln!("{}", summary.table());
                 let summary = serde_json::to_value(summary)?;

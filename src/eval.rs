@@ -115,20 +115,34 @@ impl EvalArgs {
     /// it learned from used seeds 1000 and up).
     pub fn demo() -> Self {
         Self {
-            ckpt: PathBuf::from(DEMO_CHECKPOINT),
-            sampler: SamplerKind::Cp1,
-            scenes: Scenes {
-                task: Task::LiftCube,
-                episodes: 3,
-                seed: 0,
-            },
-            out: PathBuf::from("demo"),
+            n_action_steps: Some(DEMO_N_ACTION_STEPS),
+            ..Self::new(
+                PathBuf::from(DEMO_CHECKPOINT),
+                SamplerKind::Cp1,
+                Scenes {
+                    task: Task::LiftCube,
+                    episodes: 3,
+                    seed: 0,
+                },
+                PathBuf::from("demo"),
+            )
+        }
+    }
+
+    /// `sampler` of `ckpt` on `scenes` into `out`, every other setting as `stack eval` defaults it
+    /// (lock-stepped distributed stack, f32 on the CPU, the checkpoint's execution horizon).
+    pub fn new(ckpt: PathBuf, sampler: SamplerKind, scenes: Scenes, out: PathBuf) -> Self {
+        Self {
+            ckpt,
+            sampler,
+            scenes,
+            out,
             initial: InitialNoise::Unit,
             dtype: "f32".into(),
             device: "cpu".into(),
             in_process: false,
             command_delay_ticks: 0,
-            n_action_steps: Some(DEMO_N_ACTION_STEPS),
+            n_action_steps: None,
             clock: EvalClock::Sim,
             inject_delay_ms: 0,
             split_hosts: false,
@@ -288,9 +302,7 @@ pub fn run(args: &EvalArgs, bar: &indicatif::ProgressBar) -> Result<EvalSummary>
     let dtype: DType = policy::device::parse_dtype(&args.dtype)?;
     let mut ckpt = Checkpoint::load(&args.ckpt, &device)
         .with_context(|| format!("loading {}", args.ckpt.display()))?;
-    if let Some(n) = args.n_action_steps {
-        ckpt.meta.config.set_execution_horizon(n)?;
-    }
+    ckpt.meta.config.deploy(args.n_action_steps)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     bar.set_length(args.scenes.episodes);

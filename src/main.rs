@@ -7,6 +7,7 @@ mod compare;
 mod delay_proxy;
 mod distributed;
 mod eval;
+mod horizon;
 mod processes;
 mod realtime;
 mod rollout;
@@ -40,6 +41,9 @@ enum Command {
     /// The paper's comparison: DDPM-100, DDIM-15, the EDM teacher (Heun), CP-1 and CP-3 on the same scenes,
     /// as a markdown table (printed, and written with --report).
     Compare(compare::CompareArgs),
+    /// The execution horizon to deploy a checkpoint with, chosen on held-out scenes (and, with --write,
+    /// recorded in its config.json); the last line is a JSON summary.
+    ChooseHorizon(horizon::ChooseHorizonArgs),
     /// The README demo: the committed `lite` consistency policy on 3 held-out scenes, CP-1, recorded.
     Demo {
         #[arg(long, default_value_t = 3)]
@@ -85,6 +89,20 @@ fn main() -> Result<()> {
             let report = compare::run(&args, &bar)?;
             bar.finish_and_clear();
             println!("{report}");
+            Ok(())
+        }
+        Command::ChooseHorizon(args) => {
+            let bar = policy::train::progress_bar("choose-horizon");
+            let choice = horizon::run(&args, &bar)?;
+            bar.finish_and_clear();
+            for c in &choice.candidates {
+                eprintln!(
+                    "{:>3} rows: {}/{} succeeded, {} underruns",
+                    c.n_action_steps, c.successes, c.episodes, c.underruns
+                );
+            }
+            eprintln!("chosen: {} rows", choice.chosen);
+            println!("{}", serde_json::to_string(&choice)?);
             Ok(())
         }
         Command::Demo {

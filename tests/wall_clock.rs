@@ -49,10 +49,30 @@ fn eval_on_the_wall_clock(out: &Path, extra: &[&str]) -> serde_json::Value {
     summary
 }
 
-fn percentile(summary: &serde_json::Value, series: &str, q: &str) -> f64 {
-    summary["wall_clock"][series][q]
+/// Asserts that percentile `q` of the summary's wall-clock `series` (ms) lies in `range`.
+fn assert_percentile(
+    summary: &serde_json::Value,
+    series: &str,
+    q: &str,
+    range: std::ops::Range<f64>,
+) {
+    let w = &summary["wall_clock"];
+    let value = w[series][q]
         .as_f64()
-        .unwrap_or_else(|| panic!("no {series} {q} in {}", summary["wall_clock"]))
+        .unwrap_or_else(|| panic!("no {series} {q} in {w}"));
+    assert!(
+        range.contains(&value),
+        "{series} {q} {value} not in {range:?}: {w}"
+    );
+}
+
+/// Every row went out before the next one was due, and at least two chunks were played.
+fn assert_rows_on_time(summary: &serde_json::Value) -> u64 {
+    assert_percentile(summary, "lateness_ms", "max", 0.0..PERIOD_MS);
+    let executor = &summary["executor"];
+    let chunks = executor["chunks_accepted"].as_u64().unwrap();
+    assert!(chunks >= 2, "{executor}");
+    chunks
 }
 
 #[test]
@@ -60,25 +80,19 @@ fn a_server_under_one_period_late_never_leaves_the_robot_without_a_row() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = tempfile::tempdir().unwrap();
     let summary = eval_on_the_wall_clock(&tmp.path().join("eval"), &["--inject-delay-ms", "50"]);
-    let executor = &summary["executor"];
-    assert!(
-        executor["chunks_accepted"].as_u64().unwrap() >= 2,
-        "{executor}"
+    assert_rows_on_time(&summary);
+    assert_eq!(
+        summary["executor"]["underruns"], 0,
+        "{}",
+        summary["executor"]
     );
-    assert_eq!(executor["underruns"], 0, "{executor}");
     // Each chunk's first row goes out after the injected delay and within the period after it.
-    let latency_p50 = percentile(&summary, "obs_to_action_ms", "p50");
-    assert!(latency_p50 >= 50.0, "{}", summary["wall_clock"]);
-    assert!(
-        percentile(&summary, "obs_to_action_ms", "max") < 50.0 + 2.0 * PERIOD_MS,
-        "{}",
-        summary["wall_clock"]
-    );
-    // No row was played after the next one was due.
-    assert!(
-        percentile(&summary, "lateness_ms", "max") < PERIOD_MS,
-        "{}",
-        summary["wall_clock"]
+    assert_percentile(&summary, "obs_to_action_ms", "p50", 50.0..PERIOD_MS + 50.0);
+    assert_percentile(
+        &summary,
+        "obs_to_action_ms",
+        "max",
+        50.0..2.0 * PERIOD_MS + 50.0,
     );
     for daemon in ["sim", "arm", "base"] {
         assert!(
@@ -98,24 +112,14 @@ fn a_server_three_periods_late_has_its_stale_rows_skipped_never_played_late() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = tempfile::tempdir().unwrap();
     let summary = eval_on_the_wall_clock(&tmp.path().join("eval"), &["--inject-delay-ms", "300"]);
-    let executor = &summary["executor"];
-    let chunks = executor["chunks_accepted"].as_u64().unwrap();
-    assert!(chunks >= 2, "{executor}");
+    let chunks = assert_rows_on_time(&summary);
     // The rows due while a chunk was being computed (three of each) are skipped, not played late.
+    let executor = &summary["executor"];
     assert!(
         executor["actions_skipped"].as_u64().unwrap() >= 3 * chunks,
         "{executor}"
     );
-    assert!(
-        percentile(&summary, "obs_to_action_ms", "p50") >= 300.0,
-        "{}",
-        summary["wall_clock"]
-    );
-    assert!(
-        percentile(&summary, "lateness_ms", "max") < PERIOD_MS,
-        "{}",
-        summary["wall_clock"]
-    );
+    assert_percentile(&summary, "obs_to_action_ms", "p50", 300.0..500.0);
 }
 
 #[test]
@@ -123,28 +127,8 @@ fn killing_the_policy_server_on_the_wall_clock_leaves_the_robot_held() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("eval");
-    let mut eval = common::eval_rolling(&out, "1", &["--clock", "real", "--n-action-steps", "14"]);
-    let pid = eval.child().id();
-    std::thread::sleep(Duration::from_millis(1500));
-    let servers = common::children_named(pid, "policy");
-    assert_eq!(servers.len(), 1, "one policy server: {servers:?}");
-    let killed = std::process::Command::new("kill")
-        .args(["-KILL", &servers[0].to_string()])
-        .status()
-        .unwrap();
-    assert!(killed.success());
-    let (ok, summary) = eval.finish(Duration::from_secs(300));
-    assert!(ok, "{summary}");
-    let first = &summary["results"][0];
-    assert_eq!(first["success"], false, "{first}");
-    assert!(
-        first["failure"].as_str().unwrap().contains("policy server"),
-        "{first}"
-    );
-    assert_eq!(
-        first["robot_held"], true,
-        "the daemons stopped the robot: {first}"
-    );
+    let eval = common::eval_rolling(&out, "1", &["--clock", "real", "--n-action-steps", "14"]);
+    common::kill_the_policy_server_mid_rollout(eval);
 }
 
 /// Whether this machine lets the test make network namespaces (root and iproute2).
@@ -185,18 +169,14 @@ fn the_policy_on_its_own_host_across_a_delayed_link_keeps_the_robot_supplied() {
         ],
     );
     assert_eq!(summary["link"]["delay_ms"], 50.0, "{summary}");
-    let executor = &summary["executor"];
-    assert!(
-        executor["chunks_accepted"].as_u64().unwrap() >= 2,
-        "{executor}"
-    );
-    assert_eq!(executor["underruns"], 0, "{executor}");
-    // The frame crossed the link to the laptop and the chunk crossed it back: 50 ms each way at least.
-    assert!(
-        percentile(&summary, "obs_to_action_ms", "p50") >= 100.0,
+    assert_rows_on_time(&summary);
+    assert_eq!(
+        summary["executor"]["underruns"], 0,
         "{}",
-        summary["wall_clock"]
+        summary["executor"]
     );
+    // The frame crossed the link to the laptop and the chunk crossed it back: 50 ms each way at least.
+    assert_percentile(&summary, "obs_to_action_ms", "p50", 100.0..400.0);
     assert!(Path::new(summary["recordings"][0].as_str().unwrap()).is_file());
     // Nothing is left of the two hosts.
     let added: Vec<String> = namespaces().difference(&before).cloned().collect();

@@ -252,9 +252,10 @@ impl ArmController {
         ))
     }
 
+    /// The goal to track from the next step on; its gripper value too is applied only by a step that
+    /// tracks it (a stopped arm keeps its gripper where it was: an e-stop freezes the hand as well).
     pub fn set_goal(&mut self, goal: ArmGoal) {
         self.goal = Some(goal);
-        self.gripper = goal.gripper;
     }
 
     /// One control period; `stop` is the mode to report while stopping (e-stop or holding), if the arm must
@@ -272,6 +273,7 @@ impl ArmController {
             }
             (None, Some(goal)) => {
                 self.mode = ArmState::MODE_TRACKING;
+                self.gripper = goal.gripper;
                 self.otg.step_to_position(&goal.joints)
             }
         };
@@ -288,5 +290,36 @@ impl ArmController {
             }
         };
         (joints, self.gripper)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn feedback(gripper: f64) -> ArmFeedback {
+        ArmFeedback {
+            stamp: bus::Time::ZERO,
+            joints: crate::joints::HOME,
+            velocities: [0.0; 7],
+            gripper,
+        }
+    }
+
+    #[test]
+    fn a_stopped_arm_keeps_its_gripper_where_it_was() {
+        let mut arm = ArmController::new(ArmConfig::default());
+        arm.observe(&feedback(0.2));
+        let closed = ArmGoal {
+            joints: crate::joints::HOME,
+            gripper: 1.0,
+        };
+        // A command accepted while the e-stop is engaged: the hand does not close.
+        arm.set_goal(closed);
+        let (_, gripper) = arm.step(Some(ArmState::MODE_ESTOP));
+        assert_eq!(gripper, 0.2);
+        // Tracking again (after a reset and a new goal), it does.
+        arm.set_goal(closed);
+        assert_eq!(arm.step(None).1, 1.0);
     }
 }

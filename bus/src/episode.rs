@@ -19,6 +19,20 @@ pub enum EpisodeState {
 /// The controller name that accepts no commands.
 pub const NOBODY: &str = "none";
 
+/// Whether `event` puts `controller` in charge (a START or HANDOVER naming it: Some(true)) or takes charge
+/// away from it (END, RESET, a START or HANDOVER naming anyone else: Some(false)); None for an event that
+/// is not a transition.
+pub fn puts_in_charge(event: &EpisodeEvent, controller: &str) -> Option<bool> {
+    let transition = [
+        EpisodeEvent::START,
+        EpisodeEvent::HANDOVER,
+        EpisodeEvent::END,
+        EpisodeEvent::RESET,
+    ]
+    .contains(&event.kind);
+    transition.then(|| event.controller == controller)
+}
+
 /// The state machine, free of I/O: each accepted request gives the event to announce.
 #[derive(Debug, Clone)]
 pub struct EpisodeControl {
@@ -204,6 +218,18 @@ impl EpisodeOperator {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn events_put_their_controller_in_charge_and_take_charge_from_the_rest() {
+        let mut c = EpisodeControl::new("lift_cube", 3);
+        let start = c.start("policy").unwrap();
+        assert_eq!(puts_in_charge(&start, "policy"), Some(true));
+        assert_eq!(puts_in_charge(&start, "teleop"), Some(false));
+        let end = c.end(true, "").unwrap();
+        assert_eq!(puts_in_charge(&end, "policy"), Some(false));
+        let unknown = EpisodeEvent { kind: 200, ..start };
+        assert_eq!(puts_in_charge(&unknown, "policy"), None);
+    }
 
     #[test]
     fn one_controller_at_a_time_through_an_episode() {

@@ -168,17 +168,10 @@ impl Executor {
         let any = !events.is_empty();
         for event in events {
             let e = &event.msg;
-            if ![
-                EpisodeEvent::START,
-                EpisodeEvent::HANDOVER,
-                EpisodeEvent::END,
-                EpisodeEvent::RESET,
-            ]
-            .contains(&e.kind)
-            {
+            let Some(in_charge) = bus::episode::puts_in_charge(e, &self.config.source) else {
                 continue;
-            }
-            self.episode_start = if e.controller == self.config.source {
+            };
+            self.episode_start = if in_charge {
                 e.header.stamp
             } else {
                 Time::from_nanos(i64::MAX)

@@ -21,7 +21,14 @@ pub enum Refusal {
     OutOfOrder,
     /// Every action it holds is already past due.
     Stale,
+    /// Stamped further ahead of the robot's clock than any observation can be (a wrong clock, or a forged
+    /// chunk): taken in charge, it would make every real chunk after it look out of order.
+    FromTheFuture,
 }
+
+/// How far ahead of the executor's clock a chunk's stamp may be (s): one policy period covers clock
+/// rounding between hosts; a chunk is computed from an observation already taken, so never more.
+pub const MAX_AHEAD_S: f64 = 0.1;
 
 impl std::fmt::Display for Refusal {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -29,6 +36,10 @@ impl std::fmt::Display for Refusal {
             Refusal::Malformed(m) => write!(f, "malformed chunk: {m}"),
             Refusal::OutOfOrder => write!(f, "chunk older than the one being played"),
             Refusal::Stale => write!(f, "every action of the chunk is past due"),
+            Refusal::FromTheFuture => write!(
+                f,
+                "chunk stamped more than {MAX_AHEAD_S} s ahead of the robot's clock"
+            ),
         }
     }
 }
@@ -233,6 +244,9 @@ impl ChunkSchedule {
             return malformed(format!("non-finite action value {v}"));
         }
         let stamp = chunk.header.stamp;
+        if stamp.seconds_since(now) > MAX_AHEAD_S {
+            return Err(Refusal::FromTheFuture);
+        }
         if let Some(p) = &self.playing {
             if stamp <= p.stamp {
                 return Err(Refusal::OutOfOrder);
@@ -494,9 +508,15 @@ mod tests {
             s.accept(&bad_dt, at(12.0)),
             Err(Refusal::Malformed(_))
         ));
-        assert_eq!(s.counters().chunks_refused, 6);
-        // The first chunk is still in charge.
+        // One chunk from the future would make every real chunk after it out of order: refused.
+        assert_eq!(
+            s.accept(&chunk(1000.0, 16), at(12.0)),
+            Err(Refusal::FromTheFuture)
+        );
+        assert_eq!(s.counters().chunks_refused, 7);
+        // The first chunk is still in charge, and the next real one takes over.
         assert_eq!(s.current_stamp(), Some(at(10.0)));
+        assert_eq!(s.accept(&chunk(12.05, 16), at(12.0)), Ok(()));
     }
 
     proptest::proptest! {

@@ -1,10 +1,12 @@
 //! The executor node over a real Zenoh session pair on loopback: a chunk published by a "policy" peer comes
 //! out as base and arm commands, one row per period in order, the rotation back as a quaternion; a malformed
-//! chunk is refused and reported on the status topic while the good one stays in charge.
+//! chunk is refused and reported on the status topic while the good one stays in charge. On the wall clock
+//! (`Executor::run`) it plays only the chunks of the episode the policy is in charge of, each row on its due
+//! instant.
 
 use std::time::{Duration, Instant};
 
-use bus::msg::tidybot_msgs::{ActionChunk, ArmCommand, BaseCommand, Status};
+use bus::msg::tidybot_msgs::{ActionChunk, ArmCommand, BaseCommand, EpisodeEvent, Status};
 use bus::rotation::{quaternion_to_rotation_6d, rotation_6d_to_quaternion};
 use bus::session::{free_loopback_port, SessionConfig};
 use bus::time::Time;
@@ -144,4 +146,82 @@ fn chunks_become_base_and_arm_commands_in_order() {
     assert_eq!(exec.counters().chunks_refused, refused_before + 1);
     let next = wait_for(|| base.try_recv(), "the next row").msg;
     assert_eq!(next.target[0], 9.0, "row 9 is due at t0 + 0.8 s");
+}
+
+#[test]
+fn on_the_wall_clock_only_the_policy_s_episode_is_played_each_row_on_its_due_instant() {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    let port = free_loopback_port().unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    let executor = std::thread::spawn(move || {
+        let node = Node::open("executor", &SessionConfig::listening_on(port)).unwrap();
+        let mut exec = Executor::new(node, ExecutorConfig::default()).unwrap();
+        exec.run(&flag).unwrap();
+    });
+    let operator = Node::open("policy", &SessionConfig::connecting_to(port)).unwrap();
+    let keys = operator.keys().clone();
+    let base = operator
+        .subscriber::<BaseCommand>(&keys.base_cmd(), Delivery::Fifo(64))
+        .unwrap();
+    let events = operator
+        .publisher::<EpisodeEvent>(&keys.episode_event(), Qos::COMMAND)
+        .unwrap();
+    let chunks = operator
+        .publisher::<ActionChunk>(&keys.policy_chunk(), Qos::COMMAND)
+        .unwrap();
+    let clock = operator.clock().clone();
+    let event = |kind: u8, controller: &str| {
+        let mut e = EpisodeEvent {
+            kind,
+            controller: controller.into(),
+            ..Default::default()
+        };
+        events.publish(&mut e).unwrap();
+    };
+    // The START reaches the executor (sessions connect asynchronously: announce it until a fresh chunk
+    // plays, which it only does inside the policy's episode).
+    let old = Time::from_nanos(clock.now().as_nanos() - 1_000_000_000);
+    let first = wait_for(
+        || {
+            event(EpisodeEvent::START, "policy");
+            std::thread::sleep(Duration::from_millis(30));
+            chunks.publish_stamped(&chunk(clock.now())).unwrap();
+            base.recv_timeout(Duration::from_millis(60))
+        },
+        "a row of a chunk from after the START",
+    );
+    assert_eq!(first.msg.target[0], 1.0, "the chunk's first row at once");
+    // Its next rows come one period apart, on their due instants.
+    let rows: Vec<_> = (0..3)
+        .map(|_| wait_for(|| base.try_recv(), "the next rows"))
+        .collect();
+    for pair in rows.windows(2) {
+        let gap = pair[1]
+            .arrived
+            .duration_since(pair[0].arrived)
+            .as_secs_f64();
+        assert!((gap - DT).abs() < 0.03, "rows {gap:.3} s apart");
+        assert_eq!(pair[1].msg.target[0], pair[0].msg.target[0] + 1.0);
+    }
+    // A chunk computed before the START is not played.
+    event(EpisodeEvent::START, "policy");
+    std::thread::sleep(Duration::from_millis(100));
+    base.drain();
+    chunks.publish_stamped(&chunk(old)).unwrap();
+    assert!(
+        base.recv_timeout(Duration::from_millis(300)).is_none(),
+        "a chunk from before the START was played"
+    );
+    // Nor anything once the episode ended.
+    event(EpisodeEvent::END, "none");
+    std::thread::sleep(Duration::from_millis(100));
+    chunks.publish_stamped(&chunk(clock.now())).unwrap();
+    assert!(
+        base.recv_timeout(Duration::from_millis(300)).is_none(),
+        "a chunk played after the END"
+    );
+    stop.store(true, Ordering::Relaxed);
+    executor.join().unwrap();
 }

@@ -151,6 +151,14 @@ impl Checkpoint {
         })
     }
 
+    /// Rewrites only `config.json` of the checkpoint in `dir` (a deployment setting chosen after training;
+    /// the weights are untouched), atomically.
+    pub fn write_meta(dir: &Path, meta: &CheckpointMeta) -> Result<(), CheckpointError> {
+        write_atomically(&dir.join("config.json"), |p| {
+            std::fs::write(p, pretty(meta)).map_err(|e| e.to_string())
+        })
+    }
+
     /// What network the checkpoint in `dir` is and its full policy config (`config.json`), without its weights.
     pub fn read_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
         let meta: CheckpointMeta = read_json(&dir.join("config.json"))?;

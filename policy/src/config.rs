@@ -93,6 +93,11 @@ pub struct PolicyConfig {
     pub edm: Edm,
     pub distill: DistillConfig,
     pub ddpm_train_steps: usize,
+    /// The execution horizon to deploy with, where it was chosen on held-out scenes after training
+    /// (`stack choose-horizon`): what `policy serve` and `stack eval` play unless told otherwise.
+    /// `n_action_steps` stays the value the training windows were cut with.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub deploy_n_action_steps: Option<usize>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -166,6 +171,9 @@ impl PolicyConfig {
             ));
         }
         self.check_execution_horizon(self.n_action_steps)?;
+        if let Some(n) = self.deploy_n_action_steps {
+            self.check_execution_horizon(n)?;
+        }
         if self.observation.crop_size > self.observation.image_size {
             return bad("crop_size is larger than image_size".into());
         }
@@ -180,6 +188,15 @@ impl PolicyConfig {
         self.check_execution_horizon(n)?;
         self.n_action_steps = n;
         Ok(())
+    }
+
+    /// Plays the execution horizon `asked` for, else the deployment one recorded in the config, else the
+    /// trained one.
+    pub fn deploy(&mut self, asked: Option<usize>) -> Result<(), ConfigError> {
+        match asked.or(self.deploy_n_action_steps) {
+            Some(n) => self.set_execution_horizon(n),
+            None => Ok(()),
+        }
     }
 
     /// Rows played per chunk must be at least one (zero would never advance: the executor's schedule and

@@ -12,6 +12,10 @@ use std::collections::VecDeque;
 /// Chunks the estimate looks back over.
 const RECENT: usize = 8;
 
+/// A frame's trip in longer than this says its stamps are not on this machine's clock (a replayed or
+/// simulated stream, an unsynchronised robot): nothing to learn a latency from.
+const IMPLAUSIBLE_TRIP_S: f64 = 5.0;
+
 #[derive(Debug, Default, Clone)]
 pub struct ChunkLead {
     recent_s: VecDeque<f64>,
@@ -21,7 +25,7 @@ impl ChunkLead {
     /// Notes one chunk: `inbound_s` from the camera stamp to the frame being complete here, `work_s` from
     /// there to the chunk's publication.
     pub fn note(&mut self, inbound_s: f64, work_s: f64) {
-        if !(inbound_s.is_finite() && work_s.is_finite()) {
+        if !(inbound_s.is_finite() && work_s.is_finite()) || inbound_s > IMPLAUSIBLE_TRIP_S {
             return;
         }
         if self.recent_s.len() == RECENT {
@@ -79,10 +83,12 @@ mod tests {
     }
 
     #[test]
-    fn non_finite_measurements_are_ignored() {
+    fn non_finite_and_implausible_measurements_are_ignored() {
         let mut lead = ChunkLead::default();
         lead.note(f64::NAN, 0.01);
         lead.note(0.01, f64::INFINITY);
+        // Stamps from another clock: a trip in of years.
+        lead.note(1.8e9, 0.01);
         assert_eq!(lead.periods(0.1), 0);
     }
 }

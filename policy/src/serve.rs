@@ -33,6 +33,10 @@ use crate::lead::ChunkLead;
 use crate::sample::{image_input, sample_config};
 use crate::sampler::{InitialNoise, SampleConfig, SamplerKind};
 
+/// How far ahead of this machine's clock a camera frame may be stamped (s): clock rounding between the
+/// robot and this machine, never more.
+pub const MAX_AHEAD_S: f64 = 0.1;
+
 /// Name of the server's node (`<robot>/alive/policy`, `<robot>/status/policy`).
 pub const NODE_NAME: &str = "policy";
 
@@ -47,7 +51,8 @@ pub struct ServeOptions {
     pub max_skew_s: f64,
     /// Answer the simulator's ticks (`run_lockstep`) rather than polling on the wall clock.
     pub lockstep: bool,
-    /// Frames between chunks (the execution horizon); None: the checkpoint's `n_action_steps`.
+    /// Frames between chunks (the execution horizon); None: the checkpoint's deployment horizon, else its
+    /// `n_action_steps`.
     pub n_action_steps: Option<usize>,
     /// Extra time every chunk takes before it is published (a deliberately slowed server, for tests of the
     /// executor's latency handling); zero in use.
@@ -125,9 +130,7 @@ impl PolicyServer {
         device: &Device,
     ) -> Result<Self> {
         let mut config = ckpt.meta.config.clone();
-        if let Some(n) = options.n_action_steps {
-            config.set_execution_horizon(n)?;
-        }
+        config.deploy(options.n_action_steps)?;
         let cameras = config
             .observation
             .cameras
@@ -202,6 +205,15 @@ impl PolicyServer {
             return Frame::Waiting;
         }
         let n = self.image_size;
+        // A frame stamped ahead of this clock (a wrong clock, a forged frame) would hold back every real
+        // frame after it as older: refused, and the real ones go on.
+        let ahead = stamp.seconds_since(self.node.clock().now());
+        if ahead > MAX_AHEAD_S {
+            return Frame::Refused(
+                "future_stamp",
+                format!("camera frame stamped {ahead:.3} s ahead of this clock"),
+            );
+        }
         if self.episode_start.is_none_or(|start| stamp <= start) {
             return Frame::Waiting;
         }
@@ -335,17 +347,9 @@ impl PolicyServer {
     fn follow_episodes(&mut self) {
         for event in self.events.drain() {
             let e = &event.msg;
-            if ![
-                EpisodeEvent::START,
-                EpisodeEvent::HANDOVER,
-                EpisodeEvent::END,
-                EpisodeEvent::RESET,
-            ]
-            .contains(&e.kind)
-            {
+            let Some(in_charge) = bus::episode::puts_in_charge(e, NODE_NAME) else {
                 continue;
-            }
-            let in_charge = e.controller == NODE_NAME;
+            };
             if in_charge {
                 self.new_episode(e.episode_index);
             }

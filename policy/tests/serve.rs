@@ -10,7 +10,7 @@ use bus::msg::sensor_msgs::{encodings, Image};
 use bus::msg::tidybot_msgs::{ActionChunk, ArmState, BaseState, Status};
 use bus::session::{free_loopback_port, SessionConfig};
 use bus::time::Time;
-use bus::{Camera, Delivery, Node, Qos};
+use bus::{Camera, Clock, Delivery, Node, Qos};
 use candle_core::{DType, Device};
 use policy::checkpoint::NetworkKind;
 use policy::config::PolicyConfig;
@@ -183,4 +183,29 @@ fn the_server_publishes_stamped_chunks_answers_info_and_reports_bad_inputs() {
         "the stale state report",
     );
     assert_eq!(server.frames_encoded(), encoded);
+
+    // A frame stamped an hour ahead is refused, and the real frames after it go on being encoded.
+    let ahead = Time::from_nanos(bus::WallClock.now().as_nanos() + 3_600_000_000_000);
+    wait_for(
+        || {
+            robot.observe(ahead, 84, 0.0);
+            std::thread::sleep(Duration::from_millis(20));
+            server.poll().unwrap();
+            status
+                .drain()
+                .into_iter()
+                .find(|s| s.msg.code == "future_stamp")
+        },
+        "the future stamp report",
+    );
+    assert_eq!(server.frames_encoded(), encoded);
+    wait_for(
+        || {
+            robot.observe(t(5), 84, 0.0);
+            std::thread::sleep(Duration::from_millis(20));
+            server.poll().unwrap();
+            (server.frames_encoded() == encoded + 1).then_some(())
+        },
+        "a real frame after the future one",
+    );
 }

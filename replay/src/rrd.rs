@@ -31,11 +31,36 @@ fn tool_in_world(state: &[f32]) -> [f32; 3] {
     ]
 }
 
+/// `id` as one plain file-name component: ASCII letters, digits, `-`, `_` and `.` kept (a leading `.`
+/// dropped), anything else (`/`, `\`, NUL, spaces, ...) as `_`, at most 100 bytes.
+pub fn file_name_part(id: &str) -> String {
+    let mut part: String = id
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.') {
+                c
+            } else {
+                '_'
+            }
+        })
+        .take(100)
+        .collect();
+    while part.starts_with('.') {
+        part.remove(0);
+    }
+    if part.is_empty() {
+        part.push('_');
+    }
+    part
+}
+
 impl EpisodeRecorder {
     /// Starts a recording that [`EpisodeRecorder::finish`] will put at a final path.
+    /// `recording_id` may come from the network (an episode event's controller and task): it names the
+    /// file only through `file_name_part`, so it cannot leave `dir` or fail to be a file name.
     pub fn create(dir: &Path, recording_id: &str) -> Result<Self> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let partial = dir.join(format!(".{recording_id}.partial.rrd"));
+        let partial = dir.join(format!(".{}.partial.rrd", file_name_part(recording_id)));
         let stream = rerun::RecordingStreamBuilder::new("tidybot")
             .recording_id(recording_id)
             .save(&partial)
@@ -205,5 +230,29 @@ impl Drop for EpisodeRecorder {
         if self.stream.take().is_some() {
             let _ = std::fs::remove_file(&self.partial);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ids_from_the_network_stay_one_file_name_inside_the_directory() {
+        for (id, part) in [
+            ("policy-lift_cube-seed-3", "policy-lift_cube-seed-3"),
+            ("/../../x", "_.._.._x"),
+            ("..", "_"),
+            ("a/b\\c d\0e", "a_b_c_d_e"),
+        ] {
+            assert_eq!(file_name_part(id), part);
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let inner = dir.path().join("a/b");
+        let recorder = EpisodeRecorder::create(&inner, "/../../outside").unwrap();
+        assert_eq!(recorder.partial.parent(), Some(inner.as_path()));
+        let made: Vec<_> = std::fs::read_dir(&inner).unwrap().flatten().collect();
+        assert_eq!(made.len(), 1, "{made:?}");
+        assert!(!dir.path().join("outside.partial.rrd").exists());
     }
 }

@@ -203,3 +203,31 @@ pub fn eval_rolling(out: &std::path::Path, episodes: &str, extra: &[&str]) -> Pr
     }
     eval
 }
+
+/// Kills the policy server of a `stack eval` started by `eval_rolling`, a chunk or two into its first
+/// episode, and returns the evaluation's summary once it ends; asserts that the episode failed naming the
+/// server and that the daemons held the robot.
+pub fn kill_the_policy_server_mid_rollout(mut eval: Proc) -> serde_json::Value {
+    let pid = eval.child().id();
+    std::thread::sleep(Duration::from_millis(1500));
+    let servers = children_named(pid, "policy");
+    assert_eq!(servers.len(), 1, "one policy server: {servers:?}");
+    let killed = Command::new("kill")
+        .args(["-KILL", &servers[0].to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let (ok, summary) = eval.finish(Duration::from_secs(300));
+    assert!(ok, "{summary}");
+    let first = &summary["results"][0];
+    assert_eq!(first["success"], false, "{first}");
+    assert!(
+        first["failure"].as_str().unwrap().contains("policy server"),
+        "{first}"
+    );
+    assert_eq!(
+        first["robot_held"], true,
+        "the daemons stopped the robot: {first}"
+    );
+    summary
+}

@@ -199,7 +199,11 @@ impl Recorder {
                     Some(old) => Some(self.finish_ended(old)?),
                     None => None,
                 };
-                self.begin(event)?;
+                // An episode the recorder cannot open a recording for is reported and not recorded; the
+                // recorder itself goes on (an event from the network must not stop it).
+                if let Err(e) = self.begin(event) {
+                    tracing::warn!("episode not recorded: {e:#}");
+                }
                 Ok(cut)
             }
             EpisodeEvent::HANDOVER => {
