@@ -165,6 +165,35 @@ pub fn run(args: &CompareArgs, bar: &indicatif::ProgressBar) -> Result<String> {
     report(args, &rows)
 }
 
+/// How each method met the wall clock: latency from observation to action, what the executor had to
+/// do about it, and the tool path's jerk at chunk switches.
+fn wall_clock_table(rows: &[(Method, Value)]) -> String {
+    let mut md = "\n| method | obs -> action p50 / p99 (ms) | rows skipped as stale | reserve ticks | underruns | tool-path jerk at switches / within chunks (mm) |\n|---|---|---|---|---|---|\n".to_string();
+    for (method, s) in rows {
+        let w = &s["wall_clock"];
+        let e = &s["executor"];
+        let latency = match (
+            w["obs_to_action_ms"]["p50"].as_f64(),
+            w["obs_to_action_ms"]["p99"].as_f64(),
+        ) {
+            (Some(a), Some(b)) => format!("{a:.0} / {b:.0}"),
+            _ => "-".into(),
+        };
+        let jerk = match (
+            w["tool_jerk_mm"]["at_switches"].as_f64(),
+            w["tool_jerk_mm"]["within_chunks"].as_f64(),
+        ) {
+            (Some(a), Some(b)) if b > 0.0 => format!("{a:.1} / {b:.1} ({:.2}x)", a / b),
+            _ => "-".into(),
+        };
+        md += &format!(
+            "| {} | {latency} | {} | {} | {} | {jerk} |\n",
+            method.label, e["actions_skipped"], e["reserve_ticks"], e["underruns"]
+        );
+    }
+    md
+}
+
 fn training(ckpt: &Path) -> Option<Value> {
     serde_json::from_str(&std::fs::read_to_string(ckpt.join("report.json")).ok()?).ok()
 }
@@ -187,10 +216,16 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
              place of the n_action_steps each checkpoint was trained with)."
         )
     });
+    let clock_note = match args.clock {
+        EvalClock::Sim => "lock-stepped on simulated time, so success does not depend on the machine",
+        EvalClock::Real => {
+            "on the wall clock as on a robot (`--clock real`): inference takes the time it takes, and \
+             success depends on this machine's speed"
+        }
+    };
     md += &format!(
         "{} held-out scenes (seeds {}..{}), each rollout over the distributed stack (sim, base, arm, executor \
-         and policy server as processes on Zenoh, lock-stepped on simulated time, so success does not depend \
-         on the machine). Latency is the wall-clock network time of one chunk (the encoder runs once per frame, \
+         and policy server as processes on Zenoh, {clock_note}). Latency is the wall-clock network time of one chunk (the encoder runs once per frame, \
          outside it), measured on this machine: {}.{slow_note}{horizon_note} \"Grasped the cube\" counts the episodes in \
          which the gripper took hold of the cube at least once (the simulator's judge), to tell the failures \
          that never grasp from those that lose the cube later.\n\n",
@@ -236,6 +271,9 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
             100.0 * s["success_rate"].as_f64().unwrap_or(0.0),
             100.0 * s["stderr"].as_f64().unwrap_or(0.0),
         );
+    }
+    if args.clock == EvalClock::Real {
+        md += &wall_clock_table(rows);
     }
     md += &goals(rows);
     md += "\n## The models\n\n| checkpoint | kind | trained on | steps x batch | time | steps/s |\n|---|---|---|---|---|---|\n";
@@ -449,6 +487,22 @@ mod tests {
             ckpt: "c".into(),
         };
         (method, summary)
+    }
+
+    #[test]
+    fn the_wall_clock_table_reports_latency_underruns_and_jerk() {
+        let (method, mut summary) = row(SamplerKind::Cp1, 1.0, 6.0);
+        summary["executor"] =
+            serde_json::json!({"actions_skipped": 136, "reserve_ticks": 0, "underruns": 2});
+        summary["wall_clock"] = serde_json::json!({
+            "obs_to_action_ms": {"p50": 100.1, "p99": 101.0},
+            "tool_jerk_mm": {"at_switches": 21.0, "within_chunks": 28.0},
+        });
+        let md = wall_clock_table(&[(method, summary)]);
+        assert!(
+            md.contains("| 100 / 101 | 136 | 0 | 2 | 21.0 / 28.0 (0.75x) |"),
+            "{md}"
+        );
     }
 
     #[test]

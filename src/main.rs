@@ -8,6 +8,7 @@ mod delay_proxy;
 mod distributed;
 mod eval;
 mod horizon;
+mod pki_cli;
 mod processes;
 mod realtime;
 mod rollout;
@@ -32,6 +33,9 @@ enum Command {
     /// Bus tools: a sequenced sender and receiver, and an echo node.
     #[command(subcommand)]
     Bus(bus_tools::BusCommand),
+    /// The robot's certificate authority and node identities (mutual TLS on the bus).
+    #[command(subcommand)]
+    Pki(pki_cli::PkiCommand),
     /// Benchmarks that print tables.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -75,6 +79,7 @@ fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Bus(cmd) => bus_tools::run(cmd),
         Command::Bench(cmd) => bench::run(cmd),
+        Command::Pki(cmd) => pki_cli::run(cmd),
         Command::Eval(args) if args.split_hosts && args.policy_netns.is_none() => {
             anyhow::ensure!(
                 args.clock == eval::EvalClock::Real,

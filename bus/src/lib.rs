@@ -3,13 +3,14 @@
 //! - [`msg`]: message types mirroring ROS 2 definitions (`.msg` files in `bus/msg/`);
 //! - [`cdr`]: CDR (XCDR1) encoding with the 4-byte encapsulation header, as ROS 2 puts it on the wire;
 //! - [`keys`]: key expressions `<robot>/<part>/<topic>`;
-//! - [`session`]: Zenoh sessions that stay on loopback unless told otherwise;
+//! - [`session`]: Zenoh sessions that stay on loopback unless told otherwise, over mutual TLS with [`pki`];
 //! - [`Node`], [`Publisher`], [`Subscriber`]: typed pub/sub with stamps, sequence numbers and counters;
 //! - [`percentiles`]: nearest-rank percentiles for benchmark tables;
 //! - [`service`]: typed request/response on queryables, always with a timeout;
 //! - [`liveliness`]: who is alive; [`clock`]: where stamps come from ([`sim_clock`]: the simulator's).
 //! - [`lockstep`]: answering the simulated clock so results do not depend on load.
 
+pub mod acl;
 pub mod cdr;
 pub mod clock;
 pub mod episode;
@@ -22,6 +23,7 @@ pub mod logging;
 pub mod msg;
 mod node;
 pub mod percentiles;
+pub mod pki;
 pub mod pubsub;
 pub mod rotation;
 pub mod service;

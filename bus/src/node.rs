@@ -25,7 +25,7 @@ impl Node {
         let keys = config.keys()?;
         // The name becomes a key element (`<robot>/alive/<name>`), so it obeys the same rules.
         keys.alive(name)?;
-        let session = config.open()?;
+        let session = config.open_as(Some(name))?;
         Ok(Self {
             name: name.to_string(),
             session,

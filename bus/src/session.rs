@@ -35,6 +35,10 @@ pub enum SessionError {
     BadEndpoint(String),
     #[error("cannot open the zenoh session: {0}")]
     Open(String),
+    #[error("TLS identity: {0}")]
+    Identity(#[from] crate::pki::PkiError),
+    #[error("--pki needs an identity to authenticate as (--identity NAME)")]
+    NoIdentity,
 }
 
 /// How a process joins the bus. Also a set of CLI flags (`#[command(flatten)]`), shared by every binary.
@@ -61,6 +65,13 @@ pub struct SessionConfig {
     /// Let peers learn about each other through gossip (off unless asked for).
     #[arg(long)]
     pub gossip: bool,
+    /// The robot's PKI directory (`stack pki init`): with it, every link is TLS with mutual certificate
+    /// authentication (`tcp/` endpoints are upgraded to `tls/`), as identity `--identity`.
+    #[arg(long, value_name = "DIR", env = "TIDYBOT_PKI")]
+    pub pki: Option<PathBuf>,
+    /// The identity to authenticate as, issued in `--pki` (default: the node's own name).
+    #[arg(long, value_name = "NAME")]
+    pub identity: Option<String>,
 }
 
 impl Default for SessionConfig {
@@ -73,6 +84,10 @@ impl Default for SessionConfig {
             connect: Vec::new(),
             multicast_scouting: false,
             gossip: false,
+            // As the `--pki` flag reads it: sessions a program opens itself (an operator, a test's
+            // client) go secure together with the processes it starts.
+            pki: std::env::var_os("TIDYBOT_PKI").map(PathBuf::from),
+            identity: None,
         }
     }
 }
@@ -94,6 +109,10 @@ fn check_endpoint(endpoint: &str) -> Result<(), SessionError> {
     } else {
         Err(SessionError::BadEndpoint(endpoint.to_string()))
     }
+}
+
+fn json_string(s: &str) -> String {
+    serde_json::to_string(s).expect("a string serialises")
 }
 
 fn json_list(items: &[String]) -> String {
@@ -137,8 +156,30 @@ impl SessionConfig {
         Keys::new(&self.robot)
     }
 
-    /// The Zenoh config this describes.
+    /// The Zenoh config this describes, authenticating (with `pki`) as `--identity`.
     pub fn zenoh_config(&self) -> Result<zenoh::Config, SessionError> {
+        self.zenoh_config_as(None)
+    }
+
+    /// The identity to authenticate as, where this session uses TLS: `--identity`, else `node`.
+    fn tls_identity(
+        &self,
+        node: Option<&str>,
+    ) -> Result<Option<crate::pki::Identity>, SessionError> {
+        let Some(dir) = &self.pki else {
+            return Ok(None);
+        };
+        let name = self
+            .identity
+            .as_deref()
+            .or(node)
+            .ok_or(SessionError::NoIdentity)?;
+        Ok(Some(crate::pki::Pki::open(dir)?.identity(name)?))
+    }
+
+    /// The Zenoh config for node `node` (its identity, unless `--identity` names another).
+    pub fn zenoh_config_as(&self, node: Option<&str>) -> Result<zenoh::Config, SessionError> {
+        let identity = self.tls_identity(node)?;
         let mut config = match &self.config_file {
             Some(path) => zenoh::Config::from_file(path).map_err(|e| SessionError::ConfigFile {
                 path: path.clone(),
@@ -161,17 +202,68 @@ impl SessionConfig {
         for endpoint in self.listen.iter().chain(&self.connect) {
             check_endpoint(endpoint)?;
         }
+        // With an identity every link is TLS: the same addresses, another protocol.
+        let secure = |endpoints: &[String]| -> Vec<String> {
+            endpoints
+                .iter()
+                .map(|e| match (&identity, e.strip_prefix("tcp/")) {
+                    (Some(_), Some(address)) => format!("tls/{address}"),
+                    _ => e.clone(),
+                })
+                .collect()
+        };
         if !self.listen.is_empty() {
-            set("listen/endpoints", json_list(&self.listen))?;
+            set("listen/endpoints", json_list(&secure(&self.listen)))?;
         } else if !from_file {
             // Zenoh's default listens on every interface (tcp/[::]:0); ours is loopback only.
             set(
                 "listen/endpoints",
-                json_list(&[LOOPBACK_ANY_PORT.to_string()]),
+                json_list(&secure(&[LOOPBACK_ANY_PORT.to_string()])),
             )?;
         }
         if !self.connect.is_empty() {
-            set("connect/endpoints", json_list(&self.connect))?;
+            set("connect/endpoints", json_list(&secure(&self.connect)))?;
+        }
+        if let Some(id) = &identity {
+            let path = |p: &std::path::Path| json_string(&p.display().to_string());
+            for (key, value) in [
+                (
+                    "transport/link/tls/root_ca_certificate",
+                    path(&id.ca_certificate),
+                ),
+                (
+                    "transport/link/tls/listen_certificate",
+                    path(&id.certificate),
+                ),
+                (
+                    "transport/link/tls/listen_private_key",
+                    path(&id.private_key),
+                ),
+                (
+                    "transport/link/tls/connect_certificate",
+                    path(&id.certificate),
+                ),
+                (
+                    "transport/link/tls/connect_private_key",
+                    path(&id.private_key),
+                ),
+                // Both ends show a certificate of the robot's CA.
+                ("transport/link/tls/enable_mtls", "true".to_string()),
+                // Nodes are known by their certificate's common name, not by a host name.
+                (
+                    "transport/link/tls/verify_name_on_connect",
+                    "false".to_string(),
+                ),
+            ] {
+                set(key, value)?;
+            }
+            // The robot's router admits each identity to what its role may do, nothing else.
+            if self.mode == Some(Mode::Router) {
+                let dir = self.pki.as_ref().expect("an identity comes from a PKI");
+                let identities = crate::pki::Pki::open(dir)?.identities()?;
+                let acl = crate::acl::access_control(&self.robot, &identities);
+                set("access_control", acl.to_string())?;
+            }
         }
         // Always written, whatever a config file says: multicast scouting would send UDP to 224.0.0.224.
         set(
@@ -183,8 +275,13 @@ impl SessionConfig {
     }
 
     pub fn open(&self) -> Result<zenoh::Session, SessionError> {
+        self.open_as(None)
+    }
+
+    /// Opens the session of node `node` (its identity, with `--pki`).
+    pub fn open_as(&self, node: Option<&str>) -> Result<zenoh::Session, SessionError> {
         use zenoh::Wait;
-        let config = self.zenoh_config()?;
+        let config = self.zenoh_config_as(node)?;
         zenoh::open(config)
             .wait()
             .map_err(|e| SessionError::Open(e.to_string()))

@@ -1,0 +1,187 @@
+//! The router's access control, generated from one role table (`stack.md` section 7) and the identities
+//! of the robot's PKI, for zenoh's own `access_control` (default deny, subjects matched by the common name
+//! of their TLS certificate).
+//!
+//! What is restricted is what moves the robot or the episode: which identity may *publish* (put) on
+//! which key, and which may *call* (query) or *answer* (reply) which service. Declaring subscribers,
+//! queryables and liveliness tokens, and receiving what one subscribed to, is open to every authenticated
+//! identity: reading is not the hazard, and zenoh needs those declarations to route at all. Each identity
+//! may publish its own status only (`<robot>/status/<name>`).
+
+use std::collections::BTreeMap;
+
+use serde_json::{json, Value};
+
+use crate::pki::Role;
+
+/// The keys (below `<robot>/`) a role may publish on.
+pub fn publishes(role: Role) -> &'static [&'static str] {
+    // Every lock-stepped node answers the simulator's ticks on sim/ack; anyone may engage the e-stop
+    // (telling an engage from a reset by key is the next step: today both are puts on `estop`).
+    match role {
+        Role::Operator => &["episode/event", "estop", "sim/ack"],
+        Role::Controller => &["base/cmd", "arm/cmd", "policy/chunk", "estop", "sim/ack"],
+        Role::Driver => &[
+            "hw/base/state",
+            "hw/arm/state",
+            "camera/*/image",
+            "sim/clock",
+            "estop",
+        ],
+        Role::Daemon => &[
+            "hw/base/cmd",
+            "hw/arm/cmd",
+            "base/state",
+            "arm/state",
+            "estop",
+            "sim/ack",
+        ],
+        Role::Viewer => &["estop", "sim/ack"],
+    }
+}
+
+/// The services (below `<robot>/`) a role may call, and those it may answer.
+pub fn calls_and_answers(role: Role) -> (&'static [&'static str], &'static [&'static str]) {
+    match role {
+        Role::Operator => (&["sim/reset", "sim/judge", "policy/info"], &[]),
+        Role::Controller => (&["policy/info"], &["policy/info"]),
+        Role::Driver => (&[], &["sim/reset", "sim/judge"]),
+        Role::Daemon | Role::Viewer => (&["policy/info"], &[]),
+    }
+}
+
+fn rule(id: &str, messages: &[&str], flows: &[&str], keys: Vec<String>) -> Value {
+    json!({
+        "id": id,
+        "messages": messages,
+        "flows": flows,
+        "permission": "allow",
+        "key_exprs": keys,
+    })
+}
+
+fn role_name(role: Role) -> String {
+    format!("{role:?}").to_lowercase()
+}
+
+/// The `access_control` section for a router of `robot` whose clients are `identities`.
+pub fn access_control(robot: &str, identities: &BTreeMap<String, Role>) -> Value {
+    let under =
+        |keys: &[&str]| -> Vec<String> { keys.iter().map(|k| format!("{robot}/{k}")).collect() };
+    let everything = vec![format!("{robot}/**")];
+    let mut rules = vec![
+        rule(
+            "declare",
+            &[
+                "declare_subscriber",
+                "declare_queryable",
+                "liveliness_token",
+                "declare_liveliness_subscriber",
+                "liveliness_query",
+            ],
+            &["ingress", "egress"],
+            everything.clone(),
+        ),
+        rule(
+            "receive",
+            &["put", "delete", "query", "reply"],
+            &["egress"],
+            everything,
+        ),
+    ];
+    let mut subjects = Vec::new();
+    let mut policies = Vec::new();
+    let roles: std::collections::BTreeSet<Role> = identities.values().copied().collect();
+    for role in roles {
+        let name = role_name(role);
+        let (calls, answers) = calls_and_answers(role);
+        let mut role_rules = vec![format!("{name}-publish")];
+        rules.push(rule(
+            &format!("{name}-publish"),
+            &["put", "delete"],
+            &["ingress"],
+            under(publishes(role)),
+        ));
+        if !calls.is_empty() {
+            role_rules.push(format!("{name}-call"));
+            rules.push(rule(
+                &format!("{name}-call"),
+                &["query"],
+                &["ingress"],
+                under(calls),
+            ));
+        }
+        if !answers.is_empty() {
+            role_rules.push(format!("{name}-answer"));
+            rules.push(rule(
+                &format!("{name}-answer"),
+                &["reply"],
+                &["ingress"],
+                under(answers),
+            ));
+        }
+        let members: Vec<&String> = identities
+            .iter()
+            .filter(|(_, r)| **r == role)
+            .map(|(n, _)| n)
+            .collect();
+        subjects.push(json!({ "id": format!("role-{name}"), "cert_common_names": members }));
+        role_rules.extend(["declare".to_string(), "receive".to_string()]);
+        policies.push(json!({ "rules": role_rules, "subjects": [format!("role-{name}")] }));
+    }
+    for name in identities.keys() {
+        let id = format!("own-status-{name}");
+        rules.push(rule(
+            &id,
+            &["put"],
+            &["ingress"],
+            vec![format!("{robot}/status/{name}")],
+        ));
+        subjects.push(json!({ "id": format!("identity-{name}"), "cert_common_names": [name] }));
+        policies.push(json!({ "rules": [id], "subjects": [format!("identity-{name}")] }));
+    }
+    json!({
+        "enabled": true,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_controllers_publish_commands_and_only_operators_run_episodes() {
+        for role in [
+            Role::Operator,
+            Role::Controller,
+            Role::Driver,
+            Role::Daemon,
+            Role::Viewer,
+        ] {
+            let p = publishes(role);
+            assert_eq!(p.contains(&"arm/cmd"), role == Role::Controller, "{role:?}");
+            assert_eq!(
+                p.contains(&"episode/event"),
+                role == Role::Operator,
+                "{role:?}"
+            );
+            assert_eq!(p.contains(&"hw/arm/cmd"), role == Role::Daemon, "{role:?}");
+            assert!(p.contains(&"estop"), "{role:?} may engage the e-stop");
+        }
+        let ids = BTreeMap::from([
+            ("policy".to_string(), Role::Controller),
+            ("viewer".to_string(), Role::Viewer),
+        ]);
+        let acl = access_control("tidybot", &ids);
+        assert_eq!(acl["default_permission"], "deny");
+        // It parses as zenoh's own configuration.
+        let mut config = zenoh::Config::default();
+        config
+            .insert_json5("access_control", &acl.to_string())
+            .unwrap();
+    }
+}
