@@ -393,6 +393,15 @@ impl Operator {
     }
 }
 
+/// The END's detail: `success`, `failure`, or `failure: <why the episode could not run to its end>`.
+pub(crate) fn verdict(failure: Option<&str>, success: bool) -> String {
+    match (failure, success) {
+        (Some(reason), _) => format!("failure: {reason}"),
+        (None, true) => "success".into(),
+        (None, false) => "failure".into(),
+    }
+}
+
 /// Whether the daemons are stopping or stopped (after their controller went away).
 pub(crate) fn robot_holding(base: &mut Newest<BaseState>, arm: &mut Newest<ArmState>) -> bool {
     let base = base.get().map(|b| b.mode);
@@ -571,11 +580,7 @@ impl Session {
             }
         };
         let (grasps, max_cube_lift_m) = judged.map_or((0, 0.0), |j| (j.grasps, j.max_cube_lift_m));
-        let verdict = match (&failure, success) {
-            (Some(reason), _) => format!("failure: {reason}"),
-            (None, true) => "success".into(),
-            (None, false) => "failure".into(),
-        };
+        let verdict = verdict(failure.as_deref(), success);
         op.episodes
             .end(success, &verdict)
             .map_err(|e| anyhow::anyhow!("ending the episode: {e}"))?;

@@ -24,8 +24,8 @@ use serde::Serialize;
 use sim::digest::EpisodeDigest;
 
 use crate::distributed::{
-    newest, recording_of, robot_holding, wait_for_listener, Processes, EVAL_NODE, LOCKSTEPPED,
-    LOST_WATCH_S, START_LIMIT,
+    newest, recording_of, robot_holding, verdict, wait_for_listener, Processes, EVAL_NODE,
+    LOCKSTEPPED, LOST_WATCH_S, START_LIMIT,
 };
 use crate::eval::{episode_path, EpisodeResult, EvalArgs};
 use crate::rollout::POLICY_DT;
@@ -243,11 +243,7 @@ impl Session {
         let (grasps, max_cube_lift_m) = judged
             .as_ref()
             .map_or((0, 0.0), |j| (j.grasps, j.max_cube_lift_m));
-        let verdict = match (&failure, success) {
-            (Some(reason), _) => format!("failure: {reason}"),
-            (None, true) => "success".into(),
-            (None, false) => "failure".into(),
-        };
+        let verdict = verdict(failure.as_deref(), success);
         self.episodes
             .end(success, &verdict)
             .map_err(|e| anyhow::anyhow!("ending the episode: {e}"))?;
