@@ -44,7 +44,7 @@ pub struct PolicyDriver {
 }
 
 /// Control period of the policy (stack.md section 3).
-pub const POLICY_DT: f64 = 0.1;
+pub use bus::layout::POLICY_DT;
 
 impl PolicyDriver {
     pub fn new(

@@ -34,6 +34,10 @@ pub const ACTION_NAMES: [&str; 13] = [
     "gripper",
 ];
 
+/// The policy period (s): one observation frame and one action row per period (`stack.md` section 3). The
+/// one place it is written; the executor, the policy server, the replay and the evaluation all read it.
+pub const POLICY_DT: f64 = 0.1;
+
 pub const STATE_DIM: usize = STATE_NAMES.len();
 pub const ACTION_DIM: usize = ACTION_NAMES.len();
 

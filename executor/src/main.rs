@@ -26,7 +26,7 @@ enum Command {
         #[arg(long, default_value_t = 8, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
         n_action_steps: usize,
         /// Policy period (s).
-        #[arg(long, default_value_t = 0.1)]
+        #[arg(long, default_value_t = bus::layout::POLICY_DT)]
         dt: f64,
         /// Follow `sim serve --clock sim --lockstep executor,...` tick by tick instead of the wall clock.
         #[arg(long)]

@@ -46,7 +46,7 @@ impl Default for ExecutorConfig {
     fn default() -> Self {
         Self {
             n_action_steps: 8,
-            dt: 0.1,
+            dt: bus::layout::POLICY_DT,
             source: "policy".into(),
             lockstep: false,
             blend_rows: 0,

@@ -65,7 +65,7 @@ impl Default for ServeOptions {
             sampler: SamplerKind::Cp1,
             initial: InitialNoise::Unit,
             seed: 0,
-            dt: 0.1,
+            dt: bus::layout::POLICY_DT,
             max_skew_s: 0.1,
             lockstep: false,
             n_action_steps: None,

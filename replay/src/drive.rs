@@ -17,7 +17,7 @@ use crate::review::{recorded_episode, RunOutcome};
 /// The controller (and node) name the daemons obey during the replay.
 pub const CONTROLLER: &str = "replay";
 /// Actions go out at the recording's rate.
-const PERIOD: Duration = Duration::from_millis(100);
+const PERIOD: Duration = Duration::from_millis((bus::layout::POLICY_DT * 1000.0) as u64);
 /// Without a simulator's verdict, the last action's targets are held this long (repeated: the daemons'
 /// watchdog wants them).
 const SETTLE: Duration = Duration::from_secs(1);
