@@ -255,7 +255,14 @@ fn silence_holds_the_arm_and_estop_latches() {
         source: "test".into(),
         ..Default::default()
     };
+    // A reset on the engage key does nothing; on its own key it frees the arm.
     estop.publish(&mut reset).unwrap();
+    s.stream(&tool_command(target, q), Duration::from_millis(400));
+    assert_eq!(s.latest().mode, ArmState::MODE_ESTOP);
+    let reset_key = teleop
+        .publisher::<bus::msg::tidybot_msgs::EStop>(&teleop.keys().estop_reset(), Qos::COMMAND)
+        .unwrap();
+    reset_key.publish(&mut reset).unwrap();
     s.stream(&tool_command(target, q), Duration::from_secs(3));
     assert!(
         distance(&s.latest().tool_pose, target) < 0.005,

@@ -305,7 +305,14 @@ fn watchdog_brakes_when_commands_stop_and_estop_latches() {
         source: "test".into(),
         ..Default::default()
     };
+    // A reset on the engage key does nothing; on its own key it frees the base.
     estop.publish(&mut reset).unwrap();
+    stream(&cmd, &drive, Duration::from_millis(400));
+    assert_eq!(rig.latest().mode, BaseState::MODE_ESTOP);
+    let reset_key: Publisher<EStop> = node
+        .publisher(&node.keys().estop_reset(), Qos::COMMAND)
+        .unwrap();
+    reset_key.publish(&mut reset).unwrap();
     stream(&cmd, &drive, Duration::from_millis(800));
     assert!(
         rig.latest().velocity[0] > 0.2,

@@ -17,9 +17,9 @@ use crate::pki::Role;
 /// The keys (below `<robot>/`) a role may publish on.
 pub fn publishes(role: Role) -> &'static [&'static str] {
     // Every lock-stepped node answers the simulator's ticks on sim/ack; anyone may engage the e-stop
-    // (telling an engage from a reset by key is the next step: today both are puts on `estop`).
+    // (`estop`), operators alone reset it (`estop/reset`).
     match role {
-        Role::Operator => &["episode/event", "estop", "sim/ack"],
+        Role::Operator => &["episode/event", "estop", "estop/reset", "sim/ack"],
         Role::Controller => &["base/cmd", "arm/cmd", "policy/chunk", "estop", "sim/ack"],
         Role::Driver => &[
             "hw/base/state",
@@ -171,6 +171,11 @@ mod tests {
             );
             assert_eq!(p.contains(&"hw/arm/cmd"), role == Role::Daemon, "{role:?}");
             assert!(p.contains(&"estop"), "{role:?} may engage the e-stop");
+            assert_eq!(
+                p.contains(&"estop/reset"),
+                role == Role::Operator,
+                "{role:?}"
+            );
         }
         let ids = BTreeMap::from([
             ("policy".to_string(), Role::Controller),

@@ -133,8 +133,14 @@ impl Keys {
         self.fixed("sim", "ack")
     }
     /// `<robot>/estop` (no part: it concerns every part).
+    /// Engages the e-stop (anyone authenticated may).
     pub fn estop(&self) -> String {
         format!("{}/estop", self.robot)
+    }
+    /// Resets the e-stop: a key of its own, so the router's access control can grant it to operators
+    /// alone (an engage and a reset cannot be told apart by a payload the router does not read).
+    pub fn estop_reset(&self) -> String {
+        format!("{}/estop/reset", self.robot)
     }
     /// `<part>/<name>` where `name` must be one key element (a node name, never a path).
     fn named(&self, part: &str, name: &str) -> Result<String, KeyError> {
@@ -211,6 +217,7 @@ mod tests {
         for key in [
             k.camera_image(Camera::Base),
             k.estop(),
+            k.estop_reset(),
             k.alive_any(),
             k.status("policy").unwrap(),
             k.sim_reset(),

@@ -156,6 +156,21 @@ fn the_router_lets_each_identity_do_what_its_role_may_and_nothing_else() {
     // Hardware commands: the daemons' only, never a controller's straight to the motors.
     let hw = keys.hw("arm", "cmd").unwrap();
     assert!(!reaches::<ArmCommand>(&executor, &viewer, &hw, refused));
+    // Anyone may engage the e-stop; only the operator may reset it.
+    assert!(reaches::<EStop>(&viewer, &arm, &keys.estop(), patience));
+    assert!(reaches::<EStop>(&eval, &arm, &keys.estop_reset(), patience));
+    assert!(!reaches::<EStop>(
+        &viewer,
+        &arm,
+        &keys.estop_reset(),
+        refused
+    ));
+    assert!(!reaches::<EStop>(
+        &executor,
+        &arm,
+        &keys.estop_reset(),
+        refused
+    ));
     // Each identity reports its own status, and no one else's.
     let own = keys.status("viewer").unwrap();
     assert!(reaches::<Status>(&viewer, &eval, &own, patience));

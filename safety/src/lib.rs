@@ -2,7 +2,7 @@
 //!
 //! - [`Authority`]: who is in control (from `<robot>/episode/event`), whether they are alive, and how many
 //!   commands from anyone else were ignored;
-//! - [`EStopLatch`]: `<robot>/estop`, latched until an explicit reset;
+//! - [`EStopLatch`]: `<robot>/estop`, latched until an explicit reset on `<robot>/estop/reset`;
 //! - [`Watchdog`]: how long since the last accepted command;
 //! - [`StatusReporter`]: why something was refused, on `<robot>/status/<node>`, rate-limited per reason;
 //! - [`Guard`]: all of them, as the two questions a daemon asks each step (admit this command? stop now?).
