@@ -255,7 +255,7 @@ impl Processes {
 }
 
 /// Waits until something accepts TCP connections on loopback `port`.
-pub(crate) fn wait_for_listener(port: u16, limit: Duration) -> Result<()> {
+fn wait_for_listener(port: u16, limit: Duration) -> Result<()> {
     let deadline = std::time::Instant::now() + limit;
     let address = std::net::SocketAddr::from(([127, 0, 0, 1], port));
     while std::net::TcpStream::connect_timeout(&address, Duration::from_millis(200)).is_err() {
@@ -383,9 +383,7 @@ impl Operator {
     }
 
     fn counters(&mut self) -> Counters {
-        self.executor_status
-            .get()
-            .map_or_else(Counters::default, |s| Counters::from_status(&s.values))
+        executor_counters(&mut self.executor_status)
     }
 
     fn robot_holding(&mut self) -> bool {
@@ -400,6 +398,13 @@ pub(crate) fn verdict(failure: Option<&str>, success: bool) -> String {
         (None, true) => "success".into(),
         (None, false) => "failure".into(),
     }
+}
+
+/// The executor's counters as its newest status reports them (zero before it reported).
+pub(crate) fn executor_counters(status: &mut Newest<Status>) -> Counters {
+    status
+        .get()
+        .map_or_else(Counters::default, |s| Counters::from_status(&s.values))
 }
 
 /// Whether the daemons are stopping or stopped (after their controller went away).

@@ -24,7 +24,7 @@ use serde::Serialize;
 use sim::digest::EpisodeDigest;
 
 use crate::distributed::{
-    newest, recording_of, robot_holding, verdict, wait_for_listener, Processes, EVAL_NODE,
+    executor_counters, newest, recording_of, robot_holding, verdict, Processes, EVAL_NODE,
     LOCKSTEPPED, LOST_WATCH_S, START_LIMIT,
 };
 use crate::eval::{episode_path, EpisodeResult, EvalArgs};
@@ -102,7 +102,6 @@ impl Session {
     pub fn start(args: &EvalArgs, ckpt: &Checkpoint) -> Result<Self> {
         let logs = args.out.join("logs");
         let (mut processes, port) = Processes::start(args, &ckpt.meta.config, &logs)?;
-        wait_for_listener(port, START_LIMIT)?;
         let node = Node::open_when_up(EVAL_NODE, &SessionConfig::client_of(port), START_LIMIT)
             .context("connecting to the simulator's router")?;
         let keys = node.keys().clone();
@@ -148,9 +147,7 @@ impl Session {
     }
 
     pub fn counters(&mut self) -> Counters {
-        self.executor_status
-            .get()
-            .map_or_else(Counters::default, |s| Counters::from_status(&s.values))
+        executor_counters(&mut self.executor_status)
     }
 
     /// The session's wall-clock figures so far.

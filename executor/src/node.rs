@@ -263,8 +263,8 @@ impl Executor {
         let mut last_report = std::time::Instant::now();
         // The instant the next row is due (None: no chunk in charge, nothing to wait for).
         let mut next: Option<Time> = None;
+        let clock = self.node.clock().clone();
         while !stop.load(Ordering::Relaxed) {
-            let clock = self.node.clock().clone();
             let wait = next.map_or(IDLE_WAIT, |t| {
                 Duration::from_secs_f64(t.seconds_since(clock.now()).clamp(0.0, 0.005))
             });
