@@ -26,6 +26,7 @@ use policy::config::PolicyConfig;
 use sim::digest::EpisodeDigest;
 
 use crate::eval::{episode_path, EpisodeResult, EvalArgs, EvalClock};
+use crate::launch_security::LaunchSecurity;
 use crate::processes::ChildProcess;
 use crate::rollout::POLICY_DT;
 
@@ -68,24 +69,32 @@ impl Processes {
     /// encoder takes, and the executor plays as many rows per chunk as the policy server waits between chunks.
     /// On `EvalClock::Real` nothing is lock-stepped: the simulator runs on the wall clock and every node
     /// acts on it as on a robot.
+    /// Returns them with the session the operator joins them by.
     pub(crate) fn start(
         args: &EvalArgs,
         config: &PolicyConfig,
         logs: &Path,
-    ) -> Result<(Self, u16)> {
+    ) -> Result<(Self, SessionConfig)> {
         let (image_size, n_action_steps) = (config.observation.image_size, config.n_action_steps);
         let lockstep = args.clock == EvalClock::Sim;
         // The flag that lock-steps a node, where the session is lock-stepped.
         let lockstep_flag: &[&str] = if lockstep { &["--lockstep"] } else { &[] };
         std::fs::create_dir_all(logs).with_context(|| format!("creating {}", logs.display()))?;
+        let security = LaunchSecurity::for_session(&args.security, &args.out)?;
+        let security_args = security.child_args();
+        let security_args: Vec<&str> = security_args.iter().map(String::as_str).collect();
         let port = free_loopback_port().context("finding a free loopback port")?;
         let hub = loopback_endpoint(port);
         let client = |extra: &[&str]| -> Vec<String> {
-            [&["--mode", "client", "--connect", &hub][..], extra]
-                .concat()
-                .iter()
-                .map(|s| s.to_string())
-                .collect()
+            [
+                &["--mode", "client", "--connect", &hub][..],
+                &security_args,
+                extra,
+            ]
+            .concat()
+            .iter()
+            .map(|s| s.to_string())
+            .collect()
         };
         let size = format!("{image_size}x{image_size}");
         let task = args.scenes.task.to_string();
@@ -114,6 +123,7 @@ impl Processes {
         let sim_args: Vec<String> = [
             &["serve", "--mode", "router", "--listen", &hub][..],
             &link_listen,
+            &security_args,
             &clock_args,
             &["--task", &task, "--image-size", &size],
         ]
@@ -223,7 +233,7 @@ impl Processes {
             policy_starts: 0,
         };
         processes.start_policy()?;
-        Ok((processes, port))
+        Ok((processes, security.apply(SessionConfig::client_of(port))))
     }
 
     /// An error naming the first process that has exited (they all run for the whole session).
@@ -291,8 +301,8 @@ enum Ending {
 }
 
 impl Operator {
-    fn open(port: u16, task: &str) -> Result<Self> {
-        let node = Node::open_when_up(EVAL_NODE, &SessionConfig::client_of(port), START_LIMIT)
+    fn open(session: &SessionConfig, task: &str) -> Result<Self> {
+        let node = Node::open_when_up(EVAL_NODE, session, START_LIMIT)
             .context("connecting to the simulator's router")?;
         // Episode events on simulated time, so the recorder knows which frames an END closes.
         let clock = bus::sim_clock::SimClock::follow(&node)?;
@@ -503,8 +513,8 @@ impl Session {
     /// Starts every process and waits until all are up.
     pub fn start(args: &EvalArgs, ckpt: &Checkpoint) -> Result<Self> {
         let logs = args.out.join("logs");
-        let (mut processes, port) = Processes::start(args, &ckpt.meta.config, &logs)?;
-        let mut operator = Operator::open(port, &args.scenes.task.to_string())?;
+        let (mut processes, session) = Processes::start(args, &ckpt.meta.config, &logs)?;
+        let mut operator = Operator::open(&session, &args.scenes.task.to_string())?;
         operator.wait_for_nodes(&mut processes, START_LIMIT)?;
         let ticks_per_period = ticks_per_period(POLICY_DT, operator.held.dt);
         tracing::info!("distributed stack up on {}", processes.hub);

@@ -84,6 +84,8 @@ pub struct EvalArgs {
     /// Set by `--split-hosts` for the run inside the robot's namespace: the laptop's namespace.
     #[arg(long, hide = true)]
     pub policy_netns: Option<String>,
+    #[command(flatten)]
+    pub security: crate::launch_security::LaunchSecurityArgs,
 }
 
 /// The injected delay of a two-host run's link.
@@ -150,6 +152,7 @@ impl EvalArgs {
             link_jitter_ms: 0.0,
             blend_rows: 0,
             policy_netns: None,
+            security: Default::default(),
         }
     }
 }

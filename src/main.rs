@@ -8,6 +8,7 @@ mod delay_proxy;
 mod distributed;
 mod eval;
 mod horizon;
+mod launch_security;
 mod pki_cli;
 mod processes;
 mod realtime;

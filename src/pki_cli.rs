@@ -5,20 +5,8 @@
 use std::path::PathBuf;
 
 use anyhow::Result;
-use bus::pki::{Pki, Role};
+use bus::pki::{Pki, Role, LOCAL_IDENTITIES};
 use clap::{Args, Subcommand};
-
-/// The identities `init` makes: the robot's own processes, and those of the stack's other nodes as one
-/// machine runs them all (`stack eval`'s operator and policy server).
-pub const STACK_IDENTITIES: [(&str, Role); 7] = [
-    ("sim", Role::Driver),
-    ("base", Role::Daemon),
-    ("arm", Role::Daemon),
-    ("executor", Role::Controller),
-    (replay::recorder::NODE_NAME, Role::Viewer),
-    (policy::serve::NODE_NAME, Role::Controller),
-    ("eval", Role::Operator),
-];
 
 #[derive(Args, Debug, Clone)]
 pub struct PkiDir {
@@ -29,8 +17,8 @@ pub struct PkiDir {
 
 #[derive(Subcommand, Debug, Clone)]
 pub enum PkiCommand {
-    /// Make the robot's CA and the identities of the stack's processes (sim, base, arm, executor, recorder,
-    /// policy, eval).
+    /// Make the robot's CA and the identities of the stack's processes (`bus::pki::LOCAL_IDENTITIES`: sim,
+    /// base, arm, executor, recorder, policy, eval, teleop, replay, operator and the bus tools).
     Init {
         #[command(flatten)]
         dir: PkiDir,
@@ -56,12 +44,12 @@ pub fn run(command: PkiCommand) -> Result<()> {
     match command {
         PkiCommand::Init { dir, robot } => {
             let pki = Pki::init(&dir.dir, &robot)?;
-            for (name, role) in STACK_IDENTITIES {
+            for (name, role) in LOCAL_IDENTITIES {
                 pki.issue(name, role)?;
             }
             eprintln!(
                 "{robot}'s CA and {} identities in {}",
-                STACK_IDENTITIES.len(),
+                LOCAL_IDENTITIES.len(),
                 dir.dir.display()
             );
         }
@@ -81,4 +69,33 @@ pub fn run(command: PkiCommand) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_process_of_the_stack_has_an_identity_with_the_role_it_needs() {
+        let role = |name: &str| {
+            LOCAL_IDENTITIES
+                .iter()
+                .find(|(n, _)| *n == name)
+                .map(|(_, r)| *r)
+        };
+        for (name, wanted) in [
+            (sim::server::NODE_NAME, Role::Driver),
+            (executor::node::NODE_NAME, Role::Controller),
+            (policy::serve::NODE_NAME, Role::Controller),
+            (replay::recorder::NODE_NAME, Role::Viewer),
+            (replay::drive::CONTROLLER, Role::Station),
+            (teleop::station::CONTROLLER, Role::Station),
+            (crate::distributed::EVAL_NODE, Role::Operator),
+            (crate::bus_tools::RECV_NODE, Role::Viewer),
+            (crate::bus_tools::ECHO_NODE, Role::Viewer),
+            (crate::bench::BENCH_NODE, Role::Viewer),
+        ] {
+            assert_eq!(role(name), Some(wanted), "{name}");
+        }
+    }
 }

@@ -17,7 +17,7 @@ use bus::liveliness::AliveWatch;
 use bus::lockstep::Newest;
 use bus::msg::tidybot_msgs::{ActionChunk, ArmState, BaseState, SimEpisode, Status};
 use bus::percentiles::Percentiles;
-use bus::{Delivery, Node, SessionConfig, Subscriber};
+use bus::{Delivery, Node, Subscriber};
 use executor::Counters;
 use policy::checkpoint::Checkpoint;
 use serde::Serialize;
@@ -101,8 +101,8 @@ impl Session {
     /// Starts every process on the wall clock and waits until all are up.
     pub fn start(args: &EvalArgs, ckpt: &Checkpoint) -> Result<Self> {
         let logs = args.out.join("logs");
-        let (mut processes, port) = Processes::start(args, &ckpt.meta.config, &logs)?;
-        let node = Node::open_when_up(EVAL_NODE, &SessionConfig::client_of(port), START_LIMIT)
+        let (mut processes, session) = Processes::start(args, &ckpt.meta.config, &logs)?;
+        let node = Node::open_when_up(EVAL_NODE, &session, START_LIMIT)
             .context("connecting to the simulator's router")?;
         let keys = node.keys().clone();
         let alive = node.watch_alive()?;
@@ -125,7 +125,7 @@ impl Session {
             );
             std::thread::sleep(Duration::from_millis(50));
         }
-        tracing::info!("distributed stack up on the wall clock, port {port}");
+        tracing::info!("distributed stack up on the wall clock");
         Ok(Self {
             processes,
             chunks: node.subscriber(&keys.policy_chunk(), Delivery::Fifo(64))?,

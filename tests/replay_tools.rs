@@ -66,7 +66,7 @@ fn a_recorded_expert_episode_shows_in_rerun_and_succeeds_again_when_replayed() {
         120,
         &["--clock", "sim", "--lockstep", "base,arm,replay"],
     );
-    let _observer = common::client_when_up("observer", port, Duration::from_secs(30));
+    let _observer = common::client_when_up("viewer", port, Duration::from_secs(30));
     let client = ["--mode", "client", "--connect", &hub];
     let daemon = |name: &str| {
         let args = [

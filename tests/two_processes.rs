@@ -58,7 +58,11 @@ fn ten_thousand_sequenced_messages_cross_processes_without_loss() {
 fn a_killed_process_disappears_from_liveliness() {
     // The mechanism a daemon uses to notice that whoever commands it has died.
     let port = free_loopback_port().unwrap();
-    let node = bus::Node::open("watcher", &bus::SessionConfig::listening_on(port)).unwrap();
+    let node = bus::Node::open(
+        "viewer",
+        &common::session(bus::SessionConfig::listening_on(port)),
+    )
+    .unwrap();
     let watch = node.watch_alive().unwrap();
     let mut echo = Proc::stack(&[
         "bus",

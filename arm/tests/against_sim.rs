@@ -10,6 +10,8 @@ use arm::daemon::ArmDaemon;
 use arm::driver::SimArmDriver;
 use bus::msg::geometry_msgs::Pose as PoseMsg;
 use bus::msg::tidybot_msgs::{ArmCommand, ArmState, Status};
+use bus::pki::Role;
+use bus::scratch_pki::ScratchPki;
 use bus::{Delivery, Node, Publisher, Qos, SessionConfig, Subscriber};
 use sim::server::{BackgroundServer, ServerConfig};
 
@@ -23,6 +25,8 @@ struct Setup {
     cmd: Publisher<ArmCommand>,
     state: Subscriber<ArmState>,
     status: Subscriber<Status>,
+    /// Last: every session above authenticates with it.
+    _pki: ScratchPki,
 }
 
 impl Drop for Setup {
@@ -35,21 +39,27 @@ impl Drop for Setup {
 }
 
 fn setup() -> Setup {
+    let pki = ScratchPki::new(&[("observer", Role::Viewer)]).unwrap();
     let port = bus::session::free_loopback_port().unwrap();
-    let sim =
-        BackgroundServer::spawn(SessionConfig::router_on(port), ServerConfig::default()).unwrap();
+    let sim = BackgroundServer::spawn(
+        pki.session(SessionConfig::router_on(port)),
+        ServerConfig::default(),
+    )
+    .unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
+    let client = pki.session(SessionConfig::client_of(port));
+    let daemon_session = client.clone();
     let daemon = std::thread::spawn(move || {
-        let node = Node::open("arm", &SessionConfig::client_of(port)).unwrap();
+        let node = Node::open("arm", &daemon_session).unwrap();
         let driver = SimArmDriver::new(&node).unwrap();
         ArmDaemon::new(node, driver, ArmConfig::default(), "teleop")
             .unwrap()
             .run(&flag);
     });
     // The controlling process and a bystander that watches (the test's eyes outlive the controller).
-    let teleop = Node::open("teleop", &SessionConfig::client_of(port)).unwrap();
-    let observer = Node::open("observer", &SessionConfig::client_of(port)).unwrap();
+    let teleop = Node::open("teleop", &client).unwrap();
+    let observer = Node::open("observer", &client).unwrap();
     let keys = teleop.keys().clone();
     let state = observer
         .subscriber(&keys.arm_state(), Delivery::Latest(1))
@@ -76,6 +86,7 @@ fn setup() -> Setup {
         cmd,
         state,
         status,
+        _pki: pki,
     }
 }
 

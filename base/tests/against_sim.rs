@@ -9,18 +9,22 @@ use std::time::{Duration, Instant};
 use base::controller::BaseConfig;
 use base::{BaseDaemon, SimBaseDriver};
 use bus::msg::tidybot_msgs::{BaseCommand, BaseState, EStop, Status};
+use bus::pki::Role;
+use bus::scratch_pki::ScratchPki;
 use bus::{Delivery, Node, Publisher, Qos, SessionConfig, Subscriber};
 use sim::server::{BackgroundServer, ServerConfig};
 
 /// Simulator (real time) + base daemon on threads, and an observer node.
 struct Rig {
-    port: u16,
+    client: SessionConfig,
     stop: Arc<AtomicBool>,
     daemon: Option<JoinHandle<()>>,
     _sim: BackgroundServer,
     observer: Node,
     state: Subscriber<BaseState>,
     status: Subscriber<Status>,
+    /// Last: every session above authenticates with it.
+    _pki: ScratchPki,
 }
 
 impl Drop for Rig {
@@ -38,6 +42,7 @@ fn rig(controller: &str) -> Rig {
 
 /// The rig with the simulated hardware and the daemon at a control period of `dt`.
 fn rig_at(controller: &str, dt: f64) -> Rig {
+    let pki = ScratchPki::new(&[("observer", Role::Viewer)]).unwrap();
     let port = bus::session::free_loopback_port().unwrap();
     let sim_config = ServerConfig {
         control_dt: dt,
@@ -45,12 +50,15 @@ fn rig_at(controller: &str, dt: f64) -> Rig {
     };
     // Everyone is a client of the simulator's session, which routes: the robot's set-up with a router on
     // board (peers behind one hub would not see each other with gossip off).
-    let sim = BackgroundServer::spawn(SessionConfig::router_on(port), sim_config).unwrap();
+    let sim =
+        BackgroundServer::spawn(pki.session(SessionConfig::router_on(port)), sim_config).unwrap();
+    let client = pki.session(SessionConfig::client_of(port));
+    let daemon_session = client.clone();
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
     let controller = controller.to_string();
     let daemon = std::thread::spawn(move || {
-        let node = Node::open("base", &SessionConfig::client_of(port)).unwrap();
+        let node = Node::open("base", &daemon_session).unwrap();
         let driver = SimBaseDriver::new(&node).unwrap();
         let config = BaseConfig {
             dt,
@@ -59,7 +67,7 @@ fn rig_at(controller: &str, dt: f64) -> Rig {
         let mut daemon = BaseDaemon::new(node, driver, config, &controller).unwrap();
         daemon.run(&flag);
     });
-    let observer = Node::open("observer", &SessionConfig::client_of(port)).unwrap();
+    let observer = Node::open("observer", &client).unwrap();
     let keys = observer.keys().clone();
     let state = observer
         .subscriber(&keys.base_state(), Delivery::Latest(1))
@@ -76,13 +84,14 @@ fn rig_at(controller: &str, dt: f64) -> Rig {
         "no base state"
     );
     Rig {
-        port,
+        client,
         stop,
         daemon: Some(daemon),
         _sim: sim,
         observer,
         state,
         status,
+        _pki: pki,
     }
 }
 
@@ -92,7 +101,7 @@ impl Rig {
         &self,
         name: &str,
     ) -> (Node, Publisher<BaseCommand>, bus::liveliness::AliveToken) {
-        let node = Node::open(name, &SessionConfig::client_of(self.port)).unwrap();
+        let node = Node::open(name, &self.client).unwrap();
         let publisher = node
             .publisher(&node.keys().base_cmd(), Qos::COMMAND)
             .unwrap();

@@ -37,13 +37,21 @@ pub fn publishes(role: Role) -> &'static [&'static str] {
             "sim/ack",
         ],
         Role::Viewer => &["estop", "sim/ack"],
+        Role::Station => &[
+            "episode/event",
+            "estop",
+            "estop/reset",
+            "sim/ack",
+            "base/cmd",
+            "arm/cmd",
+        ],
     }
 }
 
 /// The services (below `<robot>/`) a role may call, and those it may answer.
 pub fn calls_and_answers(role: Role) -> (&'static [&'static str], &'static [&'static str]) {
     match role {
-        Role::Operator => (&["sim/reset", "sim/judge", "policy/info"], &[]),
+        Role::Operator | Role::Station => (&["sim/reset", "sim/judge", "policy/info"], &[]),
         Role::Controller => (&["policy/info"], &["policy/info"]),
         Role::Driver => (&[], &["sim/reset", "sim/judge"]),
         Role::Daemon | Role::Viewer => (&["policy/info"], &[]),
@@ -161,21 +169,16 @@ mod tests {
             Role::Driver,
             Role::Daemon,
             Role::Viewer,
+            Role::Station,
         ] {
             let p = publishes(role);
-            assert_eq!(p.contains(&"arm/cmd"), role == Role::Controller, "{role:?}");
-            assert_eq!(
-                p.contains(&"episode/event"),
-                role == Role::Operator,
-                "{role:?}"
-            );
+            let drives = matches!(role, Role::Controller | Role::Station);
+            let operates = matches!(role, Role::Operator | Role::Station);
+            assert_eq!(p.contains(&"arm/cmd"), drives, "{role:?}");
+            assert_eq!(p.contains(&"episode/event"), operates, "{role:?}");
             assert_eq!(p.contains(&"hw/arm/cmd"), role == Role::Daemon, "{role:?}");
             assert!(p.contains(&"estop"), "{role:?} may engage the e-stop");
-            assert_eq!(
-                p.contains(&"estop/reset"),
-                role == Role::Operator,
-                "{role:?}"
-            );
+            assert_eq!(p.contains(&"estop/reset"), operates, "{role:?}");
         }
         let ids = BTreeMap::from([
             ("policy".to_string(), Role::Controller),

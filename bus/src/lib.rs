@@ -3,7 +3,8 @@
 //! - [`msg`]: message types mirroring ROS 2 definitions (`.msg` files in `bus/msg/`);
 //! - [`cdr`]: CDR (XCDR1) encoding with the 4-byte encapsulation header, as ROS 2 puts it on the wire;
 //! - [`keys`]: key expressions `<robot>/<part>/<topic>`;
-//! - [`session`]: Zenoh sessions that stay on loopback unless told otherwise, over mutual TLS with [`pki`];
+//! - [`session`]: Zenoh sessions that stay on loopback unless told otherwise, over mutual TLS ([`security`],
+//!   identities from [`pki`]; plain TCP only with `--insecure`, on loopback);
 //! - [`Node`], [`Publisher`], [`Subscriber`]: typed pub/sub with stamps, sequence numbers and counters;
 //! - [`percentiles`]: nearest-rank percentiles for benchmark tables;
 //! - [`service`]: typed request/response on queryables, always with a timeout;
@@ -26,6 +27,8 @@ pub mod percentiles;
 pub mod pki;
 pub mod pubsub;
 pub mod rotation;
+pub mod scratch_pki;
+pub mod security;
 pub mod service;
 pub mod session;
 pub mod shutdown;

@@ -1,7 +1,9 @@
 //! Log set-up shared by every binary: to stderr (stdout carries results), `RUST_LOG` to change the filter.
 
-/// Zenoh warns on every session open that gossip is off, which is our deliberate default.
-const DEFAULT_FILTER: &str = "warn,zenoh::net::routing::hat=error";
+/// Zenoh warns on every session open that gossip is off, and on every TLS link that it skips the server's
+/// name check: both our deliberate defaults (nodes are known by their certificate's common name, checked by
+/// the robot's CA, not by a host name).
+const DEFAULT_FILTER: &str = "warn,zenoh::net::routing::hat=error,zenoh_link_tls::utils=error";
 
 pub fn init() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()

@@ -45,7 +45,31 @@ pub enum Role {
     Daemon,
     /// Subscribes only (the recorder, a laptop watching).
     Viewer,
+    /// An operator station that also drives (teleop, `replay run --bus`, which runs its own episodes): an
+    /// operator's and a controller's rights together.
+    Station,
 }
+
+/// The identities of the stack's own processes as one machine runs them all (`stack pki init`, and the
+/// default PKI a process makes on first use): the robot's processes, the operators of `stack eval` and of a
+/// teleop station, the policy server, replay, a viewer (a laptop watching), and the bus tools.
+pub const LOCAL_IDENTITIES: [(&str, Role); 15] = [
+    ("sim", Role::Driver),
+    ("base", Role::Daemon),
+    ("arm", Role::Daemon),
+    ("executor", Role::Controller),
+    ("recorder", Role::Viewer),
+    ("policy", Role::Controller),
+    ("eval", Role::Operator),
+    ("teleop", Role::Station),
+    ("replay", Role::Station),
+    ("operator", Role::Operator),
+    ("viewer", Role::Viewer),
+    ("bus-send", Role::Viewer),
+    ("bus-recv", Role::Viewer),
+    ("bus-echo", Role::Viewer),
+    ("bus-bench", Role::Viewer),
+];
 
 #[derive(Debug, thiserror::Error)]
 pub enum PkiError {
@@ -200,6 +224,43 @@ impl Pki {
         }
     }
 
+    /// The PKI in `dir`, or where there is none a new CA with every [`LOCAL_IDENTITIES`] issued, made whole
+    /// before it appears: processes started together (`sim serve & base run & arm run`) may all find `dir`
+    /// missing, and each must see either nothing or a complete PKI. Each builds one beside `dir` and renames
+    /// it into place; the first rename wins and the others use the winner's.
+    pub fn provision_local(dir: &Path, robot: &str) -> Result<Self, PkiError> {
+        if let Ok(pki) = Self::open(dir) {
+            return Ok(pki);
+        }
+        let parent = dir.parent().unwrap_or(Path::new("."));
+        create_dir_private(parent)?;
+        static STAGING: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let staging = parent.join(format!(
+            ".{}.{}-{}",
+            dir.file_name().and_then(|n| n.to_str()).unwrap_or("pki"),
+            std::process::id(),
+            STAGING.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+        ));
+        let _ = std::fs::remove_dir_all(&staging);
+        let built = Self::init(&staging, robot).and_then(|pki| {
+            LOCAL_IDENTITIES
+                .iter()
+                .try_for_each(|(name, role)| pki.issue(name, *role).map(drop))
+        });
+        if let Err(e) = built {
+            let _ = std::fs::remove_dir_all(&staging);
+            return Err(e);
+        }
+        match std::fs::rename(&staging, dir) {
+            Ok(()) => eprintln!("made {robot}'s PKI for this machine in {}", dir.display()),
+            // Another process got there first (or `dir` is in the way): use what is there.
+            Err(_) => {
+                let _ = std::fs::remove_dir_all(&staging);
+            }
+        }
+        Self::open(dir)
+    }
+
     pub fn dir(&self) -> &Path {
         &self.dir
     }
@@ -320,5 +381,27 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("where the CA key is"), "{err}");
+    }
+
+    #[test]
+    fn processes_provisioning_at_once_all_get_the_same_complete_pki() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("data/tidybot/pki");
+        let cas: Vec<String> = std::thread::scope(|s| {
+            let workers: Vec<_> = (0..4)
+                .map(|_| s.spawn(|| Pki::provision_local(&target, "tidybot").unwrap()))
+                .collect();
+            workers
+                .into_iter()
+                .map(|w| {
+                    let pki = w.join().unwrap();
+                    assert_eq!(pki.identities().unwrap().len(), LOCAL_IDENTITIES.len());
+                    std::fs::read_to_string(pki.dir().join(CA_CERT)).unwrap()
+                })
+                .collect()
+        });
+        assert!(cas.windows(2).all(|w| w[0] == w[1]), "one CA for all");
+        let leftovers = std::fs::read_dir(target.parent().unwrap()).unwrap().count();
+        assert_eq!(leftovers, 1, "no staging directory left behind");
     }
 }

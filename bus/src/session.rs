@@ -1,10 +1,11 @@
 //! Opening Zenoh sessions that stay on the network we mean: by default a peer on loopback with explicit
-//! endpoints, multicast scouting and gossip off. A JSON5 Zenoh config file or flags point a process at a
-//! router (`zenohd`) or a remote peer for laptop <-> robot.
+//! endpoints, multicast scouting and gossip off, every link mutual TLS ([`crate::security`]). A JSON5 Zenoh
+//! config file or flags point a process at a router (`zenohd`) or a remote peer for laptop <-> robot.
 
 use std::path::PathBuf;
 
 use crate::keys::{Keys, DEFAULT_ROBOT};
+use crate::security::{self, LinkSecurity};
 
 /// Zenoh's session modes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
@@ -37,8 +38,21 @@ pub enum SessionError {
     Open(String),
     #[error("TLS identity: {0}")]
     Identity(#[from] crate::pki::PkiError),
-    #[error("--pki needs an identity to authenticate as (--identity NAME)")]
+    #[error("a TLS session needs an identity to authenticate as (--identity NAME)")]
     NoIdentity,
+    #[error(
+        "--insecure (plain TCP, no authentication) is for loopback only, and `{0}` is not on this \
+         machine: give every node an identity instead (`stack pki issue NAME --role ROLE` on the robot, \
+         then --pki DIR here)"
+    )]
+    InsecureOffLoopback(String),
+    #[error(
+        "no PKI in {0}, and this session reaches another machine: copy ca.pem and nodes/NAME/ from the \
+         robot (`stack pki issue NAME --role ROLE` there) and pass --pki DIR"
+    )]
+    NoPki(PathBuf),
+    #[error("no default PKI directory: neither TIDYBOT_HOME, XDG_DATA_HOME nor HOME is set (use --pki DIR)")]
+    NoPkiDir,
 }
 
 /// How a process joins the bus. Also a set of CLI flags (`#[command(flatten)]`), shared by every binary.
@@ -65,10 +79,15 @@ pub struct SessionConfig {
     /// Let peers learn about each other through gossip (off unless asked for).
     #[arg(long)]
     pub gossip: bool,
-    /// The robot's PKI directory (`stack pki init`): with it, every link is TLS with mutual certificate
+    /// The robot's PKI directory (`stack pki init`; default: `~/.local/share/tidybot/pki`, made on first
+    /// use when every endpoint is on this machine). Every link is TLS with mutual certificate
     /// authentication (`tcp/` endpoints are upgraded to `tls/`), as identity `--identity`.
     #[arg(long, value_name = "DIR", env = "TIDYBOT_PKI")]
     pub pki: Option<PathBuf>,
+    /// Plain TCP without authentication: any process that reaches the bus can drive the robot. Refused
+    /// for an endpoint off loopback.
+    #[arg(long, env = "TIDYBOT_INSECURE", conflicts_with = "pki")]
+    pub insecure: bool,
     /// The identity to authenticate as, issued in `--pki` (default: the node's own name).
     #[arg(long, value_name = "NAME")]
     pub identity: Option<String>,
@@ -87,9 +106,18 @@ impl Default for SessionConfig {
             // As the `--pki` flag reads it: sessions a program opens itself (an operator, a test's
             // client) go secure together with the processes it starts.
             pki: std::env::var_os("TIDYBOT_PKI").map(PathBuf::from),
+            insecure: std::env::var("TIDYBOT_INSECURE").is_ok_and(|v| truthy(&v)),
             identity: None,
         }
     }
+}
+
+/// As clap reads a boolean flag's environment variable: anything but an empty value, 0, false, no, off.
+fn truthy(value: &str) -> bool {
+    !matches!(
+        value.to_ascii_lowercase().as_str(),
+        "" | "0" | "false" | "no" | "off" | "n" | "f"
+    )
 }
 
 /// The listen endpoint used when nothing else is said: loopback, a port the OS picks.
@@ -109,10 +137,6 @@ fn check_endpoint(endpoint: &str) -> Result<(), SessionError> {
     } else {
         Err(SessionError::BadEndpoint(endpoint.to_string()))
     }
-}
-
-fn json_string(s: &str) -> String {
-    serde_json::to_string(s).expect("a string serialises")
 }
 
 fn json_list(items: &[String]) -> String {
@@ -161,25 +185,22 @@ impl SessionConfig {
         self.zenoh_config_as(None)
     }
 
-    /// The identity to authenticate as, where this session uses TLS: `--identity`, else `node`.
-    fn tls_identity(
-        &self,
-        node: Option<&str>,
-    ) -> Result<Option<crate::pki::Identity>, SessionError> {
-        let Some(dir) = &self.pki else {
-            return Ok(None);
-        };
-        let name = self
-            .identity
-            .as_deref()
-            .or(node)
-            .ok_or(SessionError::NoIdentity)?;
-        Ok(Some(crate::pki::Pki::open(dir)?.identity(name)?))
+    /// A plain-TCP session (`--insecure`): for tests of the bus's own mechanics on loopback.
+    pub fn insecure(mut self) -> Self {
+        self.insecure = true;
+        self.pki = None;
+        self
+    }
+
+    /// Authenticating with the PKI in `dir`.
+    pub fn with_pki(mut self, dir: impl Into<PathBuf>) -> Self {
+        self.pki = Some(dir.into());
+        self.insecure = false;
+        self
     }
 
     /// The Zenoh config for node `node` (its identity, unless `--identity` names another).
     pub fn zenoh_config_as(&self, node: Option<&str>) -> Result<zenoh::Config, SessionError> {
-        let identity = self.tls_identity(node)?;
         let mut config = match &self.config_file {
             Some(path) => zenoh::Config::from_file(path).map_err(|e| SessionError::ConfigFile {
                 path: path.clone(),
@@ -187,7 +208,7 @@ impl SessionConfig {
             })?,
             None => zenoh::Config::default(),
         };
-        let mut set = |key: &'static str, json: String| {
+        let set = |config: &mut zenoh::Config, key: &'static str, json: String| {
             config
                 .insert_json5(key, &json)
                 .map_err(|e| SessionError::ConfigValue {
@@ -197,80 +218,73 @@ impl SessionConfig {
         };
         let from_file = self.config_file.is_some();
         if let Some(mode) = self.mode.or((!from_file).then_some(Mode::Peer)) {
-            set("mode", format!("\"{}\"", mode.as_str()))?;
+            set(&mut config, "mode", format!("\"{}\"", mode.as_str()))?;
         }
         for endpoint in self.listen.iter().chain(&self.connect) {
             check_endpoint(endpoint)?;
         }
-        // With an identity every link is TLS: the same addresses, another protocol.
-        let secure = |endpoints: &[String]| -> Vec<String> {
-            endpoints
-                .iter()
-                .map(|e| match (&identity, e.strip_prefix("tcp/")) {
-                    (Some(_), Some(address)) => format!("tls/{address}"),
-                    _ => e.clone(),
-                })
-                .collect()
-        };
         if !self.listen.is_empty() {
-            set("listen/endpoints", json_list(&secure(&self.listen)))?;
+            set(&mut config, "listen/endpoints", json_list(&self.listen))?;
         } else if !from_file {
             // Zenoh's default listens on every interface (tcp/[::]:0); ours is loopback only.
             set(
+                &mut config,
                 "listen/endpoints",
-                json_list(&secure(&[LOOPBACK_ANY_PORT.to_string()])),
+                json_list(&[LOOPBACK_ANY_PORT.to_string()]),
             )?;
         }
         if !self.connect.is_empty() {
-            set("connect/endpoints", json_list(&secure(&self.connect)))?;
+            set(&mut config, "connect/endpoints", json_list(&self.connect))?;
         }
-        if let Some(id) = &identity {
-            let path = |p: &std::path::Path| json_string(&p.display().to_string());
-            for (key, value) in [
-                (
-                    "transport/link/tls/root_ca_certificate",
-                    path(&id.ca_certificate),
-                ),
-                (
-                    "transport/link/tls/listen_certificate",
-                    path(&id.certificate),
-                ),
-                (
-                    "transport/link/tls/listen_private_key",
-                    path(&id.private_key),
-                ),
-                (
-                    "transport/link/tls/connect_certificate",
-                    path(&id.certificate),
-                ),
-                (
-                    "transport/link/tls/connect_private_key",
-                    path(&id.private_key),
-                ),
-                // Both ends show a certificate of the robot's CA.
-                ("transport/link/tls/enable_mtls", "true".to_string()),
-                // Nodes are known by their certificate's common name, not by a host name.
-                (
-                    "transport/link/tls/verify_name_on_connect",
-                    "false".to_string(),
-                ),
-            ] {
-                set(key, value)?;
+        let name = self.identity.as_deref().or(node);
+        let endpoints = security::endpoints_of(&config);
+        let link = match name {
+            // A nameless session can only be plain (and `resolve` still refuses that off loopback).
+            None if !self.insecure => return Err(SessionError::NoIdentity),
+            None => security::resolve(true, None, &self.robot, "", &endpoints)?,
+            Some(name) => security::resolve(
+                self.insecure,
+                self.pki.as_deref(),
+                &self.robot,
+                name,
+                &endpoints,
+            )?,
+        };
+        if let LinkSecurity::Tls {
+            identity,
+            identities,
+        } = &link
+        {
+            // Every link is TLS: the same addresses, another protocol.
+            for key in ["listen/endpoints", "connect/endpoints"] {
+                if let Some(value) = config
+                    .get_json(key)
+                    .ok()
+                    .and_then(|j| serde_json::from_str::<serde_json::Value>(&j).ok())
+                {
+                    set(&mut config, key, security::upgrade(value).to_string())?;
+                }
+            }
+            for (key, value) in security::tls_settings(identity) {
+                set(&mut config, key, value)?;
             }
             // The robot's router admits each identity to what its role may do, nothing else.
             if self.mode == Some(Mode::Router) {
-                let dir = self.pki.as_ref().expect("an identity comes from a PKI");
-                let identities = crate::pki::Pki::open(dir)?.identities()?;
-                let acl = crate::acl::access_control(&self.robot, &identities);
-                set("access_control", acl.to_string())?;
+                let acl = crate::acl::access_control(&self.robot, identities);
+                set(&mut config, "access_control", acl.to_string())?;
             }
         }
         // Always written, whatever a config file says: multicast scouting would send UDP to 224.0.0.224.
         set(
+            &mut config,
             "scouting/multicast/enabled",
             self.multicast_scouting.to_string(),
         )?;
-        set("scouting/gossip/enabled", self.gossip.to_string())?;
+        set(
+            &mut config,
+            "scouting/gossip/enabled",
+            self.gossip.to_string(),
+        )?;
         Ok(config)
     }
 
@@ -304,7 +318,7 @@ mod tests {
 
     #[test]
     fn default_session_never_scouts_and_listens_on_loopback_only() {
-        let c = SessionConfig::default().zenoh_config().unwrap();
+        let c = SessionConfig::default().insecure().zenoh_config().unwrap();
         assert_eq!(get(&c, "scouting/multicast/enabled"), false);
         assert_eq!(get(&c, "scouting/gossip/enabled"), false);
         assert_eq!(get(&c, "mode"), "peer");
@@ -314,7 +328,7 @@ mod tests {
 
     #[test]
     fn explicit_endpoints_are_used() {
-        let mut cfg = SessionConfig::connecting_to(7501);
+        let mut cfg = SessionConfig::connecting_to(7501).insecure();
         cfg.listen = vec![loopback_endpoint(7502)];
         let c = cfg.zenoh_config().unwrap();
         assert_eq!(
@@ -340,7 +354,7 @@ mod tests {
         .unwrap();
         let cfg = SessionConfig {
             config_file: Some(path),
-            ..SessionConfig::default()
+            ..SessionConfig::default().insecure()
         };
         let c = cfg.zenoh_config().unwrap();
         assert_eq!(get(&c, "mode"), "client");
@@ -364,11 +378,48 @@ mod tests {
         ));
         let bad = SessionConfig {
             connect: vec!["localhost".into()],
-            ..SessionConfig::default()
+            ..SessionConfig::default().insecure()
         };
         assert!(matches!(
             bad.zenoh_config(),
             Err(SessionError::BadEndpoint(_))
+        ));
+        let remote_plain = SessionConfig {
+            connect: vec!["tcp/192.168.1.20:7447".into()],
+            ..SessionConfig::default().insecure()
+        };
+        let err = remote_plain.zenoh_config().unwrap_err().to_string();
+        assert!(err.contains("loopback only"), "{err}");
+    }
+
+    #[test]
+    fn with_a_pki_every_link_is_mutual_tls_and_a_router_gets_access_control() {
+        let dir = tempfile::tempdir().unwrap();
+        let pki = crate::pki::Pki::provision_local(&dir.path().join("pki"), "tidybot").unwrap();
+        let router = SessionConfig::router_on(7447).with_pki(pki.dir());
+        let c = router.zenoh_config_as(Some("sim")).unwrap();
+        assert_eq!(
+            get(&c, "listen/endpoints").to_string(),
+            r#"["tls/127.0.0.1:7447"]"#
+        );
+        assert_eq!(get(&c, "transport/link/tls/enable_mtls"), true);
+        assert_eq!(get(&c, "access_control/default_permission"), "deny");
+        let client = SessionConfig::client_of(7447).with_pki(pki.dir());
+        let c = client.zenoh_config_as(Some("arm")).unwrap();
+        assert_eq!(
+            get(&c, "connect/endpoints").to_string(),
+            r#"["tls/127.0.0.1:7447"]"#
+        );
+        assert_eq!(
+            get(&c, "access_control/enabled"),
+            false,
+            "clients enforce nothing"
+        );
+        let err = client.zenoh_config_as(Some("nobody")).unwrap_err();
+        assert!(err.to_string().contains("no identity `nobody`"), "{err}");
+        assert!(matches!(
+            client.zenoh_config(),
+            Err(SessionError::NoIdentity)
         ));
     }
 }

@@ -138,7 +138,7 @@ fn liveliness_reports_joins_and_deaths() {
 
 #[test]
 fn node_names_obey_key_rules() {
-    let err = bus::Node::open("bad/name", &bus::SessionConfig::default())
+    let err = bus::Node::open("bad/name", &bus::SessionConfig::default().insecure())
         .err()
         .expect("rejected");
     assert!(err.to_string().contains("bad/name"));
@@ -148,8 +148,8 @@ fn node_names_obey_key_rules() {
 fn clients_talk_through_a_router() {
     // The laptop <-> robot set-up: a hub in router mode, every process a client of it.
     let port = bus::session::free_loopback_port().unwrap();
-    let router = bus::SessionConfig::router_on(port);
-    let client = bus::SessionConfig::client_of(port);
+    let router = bus::SessionConfig::router_on(port).insecure();
+    let client = bus::SessionConfig::client_of(port).insecure();
     let _hub = bus::Node::open("hub", &router).unwrap();
     let laptop = bus::Node::open("laptop", &client).unwrap();
     let robot = bus::Node::open("robot", &client).unwrap();
@@ -173,7 +173,7 @@ fn shipped_zenoh_config_files_load_and_never_scout() {
         let path = entry.unwrap().path();
         let cfg = bus::SessionConfig {
             config_file: Some(path.clone()),
-            ..Default::default()
+            ..bus::SessionConfig::default().insecure()
         };
         let z = cfg
             .zenoh_config()

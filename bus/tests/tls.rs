@@ -59,11 +59,11 @@ fn only_identities_of_the_robot_s_ca_can_open_a_session() {
     assert!(client(port, Some(other_pki.dir()), "viewer").is_err());
     let no_certificate = SessionConfig {
         connect: vec![format!("tls/127.0.0.1:{port}")],
-        ..SessionConfig::client_of(port)
+        ..SessionConfig::client_of(port).insecure()
     };
     assert!(Node::open("intruder", &no_certificate).is_err());
     assert!(
-        client(port, None, "intruder").is_err(),
+        Node::open("intruder", &SessionConfig::client_of(port).insecure()).is_err(),
         "plain TCP to the TLS port"
     );
 }

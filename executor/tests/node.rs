@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 
 use bus::msg::tidybot_msgs::{ActionChunk, ArmCommand, BaseCommand, EpisodeEvent, Status};
 use bus::rotation::{quaternion_to_rotation_6d, rotation_6d_to_quaternion};
+use bus::scratch_pki::ScratchPki;
 use bus::session::{free_loopback_port, SessionConfig};
 use bus::time::Time;
 use bus::{Delivery, Node, Qos};
@@ -58,9 +59,11 @@ fn wait_for<T>(mut poll: impl FnMut() -> Option<T>, what: &str) -> T {
 
 #[test]
 fn chunks_become_base_and_arm_commands_in_order() {
+    let pki = ScratchPki::new(&[]).unwrap();
     let port = free_loopback_port().unwrap();
-    let exec_node = Node::open("executor", &SessionConfig::listening_on(port)).unwrap();
-    let policy = Node::open("policy", &SessionConfig::connecting_to(port)).unwrap();
+    let exec_node =
+        Node::open("executor", &pki.session(SessionConfig::listening_on(port))).unwrap();
+    let policy = Node::open("policy", &pki.session(SessionConfig::connecting_to(port))).unwrap();
     let keys = policy.keys().clone();
     let base = policy
         .subscriber::<BaseCommand>(&keys.base_cmd(), Delivery::Fifo(64))
@@ -152,15 +155,17 @@ fn chunks_become_base_and_arm_commands_in_order() {
 fn on_the_wall_clock_only_the_policy_s_episode_is_played_each_row_on_its_due_instant() {
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::Arc;
+    let pki = ScratchPki::new(&[]).unwrap();
     let port = free_loopback_port().unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
+    let executor_session = pki.session(SessionConfig::listening_on(port));
     let executor = std::thread::spawn(move || {
-        let node = Node::open("executor", &SessionConfig::listening_on(port)).unwrap();
+        let node = Node::open("executor", &executor_session).unwrap();
         let mut exec = Executor::new(node, ExecutorConfig::default()).unwrap();
         exec.run(&flag).unwrap();
     });
-    let operator = Node::open("policy", &SessionConfig::connecting_to(port)).unwrap();
+    let operator = Node::open("policy", &pki.session(SessionConfig::connecting_to(port))).unwrap();
     let keys = operator.keys().clone();
     let base = operator
         .subscriber::<BaseCommand>(&keys.base_cmd(), Delivery::Fifo(64))

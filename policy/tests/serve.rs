@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 
 use bus::msg::sensor_msgs::{encodings, Image};
 use bus::msg::tidybot_msgs::{ActionChunk, ArmState, BaseState, Status};
+use bus::scratch_pki::ScratchPki;
 use bus::session::{free_loopback_port, SessionConfig};
 use bus::time::Time;
 use bus::{Camera, Clock, Delivery, Node, Qos};
@@ -24,8 +25,8 @@ struct Robot {
 }
 
 impl Robot {
-    fn new(port: u16) -> Self {
-        let node = Node::open("sim", &SessionConfig::connecting_to(port)).unwrap();
+    fn new(session: &SessionConfig) -> Self {
+        let node = Node::open("sim", session).unwrap();
         let keys = node.keys().clone();
         Self {
             cameras: Camera::ALL
@@ -79,8 +80,10 @@ fn the_server_publishes_stamped_chunks_answers_info_and_reports_bad_inputs() {
     let mut config = PolicyConfig::preset("tiny").unwrap();
     config.n_action_steps = 2;
     let ckpt = common::random_checkpoint(&config, NetworkKind::ConsistencyStudent);
+    let pki = ScratchPki::new(&[]).unwrap();
     let port = free_loopback_port().unwrap();
-    let server_node = Node::open("policy", &SessionConfig::listening_on(port)).unwrap();
+    let server_node =
+        Node::open("policy", &pki.session(SessionConfig::listening_on(port))).unwrap();
     let mut server = PolicyServer::new(
         server_node,
         &ckpt,
@@ -89,7 +92,7 @@ fn the_server_publishes_stamped_chunks_answers_info_and_reports_bad_inputs() {
         &Device::Cpu,
     )
     .unwrap();
-    let robot = Robot::new(port);
+    let robot = Robot::new(&pki.session(SessionConfig::connecting_to(port)));
     let keys = robot.node.keys().clone();
     let chunks = robot
         .node

@@ -13,6 +13,7 @@ use bus::msg::geometry_msgs::Pose;
 use bus::msg::sensor_msgs::Image;
 use bus::msg::tidybot_msgs::{ArmCommand, ArmState, BaseCommand, BaseState, EpisodeEvent, Status};
 use bus::msg::Header;
+use bus::scratch_pki::ScratchPki;
 use bus::session::{free_loopback_port, loopback_endpoint};
 use bus::time::Time;
 use bus::{Camera, Delivery, Node, Publisher, Qos, SessionConfig, Subscriber};
@@ -24,8 +25,9 @@ const REPLAY: &str = env!("CARGO_BIN_EXE_replay");
 struct RecorderProcess(Option<Child>);
 
 impl RecorderProcess {
-    fn spawn(port: u16, rrd_dir: &Path, dataset: &Path) -> Self {
+    fn spawn(pki: &ScratchPki, port: u16, rrd_dir: &Path, dataset: &Path) -> Self {
         let child = Command::new(REPLAY)
+            .env("TIDYBOT_PKI", pki.dir())
             .args([
                 "record",
                 "--mode",
@@ -92,8 +94,8 @@ struct Robot {
 }
 
 impl Robot {
-    fn open(port: u16) -> Self {
-        let node = Node::open("operator", &SessionConfig::router_on(port)).unwrap();
+    fn open(pki: &ScratchPki, port: u16) -> Self {
+        let node = Node::open("operator", &pki.session(SessionConfig::router_on(port))).unwrap();
         let keys = node.keys().clone();
         let camera = |c: Camera| {
             node.publisher(&keys.camera_image(c), Qos::SENSOR_RELIABLE)
@@ -249,9 +251,10 @@ fn recordings_named(dir: &Path, prefix: &str) -> Vec<PathBuf> {
 fn the_recorder_keeps_demonstrations_records_every_episode_and_survives_sigterm_and_sigkill() {
     let tmp = tempfile::tempdir().unwrap();
     let (rrd_dir, dataset) = (tmp.path().join("rrd"), tmp.path().join("demos"));
+    let pki = ScratchPki::new(&[]).unwrap();
     let port = free_loopback_port().unwrap();
-    let mut robot = Robot::open(port);
-    let recorder = RecorderProcess::spawn(port, &rrd_dir, &dataset);
+    let mut robot = Robot::open(&pki, port);
+    let recorder = RecorderProcess::spawn(&pki, port, &rrd_dir, &dataset);
     robot.wait_for_recorder();
 
     // A successful teleoperated demonstration: into the dataset, its recording beside it.
@@ -336,7 +339,7 @@ fn the_recorder_keeps_demonstrations_records_every_episode_and_survives_sigterm_
     assert_eq!(Dataset::open(&dataset).unwrap().episodes().len(), 2);
 
     // A new recorder appends; SIGKILL in the middle of the next episode loses nothing finished.
-    let recorder = RecorderProcess::spawn(port, &rrd_dir, &dataset);
+    let recorder = RecorderProcess::spawn(&pki, port, &rrd_dir, &dataset);
     robot.wait_for_recorder();
     let second = robot.episode(5, 15, "teleop", 3, true);
     assert_eq!(second["dataset_episode"], "2", "{second:?}");

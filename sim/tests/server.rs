@@ -7,21 +7,26 @@ use bus::msg::tidybot_msgs::{
     ArmCommand, ArmState, BaseCommand, BaseState, SimEpisode, SimReset, SimTick, Status,
 };
 use bus::msg::Header;
+use bus::pki::Role;
+use bus::scratch_pki::ScratchPki;
 use bus::{BusError, Camera, Delivery, Node, Qos, SessionConfig};
 use sim::render::palette::is_cube_pixel;
 use sim::server::{BackgroundServer, ServerConfig, Timing};
 
-/// A simulator on a thread listening on a free port, and a client node `ctl` connected to it.
-fn start(config: ServerConfig) -> (BackgroundServer, Node) {
+/// A simulator on a thread listening on a free port, and a client node `ctl` connected to it (both
+/// authenticating with the PKI returned, which must outlive them).
+fn start(config: ServerConfig) -> (BackgroundServer, Node, ScratchPki) {
+    let pki = ScratchPki::new(&[("ctl", Role::Operator)]).unwrap();
     let port = bus::session::free_loopback_port().unwrap();
-    let server = BackgroundServer::spawn(SessionConfig::listening_on(port), config).unwrap();
-    let client = Node::open("ctl", &SessionConfig::connecting_to(port)).unwrap();
+    let server =
+        BackgroundServer::spawn(pki.session(SessionConfig::listening_on(port)), config).unwrap();
+    let client = Node::open("ctl", &pki.session(SessionConfig::connecting_to(port))).unwrap();
     let watch = client.watch_alive().unwrap();
     assert!(
         watch.wait_for("sim", true, Duration::from_secs(10)),
         "sim never came up"
     );
-    (server, client)
+    (server, client, pki)
 }
 
 fn arm_command(joints: [f64; 7], gripper: f64) -> ArmCommand {
@@ -36,7 +41,7 @@ fn arm_command(joints: [f64; 7], gripper: f64) -> ArmCommand {
 
 #[test]
 fn arm_follows_joint_targets_and_cameras_publish() {
-    let (_server, client) = start(ServerConfig::default());
+    let (_server, client, _pki) = start(ServerConfig::default());
     let keys = client.keys().clone();
     let arm_state = client
         .subscriber::<ArmState>(&keys.hw("arm", "state").unwrap(), Delivery::Latest(1))
@@ -81,7 +86,7 @@ fn arm_follows_joint_targets_and_cameras_publish() {
 
 #[test]
 fn base_brakes_when_velocity_commands_stop() {
-    let (_server, client) = start(ServerConfig::default());
+    let (_server, client, _pki) = start(ServerConfig::default());
     let keys = client.keys().clone();
     let state = client
         .subscriber::<BaseState>(&keys.hw("base", "state").unwrap(), Delivery::Latest(1))
@@ -118,7 +123,7 @@ fn base_brakes_when_velocity_commands_stop() {
 
 #[test]
 fn reset_judge_and_bad_requests() {
-    let (_server, client) = start(ServerConfig {
+    let (_server, client, _pki) = start(ServerConfig {
         timing: Timing::Simulated {
             lockstep: vec![],
             lockstep_timeout: Duration::from_secs(1),
@@ -180,7 +185,7 @@ fn reset_judge_and_bad_requests() {
 
 #[test]
 fn lockstep_waits_for_its_client() {
-    let (_server, client) = start(ServerConfig {
+    let (_server, client, _pki) = start(ServerConfig {
         timing: Timing::Simulated {
             lockstep: vec!["ctl".into()],
             lockstep_timeout: Duration::from_secs(30),
@@ -230,8 +235,10 @@ fn lockstep_waits_for_its_client() {
 
 #[test]
 fn sim_serve_runs_as_a_process() {
+    let pki = ScratchPki::new(&[("ctl", Role::Operator)]).unwrap();
     let port = bus::session::free_loopback_port().unwrap();
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_sim"))
+        .env("TIDYBOT_PKI", pki.dir())
         .args([
             "serve",
             "--clock",
@@ -247,7 +254,7 @@ fn sim_serve_runs_as_a_process() {
         .arg(bus::session::loopback_endpoint(port))
         .spawn()
         .expect("sim starts");
-    let client = Node::open("ctl", &SessionConfig::connecting_to(port)).unwrap();
+    let client = Node::open("ctl", &pki.session(SessionConfig::connecting_to(port))).unwrap();
     let up = client
         .watch_alive()
         .unwrap()
@@ -270,7 +277,7 @@ fn sim_serve_runs_as_a_process() {
 
 #[test]
 fn other_nodes_follow_the_simulated_clock() {
-    let (_server, client) = start(ServerConfig {
+    let (_server, client, _pki) = start(ServerConfig {
         timing: Timing::Simulated {
             lockstep: vec![],
             lockstep_timeout: Duration::from_secs(1),

@@ -8,30 +8,35 @@ use std::time::Duration;
 use base::controller::BaseConfig;
 use base::{BaseDaemon, SimBaseDriver};
 use bus::msg::tidybot_msgs::{BaseCommand, BaseState};
+use bus::scratch_pki::ScratchPki;
 use bus::{Delivery, Node, Qos, SessionConfig};
 use sim::server::{BackgroundServer, ServerConfig};
 use teleop::{EpisodeOperator, EpisodeState};
 
 #[test]
 fn episodes_hand_control_to_one_source_at_a_time() {
+    let pki = ScratchPki::new(&[]).unwrap();
     let port = bus::session::free_loopback_port().unwrap();
     let config = ServerConfig {
         task: sim::Task::LiftCube,
         seed: 2,
         ..ServerConfig::default()
     };
-    let _sim = BackgroundServer::spawn(SessionConfig::router_on(port), config).unwrap();
+    let _sim =
+        BackgroundServer::spawn(pki.session(SessionConfig::router_on(port)), config).unwrap();
+    let client = pki.session(SessionConfig::client_of(port));
+    let daemon_session = client.clone();
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
     let daemon = std::thread::spawn(move || {
-        let node = Node::open("base", &SessionConfig::client_of(port)).unwrap();
+        let node = Node::open("base", &daemon_session).unwrap();
         let driver = SimBaseDriver::new(&node).unwrap();
         // Nobody in control until an episode says so.
         BaseDaemon::new(node, driver, BaseConfig::default(), "none")
             .unwrap()
             .run(&flag);
     });
-    let teleop = Node::open("teleop", &SessionConfig::client_of(port)).unwrap();
+    let teleop = Node::open("teleop", &client).unwrap();
     let _alive = teleop.declare_alive().unwrap();
     let keys = teleop.keys().clone();
     let state = teleop
@@ -40,7 +45,7 @@ fn episodes_hand_control_to_one_source_at_a_time() {
     let cmd = teleop
         .publisher::<BaseCommand>(&keys.base_cmd(), Qos::COMMAND)
         .unwrap();
-    let operator_node = Node::open("operator", &SessionConfig::client_of(port)).unwrap();
+    let operator_node = Node::open("operator", &client).unwrap();
     assert!(operator_node
         .watch_alive()
         .unwrap()

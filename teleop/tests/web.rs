@@ -165,6 +165,7 @@ fn teleop_web_starts_as_the_readme_says_and_serves_the_page() {
     drop(http);
     let hub = bus::session::loopback_endpoint(robot.port);
     let mut child = Command::new(env!("CARGO_BIN_EXE_teleop"))
+        .env("TIDYBOT_PKI", robot.pki.dir())
         .args([
             "web",
             "--mode",

@@ -19,6 +19,24 @@ pub fn binary(name: &str) -> PathBuf {
     path
 }
 
+/// The home (`TIDYBOT_HOME`) of every process these tests start: their default PKI is made there on first
+/// use, inside the target directory rather than the user's. Named after the identities it must hold, so a
+/// target directory kept from before a change of `LOCAL_IDENTITIES` gets a new one.
+pub fn test_home() -> PathBuf {
+    use std::hash::{Hash, Hasher};
+    let mut hasher = std::collections::hash_map::DefaultHasher::new();
+    format!("{:?}", bus::pki::LOCAL_IDENTITIES).hash(&mut hasher);
+    PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("tidybot-home-{:016x}", hasher.finish()))
+}
+
+/// `config` authenticating as the processes started here do (their default PKI in [`test_home`]).
+pub fn session(config: bus::SessionConfig) -> bus::SessionConfig {
+    let dir = test_home().join("pki");
+    bus::pki::Pki::provision_local(&dir, bus::keys::DEFAULT_ROBOT).expect("the tests' PKI");
+    config.with_pki(dir)
+}
+
 /// A child process that is killed if the test ends before it exits.
 pub struct Proc(Child);
 
@@ -26,6 +44,10 @@ impl Proc {
     pub fn spawn(program: &std::path::Path, args: &[&str]) -> Self {
         let child = Command::new(program)
             .args(args)
+            // The secure default, in the tests' own home, whatever the environment says.
+            .env("TIDYBOT_HOME", test_home())
+            .env_remove("TIDYBOT_PKI")
+            .env_remove("TIDYBOT_INSECURE")
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
@@ -78,7 +100,7 @@ impl Drop for Proc {
 
 /// A client session of the router on `port`, retried until the router (a process just started) listens.
 pub fn client_when_up(name: &str, port: u16, limit: Duration) -> bus::Node {
-    bus::Node::open_when_up(name, &bus::SessionConfig::client_of(port), limit)
+    bus::Node::open_when_up(name, &session(bus::SessionConfig::client_of(port)), limit)
         .unwrap_or_else(|err| panic!("no router on port {port} after {limit:?}: {err}"))
 }
 

@@ -202,11 +202,12 @@ macro_rules! for_each_example {
     };
 }
 
-/// Two nodes on real Zenoh sessions over loopback: `a` listens on a free port, `b` connects to it.
+/// Two nodes on real Zenoh sessions over loopback: `a` listens on a free port, `b` connects to it. Plain
+/// TCP (`--insecure`): these tests are about the bus's own mechanics; `tests/tls.rs` about its security.
 pub fn node_pair(name_a: &str, name_b: &str) -> (bus::Node, bus::Node) {
     let port = bus::session::free_loopback_port().unwrap();
-    let a = bus::Node::open(name_a, &bus::SessionConfig::listening_on(port)).unwrap();
-    let b = bus::Node::open(name_b, &bus::SessionConfig::connecting_to(port)).unwrap();
+    let a = bus::Node::open(name_a, &bus::SessionConfig::listening_on(port).insecure()).unwrap();
+    let b = bus::Node::open(name_b, &bus::SessionConfig::connecting_to(port).insecure()).unwrap();
     (a, b)
 }
 

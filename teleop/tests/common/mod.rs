@@ -15,6 +15,8 @@ use base::controller::BaseConfig;
 use base::{BaseDaemon, SimBaseDriver};
 use bus::msg::geometry_msgs::Point;
 use bus::msg::tidybot_msgs::{ArmState, BaseState};
+use bus::pki::Role;
+use bus::scratch_pki::ScratchPki;
 use bus::{Delivery, Node, SessionConfig, Subscriber};
 use sim::server::{BackgroundServer, ServerConfig};
 
@@ -28,25 +30,31 @@ pub struct SimRobot {
     observer: Node,
     daemons: Vec<JoinHandle<()>>,
     _sim: BackgroundServer,
+    /// Every session here authenticates with it (and a test's processes can, through `pki.args()`).
+    pub pki: ScratchPki,
 }
 
 impl SimRobot {
     /// `lift_cube` on scene `seed`; returns once both daemons are alive and the arm reports.
     pub fn start(seed: u64) -> Self {
+        let pki = ScratchPki::new(&[("observer", Role::Viewer)]).unwrap();
         let port = bus::session::free_loopback_port().unwrap();
         let config = ServerConfig {
             task: sim::Task::LiftCube,
             seed,
             ..ServerConfig::default()
         };
-        let sim = BackgroundServer::spawn(SessionConfig::router_on(port), config).unwrap();
+        let sim =
+            BackgroundServer::spawn(pki.session(SessionConfig::router_on(port)), config).unwrap();
+        let client = pki.session(SessionConfig::client_of(port));
         let stop = Arc::new(AtomicBool::new(false));
         let daemons = ["base", "arm"]
             .into_iter()
             .map(|name| {
                 let flag = stop.clone();
+                let session = client.clone();
                 std::thread::spawn(move || {
-                    let node = Node::open(name, &SessionConfig::client_of(port)).unwrap();
+                    let node = Node::open(name, &session).unwrap();
                     if name == "base" {
                         let driver = SimBaseDriver::new(&node).unwrap();
                         BaseDaemon::new(node, driver, BaseConfig::default(), "none")
@@ -61,7 +69,7 @@ impl SimRobot {
                 })
             })
             .collect();
-        let observer = Node::open("observer", &SessionConfig::client_of(port)).unwrap();
+        let observer = Node::open("observer", &client).unwrap();
         let keys = observer.keys().clone();
         let base_state = observer
             .subscriber::<BaseState>(&keys.base_state(), Delivery::Latest(1))
@@ -78,6 +86,7 @@ impl SimRobot {
             observer,
             daemons,
             _sim: sim,
+            pki,
         };
         robot.wait_alive(&["base", "arm"]);
         robot.tool_at_start = robot
@@ -103,7 +112,7 @@ impl SimRobot {
 
     /// A client session on the robot's router.
     pub fn client(&self) -> SessionConfig {
-        SessionConfig::client_of(self.port)
+        self.pki.session(SessionConfig::client_of(self.port))
     }
 
     /// The newest base and arm states (after letting the daemons report for `settle`).
