@@ -1,6 +1,7 @@
 //! `stack pki` as the README runs it: `init` makes the CA and the stack's identities with private keys
 //! only their owner reads, `issue` adds one for another machine, `list` names them with their roles, and
-//! a second `init` over the first is refused.
+//! a second `init` over the first is refused. A daemon with `--insecure` off loopback, or with no PKI on a
+//! network address, refuses to start; on loopback its first start makes the default PKI.
 
 use std::os::unix::fs::PermissionsExt;
 use std::process::Command;
@@ -56,4 +57,58 @@ fn pki_init_issue_and_list_as_the_readme_says() {
     // An unknown role is a clap error, not a panic.
     let bad = stack(&["pki", "issue", "x", "--role", "god", "--dir", dir]);
     assert_eq!(bad.status.code(), Some(2));
+}
+
+/// A workspace binary built next to `stack`.
+fn sibling(name: &str) -> std::path::PathBuf {
+    std::path::PathBuf::from(env!("CARGO_BIN_EXE_stack")).with_file_name(name)
+}
+
+#[test]
+fn insecure_off_loopback_is_refused_and_without_it_a_first_start_makes_the_default_pki() {
+    let home = tempfile::tempdir().unwrap();
+    let port = bus::session::free_loopback_port().unwrap();
+    let run = |args: &[&str]| {
+        Command::new(sibling("sim"))
+            .args(args)
+            .env("TIDYBOT_HOME", home.path())
+            .env_remove("TIDYBOT_PKI")
+            .env_remove("TIDYBOT_INSECURE")
+            .output()
+            .expect("sim runs")
+    };
+    let everywhere = format!("tcp/0.0.0.0:{port}");
+    let refused = run(&[
+        "serve",
+        "--insecure",
+        "--listen",
+        &everywhere,
+        "--max-wall-s",
+        "5",
+    ]);
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success(), "{stderr}");
+    assert!(stderr.contains("loopback only"), "{stderr}");
+    // Secure, on another machine's address, with no PKI: refused too, saying where one comes from.
+    let remote = run(&["serve", "--listen", &everywhere, "--max-wall-s", "5"]);
+    let stderr = String::from_utf8_lossy(&remote.stderr);
+    assert!(!remote.status.success(), "{stderr}");
+    assert!(stderr.contains("stack pki issue"), "{stderr}");
+    assert!(
+        !home.path().join("pki").exists(),
+        "no CA made for a networked robot"
+    );
+    // On loopback the first start makes the default PKI, with every identity of the stack.
+    let local = bus::session::loopback_endpoint(port);
+    let first = run(&["serve", "--listen", &local, "--max-wall-s", "1"]);
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    let pki = bus::pki::Pki::open(&home.path().join("pki")).unwrap();
+    assert_eq!(
+        pki.identities().unwrap().len(),
+        bus::pki::LOCAL_IDENTITIES.len()
+    );
 }
