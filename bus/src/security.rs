@@ -4,12 +4,11 @@
 //! the README's commands just work). Plain TCP only with `--insecure`, and only on loopback: anyone who can
 //! reach a plain-TCP router can drive the robot.
 
-use std::collections::BTreeMap;
 use std::net::{IpAddr, SocketAddr};
 use std::path::{Path, PathBuf};
 use std::sync::Once;
 
-use crate::pki::{Identity, Pki, Role};
+use crate::pki::{Identity, Pki};
 use crate::session::SessionError;
 
 /// What a session's links will be.
@@ -17,11 +16,9 @@ use crate::session::SessionError;
 pub enum LinkSecurity {
     /// Plain TCP (`--insecure`), loopback only.
     Plain,
-    /// Mutual TLS as `identity`; a router also admits its clients by `identities` (their roles).
-    Tls {
-        identity: Identity,
-        identities: BTreeMap<String, Role>,
-    },
+    /// Mutual TLS as `identity`, from `pki` (where a router finds the roles it admits its clients by; a
+    /// laptop's copy may hold only `ca.pem` and its own identity).
+    Tls { identity: Identity, pki: Pki },
 }
 
 /// `$TIDYBOT_HOME/pki`, else `$XDG_DATA_HOME/tidybot/pki`, else `~/.local/share/tidybot/pki`.
@@ -118,7 +115,7 @@ pub fn resolve(
     };
     Ok(LinkSecurity::Tls {
         identity: pki.identity(name)?,
-        identities: pki.identities()?,
+        pki,
     })
 }
 

@@ -250,11 +250,7 @@ impl SessionConfig {
                 &endpoints,
             )?,
         };
-        if let LinkSecurity::Tls {
-            identity,
-            identities,
-        } = &link
-        {
+        if let LinkSecurity::Tls { identity, pki } = &link {
             // Every link is TLS: the same addresses, another protocol.
             for key in ["listen/endpoints", "connect/endpoints"] {
                 if let Some(value) = config
@@ -270,7 +266,7 @@ impl SessionConfig {
             }
             // The robot's router admits each identity to what its role may do, nothing else.
             if self.mode == Some(Mode::Router) {
-                let acl = crate::acl::access_control(&self.robot, identities);
+                let acl = crate::acl::access_control(&self.robot, &pki.identities()?);
                 set(&mut config, "access_control", acl.to_string())?;
             }
         }
