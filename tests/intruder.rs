@@ -136,7 +136,7 @@ fn on_the_default_bring_up_the_intruder_cannot_move_the_robot() {
     let arm = observer
         .subscriber::<ArmState>(&observer.keys().arm_state(), Delivery::Latest(1))
         .unwrap();
-    let pki = common::test_home().join("pki");
+    let pki = common::test_pki();
     let file = |p: &str| pki.join(p).display().to_string();
     let robot_ca = file("ca.pem");
     let another = tempfile::tempdir().unwrap();

@@ -325,6 +325,28 @@ impl Pki {
         self.identity(name)
     }
 
+    /// A TLS server certificate and its key (PEM) for `hosts` (DNS names or IP addresses), signed by this
+    /// CA, not a bus identity: for a web page the robot serves (`teleop web`), which a phone that trusts the
+    /// robot's CA then opens without a warning. Needs `ca.key`; nothing is written.
+    pub fn server_certificate(&self, hosts: &[String]) -> Result<(String, String), PkiError> {
+        let ca_key_path = self.dir.join(CA_KEY);
+        let ca_key_pem = std::fs::read_to_string(&ca_key_path).map_err(|e| io(&ca_key_path, e))?;
+        let issuer = Issuer::new(
+            ca_params(&self.registry()?.robot)?,
+            KeyPair::from_pem(&ca_key_pem)?,
+        );
+        let key = KeyPair::generate()?;
+        let mut params = CertificateParams::new(hosts.to_vec())?;
+        params.distinguished_name.push(
+            DnType::CommonName,
+            hosts.first().cloned().unwrap_or_default(),
+        );
+        params.extended_key_usages = vec![ExtendedKeyUsagePurpose::ServerAuth];
+        validity(&mut params, NODE_VALID_DAYS);
+        let cert = params.signed_by(&key, &issuer)?;
+        Ok((cert.pem(), key.serialize_pem()))
+    }
+
     /// The files of identity `name`, which must have been issued (here, or copied here).
     pub fn identity(&self, name: &str) -> Result<Identity, PkiError> {
         check_name(name)?;

@@ -12,6 +12,8 @@ use replay::rrd::EpisodeRecorder;
 use replay::{DatasetWriter, Episode, Frame, RgbImage};
 use sim::episode::{run_expert_episode, EpisodeOptions};
 use sim::Task;
+use teleop::web::PageSecurity;
+use teleop::web_security::{hosts_for, PageCertificate, PairingToken};
 
 #[derive(Parser)]
 #[command(
@@ -25,11 +27,22 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Serves the phone page: open http://ADDRESS/ on the phone (WebXR needs a secure context: localhost, or
-    /// HTTPS in front of this), or on a desktop for on-screen controls.
+    /// Serves the phone page over HTTPS: open the address it prints (with its pairing token) on the phone,
+    /// or on a desktop for on-screen controls.
     Web {
         #[command(flatten)]
         station: StationArgs,
+        /// The page's certificate (PEM; default: one signed by the robot's CA where this machine holds its
+        /// key, else a self-signed one).
+        #[arg(long, value_name = "FILE", requires = "tls_key")]
+        tls_cert: Option<PathBuf>,
+        /// The page certificate's private key (PEM).
+        #[arg(long, value_name = "FILE", requires = "tls_cert")]
+        tls_key: Option<PathBuf>,
+        /// A host name the phone reaches this machine by (e.g. `robot.local`), for the certificate
+        /// (repeatable; the listen address is always in it).
+        #[arg(long = "page-host", value_name = "NAME")]
+        page_hosts: Vec<String>,
         /// Where the page's HTTP server listens (loopback by default; the phone's network interface to
         /// use a phone). Not `--listen`: that is the bus session's endpoint.
         #[arg(
@@ -88,13 +101,35 @@ const FPS: f64 = 10.0;
 
 fn main() -> Result<()> {
     match Cli::parse().command {
-        Command::Web { station, http } => {
+        Command::Web {
+            station,
+            http,
+            tls_cert,
+            tls_key,
+            page_hosts,
+        } => {
             bus::logging::init();
             let node = bus::Node::open(teleop::web::CONTROLLER, &station.session)?;
             let task = station.task.to_string();
-            let server = teleop::web::WebTeleop::spawn(http, node, &task, station.seed)?;
-            // Flushed at once: a supervisor (or a test) waits for this line to know the page is up.
-            eprintln!("teleop page on http://{}/", server.address());
+            let certificate = match (tls_cert, tls_key) {
+                (Some(cert), Some(key)) => PageCertificate::from_files(&cert, &key)?,
+                _ => {
+                    let pki = match &station.session.pki {
+                        Some(dir) => Some(dir.clone()),
+                        None => bus::security::default_pki_dir().ok(),
+                    };
+                    PageCertificate::for_hosts(pki.as_deref(), &hosts_for(http, &page_hosts))?
+                }
+            };
+            let origin = certificate.origin.clone();
+            let security = PageSecurity {
+                certificate,
+                token: PairingToken::generate(),
+            };
+            let server = teleop::web::WebTeleop::spawn(http, security, node, &task, station.seed)?;
+            // Flushed at once: a supervisor (or a test) waits for this line to know the page is up. The
+            // token is the page's one secret: it is printed here for the operator, and never logged.
+            eprintln!("teleop page ({origin} certificate) on {}", server.url());
             server.wait();
             Ok(())
         }

@@ -31,6 +31,8 @@ pub struct StationStatus {
     pub received: u64,
     pub stale: u64,
     pub malformed: u64,
+    /// Page requests and sockets refused: no pairing token, or another Origin.
+    pub refused: u64,
     pub commands_sent: u64,
     pub episode: String,
     pub episode_index: u32,

@@ -1,4 +1,5 @@
-//! `teleop web`: the phone page and its WebSocket (axum). The page streams the phone's pose (WebXR), the
+//! `teleop web`: the phone page and its WebSocket (axum), over HTTPS, for whoever holds the pairing token
+//! (`web_security`). The page streams the phone's pose (WebXR), the
 //! clutch thumb, the mode and the gripper slider; this side turns them into base and arm targets
 //! (`clutch`), publishes them as the `teleop` controller, and runs the episode buttons through the episode
 //! state machine. Messages older than `MAX_AGE_MS` on the server's clock (the page estimates the offset from
@@ -11,7 +12,8 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::State;
-use axum::response::{Html, IntoResponse};
+use axum::http::{HeaderMap, StatusCode, Uri};
+use axum::response::{Html, IntoResponse, Response};
 use axum::routing::get;
 use axum::{Json, Router};
 use bus::Node;
@@ -20,6 +22,7 @@ use serde::Deserialize;
 use crate::clutch::{DevicePose, Mode};
 pub use crate::station::{EpisodeAction, StationStatus, CONTROLLER};
 use crate::station::{Sample, Station};
+use crate::web_security::{same_origin, PageCertificate, PairingToken, TlsListener};
 
 /// Teleop samples older than this are dropped (stack.md: 2.5 policy periods).
 pub const MAX_AGE_MS: f64 = 250.0;
@@ -106,23 +109,69 @@ impl Web {
 
 type Shared = Arc<Mutex<Web>>;
 
+/// What every handler reads: the station, and the token a request must carry.
+#[derive(Clone)]
+struct App {
+    station: Shared,
+    token: PairingToken,
+}
+
+impl App {
+    /// Whether `uri` carries the pairing token (`?token=...`).
+    fn paired(&self, uri: &Uri) -> bool {
+        uri.query()
+            .unwrap_or_default()
+            .split('&')
+            .filter_map(|pair| pair.strip_prefix("token="))
+            .any(|given| self.token.matches(given))
+    }
+}
+
+fn refused(why: &'static str) -> Response {
+    (StatusCode::FORBIDDEN, why).into_response()
+}
+
+const NO_TOKEN: &str =
+    "open the address `teleop web` printed at start: it carries the pairing token";
+
 fn lock(station: &Shared) -> std::sync::MutexGuard<'_, Web> {
     // A panic mid-message cannot leave the station half-updated in a way that matters more than stopping.
     station.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-async fn page() -> Html<&'static str> {
-    Html(PAGE)
+async fn page(State(app): State<App>, uri: Uri) -> Response {
+    if !app.paired(&uri) {
+        return refused(NO_TOKEN);
+    }
+    Html(PAGE).into_response()
 }
 
-async fn status(State(station): State<Shared>) -> Json<StationStatus> {
+async fn status(State(app): State<App>, uri: Uri) -> Response {
+    if !app.paired(&uri) {
+        return refused(NO_TOKEN);
+    }
+    let station = app.station.clone();
     let s = tokio::task::spawn_blocking(move || lock(&station).station.status())
         .await
         .unwrap_or_default();
-    Json(s)
+    Json(s).into_response()
 }
 
-async fn websocket(ws: WebSocketUpgrade, State(station): State<Shared>) -> impl IntoResponse {
+async fn websocket(
+    ws: WebSocketUpgrade,
+    State(app): State<App>,
+    uri: Uri,
+    headers: HeaderMap,
+) -> Response {
+    if !app.paired(&uri) {
+        lock(&app.station).station.status.refused += 1;
+        return refused(NO_TOKEN);
+    }
+    if !same_origin(&headers) {
+        lock(&app.station).station.status.refused += 1;
+        return refused("this page's socket opens only from the page itself (Origin check)");
+    }
+    let station = app.station.clone();
     ws.on_upgrade(move |socket| session(socket, station))
 }
 
@@ -147,9 +196,16 @@ async fn session(mut socket: WebSocket, station: Shared) {
     }
 }
 
+/// How the page is served: over TLS with `certificate`, to whoever shows `token`.
+pub struct PageSecurity {
+    pub certificate: PageCertificate,
+    pub token: PairingToken,
+}
+
 /// The page server on its own runtime thread; it stops when this is dropped.
 pub struct WebTeleop {
     address: SocketAddr,
+    token: PairingToken,
     station: Shared,
     shutdown: Option<tokio::sync::oneshot::Sender<()>>,
     thread: Option<std::thread::JoinHandle<()>>,
@@ -157,7 +213,13 @@ pub struct WebTeleop {
 
 impl WebTeleop {
     /// Serves on `listen` (port 0: any free one) as node `node`, episodes of `task` from scene `first_seed`.
-    pub fn spawn(listen: SocketAddr, node: Node, task: &str, first_seed: u64) -> Result<Self> {
+    pub fn spawn(
+        listen: SocketAddr,
+        security: PageSecurity,
+        node: Node,
+        task: &str,
+        first_seed: u64,
+    ) -> Result<Self> {
         let station: Shared = Arc::new(Mutex::new(Web {
             station: Station::new(node, task, first_seed)?,
             start: Instant::now(),
@@ -170,12 +232,20 @@ impl WebTeleop {
         let listener = runtime
             .block_on(tokio::net::TcpListener::bind(listen))
             .with_context(|| format!("listening on {listen}"))?;
-        let address = listener.local_addr()?;
+        let listener = {
+            let _inside = runtime.enter();
+            TlsListener::new(listener, &security.certificate)?
+        };
+        let address = axum::serve::Listener::local_addr(&listener)?;
+        let token = security.token;
         let app = Router::new()
             .route("/", get(page))
             .route("/status", get(status))
             .route("/ws", get(websocket))
-            .with_state(station.clone());
+            .with_state(App {
+                station: station.clone(),
+                token: token.clone(),
+            });
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();
         let thread = std::thread::spawn(move || {
             runtime.block_on(async move {
@@ -191,6 +261,7 @@ impl WebTeleop {
         });
         Ok(Self {
             address,
+            token,
             station,
             shutdown: Some(tx),
             thread: Some(thread),
@@ -199,6 +270,11 @@ impl WebTeleop {
 
     pub fn address(&self) -> SocketAddr {
         self.address
+    }
+
+    /// The page's address with its pairing token: what the operator opens on the phone.
+    pub fn url(&self) -> String {
+        format!("https://{}/?token={}", self.address, self.token.as_str())
     }
 
     pub fn status(&self) -> StationStatus {

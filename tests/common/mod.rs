@@ -30,11 +30,17 @@ pub fn test_home() -> PathBuf {
         .join(format!("tidybot-home-{:016x}", hasher.finish()))
 }
 
-/// `config` authenticating as the processes started here do (their default PKI in [`test_home`]).
-pub fn session(config: bus::SessionConfig) -> bus::SessionConfig {
+/// The PKI of [`test_home`], made by this test process (so it holds the identities this build names, not
+/// those of whichever child process got there first).
+pub fn test_pki() -> PathBuf {
     let dir = test_home().join("pki");
     bus::pki::Pki::provision_local(&dir, bus::keys::DEFAULT_ROBOT).expect("the tests' PKI");
-    config.with_pki(dir)
+    dir
+}
+
+/// `config` authenticating as the processes started here do (their default PKI in [`test_home`]).
+pub fn session(config: bus::SessionConfig) -> bus::SessionConfig {
+    config.with_pki(test_pki())
 }
 
 /// A child process that is killed if the test ends before it exits.
@@ -42,6 +48,7 @@ pub struct Proc(Child);
 
 impl Proc {
     pub fn spawn(program: &std::path::Path, args: &[&str]) -> Self {
+        test_pki();
         let child = Command::new(program)
             .args(args)
             // The secure default, in the tests' own home, whatever the environment says.
