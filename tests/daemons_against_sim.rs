@@ -53,10 +53,10 @@ fn base_and_arm_daemons_drive_the_simulated_robot_across_processes() {
         .msg
         .tool_pose;
     let base_cmd = teleop
-        .publisher::<BaseCommand>(&keys.base_cmd(), Qos::COMMAND)
+        .publisher::<BaseCommand>(&keys.base_cmd_from("teleop").unwrap(), Qos::COMMAND)
         .unwrap();
     let arm_cmd = teleop
-        .publisher::<ArmCommand>(&keys.arm_cmd(), Qos::COMMAND)
+        .publisher::<ArmCommand>(&keys.arm_cmd_from("teleop").unwrap(), Qos::COMMAND)
         .unwrap();
     let base_target = [1.0, 0.0, 0.0];
     let tool_target = [

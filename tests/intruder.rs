@@ -2,15 +2,15 @@
 //! and our `.msg` files, nothing of ours), against the robot side started as the README starts it (`sim
 //! serve`, `base run`, `arm run`). On a plain-TCP bring-up (`--insecure`) it takes the arm, which shows that
 //! its messages are ones the daemons act on; on the default bring-up it cannot open a session without a
-//! certificate of the robot's CA, and with a viewer's certificate its START, e-stop reset and arm commands
-//! change nothing.
+//! certificate of the robot's CA, and with a viewer's certificate its START, e-stop reset, arm and base
+//! commands change nothing.
 
 mod common;
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use bus::msg::tidybot_msgs::{ArmState, Status};
+use bus::msg::tidybot_msgs::{ArmState, BaseState, Status};
 use bus::session::loopback_endpoint;
 use bus::Delivery;
 use common::{binary, Proc};
@@ -76,26 +76,52 @@ fn intrude(port: u16, args: &[&str]) -> serde_json::Value {
         .unwrap_or_else(|e| panic!("{e}: {stdout}"))
 }
 
-/// The arm's joints now, and the largest change of any joint over what `during` does.
-fn arm_motion(arm: &bus::Subscriber<ArmState>, during: impl FnOnce()) -> f64 {
-    let before = arm
-        .latest_within(Duration::from_secs(10))
-        .expect("arm state flows")
+/// How much the robot moved while `during` ran: the largest change of any arm joint (rad), and the base's
+/// largest speed (m/s) and change of pose (m or rad; its odometry restarts at each START).
+struct Motion {
+    joints: f64,
+    base_speed: f64,
+    base_pose: f64,
+}
+
+fn motion(observer: &bus::Node, during: impl FnOnce()) -> Motion {
+    let keys = observer.keys();
+    let arm = observer
+        .subscriber::<ArmState>(&keys.arm_state(), Delivery::Fifo(4096))
+        .unwrap();
+    let base = observer
+        .subscriber::<BaseState>(&keys.base_state(), Delivery::Fifo(4096))
+        .unwrap();
+    let first = |what| -> bus::Received<ArmState> {
+        arm.recv_timeout(Duration::from_secs(10))
+            .unwrap_or_else(|| panic!("no arm state {what}"))
+    };
+    let before = first("before").msg.position;
+    let base_before = base
+        .recv_timeout(Duration::from_secs(10))
+        .expect("base state flows")
         .msg
-        .position;
+        .pose;
     during();
     // What was commanded last has had half a second to act.
     std::thread::sleep(Duration::from_millis(500));
-    let after = arm
-        .latest_within(Duration::from_secs(10))
-        .expect("arm state flows")
-        .msg
-        .position;
-    before
-        .iter()
-        .zip(after)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0, f64::max)
+    let arms = arm.drain();
+    let bases = base.drain();
+    let after = arms.last().map(|r| r.msg.position).unwrap_or(before);
+    let largest = |pairs: &mut dyn Iterator<Item = f64>| pairs.fold(0.0, f64::max);
+    Motion {
+        joints: largest(&mut before.iter().zip(after).map(|(a, b)| (a - b).abs())),
+        base_speed: largest(
+            &mut bases
+                .iter()
+                .map(|r| r.msg.velocity[0].hypot(r.msg.velocity[1])),
+        ),
+        base_pose: largest(
+            &mut bases
+                .iter()
+                .flat_map(|r| (0..3).map(move |i| (r.msg.pose[i] - base_before[i]).abs())),
+        ),
+    }
 }
 
 #[test]
@@ -105,14 +131,11 @@ fn on_plain_tcp_the_intruder_takes_the_arm() {
         let plain = bus::SessionConfig::client_of(port).insecure();
         bus::Node::open_when_up("observer", &plain, Duration::from_secs(60)).unwrap()
     });
-    let arm = observer
-        .subscriber::<ArmState>(&observer.keys().arm_state(), Delivery::Latest(1))
-        .unwrap();
     let status = observer
         .subscriber::<Status>(&observer.keys().status("arm").unwrap(), Delivery::Fifo(256))
         .unwrap();
     let mut summary = serde_json::Value::Null;
-    let moved = arm_motion(&arm, || summary = intrude(port, &["--seconds", "2"]));
+    let moved = motion(&observer, || summary = intrude(port, &["--seconds", "2"]));
     assert_eq!(summary["opened"], true, "{summary}");
     let said: Vec<String> = status
         .drain()
@@ -120,9 +143,11 @@ fn on_plain_tcp_the_intruder_takes_the_arm() {
         .map(|r| format!("{}: {}", r.msg.code, r.msg.message))
         .collect();
     assert!(
-        moved > 0.05,
-        "the daemons act on the intruder's messages over plain TCP (moved {moved} rad; the arm said \
-         {said:?})"
+        moved.joints > 0.05 && moved.base_speed > 0.05,
+        "the daemons act on the intruder's messages over plain TCP (arm moved {} rad, base up to {} m/s; \
+         the arm said {said:?})",
+        moved.joints,
+        moved.base_speed
     );
 }
 
@@ -133,9 +158,6 @@ fn on_the_default_bring_up_the_intruder_cannot_move_the_robot() {
     let (_robot, observer) = robot_side(port, &[], || {
         common::client_when_up("recorder", port, Duration::from_secs(60))
     });
-    let arm = observer
-        .subscriber::<ArmState>(&observer.keys().arm_state(), Delivery::Latest(1))
-        .unwrap();
     let pki = common::test_pki();
     let file = |p: &str| pki.join(p).display().to_string();
     let robot_ca = file("ca.pem");
@@ -183,7 +205,7 @@ fn on_the_default_bring_up_the_intruder_cannot_move_the_robot() {
     let (cert, key) = (file("nodes/viewer/cert.pem"), file("nodes/viewer/key.pem"));
     let started = Instant::now();
     let mut summary = serde_json::Value::Null;
-    let moved = arm_motion(&arm, || {
+    let moved = motion(&observer, || {
         summary = intrude(
             port,
             &[
@@ -204,7 +226,9 @@ fn on_the_default_bring_up_the_intruder_cannot_move_the_robot() {
     assert!(summary["published"].as_u64().unwrap() > 50, "{summary}");
     assert!(started.elapsed() >= Duration::from_secs(2));
     assert!(
-        moved < 1e-6,
-        "a viewer's commands never reach the arm (moved {moved} rad)"
+        moved.joints < 1e-6 && moved.base_pose < 1e-6,
+        "a viewer's commands never reach the daemons (arm moved {} rad, base {})",
+        moved.joints,
+        moved.base_pose
     );
 }

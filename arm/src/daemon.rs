@@ -39,7 +39,7 @@ impl<D: ArmDriver> ArmDaemon<D> {
         let keys = node.keys().clone();
         Ok(Self {
             guard: Guard::new(&node, controller, config.command_timeout_s)?,
-            commands: node.subscriber(&keys.arm_cmd(), Delivery::Fifo(64))?,
+            commands: node.subscriber(&keys.arm_cmd_any(), Delivery::Fifo(64))?,
             deferred: DeferredCommands::new(config.lockstep),
             state: node.publisher(&keys.arm_state(), Qos::STREAM)?,
             controller: ArmController::new(config),
@@ -86,7 +86,7 @@ impl<D: ArmDriver> ArmDaemon<D> {
         self.controller.observe(&feedback);
         for received in self.deferred.due(self.commands.drain(), now) {
             let cmd = received.msg;
-            if !self.guard.admit(now, &cmd.source) {
+            if !self.guard.admit(now, &received.key, &cmd.source) {
                 continue;
             }
             match self.controller.check(&cmd) {

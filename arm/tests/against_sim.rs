@@ -67,7 +67,9 @@ fn setup() -> Setup {
     let status = observer
         .subscriber(&keys.status("arm").unwrap(), Delivery::Fifo(64))
         .unwrap();
-    let cmd = teleop.publisher(&keys.arm_cmd(), Qos::COMMAND).unwrap();
+    let cmd = teleop
+        .publisher(&keys.arm_cmd_from("teleop").unwrap(), Qos::COMMAND)
+        .unwrap();
     let alive = teleop.declare_alive().unwrap();
     assert!(observer
         .watch_alive()

@@ -40,7 +40,7 @@ impl<D: BaseDriver> BaseDaemon<D> {
         let keys = node.keys().clone();
         Ok(Self {
             guard: Guard::new(&node, controller, config.command_timeout_s)?,
-            commands: node.subscriber(&keys.base_cmd(), Delivery::Fifo(64))?,
+            commands: node.subscriber(&keys.base_cmd_any(), Delivery::Fifo(64))?,
             deferred: DeferredCommands::new(config.lockstep),
             state: node.publisher(&keys.base_state(), Qos::STREAM)?,
             feedback_timeout: Duration::from_millis(200),
@@ -100,7 +100,7 @@ impl<D: BaseDriver> BaseDaemon<D> {
         self.controller.observe(&feedback);
         for received in self.deferred.due(self.commands.drain(), now) {
             let cmd = received.msg;
-            if !self.guard.admit(now, &cmd.source) {
+            if !self.guard.admit(now, &received.key, &cmd.source) {
                 continue;
             }
             match self.controller.check(&cmd) {

@@ -103,7 +103,7 @@ impl Rig {
     ) -> (Node, Publisher<BaseCommand>, bus::liveliness::AliveToken) {
         let node = Node::open(name, &self.client).unwrap();
         let publisher = node
-            .publisher(&node.keys().base_cmd(), Qos::COMMAND)
+            .publisher(&node.keys().base_cmd_from(name).unwrap(), Qos::COMMAND)
             .unwrap();
         let token = node.declare_alive().unwrap();
         assert!(self
@@ -279,6 +279,31 @@ fn only_the_controller_moves_the_base_and_others_are_counted() {
         .find(|s| s.code == "not_controller")
         .expect("a not_controller status");
     assert!(ignored.values.iter().any(|kv| kv.key == "count"));
+
+    // The policy, on its own key, claiming to be the teleoperator: refused by the key it came on.
+    stream(
+        &cmd,
+        &command(BaseCommand::MODE_VELOCITY, "teleop", [0.3, 0.0, 0.0]),
+        Duration::from_millis(800),
+    );
+    assert_eq!(rig.latest().pose, start_pose);
+    let codes: Vec<String> = rig.status.drain().into_iter().map(|r| r.msg.code).collect();
+    assert!(codes.iter().any(|c| c == "source_mismatch"), "{codes:?}");
+    // And on the teleoperator's key, where the router lets only `teleop` publish: nothing arrives.
+    let node = Node::open("policy", &rig.client).unwrap();
+    let forged = node
+        .publisher::<BaseCommand>(&node.keys().base_cmd_from("teleop").unwrap(), Qos::COMMAND)
+        .unwrap();
+    stream(
+        &forged,
+        &command(BaseCommand::MODE_VELOCITY, "teleop", [0.3, 0.0, 0.0]),
+        Duration::from_millis(800),
+    );
+    assert_eq!(
+        rig.latest().pose,
+        start_pose,
+        "a forged teleop command moved the base"
+    );
 }
 
 #[test]

@@ -6,7 +6,9 @@
 //! which key, and which may *call* (query) or *answer* (reply) which service. Declaring subscribers,
 //! queryables and liveliness tokens, and receiving what one subscribed to, is open to every authenticated
 //! identity: reading is not the hazard, and zenoh needs those declarations to route at all. Each identity
-//! may publish its own status only (`<robot>/status/<name>`).
+//! may publish its own status only (`<robot>/status/<name>`), and a controller its own commands only
+//! (`<robot>/{base,arm}/cmd/<name>`, or those of whom it speaks for, [`SPEAKS_FOR`]): so the key a daemon
+//! reads a command from names its sender as the router authenticated it.
 
 use std::collections::BTreeMap;
 
@@ -14,13 +16,22 @@ use serde_json::{json, Value};
 
 use crate::pki::Role;
 
-/// The keys (below `<robot>/`) a role may publish on.
+/// Identities that send commands in another's name: the executor plays the policy server's chunks on the
+/// robot, so its commands are the policy's (`source: policy`, on `<robot>/{base,arm}/cmd/policy`).
+pub const SPEAKS_FOR: [(&str, &str); 1] = [("executor", "policy")];
+
+/// Whether a role's identities send base and arm commands (each on its own keys).
+pub fn drives(role: Role) -> bool {
+    matches!(role, Role::Controller | Role::Station)
+}
+
+/// The keys (below `<robot>/`) a role may publish on, besides its own commands where it [`drives`].
 pub fn publishes(role: Role) -> &'static [&'static str] {
     // Every lock-stepped node answers the simulator's ticks on sim/ack; anyone may engage the e-stop
     // (`estop`), operators alone reset it (`estop/reset`).
     match role {
         Role::Operator => &["episode/event", "estop", "estop/reset", "sim/ack"],
-        Role::Controller => &["base/cmd", "arm/cmd", "policy/chunk", "estop", "sim/ack"],
+        Role::Controller => &["policy/chunk", "estop", "sim/ack"],
         Role::Driver => &[
             "hw/base/state",
             "hw/arm/state",
@@ -37,14 +48,7 @@ pub fn publishes(role: Role) -> &'static [&'static str] {
             "sim/ack",
         ],
         Role::Viewer => &["estop", "sim/ack"],
-        Role::Station => &[
-            "episode/event",
-            "estop",
-            "estop/reset",
-            "sim/ack",
-            "base/cmd",
-            "arm/cmd",
-        ],
+        Role::Station => &["episode/event", "estop", "estop/reset", "sim/ack"],
     }
 }
 
@@ -137,7 +141,7 @@ pub fn access_control(robot: &str, identities: &BTreeMap<String, Role>) -> Value
         role_rules.extend(["declare".to_string(), "receive".to_string()]);
         policies.push(json!({ "rules": role_rules, "subjects": [format!("role-{name}")] }));
     }
-    for name in identities.keys() {
+    for (name, role) in identities {
         let id = format!("own-status-{name}");
         rules.push(rule(
             &id,
@@ -145,8 +149,25 @@ pub fn access_control(robot: &str, identities: &BTreeMap<String, Role>) -> Value
             &["ingress"],
             vec![format!("{robot}/status/{name}")],
         ));
+        let mut own = vec![id];
+        if drives(*role) {
+            let id = format!("own-commands-{name}");
+            let sources = std::iter::once(name.as_str()).chain(
+                SPEAKS_FOR
+                    .iter()
+                    .filter(|(who, _)| who == name)
+                    .map(|(_, whom)| *whom),
+            );
+            let keys = sources
+                .flat_map(|source| {
+                    ["base", "arm"].map(|part| format!("{robot}/{part}/cmd/{source}"))
+                })
+                .collect();
+            rules.push(rule(&id, &["put"], &["ingress"], keys));
+            own.push(id);
+        }
         subjects.push(json!({ "id": format!("identity-{name}"), "cert_common_names": [name] }));
-        policies.push(json!({ "rules": [id], "subjects": [format!("identity-{name}")] }));
+        policies.push(json!({ "rules": own, "subjects": [format!("identity-{name}")] }));
     }
     json!({
         "enabled": true,
@@ -172,9 +193,11 @@ mod tests {
             Role::Station,
         ] {
             let p = publishes(role);
-            let drives = matches!(role, Role::Controller | Role::Station);
             let operates = matches!(role, Role::Operator | Role::Station);
-            assert_eq!(p.contains(&"arm/cmd"), drives, "{role:?}");
+            assert!(
+                !p.iter().any(|k| k.contains("cmd") && !k.starts_with("hw/")),
+                "{role:?}"
+            );
             assert_eq!(p.contains(&"episode/event"), operates, "{role:?}");
             assert_eq!(p.contains(&"hw/arm/cmd"), role == Role::Daemon, "{role:?}");
             assert!(p.contains(&"estop"), "{role:?} may engage the e-stop");
@@ -182,10 +205,25 @@ mod tests {
         }
         let ids = BTreeMap::from([
             ("policy".to_string(), Role::Controller),
+            ("executor".to_string(), Role::Controller),
             ("viewer".to_string(), Role::Viewer),
         ]);
         let acl = access_control("tidybot", &ids);
         assert_eq!(acl["default_permission"], "deny");
+        let own_commands = |name: &str| -> Vec<String> {
+            let rules = acl["rules"].as_array().unwrap();
+            let rule = rules
+                .iter()
+                .find(|r| r["id"] == format!("own-commands-{name}"));
+            rule.map(|r| serde_json::from_value(r["key_exprs"].clone()).unwrap())
+                .unwrap_or_default()
+        };
+        assert_eq!(
+            own_commands("policy"),
+            ["tidybot/base/cmd/policy", "tidybot/arm/cmd/policy"]
+        );
+        assert!(own_commands("executor").contains(&"tidybot/arm/cmd/policy".to_string()));
+        assert!(own_commands("viewer").is_empty());
         // It parses as zenoh's own configuration.
         let mut config = zenoh::Config::default();
         config

@@ -101,14 +101,26 @@ impl Keys {
     pub fn base_state(&self) -> String {
         self.fixed("base", "state")
     }
-    pub fn base_cmd(&self) -> String {
-        self.fixed("base", "cmd")
+    /// Where controller `source` sends base commands: `<robot>/base/cmd/<source>`. The router lets only that
+    /// identity (or one that speaks for it, `bus::acl::SPEAKS_FOR`) publish there, so over the default
+    /// (authenticated) bus the key vouches for the command's `source` (docs/security.md).
+    pub fn base_cmd_from(&self, source: &str) -> Result<String, KeyError> {
+        self.named("base/cmd", source)
+    }
+    /// Every controller's base commands: `<robot>/base/cmd/*` (the daemon, the recorder).
+    pub fn base_cmd_any(&self) -> String {
+        format!("{}/base/cmd/*", self.robot)
     }
     pub fn arm_state(&self) -> String {
         self.fixed("arm", "state")
     }
-    pub fn arm_cmd(&self) -> String {
-        self.fixed("arm", "cmd")
+    /// Where controller `source` sends arm commands: `<robot>/arm/cmd/<source>` (as [`Keys::base_cmd_from`]).
+    pub fn arm_cmd_from(&self, source: &str) -> Result<String, KeyError> {
+        self.named("arm/cmd", source)
+    }
+    /// Every controller's arm commands: `<robot>/arm/cmd/*`.
+    pub fn arm_cmd_any(&self) -> String {
+        format!("{}/arm/cmd/*", self.robot)
     }
     pub fn policy_chunk(&self) -> String {
         self.fixed("policy", "chunk")
@@ -165,6 +177,10 @@ impl Keys {
     pub fn alive(&self, node: &str) -> Result<String, KeyError> {
         self.named("alive", node)
     }
+    /// The controller a command key belongs to: its last element (`<robot>/arm/cmd/<source>`).
+    pub fn command_source(key: &str) -> Option<&str> {
+        key.rsplit_once('/').map(|(_, source)| source)
+    }
     /// Every node's liveliness token: `<robot>/alive/*`.
     pub fn alive_any(&self) -> String {
         format!("{}/alive/*", self.robot)
@@ -181,9 +197,19 @@ mod tests {
         assert_eq!(k.camera_image(Camera::Wrist), "tidybot/camera/wrist/image");
         assert_eq!(k.camera_image(Camera::Base), "tidybot/camera/base/image");
         assert_eq!(k.base_state(), "tidybot/base/state");
-        assert_eq!(k.base_cmd(), "tidybot/base/cmd");
+        assert_eq!(
+            k.base_cmd_from("teleop").unwrap(),
+            "tidybot/base/cmd/teleop"
+        );
+        assert_eq!(k.base_cmd_any(), "tidybot/base/cmd/*");
         assert_eq!(k.arm_state(), "tidybot/arm/state");
-        assert_eq!(k.arm_cmd(), "tidybot/arm/cmd");
+        assert_eq!(k.arm_cmd_from("policy").unwrap(), "tidybot/arm/cmd/policy");
+        assert_eq!(k.arm_cmd_any(), "tidybot/arm/cmd/*");
+        assert_eq!(
+            Keys::command_source("tidybot/arm/cmd/policy"),
+            Some("policy")
+        );
+        assert!(k.arm_cmd_from("a/b").is_err(), "a source is one element");
         assert_eq!(k.policy_chunk(), "tidybot/policy/chunk");
         assert_eq!(k.episode_event(), "tidybot/episode/event");
         assert_eq!(k.estop(), "tidybot/estop");
@@ -195,7 +221,7 @@ mod tests {
     #[test]
     fn robot_name_comes_from_config() {
         let k = Keys::new("bot-2").unwrap();
-        assert_eq!(k.base_cmd(), "bot-2/base/cmd");
+        assert_eq!(k.base_cmd_any(), "bot-2/base/cmd/*");
     }
 
     #[test]

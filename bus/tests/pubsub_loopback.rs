@@ -16,7 +16,7 @@ fn typed_messages_arrive_stamped_and_sequenced() {
     let (a, b) = common::node_pair("sender", "receiver");
     let clock = ManualClock::starting_at(Time::from_secs_f64(100.0));
     let a = a.with_clock(std::sync::Arc::new(clock.clone()));
-    let key = a.keys().base_cmd();
+    let key = a.keys().base_cmd_from("sender").unwrap();
     let sub = b
         .subscriber::<BaseCommand>(&key, Delivery::Fifo(64))
         .unwrap();
@@ -44,7 +44,7 @@ fn typed_messages_arrive_stamped_and_sequenced() {
         );
         let meta = got.meta.expect("stream metadata");
         assert_eq!(meta.seq, i);
-        assert_eq!(got.key, "tidybot/base/cmd");
+        assert_eq!(got.key, "tidybot/base/cmd/sender");
     }
     let stats = sub.stats();
     assert_eq!((stats.received, stats.lost, stats.decode_errors), (3, 0, 0));

@@ -121,17 +121,25 @@ fn the_router_lets_each_identity_do_what_its_role_may_and_nothing_else() {
     let patience = Duration::from_secs(5);
     let refused = Duration::from_millis(1500);
 
-    // Arm commands: the controller's arrive, the viewer's never do.
+    // Arm commands: the controller's arrive on the keys of whom it speaks for (the executor: the
+    // policy's), on nobody else's; the viewer's never do.
+    let from = |source: &str| keys.arm_cmd_from(source).unwrap();
     assert!(reaches::<ArmCommand>(
         &executor,
         &arm,
-        &keys.arm_cmd(),
+        &from("policy"),
         patience
+    ));
+    assert!(!reaches::<ArmCommand>(
+        &executor,
+        &arm,
+        &from("teleop"),
+        refused
     ));
     assert!(!reaches::<ArmCommand>(
         &viewer,
         &arm,
-        &keys.arm_cmd(),
+        &from("viewer"),
         refused
     ));
     // Episode events (who is in charge): the operator's only.

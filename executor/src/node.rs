@@ -1,5 +1,6 @@
 //! The executor as a bus node: chunks in on `<robot>/policy/chunk`, one action per policy period out as a
-//! base pose target on `<robot>/base/cmd` and a tool pose + gripper on `<robot>/arm/cmd` (source `policy`),
+//! base pose target on `<robot>/base/cmd/policy` and a tool pose + gripper on `<robot>/arm/cmd/policy` (source
+//! `policy`),
 //! refusals and counters on `<robot>/status/executor`.
 //!
 //! On the wall clock (`run`) it wakes on the period grid of the chunk in charge, so each row goes out at its
@@ -96,8 +97,9 @@ impl Executor {
             events: node.subscriber(&keys.episode_event(), Delivery::Fifo(64))?,
             episode_start: Time::ZERO,
             timing: PlayTiming::default(),
-            base: node.publisher(&keys.base_cmd(), Qos::COMMAND)?,
-            arm: node.publisher(&keys.arm_cmd(), Qos::COMMAND)?,
+            // On the source's own keys, which the router lets this identity use for it (bus::acl::SPEAKS_FOR).
+            base: node.publisher(&keys.base_cmd_from(&config.source)?, Qos::COMMAND)?,
+            arm: node.publisher(&keys.arm_cmd_from(&config.source)?, Qos::COMMAND)?,
             status: node.publisher(&keys.status(NODE_NAME)?, Qos::STREAM)?,
             // Subscribed to the ticks before going alive: the simulator waits for us from then on.
             lockstep: config.lockstep.then(|| Lockstep::new(&node)).transpose()?,

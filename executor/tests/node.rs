@@ -66,10 +66,10 @@ fn chunks_become_base_and_arm_commands_in_order() {
     let policy = Node::open("policy", &pki.session(SessionConfig::connecting_to(port))).unwrap();
     let keys = policy.keys().clone();
     let base = policy
-        .subscriber::<BaseCommand>(&keys.base_cmd(), Delivery::Fifo(64))
+        .subscriber::<BaseCommand>(&keys.base_cmd_any(), Delivery::Fifo(64))
         .unwrap();
     let arm = policy
-        .subscriber::<ArmCommand>(&keys.arm_cmd(), Delivery::Fifo(64))
+        .subscriber::<ArmCommand>(&keys.arm_cmd_any(), Delivery::Fifo(64))
         .unwrap();
     let status = policy
         .subscriber::<Status>(&keys.status("executor").unwrap(), Delivery::Fifo(64))
@@ -168,7 +168,7 @@ fn on_the_wall_clock_only_the_policy_s_episode_is_played_each_row_on_its_due_ins
     let operator = Node::open("policy", &pki.session(SessionConfig::connecting_to(port))).unwrap();
     let keys = operator.keys().clone();
     let base = operator
-        .subscriber::<BaseCommand>(&keys.base_cmd(), Delivery::Fifo(64))
+        .subscriber::<BaseCommand>(&keys.base_cmd_any(), Delivery::Fifo(64))
         .unwrap();
     let events = operator
         .publisher::<EpisodeEvent>(&keys.episode_event(), Qos::COMMAND)

@@ -99,8 +99,8 @@ pub fn run_on_bus(
         Newest::new(node.subscriber::<BaseState>(&keys.base_state(), Delivery::Latest(1))?);
     let mut arm_state =
         Newest::new(node.subscriber::<ArmState>(&keys.arm_state(), Delivery::Latest(1))?);
-    let base = node.publisher::<BaseCommand>(&keys.base_cmd(), Qos::COMMAND)?;
-    let arm = node.publisher::<ArmCommand>(&keys.arm_cmd(), Qos::COMMAND)?;
+    let base = node.publisher::<BaseCommand>(&keys.base_cmd_from(CONTROLLER)?, Qos::COMMAND)?;
+    let arm = node.publisher::<ArmCommand>(&keys.arm_cmd_from(CONTROLLER)?, Qos::COMMAND)?;
     // The daemons obey a controller only while it is alive.
     let _alive = node.declare_alive()?;
     let watch = node.watch_alive()?;

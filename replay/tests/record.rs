@@ -110,8 +110,12 @@ impl Robot {
             arm: node
                 .publisher(&keys.arm_state(), Qos::SENSOR_RELIABLE)
                 .unwrap(),
-            base_cmd: node.publisher(&keys.base_cmd(), Qos::COMMAND).unwrap(),
-            arm_cmd: node.publisher(&keys.arm_cmd(), Qos::COMMAND).unwrap(),
+            base_cmd: node
+                .publisher(&keys.base_cmd_from("teleop").unwrap(), Qos::COMMAND)
+                .unwrap(),
+            arm_cmd: node
+                .publisher(&keys.arm_cmd_from("teleop").unwrap(), Qos::COMMAND)
+                .unwrap(),
             recorded: node
                 .subscriber(&keys.status("recorder").unwrap(), Delivery::Fifo(16))
                 .unwrap(),

@@ -48,8 +48,15 @@ impl Guard {
         events
     }
 
-    /// Whether a command from `source` counts; if not, says so on the status topic.
-    pub fn admit(&mut self, now: Time, source: &str) -> bool {
+    /// Whether a command that arrived on `key` and says it is from `source` counts; if not, says why on the
+    /// status topic. The key's last element is who sent it, as the router authenticated it (only that
+    /// identity may publish there), so a `source` that names anyone else is refused.
+    pub fn admit(&mut self, now: Time, key: &str, source: &str) -> bool {
+        if bus::Keys::command_source(key) != Some(source) {
+            let message = format!("command on `{key}` says it is from `{source}`: ignored");
+            self.status.warn(now, "source_mismatch", &message);
+            return false;
+        }
         if self.authority.accepts(source) {
             return true;
         }

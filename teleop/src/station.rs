@@ -69,8 +69,8 @@ impl Station {
     pub fn new(node: Node, task: &str, first_seed: u64) -> Result<Self> {
         let keys = node.keys().clone();
         Ok(Self {
-            base_cmd: node.publisher(&keys.base_cmd(), Qos::COMMAND)?,
-            arm_cmd: node.publisher(&keys.arm_cmd(), Qos::COMMAND)?,
+            base_cmd: node.publisher(&keys.base_cmd_from(CONTROLLER)?, Qos::COMMAND)?,
+            arm_cmd: node.publisher(&keys.arm_cmd_from(CONTROLLER)?, Qos::COMMAND)?,
             _alive: node.declare_alive()?,
             base_state: Newest::new(node.subscriber(&keys.base_state(), Delivery::Latest(1))?),
             arm_state: Newest::new(node.subscriber(&keys.arm_state(), Delivery::Latest(1))?),

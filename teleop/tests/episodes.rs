@@ -43,7 +43,7 @@ fn episodes_hand_control_to_one_source_at_a_time() {
         .subscriber::<BaseState>(&keys.base_state(), Delivery::Latest(1))
         .unwrap();
     let cmd = teleop
-        .publisher::<BaseCommand>(&keys.base_cmd(), Qos::COMMAND)
+        .publisher::<BaseCommand>(&keys.base_cmd_from("teleop").unwrap(), Qos::COMMAND)
         .unwrap();
     let operator_node = Node::open("operator", &client).unwrap();
     assert!(operator_node

@@ -1,7 +1,7 @@
 """An intruder on the robot's bus, as an outsider would write one: eclipse-zenoh, rosbags and our bus/msg/ .msg
 files, nothing of ours. It tries to take the arm: a liveliness token under its own name, an EpisodeEvent START
-naming itself the controller, an e-stop reset, then ArmCommand MODE_JOINTS with itself as the source,
-repeated for a while.
+naming itself the controller, an e-stop reset, then ArmCommand MODE_JOINTS and BaseCommand MODE_VELOCITY with
+itself as the source (on its own command keys, as docs/security.md describes), repeated for a while.
 
 usage: intruder.py --msg-dir bus/msg --endpoint tcp/127.0.0.1:PORT [--name NAME] [--ca CA --cert C --key K]
   [--try-open-only]
@@ -102,14 +102,22 @@ def main():
                          tool_pose=Pose(position=Point(x=0.0, y=0.0, z=0.0),
                                         orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)),
                          joints=np.array(JOINTS, dtype=np.float64), gripper=1.0)
+    BaseCommand = types["tidybot_msgs/msg/BaseCommand"]
+    drive = BaseCommand(header=header, mode=1, source=args.name,
+                        target=np.array([0.2, 0.0, 0.0], dtype=np.float64))
     published = 0
+    time.sleep(0.3)  # the token reaches the daemons first: they follow only a controller that is alive
     deadline = time.time() + args.seconds
-    put("episode/event", "tidybot_msgs/msg/EpisodeEvent", start)
-    put("estop/reset", "tidybot_msgs/msg/EStop", reset)
-    published += 2
+    next_start = 0.0
     while time.time() < deadline:
-        put("arm/cmd", "tidybot_msgs/msg/ArmCommand", command)
-        published += 1
+        if time.time() >= next_start:  # again and again, as a determined intruder would
+            put("episode/event", "tidybot_msgs/msg/EpisodeEvent", start)
+            put("estop/reset", "tidybot_msgs/msg/EStop", reset)
+            published += 2
+            next_start = time.time() + 0.5
+        put(f"arm/cmd/{args.name}", "tidybot_msgs/msg/ArmCommand", command)
+        put(f"base/cmd/{args.name}", "tidybot_msgs/msg/BaseCommand", drive)
+        published += 2
         time.sleep(0.02)
     token.undeclare()
     session.close()

@@ -128,8 +128,8 @@ impl Recorder {
             unpaired: BTreeMap::new(),
             base: History::new(&node, &keys.base_state())?,
             arm: History::new(&node, &keys.arm_state())?,
-            base_cmd: History::new(&node, &keys.base_cmd())?,
-            arm_cmd: History::new(&node, &keys.arm_cmd())?,
+            base_cmd: History::new(&node, &keys.base_cmd_any())?,
+            arm_cmd: History::new(&node, &keys.arm_cmd_any())?,
             chunks: node.subscriber(&keys.policy_chunk(), Delivery::Fifo(256))?,
             status: node.publisher(&keys.status(NODE_NAME)?, Qos::COMMAND)?,
             lockstep: if config.lockstep {
