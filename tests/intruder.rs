@@ -7,26 +7,13 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use bus::msg::tidybot_msgs::{ArmState, BaseState, Status};
 use bus::session::loopback_endpoint;
 use bus::Delivery;
 use common::{binary, Proc};
-
-fn python() -> PathBuf {
-    if let Ok(p) = std::env::var("TIDYBOT_PYTHON") {
-        return p.into();
-    }
-    let venv = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python");
-    assert!(
-        venv.exists(),
-        "{} not found: run scripts/setup-python.sh (the README's test command does)",
-        venv.display()
-    );
-    venv
-}
 
 /// The robot's side on `port`, each process with `extra` flags (`--insecure`, or none: the default): the
 /// simulator as the router, then, once `observer` (opened by `open`) reaches it, the daemons as its clients.
@@ -58,7 +45,7 @@ fn robot_side(
 /// Runs the intruder with `args`; returns its JSON summary.
 fn intrude(port: u16, args: &[&str]) -> serde_json::Value {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/intruder.py");
-    let out = std::process::Command::new(python())
+    let out = std::process::Command::new(replay::verify::default_python())
         .arg(script)
         .arg("--msg-dir")
         .arg(bus::msg::msg_dir())

@@ -33,8 +33,8 @@ pub fn with_our_reader(root: &Path) -> Result<(usize, usize)> {
     Ok((dataset.episodes().len(), frames))
 }
 
-/// The Python with pyarrow: `TIDYBOT_PYTHON`, else the repository's `.venv` (made by
-/// `scripts/setup-python.sh`), else `python3`.
+/// The Python with the test checkers (pyarrow, rosbags, eclipse-zenoh): `TIDYBOT_PYTHON`, else the
+/// repository's `.venv` (made by `scripts/setup-python.sh`), else `python3`.
 pub fn default_python() -> PathBuf {
     if let Ok(p) = std::env::var("TIDYBOT_PYTHON") {
         return p.into();
