@@ -39,7 +39,8 @@ impl<D: ArmDriver> ArmDaemon<D> {
         let keys = node.keys().clone();
         Ok(Self {
             guard: Guard::new(&node, controller, config.command_timeout_s)?,
-            commands: node.subscriber(&keys.arm_cmd_any(), Delivery::Fifo(64))?,
+            // The newest few of each source: a flood from one cannot starve the controller in charge.
+            commands: node.subscriber(&keys.arm_cmd_any(), Delivery::NewestPerKey(8))?,
             deferred: DeferredCommands::new(config.lockstep),
             state: node.publisher(&keys.arm_state(), Qos::STREAM)?,
             controller: ArmController::new(config),

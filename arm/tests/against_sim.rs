@@ -25,6 +25,8 @@ struct Setup {
     cmd: Publisher<ArmCommand>,
     state: Subscriber<ArmState>,
     status: Subscriber<Status>,
+    /// How another client joins the robot's bus.
+    client: SessionConfig,
     /// Last: every session above authenticates with it.
     _pki: ScratchPki,
 }
@@ -88,6 +90,7 @@ fn setup() -> Setup {
         cmd,
         state,
         status,
+        client,
         _pki: pki,
     }
 }
@@ -280,5 +283,78 @@ fn silence_holds_the_arm_and_estop_latches() {
     assert!(
         distance(&s.latest().tool_pose, target) < 0.005,
         "the arm did not resume after the reset"
+    );
+}
+
+#[test]
+fn a_flood_from_another_source_does_not_starve_the_controller_in_charge() {
+    // The daemon keeps the newest few commands of each source: a second controller identity sending as
+    // fast as it can on its own key pushes out only its own, and the teleoperator's stream still drives.
+    let s = setup();
+    let home = s.latest().tool_pose;
+    let target = [
+        home.position.x - 0.1,
+        home.position.y - 0.15,
+        home.position.z - 0.15,
+    ];
+    let flooder = Node::open("policy", &s.client).unwrap();
+    let states = flooder
+        .subscriber::<ArmState>(&flooder.keys().arm_state(), Delivery::Fifo(4096))
+        .unwrap();
+    let flood = flooder
+        .publisher::<ArmCommand>(
+            &flooder.keys().arm_cmd_from("policy").unwrap(),
+            Qos::COMMAND,
+        )
+        .unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let flooding = {
+        let stop = stop.clone();
+        let mut spoof = tool_command(
+            [home.position.x, home.position.y, home.position.z + 0.2],
+            [1.0, 0.0, 0.0, 0.0],
+        );
+        spoof.source = "policy".into();
+        std::thread::spawn(move || {
+            let mut sent = 0u64;
+            while !stop.load(Ordering::Relaxed) {
+                flood.publish(&mut spoof).unwrap();
+                sent += 1;
+            }
+            sent
+        })
+    };
+    let started = std::time::Instant::now();
+    s.stream(
+        &tool_command(target, [1.0, 0.0, 0.0, 0.0]),
+        Duration::from_secs(3),
+    );
+    stop.store(true, Ordering::Relaxed);
+    let rate = flooding.join().unwrap() as f64 / started.elapsed().as_secs_f64();
+    // How long since the daemon last applied one of the teleoperator's commands (sent every 50 ms), after
+    // the first half second: with every one applied, under 50 ms plus a control period or two (here about
+    // 0.04 s at a 22 kHz flood; with the oldest-first inbox of before, 0.33 s).
+    let mut ages: Vec<f64> = states
+        .drain()
+        .into_iter()
+        .filter(|r| r.arrived > started + Duration::from_millis(500))
+        .map(|r| r.msg.command_age_s)
+        .collect();
+    ages.sort_by(f64::total_cmp);
+    let p95 = ages[ages.len() * 95 / 100];
+    assert!(
+        p95 < 0.1,
+        "under a flood of {rate:.0} commands/s the teleoperator's commands are applied late or not at \
+         all: 95th percentile of the command age {p95:.3} s over {} states",
+        ages.len()
+    );
+    let error = distance(&s.latest().tool_pose, target);
+    assert!(
+        error < 0.005,
+        "under a flood of {rate:.0} commands/s the tool is {error} m from the teleoperator's target"
+    );
+    assert!(
+        s.codes().iter().any(|c| c == "not_controller"),
+        "the flood reached the daemon"
     );
 }

@@ -40,7 +40,8 @@ impl<D: BaseDriver> BaseDaemon<D> {
         let keys = node.keys().clone();
         Ok(Self {
             guard: Guard::new(&node, controller, config.command_timeout_s)?,
-            commands: node.subscriber(&keys.base_cmd_any(), Delivery::Fifo(64))?,
+            // The newest few of each source: a flood from one cannot starve the controller in charge.
+            commands: node.subscriber(&keys.base_cmd_any(), Delivery::NewestPerKey(8))?,
             deferred: DeferredCommands::new(config.lockstep),
             state: node.publisher(&keys.base_state(), Qos::STREAM)?,
             feedback_timeout: Duration::from_millis(200),

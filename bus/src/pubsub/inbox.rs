@@ -11,12 +11,21 @@ pub enum Delivery {
     Fifo(usize),
     /// Keep the newest `n` (sensor data, state); older ones are dropped and counted.
     Latest(usize),
+    /// Keep the newest `n` of each key (commands on `<robot>/arm/cmd/<source>`: one source per key), at
+    /// most [`MAX_KEYS`] keys' worth: a flood from one source pushes out only its own older samples, never
+    /// another's, and never a new one.
+    NewestPerKey(usize),
 }
+
+/// How many keys' worth a [`Delivery::NewestPerKey`] inbox holds before it drops the oldest sample of all
+/// (a flood spread over many keys, which the router's access control allows only on `--insecure`).
+pub const MAX_KEYS: usize = 16;
 
 impl Delivery {
     fn capacity(self) -> usize {
         match self {
             Delivery::Fifo(n) | Delivery::Latest(n) => n.max(1),
+            Delivery::NewestPerKey(n) => n.max(1) * MAX_KEYS,
         }
     }
 }
@@ -25,14 +34,23 @@ pub(crate) struct Inbox<T> {
     queue: Mutex<VecDeque<T>>,
     ready: Condvar,
     delivery: Delivery,
+    /// The key of an item, for [`Delivery::NewestPerKey`].
+    key_of: fn(&T) -> &str,
 }
 
 impl<T> Inbox<T> {
+    /// An inbox whose items have no key ([`Delivery::NewestPerKey`] then keeps the newest overall).
     pub fn new(delivery: Delivery) -> Self {
+        Self::keyed(delivery, |_| "")
+    }
+
+    /// An inbox whose items' keys `key_of` reads.
+    pub fn keyed(delivery: Delivery, key_of: fn(&T) -> &str) -> Self {
         Self {
             queue: Mutex::new(VecDeque::new()),
             ready: Condvar::new(),
             delivery,
+            key_of,
         }
     }
 
@@ -44,17 +62,26 @@ impl<T> Inbox<T> {
     /// Queues `item`; returns true when an item was dropped to respect the capacity.
     pub fn push(&self, item: T) -> bool {
         let mut q = self.lock();
-        let dropped = if q.len() >= self.delivery.capacity() {
+        let mut dropped = false;
+        if let Delivery::NewestPerKey(n) = self.delivery {
+            let key = (self.key_of)(&item);
+            let same: Vec<usize> = (0..q.len())
+                .filter(|&i| (self.key_of)(&q[i]) == key)
+                .collect();
+            if same.len() >= n.max(1) {
+                q.remove(same[0]);
+                dropped = true;
+            }
+        }
+        if q.len() >= self.delivery.capacity() {
             match self.delivery {
                 Delivery::Fifo(_) => return true,
-                Delivery::Latest(_) => {
+                Delivery::Latest(_) | Delivery::NewestPerKey(_) => {
                     q.pop_front();
-                    true
+                    dropped = true;
                 }
             }
-        } else {
-            false
-        };
+        }
         q.push_back(item);
         drop(q);
         self.ready.notify_one();
@@ -89,6 +116,43 @@ impl<T> Inbox<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_flood_on_one_key_never_pushes_out_another_key_s_samples() {
+        let inbox: Inbox<(String, u32)> = Inbox::keyed(Delivery::NewestPerKey(2), |(k, _)| k);
+        inbox.push(("cmd/teleop".into(), 1));
+        let mut dropped = 0;
+        for i in 0..10_000 {
+            dropped += inbox.push(("cmd/intruder".into(), i)) as u32;
+        }
+        inbox.push(("cmd/teleop".into(), 2));
+        assert_eq!(dropped, 9_998, "the flood drops only its own older samples");
+        let got = inbox.drain();
+        let teleop: Vec<u32> = got
+            .iter()
+            .filter(|(k, _)| k == "cmd/teleop")
+            .map(|x| x.1)
+            .collect();
+        let flood: Vec<u32> = got
+            .iter()
+            .filter(|(k, _)| k == "cmd/intruder")
+            .map(|x| x.1)
+            .collect();
+        assert_eq!(
+            teleop,
+            [1, 2],
+            "the controller's samples, in order, the newest included"
+        );
+        assert_eq!(flood, [9_998, 9_999], "the flood's newest two");
+        // Spread over more keys than it holds, the oldest of all go first.
+        let inbox: Inbox<(String, u32)> = Inbox::keyed(Delivery::NewestPerKey(1), |(k, _)| k);
+        for i in 0..(MAX_KEYS as u32 + 5) {
+            inbox.push((format!("k{i}"), i));
+        }
+        let got = inbox.drain();
+        assert_eq!(got.len(), MAX_KEYS);
+        assert_eq!(got.last().unwrap().1, MAX_KEYS as u32 + 4);
+    }
 
     #[test]
     fn fifo_keeps_the_oldest_and_reports_drops() {

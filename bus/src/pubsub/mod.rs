@@ -200,7 +200,7 @@ impl<M: Message> Subscriber<M> {
         key: &str,
         delivery: Delivery,
     ) -> Result<Self, BusError> {
-        let inbox = Arc::new(Inbox::new(delivery));
+        let inbox = Arc::new(Inbox::keyed(delivery, |r: &Received<M>| r.key.as_str()));
         let stats = Arc::new(StreamStats::default());
         let burst = BurstLog::new(Duration::from_secs(1));
         let expected_encoding = encoding_of::<M>().to_string();
