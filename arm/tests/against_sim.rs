@@ -271,7 +271,8 @@ fn silence_holds_the_arm_and_estop_latches() {
         source: "test".into(),
         ..Default::default()
     };
-    // A reset on the engage key does nothing; on its own key it frees the arm.
+    // A reset on the engage key does nothing; on its own key it resets the e-stop, but the arm stays
+    // still under the same commands until an operator starts an episode again.
     estop.publish(&mut reset).unwrap();
     s.stream(&tool_command(target, q), Duration::from_millis(400));
     assert_eq!(s.latest().mode, ArmState::MODE_ESTOP);
@@ -279,10 +280,32 @@ fn silence_holds_the_arm_and_estop_latches() {
         .publisher::<bus::msg::tidybot_msgs::EStop>(&teleop.keys().estop_reset(), Qos::COMMAND)
         .unwrap();
     reset_key.publish(&mut reset).unwrap();
+    s.codes();
+    s.stream(&tool_command(target, q), Duration::from_millis(600));
+    let after_reset = s.latest();
+    assert_eq!(after_reset.mode, ArmState::MODE_ESTOP);
+    assert_eq!(
+        after_reset.position, held.position,
+        "moved after a reset alone"
+    );
+    assert!(
+        s.codes().iter().any(|c| c == "estop_reset_awaiting_start"),
+        "no reason given"
+    );
+    let mut start = bus::msg::tidybot_msgs::EpisodeEvent {
+        kind: bus::msg::tidybot_msgs::EpisodeEvent::START,
+        controller: "teleop".into(),
+        ..Default::default()
+    };
+    teleop
+        .publisher(&teleop.keys().episode_event(), Qos::COMMAND)
+        .unwrap()
+        .publish(&mut start)
+        .unwrap();
     s.stream(&tool_command(target, q), Duration::from_secs(3));
     assert!(
         distance(&s.latest().tool_pose, target) < 0.005,
-        "the arm did not resume after the reset"
+        "the arm did not resume after the reset and a START"
     );
 }
 

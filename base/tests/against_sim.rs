@@ -339,7 +339,8 @@ fn watchdog_brakes_when_commands_stop_and_estop_latches() {
         source: "test".into(),
         ..Default::default()
     };
-    // A reset on the engage key does nothing; on its own key it frees the base.
+    // A reset on the engage key does nothing; on its own key it resets the e-stop, but the base stays
+    // still under the same commands until an operator starts an episode again.
     estop.publish(&mut reset).unwrap();
     stream(&cmd, &drive, Duration::from_millis(400));
     assert_eq!(rig.latest().mode, BaseState::MODE_ESTOP);
@@ -347,9 +348,27 @@ fn watchdog_brakes_when_commands_stop_and_estop_latches() {
         .publisher(&node.keys().estop_reset(), Qos::COMMAND)
         .unwrap();
     reset_key.publish(&mut reset).unwrap();
+    rig.codes();
+    stream(&cmd, &drive, Duration::from_millis(600));
+    let after_reset = rig.latest();
+    assert_eq!(after_reset.mode, BaseState::MODE_ESTOP);
+    assert_eq!(after_reset.pose, held, "moved after a reset alone");
+    assert!(rig
+        .codes()
+        .iter()
+        .any(|c| c == "estop_reset_awaiting_start"));
+    let mut start = bus::msg::tidybot_msgs::EpisodeEvent {
+        kind: bus::msg::tidybot_msgs::EpisodeEvent::START,
+        controller: "teleop".into(),
+        ..Default::default()
+    };
+    node.publisher(&node.keys().episode_event(), Qos::COMMAND)
+        .unwrap()
+        .publish(&mut start)
+        .unwrap();
     stream(&cmd, &drive, Duration::from_millis(800));
     assert!(
         rig.latest().velocity[0] > 0.2,
-        "the base did not move after the reset"
+        "the base did not move after the reset and a START"
     );
 }

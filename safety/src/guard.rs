@@ -20,6 +20,8 @@ pub enum Stop {
 pub struct Guard {
     authority: Authority,
     estop: EStopLatch,
+    /// Reset from an e-stop and no START since: still stopped (ISO 13850: a reset alone restarts nothing).
+    awaiting_start: bool,
     watchdog: Watchdog,
     status: StatusReporter,
 }
@@ -30,13 +32,15 @@ impl Guard {
         Ok(Self {
             authority: Authority::new(node, controller)?,
             estop: EStopLatch::new(node)?,
+            awaiting_start: false,
             watchdog: Watchdog::new(command_timeout_s),
             status: StatusReporter::new(node, 1.0)?,
         })
     }
 
     /// Applies episode events (handovers) and returns them; a START or RESET also clears the watchdog, so
-    /// nothing moves in a new episode before its first command.
+    /// nothing moves in a new episode before its first command. A START also ends the wait after an e-stop
+    /// reset.
     pub fn poll_events(&mut self) -> Vec<EpisodeEvent> {
         let events = self.authority.poll();
         if events
@@ -44,6 +48,9 @@ impl Guard {
             .any(|e| e.kind == EpisodeEvent::START || e.kind == EpisodeEvent::RESET)
         {
             self.watchdog.clear();
+        }
+        if events.iter().any(|e| e.kind == EpisodeEvent::START) {
+            self.awaiting_start = false;
         }
         events
     }
@@ -82,6 +89,18 @@ impl Guard {
     /// rest needs no watchdog).
     pub fn stop(&mut self, now: Time, moving: bool) -> Option<Stop> {
         if self.estop.poll() {
+            self.awaiting_start = true;
+            return Some(Stop::EStop);
+        }
+        if self.awaiting_start {
+            // Reset, but nothing restarts until an operator starts an episode again.
+            if moving {
+                self.status.warn(
+                    now,
+                    "estop_reset_awaiting_start",
+                    "the e-stop was reset: motion resumes only after a new START",
+                );
+            }
             return Some(Stop::EStop);
         }
         if !moving {
