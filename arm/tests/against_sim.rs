@@ -135,16 +135,20 @@ fn distance(a: &PoseMsg, b: [f64; 3]) -> f64 {
     ((p.x - b[0]).powi(2) + (p.y - b[1]).powi(2) + (p.z - b[2]).powi(2)).sqrt()
 }
 
+/// A pre-grasp position 25 cm from the tool's `home` (commanded pointing down).
+fn pre_grasp(home: &PoseMsg) -> [f64; 3] {
+    [
+        home.position.x - 0.1,
+        home.position.y - 0.15,
+        home.position.z - 0.15,
+    ]
+}
+
 #[test]
 fn a_commanded_tool_pose_is_reached_within_5_mm_in_3_s() {
     let s = setup();
     let home = s.latest().tool_pose;
-    // 25 cm away, pointing down (a pre-grasp pose).
-    let target = [
-        home.position.x - 0.1,
-        home.position.y - 0.15,
-        home.position.z - 0.15,
-    ];
+    let target = pre_grasp(&home);
     let down = [1.0, 0.0, 0.0, 0.0];
     s.stream(&tool_command(target, down), Duration::from_secs(3));
     let state = s.latest();
@@ -315,11 +319,7 @@ fn a_flood_from_another_source_does_not_starve_the_controller_in_charge() {
     // fast as it can on its own key pushes out only its own, and the teleoperator's stream still drives.
     let s = setup();
     let home = s.latest().tool_pose;
-    let target = [
-        home.position.x - 0.1,
-        home.position.y - 0.15,
-        home.position.z - 0.15,
-    ];
+    let target = pre_grasp(&home);
     let flooder = Node::open("policy", &s.client).unwrap();
     let states = flooder
         .subscriber::<ArmState>(&flooder.keys().arm_state(), Delivery::Fifo(4096))
