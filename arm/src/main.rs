@@ -25,10 +25,10 @@ enum Command {
         #[arg(long, default_value = "none")]
         controller: String,
         /// Tool targets farther than this from the current tool pose are refused (m).
-        #[arg(long, default_value_t = 0.5)]
+        #[arg(long, default_value_t = 0.5, value_parser = safety::limit_arg::positive_finite)]
         max_tool_step_m: f64,
         /// Control period (s); the loop runs once per driver report, which should come at this rate.
-        #[arg(long, default_value_t = 0.01)]
+        #[arg(long, default_value_t = 0.01, value_parser = safety::limit_arg::positive_finite)]
         dt: f64,
         /// Lock-stepped with `sim serve --clock sim --lockstep ...`: a command takes effect at the first
         /// driver report stamped after it, so results do not depend on message timing.

@@ -54,3 +54,14 @@ fn bad_input_is_a_clear_error() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown arm frame"));
 }
+
+#[test]
+fn a_limit_that_would_turn_a_check_off_is_refused_at_start() {
+    // `step > NaN` is never true: taken, `--max-tool-step-m nan` would accept any step.
+    for bad in ["nan", "inf", "0", "-0.5"] {
+        let out = arm(&["run", &format!("--max-tool-step-m={bad}")]);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{bad} taken");
+        assert!(stderr.contains("positive, finite"), "{bad}: {stderr}");
+    }
+}

@@ -26,13 +26,13 @@ enum Command {
         #[arg(long, default_value = "none")]
         controller: String,
         /// Pose targets must lie within this radius of the odometry origin (m).
-        #[arg(long, default_value_t = 5.0)]
+        #[arg(long, default_value_t = 5.0, value_parser = safety::limit_arg::positive_finite)]
         workspace_radius_m: f64,
         /// Pose targets farther than this from the base are refused (m).
-        #[arg(long, default_value_t = 3.0)]
+        #[arg(long, default_value_t = 3.0, value_parser = safety::limit_arg::positive_finite)]
         max_step_m: f64,
         /// Control period (s); the loop runs once per driver report, which should come at this rate.
-        #[arg(long, default_value_t = 0.01)]
+        #[arg(long, default_value_t = 0.01, value_parser = safety::limit_arg::positive_finite)]
         dt: f64,
         /// Lock-stepped with `sim serve --clock sim --lockstep ...`: a command takes effect at the first
         /// driver report stamped after it, so results do not depend on message timing.

@@ -146,6 +146,25 @@ impl PolicyConfig {
         if levels == 0 {
             return bad("unet.down_dims is empty".into());
         }
+        // Sizes the network divides by or builds layers of: a zero would panic deep in candle at load,
+        // an even kernel would change the sequence length at every convolution.
+        let u = &self.unet;
+        if u.n_groups == 0 || u.down_dims.contains(&0) {
+            return bad("unet.n_groups and every unet.down_dims entry must be at least 1".into());
+        }
+        if u.kernel_size % 2 == 0 {
+            return bad(format!("unet.kernel_size {} must be odd", u.kernel_size));
+        }
+        if u.step_embed_dim < 4 || u.step_embed_dim % 2 != 0 {
+            return bad(format!(
+                "unet.step_embed_dim {} must be even and at least 4 (half sines, half cosines)",
+                u.step_embed_dim
+            ));
+        }
+        if self.horizon == 0 || self.observation.image_size == 0 || self.observation.crop_size == 0
+        {
+            return bad("horizon, image_size and crop_size must be at least 1".into());
+        }
         let divisor = 1 << (levels - 1);
         if self.horizon % divisor != 0 {
             return bad(format!(
@@ -264,6 +283,27 @@ mod tests {
             config.n_action_steps, 15,
             "a refused horizon changes nothing"
         );
+    }
+
+    #[test]
+    fn sizes_that_would_break_the_network_are_refused_at_load_with_a_reason() {
+        type Spoil = fn(&mut PolicyConfig);
+        let cases: [(&str, Spoil); 7] = [
+            ("down_dims", |c| c.unet.down_dims.clear()),
+            ("n_groups", |c| c.unet.n_groups = 0),
+            ("down_dims", |c| c.unet.down_dims[0] = 0),
+            ("kernel_size", |c| c.unet.kernel_size = 4),
+            ("step_embed_dim", |c| c.unet.step_embed_dim = 7),
+            ("horizon", |c| c.horizon = 0),
+            ("crop_size", |c| c.observation.crop_size = 0),
+        ];
+        for (field, spoil) in cases {
+            let mut config = PolicyConfig::preset("lite").unwrap();
+            spoil(&mut config);
+            let json = serde_json::to_string(&config).unwrap();
+            let err = PolicyConfig::from_json(&json).unwrap_err().to_string();
+            assert!(err.contains(field), "{field}: {err}");
+        }
     }
 
     #[test]

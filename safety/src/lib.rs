@@ -12,6 +12,7 @@
 mod authority;
 mod estop;
 mod guard;
+pub mod limit_arg;
 mod status;
 mod watchdog;
 
