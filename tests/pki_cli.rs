@@ -77,6 +77,26 @@ fn insecure_off_loopback_is_refused_and_without_it_a_first_start_makes_the_defau
             .output()
             .expect("sim runs")
     };
+    // `--insecure` on loopback wins over a PKI named in the environment (as a launcher's children get it).
+    let local = bus::session::loopback_endpoint(port);
+    let plain = Command::new(sibling("sim"))
+        .args([
+            "serve",
+            "--insecure",
+            "--listen",
+            &local,
+            "--max-wall-s",
+            "1",
+        ])
+        .env("TIDYBOT_HOME", home.path())
+        .env("TIDYBOT_PKI", home.path().join("elsewhere"))
+        .output()
+        .expect("sim runs");
+    assert!(
+        plain.status.success(),
+        "{}",
+        String::from_utf8_lossy(&plain.stderr)
+    );
     let everywhere = format!("tcp/0.0.0.0:{port}");
     let refused = run(&[
         "serve",
@@ -99,7 +119,6 @@ fn insecure_off_loopback_is_refused_and_without_it_a_first_start_makes_the_defau
         "no CA made for a networked robot"
     );
     // On loopback the first start makes the default PKI, with every identity of the stack.
-    let local = bus::session::loopback_endpoint(port);
     let first = run(&["serve", "--listen", &local, "--max-wall-s", "1"]);
     assert!(
         first.status.success(),

@@ -85,8 +85,9 @@ pub struct SessionConfig {
     #[arg(long, value_name = "DIR", env = "TIDYBOT_PKI")]
     pub pki: Option<PathBuf>,
     /// Plain TCP without authentication: any process that reaches the bus can drive the robot. Refused
-    /// for an endpoint off loopback.
-    #[arg(long, env = "TIDYBOT_INSECURE", conflicts_with = "pki")]
+    /// for an endpoint off loopback. Wins over `--pki` (and `TIDYBOT_PKI`): a launcher that says
+    /// `--insecure` to its children must not be contradicted by their environment.
+    #[arg(long, env = "TIDYBOT_INSECURE")]
     pub insecure: bool,
     /// The identity to authenticate as, issued in `--pki` (default: the node's own name).
     #[arg(long, value_name = "NAME")]
