@@ -33,20 +33,16 @@ impl LaunchSecurity {
         if args.insecure {
             return Ok(Self::Insecure);
         }
-        let dir = match &args.pki {
-            Some(dir) => dir.clone(),
-            None => out.join("pki"),
+        let pki = match &args.pki {
+            Some(dir) => Pki::open(dir)
+                .map_err(|e| anyhow::anyhow!("{e} (`stack pki init --dir {}`)", dir.display()))?,
+            None => {
+                let dir = out.join("pki");
+                Pki::provision_local(&dir, bus::keys::DEFAULT_ROBOT)
+                    .with_context(|| format!("making the session's PKI in {}", dir.display()))?
+            }
         };
-        if Pki::open(&dir).is_err() {
-            anyhow::ensure!(
-                args.pki.is_none(),
-                "no PKI in {} (`stack pki init --dir {0}`)",
-                dir.display()
-            );
-            Pki::provision_local(&dir, bus::keys::DEFAULT_ROBOT)
-                .with_context(|| format!("making the session's PKI in {}", dir.display()))?;
-        }
-        Ok(Self::Pki(dir))
+        Ok(Self::Pki(pki.dir().to_path_buf()))
     }
 
     /// The flags that tell a child process the same.

@@ -43,10 +43,7 @@ pub enum PkiCommand {
 pub fn run(command: PkiCommand) -> Result<()> {
     match command {
         PkiCommand::Init { dir, robot } => {
-            let pki = Pki::init(&dir.dir, &robot)?;
-            for (name, role) in LOCAL_IDENTITIES {
-                pki.issue(name, role)?;
-            }
+            Pki::init(&dir.dir, &robot)?.issue_local_identities()?;
             eprintln!(
                 "{robot}'s CA and {} identities in {}",
                 LOCAL_IDENTITIES.len(),

@@ -14,6 +14,7 @@ use std::collections::BTreeMap;
 
 use serde_json::{json, Value};
 
+use crate::keys::{KeyError, Keys};
 use crate::pki::Role;
 
 /// Identities that send commands in another's name: the executor plays the policy server's chunks on the
@@ -76,8 +77,10 @@ fn role_name(role: Role) -> String {
     format!("{role:?}").to_lowercase()
 }
 
-/// The `access_control` section for a router of `robot` whose clients are `identities`.
-pub fn access_control(robot: &str, identities: &BTreeMap<String, Role>) -> Value {
+/// The `access_control` section for a router of the robot of `keys` whose clients are `identities` (whose
+/// names are key elements: `pki` issues no other).
+pub fn access_control(keys: &Keys, identities: &BTreeMap<String, Role>) -> Result<Value, KeyError> {
+    let robot = keys.robot();
     let under =
         |keys: &[&str]| -> Vec<String> { keys.iter().map(|k| format!("{robot}/{k}")).collect() };
     let everything = vec![format!("{robot}/**")];
@@ -107,30 +110,19 @@ pub fn access_control(robot: &str, identities: &BTreeMap<String, Role>) -> Value
     for role in roles {
         let name = role_name(role);
         let (calls, answers) = calls_and_answers(role);
-        let mut role_rules = vec![format!("{name}-publish")];
-        rules.push(rule(
-            &format!("{name}-publish"),
-            &["put", "delete"],
-            &["ingress"],
-            under(publishes(role)),
-        ));
-        if !calls.is_empty() {
-            role_rules.push(format!("{name}-call"));
-            rules.push(rule(
-                &format!("{name}-call"),
-                &["query"],
-                &["ingress"],
-                under(calls),
-            ));
-        }
-        if !answers.is_empty() {
-            role_rules.push(format!("{name}-answer"));
-            rules.push(rule(
-                &format!("{name}-answer"),
-                &["reply"],
-                &["ingress"],
-                under(answers),
-            ));
+        let mut role_rules = Vec::new();
+        let granted: [(&str, &[&str], &[&str]); 3] = [
+            ("publish", &["put", "delete"], publishes(role)),
+            ("call", &["query"], calls),
+            ("answer", &["reply"], answers),
+        ];
+        for (what, messages, keys) in granted {
+            if keys.is_empty() {
+                continue;
+            }
+            let id = format!("{name}-{what}");
+            rules.push(rule(&id, messages, &["ingress"], under(keys)));
+            role_rules.push(id);
         }
         let members: Vec<&String> = identities
             .iter()
@@ -158,24 +150,23 @@ pub fn access_control(robot: &str, identities: &BTreeMap<String, Role>) -> Value
                     .filter(|(who, _)| who == name)
                     .map(|(_, whom)| *whom),
             );
-            let keys = sources
-                .flat_map(|source| {
-                    ["base", "arm"].map(|part| format!("{robot}/{part}/cmd/{source}"))
-                })
-                .collect();
-            rules.push(rule(&id, &["put"], &["ingress"], keys));
+            let mut commands = Vec::new();
+            for source in sources {
+                commands.extend([keys.base_cmd_from(source)?, keys.arm_cmd_from(source)?]);
+            }
+            rules.push(rule(&id, &["put"], &["ingress"], commands));
             own.push(id);
         }
         subjects.push(json!({ "id": format!("identity-{name}"), "cert_common_names": [name] }));
         policies.push(json!({ "rules": own, "subjects": [format!("identity-{name}")] }));
     }
-    json!({
+    Ok(json!({
         "enabled": true,
         "default_permission": "deny",
         "rules": rules,
         "subjects": subjects,
         "policies": policies,
-    })
+    }))
 }
 
 #[cfg(test)]
@@ -208,7 +199,7 @@ mod tests {
             ("executor".to_string(), Role::Controller),
             ("viewer".to_string(), Role::Viewer),
         ]);
-        let acl = access_control("tidybot", &ids);
+        let acl = access_control(&Keys::default(), &ids).unwrap();
         assert_eq!(acl["default_permission"], "deny");
         let own_commands = |name: &str| -> Vec<String> {
             let rules = acl["rules"].as_array().unwrap();

@@ -215,15 +215,6 @@ impl Pki {
         })
     }
 
-    /// `open`, or `init` where `dir` holds nothing yet (the all-on-one-machine case).
-    pub fn open_or_init(dir: &Path, robot: &str) -> Result<Self, PkiError> {
-        if dir.join(CA_CERT).is_file() {
-            Self::open(dir)
-        } else {
-            Self::init(dir, robot)
-        }
-    }
-
     /// The PKI in `dir`, or where there is none a new CA with every [`LOCAL_IDENTITIES`] issued, made whole
     /// before it appears: processes started together (`sim serve & base run & arm run`) may all find `dir`
     /// missing, and each must see either nothing or a complete PKI. Each builds one beside `dir` and renames
@@ -242,11 +233,7 @@ impl Pki {
             STAGING.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
         ));
         let _ = std::fs::remove_dir_all(&staging);
-        let built = Self::init(&staging, robot).and_then(|pki| {
-            LOCAL_IDENTITIES
-                .iter()
-                .try_for_each(|(name, role)| pki.issue(name, *role).map(drop))
-        });
+        let built = Self::init(&staging, robot).and_then(|pki| pki.issue_local_identities());
         if let Err(e) = built {
             let _ = std::fs::remove_dir_all(&staging);
             return Err(e);
@@ -281,11 +268,15 @@ impl Pki {
         Ok(self.registry()?.identities)
     }
 
-    /// Issues (or issues again, with a new key) identity `name` with `role`, signed by this CA; needs
-    /// `ca.key`. The certificate is good for both ends of a link (server and client authentication) and
-    /// names loopback, so a node may listen as well as connect.
-    pub fn issue(&self, name: &str, role: Role) -> Result<Identity, PkiError> {
-        check_name(name)?;
+    /// Issues every one of [`LOCAL_IDENTITIES`] (`stack pki init`, [`Pki::provision_local`]).
+    pub fn issue_local_identities(&self) -> Result<(), PkiError> {
+        LOCAL_IDENTITIES
+            .iter()
+            .try_for_each(|(name, role)| self.issue(name, *role).map(drop))
+    }
+
+    /// The CA that signs here, from `ca.key`, which only the machine that issues identities holds.
+    fn issuer(&self, robot: &str) -> Result<Issuer<'static, KeyPair>, PkiError> {
         let ca_key_path = self.dir.join(CA_KEY);
         let ca_key_pem = std::fs::read_to_string(&ca_key_path).map_err(|e| {
             io(
@@ -293,9 +284,19 @@ impl Pki {
                 format!("{e} (identities are issued where the CA key is: on the robot)"),
             )
         })?;
-        let ca_key = KeyPair::from_pem(&ca_key_pem)?;
+        Ok(Issuer::new(
+            ca_params(robot)?,
+            KeyPair::from_pem(&ca_key_pem)?,
+        ))
+    }
+
+    /// Issues (or issues again, with a new key) identity `name` with `role`, signed by this CA; needs
+    /// `ca.key`. The certificate is good for both ends of a link (server and client authentication) and
+    /// names loopback, so a node may listen as well as connect.
+    pub fn issue(&self, name: &str, role: Role) -> Result<Identity, PkiError> {
+        check_name(name)?;
         let mut registry = self.registry()?;
-        let issuer = Issuer::new(ca_params(&registry.robot)?, ca_key);
+        let issuer = self.issuer(&registry.robot)?;
         let key = KeyPair::generate()?;
         let mut params =
             CertificateParams::new(vec!["localhost".to_string(), "127.0.0.1".to_string()])?;
@@ -329,12 +330,7 @@ impl Pki {
     /// CA, not a bus identity: for a web page the robot serves (`teleop web`), which a phone that trusts the
     /// robot's CA then opens without a warning. Needs `ca.key`; nothing is written.
     pub fn server_certificate(&self, hosts: &[String]) -> Result<(String, String), PkiError> {
-        let ca_key_path = self.dir.join(CA_KEY);
-        let ca_key_pem = std::fs::read_to_string(&ca_key_path).map_err(|e| io(&ca_key_path, e))?;
-        let issuer = Issuer::new(
-            ca_params(&self.registry()?.robot)?,
-            KeyPair::from_pem(&ca_key_pem)?,
-        );
+        let issuer = self.issuer(&self.registry()?.robot)?;
         let key = KeyPair::generate()?;
         let mut params = CertificateParams::new(hosts.to_vec())?;
         params.distinguished_name.push(

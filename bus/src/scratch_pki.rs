@@ -32,18 +32,9 @@ impl ScratchPki {
         self.pki.dir()
     }
 
-    pub fn pki(&self) -> &Pki {
-        &self.pki
-    }
-
     /// `config`, authenticating with this PKI.
     pub fn session(&self, config: SessionConfig) -> SessionConfig {
         config.with_pki(self.dir())
-    }
-
-    /// The flags that give a child process the same.
-    pub fn args(&self) -> [String; 2] {
-        ["--pki".to_string(), self.dir().display().to_string()]
     }
 }
 

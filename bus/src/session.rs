@@ -53,6 +53,8 @@ pub enum SessionError {
     NoPki(PathBuf),
     #[error("no default PKI directory: neither TIDYBOT_HOME, XDG_DATA_HOME nor HOME is set (use --pki DIR)")]
     NoPkiDir,
+    #[error(transparent)]
+    Key(#[from] crate::keys::KeyError),
 }
 
 /// How a process joins the bus. Also a set of CLI flags (`#[command(flatten)]`), shared by every binary.
@@ -267,7 +269,7 @@ impl SessionConfig {
             }
             // The robot's router admits each identity to what its role may do, nothing else.
             if self.mode == Some(Mode::Router) {
-                let acl = crate::acl::access_control(&self.robot, &pki.identities()?);
+                let acl = crate::acl::access_control(&self.keys()?, &pki.identities()?)?;
                 set(&mut config, "access_control", acl.to_string())?;
             }
         }

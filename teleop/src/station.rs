@@ -31,7 +31,8 @@ pub struct StationStatus {
     pub received: u64,
     pub stale: u64,
     pub malformed: u64,
-    /// Page requests and sockets refused: no pairing token, or another Origin.
+    /// WebSocket upgrades refused: no pairing token, or another Origin (the page and `/status` without
+    /// the token are refused too, uncounted: they cannot drive anything).
     pub refused: u64,
     pub commands_sent: u64,
     pub episode: String,

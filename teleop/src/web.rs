@@ -163,13 +163,16 @@ async fn websocket(
     uri: Uri,
     headers: HeaderMap,
 ) -> Response {
-    if !app.paired(&uri) {
+    let refusal = if !app.paired(&uri) {
+        Some(NO_TOKEN)
+    } else if !same_origin(&headers) {
+        Some("this page's socket opens only from the page itself (Origin check)")
+    } else {
+        None
+    };
+    if let Some(why) = refusal {
         lock(&app.station).station.status.refused += 1;
-        return refused(NO_TOKEN);
-    }
-    if !same_origin(&headers) {
-        lock(&app.station).station.status.refused += 1;
-        return refused("this page's socket opens only from the page itself (Origin check)");
+        return refused(why);
     }
     let station = app.station.clone();
     ws.on_upgrade(move |socket| session(socket, station))

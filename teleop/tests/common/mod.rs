@@ -30,7 +30,7 @@ pub struct SimRobot {
     observer: Node,
     daemons: Vec<JoinHandle<()>>,
     _sim: BackgroundServer,
-    /// Every session here authenticates with it (and a test's processes can, through `pki.args()`).
+    /// Every session here authenticates with it (and a test's processes can, through `TIDYBOT_PKI`).
     pub pki: ScratchPki,
 }
 
