@@ -188,7 +188,11 @@ fn on_the_default_bring_up_the_intruder_cannot_move_the_robot() {
         assert_eq!(summary["opened"], false, "{what}: {summary}");
     }
 
-    // A viewer's own certificate: a session, but nothing it sends that moves the robot gets through.
+    // A viewer's own certificate: a session, but nothing it sends that moves the robot gets through,
+    // and the router (the simulator) says what it refused on its status.
+    let router_status = observer
+        .subscriber::<Status>(&observer.keys().status("sim").unwrap(), Delivery::Fifo(256))
+        .unwrap();
     let (cert, key) = (file("nodes/viewer/cert.pem"), file("nodes/viewer/key.pem"));
     let started = Instant::now();
     let mut summary = serde_json::Value::Null;
@@ -218,4 +222,28 @@ fn on_the_default_bring_up_the_intruder_cannot_move_the_robot() {
         moved.joints,
         moved.base_pose
     );
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let refused = loop {
+        let newest = router_status
+            .drain()
+            .into_iter()
+            .rfind(|r| r.msg.code == bus::refusals::CODE);
+        let viewer_puts = |s: &Status| {
+            s.values
+                .iter()
+                .find(|v| v.key == "viewer/put")
+                .and_then(|v| v.value.parse::<u64>().ok())
+                .unwrap_or(0)
+        };
+        // Its START, e-stop reset, arm and base commands: each refused, each counted.
+        if let Some(r) = newest.filter(|r| viewer_puts(&r.msg) >= 4) {
+            break r.msg;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the router never reported the viewer's refused commands"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert!(refused.message.contains("viewer"), "{}", refused.message);
 }

@@ -10,6 +10,7 @@
 //! - [`service`]: typed request/response on queryables, always with a timeout;
 //! - [`liveliness`]: who is alive; [`clock`]: where stamps come from ([`sim_clock`]: the simulator's).
 //! - [`lockstep`]: answering the simulated clock so results do not depend on load.
+//! - [`refusals`]: a router's count of what its access control refused, on its status.
 
 pub mod acl;
 pub mod cdr;
@@ -26,6 +27,7 @@ mod node;
 pub mod percentiles;
 pub mod pki;
 pub mod pubsub;
+pub mod refusals;
 pub mod rotation;
 pub mod scratch_pki;
 pub mod security;

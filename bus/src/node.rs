@@ -9,6 +9,7 @@ use crate::keys::Keys;
 use crate::liveliness::{AliveToken, AliveWatch};
 use crate::msg::Message;
 use crate::pubsub::{Delivery, Publisher, Qos, Subscriber};
+use crate::refusals::RefusalReport;
 use crate::service::Service;
 use crate::session::SessionConfig;
 
@@ -17,6 +18,8 @@ pub struct Node {
     session: zenoh::Session,
     keys: Keys,
     clock: Arc<dyn Clock>,
+    /// A router's report of what its access control refused, on `<robot>/status/<name>`.
+    refusals: Option<RefusalReport>,
 }
 
 impl Node {
@@ -25,13 +28,28 @@ impl Node {
         let keys = config.keys()?;
         // The name becomes a key element (`<robot>/alive/<name>`), so it obeys the same rules.
         keys.alive(name)?;
-        let session = config.open_as(Some(name))?;
-        Ok(Self {
+        let (session, enforcing) = config.open_enforcing(Some(name))?;
+        let mut node = Self {
             name: name.to_string(),
             session,
             keys,
             clock: Arc::new(WallClock),
-        })
+            refusals: None,
+        };
+        if enforcing {
+            node.report_refusals()?;
+        }
+        Ok(node)
+    }
+
+    fn report_refusals(&mut self) -> Result<(), BusError> {
+        self.refusals = Some(RefusalReport::start(
+            self.session.clone(),
+            &self.name,
+            &self.keys.status(&self.name)?,
+            self.clock.clone(),
+        )?);
+        Ok(())
     }
 
     /// As [`Node::open`], retried for up to `limit` while it fails: a client whose router is a process
@@ -56,6 +74,13 @@ impl Node {
     /// Stamps with `clock` instead of the wall clock (a simulated clock).
     pub fn with_clock(mut self, clock: Arc<dyn Clock>) -> Self {
         self.clock = clock;
+        // A router's refusal report stamps with the new clock too; where it cannot restart, the old one
+        // goes on (stamped with the old clock) rather than nothing.
+        if self.refusals.is_some() {
+            if let Err(err) = self.report_refusals() {
+                tracing::warn!("the refusal report keeps its old clock: {err}");
+            }
+        }
         self
     }
 

@@ -271,6 +271,9 @@ impl SessionConfig {
             if self.mode == Some(Mode::Router) {
                 let acl = crate::acl::access_control(&self.keys()?, &pki.identities()?)?;
                 set(&mut config, "access_control", acl.to_string())?;
+                // Its own admin space tells it what the access control refused (`crate::refusals`);
+                // no peer may query it (the access control admits no query on `@/**`).
+                set(&mut config, "adminspace/enabled", "true".to_string())?;
             }
         }
         // Always written, whatever a config file says: multicast scouting would send UDP to 224.0.0.224.
@@ -293,11 +296,23 @@ impl SessionConfig {
 
     /// Opens the session of node `node` (its identity, with `--pki`).
     pub fn open_as(&self, node: Option<&str>) -> Result<zenoh::Session, SessionError> {
+        Ok(self.open_enforcing(node)?.0)
+    }
+
+    /// As [`SessionConfig::open_as`], and whether the session is a router enforcing access control.
+    pub(crate) fn open_enforcing(
+        &self,
+        node: Option<&str>,
+    ) -> Result<(zenoh::Session, bool), SessionError> {
         use zenoh::Wait;
         let config = self.zenoh_config_as(node)?;
-        zenoh::open(config)
+        let enforcing = config
+            .get_json("access_control/enabled")
+            .is_ok_and(|v| v == "true");
+        let session = zenoh::open(config)
             .wait()
-            .map_err(|e| SessionError::Open(e.to_string()))
+            .map_err(|e| SessionError::Open(e.to_string()))?;
+        Ok((session, enforcing))
     }
 }
 

@@ -113,11 +113,14 @@ fn the_router_lets_each_identity_do_what_its_role_may_and_nothing_else() {
         pki.issue(name, role).unwrap();
     }
     let port = free_loopback_port().unwrap();
-    let _hub = router(port, pki.dir());
+    let hub = router(port, pki.dir());
     let node = |name: &str| client(port, Some(pki.dir()), name).unwrap();
     let (arm, executor, eval, viewer) =
         (node("arm"), node("executor"), node("eval"), node("viewer"));
     let keys = arm.keys().clone();
+    let router_status = eval
+        .subscriber::<Status>(&keys.status("sim").unwrap(), Delivery::Fifo(256))
+        .unwrap();
     let patience = Duration::from_secs(5);
     let refused = Duration::from_millis(1500);
 
@@ -184,4 +187,33 @@ fn the_router_lets_each_identity_do_what_its_role_may_and_nothing_else() {
     assert!(reaches::<Status>(&viewer, &eval, &own, patience));
     let other = keys.status("arm").unwrap();
     assert!(!reaches::<Status>(&viewer, &eval, &other, refused));
+
+    // The router counted every refusal by the identity that sent it, and said so on its status.
+    let counted = bus::refusals::read(hub.session()).unwrap();
+    for who in ["viewer", "executor"] {
+        assert!(counted.of(who) > 0, "{who}: {}", counted.summary());
+    }
+    assert_eq!(counted.of("eval"), 0, "{}", counted.summary());
+    assert_eq!(counted.of("arm"), 0, "{}", counted.summary());
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let count_of = |s: &Status| s.values[0].value.parse::<u64>().unwrap();
+    let reported = loop {
+        let newest = router_status
+            .drain()
+            .into_iter()
+            .rfind(|r| r.msg.code == bus::refusals::CODE);
+        if let Some(r) = newest.filter(|r| count_of(&r.msg) >= counted.total()) {
+            break r.msg;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the router never reported its refusals"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert_eq!(reported.node, "sim");
+    assert_eq!(reported.values[0].key, "count");
+    for who in ["viewer", "executor"] {
+        assert!(reported.message.contains(who), "{}", reported.message);
+    }
 }
