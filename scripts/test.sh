@@ -7,6 +7,7 @@ scripts/setup-system.sh
 scripts/setup-python.sh
 cargo fmt --all --check
 cargo clippy --workspace --all-targets --locked -- -D warnings
+scripts/check-laptop-deps.sh
 # The test binaries with glibc keeping freed memory, as `policy` and `stack` set it for themselves
 # (policy/src/memory.rs): the learning tests train networks, and without it every tensor faults its pages in
 # again (policy/tests/learning.rs: 141 s -> 84 s on a busy machine).

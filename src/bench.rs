@@ -11,11 +11,9 @@ use bus::{Delivery, Message, Node, SessionConfig};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::bus_tools::{Probe, ECHO_NODE};
+use crate::bus_tools::{Probe, BENCH_NODE, ECHO_NODE};
 use crate::processes::ChildProcess;
 use bus::percentiles::Percentiles;
-
-pub const BENCH_NODE: &str = "bus-bench";
 
 #[derive(Subcommand)]
 pub enum BenchCommand {

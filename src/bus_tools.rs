@@ -13,6 +13,8 @@ use clap::{Args, Subcommand};
 
 pub const RECV_NODE: &str = "bus-recv";
 pub const ECHO_NODE: &str = "bus-echo";
+/// The node name of `stack bus bench`, which drives the echo.
+pub const BENCH_NODE: &str = "bus-bench";
 
 #[derive(Subcommand)]
 pub enum BusCommand {
@@ -62,7 +64,7 @@ pub struct EchoArgs {
     #[command(flatten)]
     session: SessionConfig,
     /// Exit when this node's liveliness token disappears.
-    #[arg(long, default_value = crate::bench::BENCH_NODE)]
+    #[arg(long, default_value = BENCH_NODE)]
     follow: String,
     /// Exit after this long in any case.
     #[arg(long, default_value_t = 300.0)]

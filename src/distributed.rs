@@ -25,6 +25,7 @@ use policy::checkpoint::Checkpoint;
 use policy::config::PolicyConfig;
 use sim::digest::EpisodeDigest;
 
+use crate::eval::rollouts::{Measured, Rollouts};
 use crate::eval::{episode_path, EpisodeResult, EvalArgs, EvalClock};
 use crate::launch_security::LaunchSecurity;
 use crate::processes::ChildProcess;
@@ -506,7 +507,7 @@ pub struct Session {
     operator: Operator,
     ticks_per_period: u64,
     /// Latency of every chunk seen (ms).
-    pub latencies_ms: Vec<f64>,
+    latencies_ms: Vec<f64>,
 }
 
 impl Session {
@@ -526,12 +527,12 @@ impl Session {
         })
     }
 
-    pub fn counters(&mut self) -> Counters {
+    fn counters(&mut self) -> Counters {
         self.operator.counters()
     }
 
     /// One rollout on scene `seed`, recorded to `out/episode_seed_<seed>.rrd`.
-    pub fn episode(&mut self, args: &EvalArgs, seed: u64) -> Result<EpisodeResult> {
+    fn rollout(&mut self, args: &EvalArgs, seed: u64) -> Result<EpisodeResult> {
         let op = &mut self.operator;
         // Between two ticks: the scene, the handover, then time goes on.
         op.episodes
@@ -618,5 +619,20 @@ impl Session {
             failure,
             robot_held,
         })
+    }
+}
+
+impl Rollouts for Session {
+    fn episode(&mut self, args: &EvalArgs, seed: u64) -> Result<EpisodeResult> {
+        self.rollout(args, seed)
+    }
+
+    fn finish(&mut self) -> Measured {
+        Measured {
+            // The executor's counters run over the whole session.
+            counters: self.counters(),
+            latencies_ms: std::mem::take(&mut self.latencies_ms),
+            wall_clock: None,
+        }
     }
 }

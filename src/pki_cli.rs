@@ -90,7 +90,7 @@ mod tests {
             (crate::distributed::EVAL_NODE, Role::Operator),
             (crate::bus_tools::RECV_NODE, Role::Viewer),
             (crate::bus_tools::ECHO_NODE, Role::Viewer),
-            (crate::bench::BENCH_NODE, Role::Viewer),
+            (crate::bus_tools::BENCH_NODE, Role::Viewer),
         ] {
             assert_eq!(role(name), Some(wanted), "{name}");
         }

@@ -20,31 +20,18 @@ use bus::percentiles::Percentiles;
 use bus::{Delivery, Node, Subscriber};
 use executor::Counters;
 use policy::checkpoint::Checkpoint;
-use serde::Serialize;
 use sim::digest::EpisodeDigest;
 
 use crate::distributed::{
     executor_counters, newest, recording_of, robot_holding, verdict, Processes, EVAL_NODE,
     LOCKSTEPPED, LOST_WATCH_S, START_LIMIT,
 };
-use crate::eval::{episode_path, EpisodeResult, EvalArgs};
+use crate::eval::rollouts::{Measured, Rollouts};
+use crate::eval::{episode_path, EpisodeResult, EvalArgs, WallClockTiming};
 use crate::rollout::POLICY_DT;
 
 /// The simulator's and the daemons' control period (s).
 const CONTROL_DT: f64 = sim::world::CONTROL_DT;
-
-/// The wall-clock figures of a session, beside success.
-#[derive(Debug, Clone, Default, Serialize)]
-pub struct WallClockTiming {
-    /// Camera stamp of a chunk's observation -> its first row played (ms).
-    pub obs_to_action_ms: Option<Percentiles>,
-    /// Play time of each row behind its due time (ms): the executor's control-period jitter.
-    pub lateness_ms: Option<Percentiles>,
-    /// Per control loop (`sim`, `base`, `arm`): |interval between two state reports - 10 ms| (ms).
-    pub jitter_ms: BTreeMap<String, Percentiles>,
-    /// The commanded tool path's |third difference| at chunk switches and within chunks (mm per row^3).
-    pub tool_jerk_mm: Option<executor::timing::PathJerk>,
-}
 
 /// Intervals between the reports of one control loop, as they arrive.
 struct Cadence<M: bus::Message> {
@@ -93,7 +80,7 @@ pub struct Session {
     arm_cadence: Cadence<ArmState>,
     base_cadence: Cadence<BaseState>,
     /// Inference latency of every chunk seen (ms).
-    pub latencies_ms: Vec<f64>,
+    latencies_ms: Vec<f64>,
     _alive: bus::liveliness::AliveToken,
 }
 
@@ -146,12 +133,12 @@ impl Session {
         })
     }
 
-    pub fn counters(&mut self) -> Counters {
+    fn counters(&mut self) -> Counters {
         executor_counters(&mut self.executor_status)
     }
 
     /// The session's wall-clock figures so far.
-    pub fn timing(&mut self) -> WallClockTiming {
+    fn timing(&mut self) -> WallClockTiming {
         let values = self
             .executor_status
             .get()
@@ -189,7 +176,7 @@ impl Session {
     }
 
     /// One rollout on scene `seed` on the wall clock, recorded to `out/episode_seed_<seed>.rrd`.
-    pub fn episode(&mut self, args: &EvalArgs, seed: u64) -> Result<EpisodeResult> {
+    fn rollout(&mut self, args: &EvalArgs, seed: u64) -> Result<EpisodeResult> {
         self.episodes
             .reset(seed, Duration::from_secs(10))
             .map_err(|e| anyhow::anyhow!("resetting the scene: {e}"))?;
@@ -266,5 +253,19 @@ impl Session {
             failure,
             robot_held: lost,
         })
+    }
+}
+
+impl Rollouts for Session {
+    fn episode(&mut self, args: &EvalArgs, seed: u64) -> Result<EpisodeResult> {
+        self.rollout(args, seed)
+    }
+
+    fn finish(&mut self) -> Measured {
+        Measured {
+            counters: self.counters(),
+            latencies_ms: std::mem::take(&mut self.latencies_ms),
+            wall_clock: Some(self.timing()),
+        }
     }
 }

@@ -1,22 +1,19 @@
-//! Demonstrations for training: a LeRobot v3 dataset (`replay::Dataset`) held in memory as raw bytes and
-//! floats, cut into Diffusion Policy's windows (`replay::windows`, policy.md 6.4) and served as normalised
+//! Demonstrations for training: a LeRobot v3 dataset (`dataset::Dataset`) held in memory as raw bytes and
+//! floats, cut into Diffusion Policy's windows (`dataset::windows`, policy.md 6.4) and served as normalised
 //! batches. Images stay uint8 until a batch is built (100 episodes of two 84x84 cameras fit in ~400 MB).
 
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
 use candle_core::{Device, Tensor};
+use dataset::windows::WindowSpec;
 use rand::rngs::StdRng;
 use rand::Rng;
-use replay::windows::WindowSpec;
 
 use crate::checkpoint::Normalizers;
 use crate::config::PolicyConfig;
 use crate::nn::vision::images_to_input;
 use crate::normalizer::Normalizer;
-
-/// Cameras as the dataset stores them (`replay::layout::IMAGES`).
-pub const DATASET_CAMERAS: [&str; 2] = ["base", "wrist"];
 
 /// One episode: rows of state and action, and per camera the frames' RGB bytes back to back.
 struct Episode {
@@ -49,7 +46,7 @@ impl DemoData {
     /// Loads every episode of the dataset at `root` that `config` can train on (its cameras, image size and
     /// dimensions must match the dataset's).
     pub fn load(root: &Path, config: &PolicyConfig, bar: &indicatif::ProgressBar) -> Result<Self> {
-        let dataset = replay::Dataset::open(root)?;
+        let dataset = dataset::Dataset::open(root)?;
         let obs = &config.observation;
         if obs.state_dim != bus::layout::STATE_DIM || config.action_dim != bus::layout::ACTION_DIM {
             bail!(
@@ -71,14 +68,7 @@ impl DemoData {
         let cameras = obs
             .cameras
             .iter()
-            .map(|c| {
-                DATASET_CAMERAS
-                    .iter()
-                    .position(|d| d == c)
-                    .with_context(|| {
-                        format!("camera `{c}` is not in the dataset ({DATASET_CAMERAS:?})")
-                    })
-            })
+            .map(|c| dataset::layout::camera_slot(c))
             .collect::<Result<Vec<_>>>()?;
         if dataset.episodes().is_empty() {
             bail!("{}: the dataset has no episodes", root.display());
@@ -110,7 +100,7 @@ impl DemoData {
                 ep.states.extend_from_slice(&f.state);
                 ep.actions.extend_from_slice(&f.action);
                 for (slot, &cam) in cameras.iter().enumerate() {
-                    let img = replay::reader::decode_png(&f.png[cam])
+                    let img = dataset::image::decode_png(&f.png[cam])
                         .with_context(|| format!("episode {i} frame {k} camera {cam}"))?;
                     if img.rgb.len() != frame_bytes {
                         bail!(

@@ -2,12 +2,11 @@
 
 use std::path::Path;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use candle_core::{DType, Device, Tensor};
 use serde::Serialize;
 
 use crate::checkpoint::Checkpoint;
-use crate::dataset::DATASET_CAMERAS;
 use crate::inference::Policy;
 use crate::nn::vision::images_to_input;
 use crate::sampler::{InitialNoise, SampleConfig, SamplerKind};
@@ -64,7 +63,7 @@ pub fn sample_once(
     let size = config.observation.image_size;
     match observation {
         Some((root, episode, frame)) => {
-            let dataset = replay::Dataset::open(root)?;
+            let dataset = dataset::Dataset::open(root)?;
             let frames = dataset.load_episode(episode)?;
             if frame >= frames.len() {
                 bail!(
@@ -79,16 +78,13 @@ pub fn sample_once(
                     .cameras
                     .iter()
                     .map(|c| {
-                        let slot = DATASET_CAMERAS
-                            .iter()
-                            .position(|d| d == c)
-                            .with_context(|| format!("camera `{c}` is not in the dataset"))?;
-                        let img = replay::reader::decode_png(&f.png[slot])?;
+                        let slot = dataset::layout::camera_slot(c)?;
+                        let img = dataset::image::decode_png(&f.png[slot])?;
                         image_input(&img.rgb, size, device)
                     })
                     .collect::<Result<Vec<_>>>()?;
                 let state: Vec<f64> = f.state.iter().map(|&v| v as f64).collect();
-                policy.push_frame(k as f64 * 0.1, &images, &state)?;
+                policy.push_frame(k as f64 * bus::layout::POLICY_DT, &images, &state)?;
             }
         }
         None => {

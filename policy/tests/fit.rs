@@ -1,4 +1,4 @@
-//! Training jobs on a real (small) LeRobot dataset written by `replay`'s writer: batches have the policy's
+//! Training jobs on a real (small) LeRobot dataset written by the dataset writer: batches have the policy's
 //! shapes, a stopped and resumed run ends bit-identical to an uninterrupted one (which keeps the checkpoints
 //! of the steps asked for), distillation produces a
 //! consistency checkpoint that samples, and bad input is a clear error.
@@ -8,6 +8,7 @@ mod common;
 use std::path::{Path, PathBuf};
 
 use candle_core::{DType, Device};
+use dataset::{DatasetWriter, Episode, Frame, RgbImage};
 use policy::checkpoint::{Checkpoint, NetworkKind};
 use policy::config::PolicyConfig;
 use policy::ctm::Objective;
@@ -16,7 +17,6 @@ use policy::fit::{distill, kept_checkpoint_dir, train_teacher, FitOptions, FitRe
 use policy::overrides::StudentOverrides;
 use policy::sample::sample_once;
 use policy::sampler::{InitialNoise, SamplerKind};
-use replay::{DatasetWriter, Episode, Frame, RgbImage};
 
 const DEV: Device = Device::Cpu;
 const SIZE: u32 = 16;

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use replay::Dataset;
+use dataset::Dataset;
 
 #[derive(Parser)]
 #[command(
@@ -174,7 +174,7 @@ fn main() -> Result<()> {
         }
         Command::Stats { dataset, json } => {
             let d = Dataset::open(&dataset)?;
-            let text = std::fs::read_to_string(replay::layout::stats_path(d.root()))?;
+            let text = std::fs::read_to_string(dataset::layout::stats_path(d.root()))?;
             let stats: serde_json::Map<String, serde_json::Value> = serde_json::from_str(&text)?;
             if json {
                 println!("{}", serde_json::Value::Object(stats));

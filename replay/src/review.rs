@@ -11,8 +11,9 @@ use sim::episode::{run_episode, EpisodeOptions};
 use sim::stack::TeleopCommand;
 use sim::Task;
 
-use crate::reader::{decode_png, Dataset};
 use crate::rrd::EpisodeRecorder;
+use dataset::image::decode_png;
+use dataset::Dataset;
 
 /// The task an episode's instruction names.
 pub fn task_of(instruction: &str) -> Result<Task> {

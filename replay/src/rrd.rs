@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use bus::layout::{ACTION_NAMES, STATE_NAMES};
 
-use crate::writer::RgbImage;
+use dataset::RgbImage;
 
 /// Height of the arm's base_link above the floor on the mobile base (the URDF's arm mount).
 const ARM_MOUNT_Z: f32 = 0.335;

@@ -6,7 +6,8 @@ use std::process::Command;
 
 use anyhow::{bail, Context, Result};
 
-use crate::reader::{decode_png, Dataset};
+use dataset::image::decode_png;
+use dataset::Dataset;
 
 const PYARROW_CHECK: &str = include_str!("../tests/python/check_lerobot.py");
 

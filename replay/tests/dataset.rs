@@ -3,9 +3,9 @@
 
 use std::path::PathBuf;
 
-use replay::reader::decode_png;
-use replay::windows::WindowSpec;
-use replay::{Dataset, DatasetWriter, Episode, Frame, RgbImage};
+use dataset::image::decode_png;
+use dataset::windows::WindowSpec;
+use dataset::{Dataset, DatasetWriter, Episode, Frame, RgbImage};
 
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("replay-{name}-{}", std::process::id()));

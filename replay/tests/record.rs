@@ -17,7 +17,7 @@ use bus::scratch_pki::ScratchPki;
 use bus::session::{free_loopback_port, loopback_endpoint};
 use bus::time::Time;
 use bus::{Camera, Delivery, Node, Publisher, Qos, SessionConfig, Subscriber};
-use replay::Dataset;
+use dataset::Dataset;
 
 const REPLAY: &str = env!("CARGO_BIN_EXE_replay");
 

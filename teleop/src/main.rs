@@ -7,9 +7,9 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 use clap::{Parser, Subcommand};
+use dataset::{DatasetWriter, Episode, Frame, RgbImage};
 use indicatif::{ProgressBar, ProgressStyle};
 use replay::rrd::EpisodeRecorder;
-use replay::{DatasetWriter, Episode, Frame, RgbImage};
 use sim::episode::{run_expert_episode, EpisodeOptions};
 use sim::Task;
 use teleop::web::PageSecurity;

@@ -79,7 +79,7 @@ fn expert_demonstrations_fill_and_extend_a_lerobot_dataset() {
         }
     }
     // The recorded actions are the expert's teleop commands: the gripper closes in every episode.
-    let d = replay::Dataset::open(&out).unwrap();
+    let d = dataset::Dataset::open(&out).unwrap();
     for i in 0..3 {
         let frames = d.load_episode(i).unwrap();
         assert!(
@@ -90,7 +90,7 @@ fn expert_demonstrations_fill_and_extend_a_lerobot_dataset() {
     // Each demonstration goes on 1 s (10 frames) past success by default, so the lift is seen to its end.
     let cut = scratch("collect-cut");
     collect_with(&cut, 1, 0, &["--after-success-s", "0"]);
-    let cut_frames = replay::Dataset::open(&cut)
+    let cut_frames = dataset::Dataset::open(&cut)
         .unwrap()
         .load_episode(0)
         .unwrap();
@@ -190,7 +190,7 @@ fn sigkill_mid_collection_keeps_every_finished_episode() {
             .unwrap();
     }
     assert!(!out.join(format!("rrd/episode_{episodes:06}.rrd")).exists());
-    let d = replay::Dataset::open(&out).unwrap();
+    let d = dataset::Dataset::open(&out).unwrap();
     assert_eq!(d.num_frames(), frames);
     // And it goes on from there.
     let resumed = collect(&out, 1, 1000);

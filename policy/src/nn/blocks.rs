@@ -1,19 +1,13 @@
-//! Diffusion Policy's 1-D components: Mish, Conv1dBlock, down/upsampling, the sinusoidal step embedding and
+//! Diffusion Policy's 1-D components: Conv1dBlock, down/upsampling, the sinusoidal step embedding and
 //! the FiLM-conditioned residual block.
 
 use candle_core::{DType, Module, Result, Tensor, D};
 use candle_nn::{Linear, VarBuilder};
 
+use super::activation::{mish, Activation};
 use super::conv::{Conv1d, ConvTranspose1d};
-use super::norm::{Activation, GroupNormAct};
+use super::norm::GroupNormAct;
 use super::Mode;
-
-/// Mish(x) = x tanh(softplus(x)) with a softplus that cannot overflow: relu(x) + ln(1 + e^-|x|).
-/// (candle's `ops::mish` gives NaN gradients for x >= ~89.)
-pub fn mish(x: &Tensor) -> Result<Tensor> {
-    let softplus = (x.relu()? + (x.abs()?.neg()?.exp()? + 1.0)?.log()?)?;
-    x * softplus.tanh()?
-}
 
 /// Conv1d -> GroupNorm -> Mish. Names: `block.0` (conv), `block.1` (group norm).
 pub struct Conv1dBlock {

@@ -1,6 +1,7 @@
 //! Network building blocks, with the module tree and parameter names of the PyTorch reference (so state dicts
 //! converted to safetensors load by name).
 
+pub mod activation;
 pub mod blocks;
 pub mod channel;
 pub mod conv;

@@ -10,35 +10,8 @@
 use candle_core::{Result, Tensor};
 use candle_nn::{Init, VarBuilder};
 
-use super::blocks::mish;
+use super::activation::Activation;
 use super::{channel, cpu_f32};
-
-/// What follows the normalisation.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Activation {
-    Identity,
-    Relu,
-    Mish,
-}
-
-impl Activation {
-    fn tensor(self, x: Tensor) -> Result<Tensor> {
-        match self {
-            Activation::Identity => Ok(x),
-            Activation::Relu => x.relu(),
-            Activation::Mish => mish(&x),
-        }
-    }
-
-    /// The same function on one value; Mish with the softplus that cannot overflow, as `blocks::mish`.
-    fn scalar(self, x: f32) -> f32 {
-        match self {
-            Activation::Identity => x,
-            Activation::Relu => x.max(0.0),
-            Activation::Mish => x * (x.max(0.0) + (-x.abs()).exp().ln_1p()).tanh(),
-        }
-    }
-}
 
 /// GroupNorm(groups, channels) with affine weight and bias (names `weight`, `bias`), then `act`.
 pub struct GroupNormAct {

@@ -5,8 +5,9 @@
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
+use super::activation::Activation;
 use super::conv2d::Conv2d;
-use super::norm::{Activation, GroupNormAct};
+use super::norm::GroupNormAct;
 
 fn conv(
     c_in: usize,

@@ -6,8 +6,9 @@ use candle_nn::{Linear, VarBuilder};
 use rand::rngs::StdRng;
 use rand::Rng;
 
+use super::activation::Activation;
 use super::conv2d::Conv2d;
-use super::norm::{Activation, GroupNormAct};
+use super::norm::GroupNormAct;
 
 /// Where a crop is taken.
 pub enum Crop<'a> {

@@ -32,7 +32,7 @@ use bus::time::Time;
 use bus::{Camera, Delivery, Node, Publisher, Qos, Subscriber};
 
 use crate::rrd::EpisodeRecorder;
-use crate::writer::{DatasetWriter, Episode, Frame, RgbImage};
+use dataset::{DatasetWriter, Episode, Frame, RgbImage};
 use pairing::{answering_action, rgb_of, History};
 
 /// The recorder's node name (`<robot>/status/recorder`, `<robot>/alive/recorder`).

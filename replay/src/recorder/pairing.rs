@@ -11,7 +11,7 @@ use bus::msg::tidybot_msgs::{ArmCommand, BaseCommand};
 use bus::time::Time;
 use bus::{Delivery, Node, Subscriber};
 
-use crate::writer::RgbImage;
+use dataset::RgbImage;
 
 /// Stamped messages kept to pair with frames (several seconds of the fastest stream).
 const HISTORY: usize = 512;

@@ -6,18 +6,11 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 
 use crate::files::write_atomic;
-use crate::layout::{self, Info, IMAGES};
+use crate::image::{encode_png, RgbImage};
+use crate::layout::{self, image_features, Info};
 use crate::reader::Dataset;
 use crate::stats::Stats;
 use crate::tables::{self, EpisodeRow, StoredFrame};
-
-/// An 8-bit RGB image, rows top to bottom.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct RgbImage {
-    pub width: u32,
-    pub height: u32,
-    pub rgb: Vec<u8>,
-}
 
 /// One recorded step.
 #[derive(Debug, Clone, PartialEq)]
@@ -40,25 +33,6 @@ pub struct DatasetWriter {
     episodes: Vec<EpisodeRow>,
     tasks: Vec<String>,
     stats: Stats,
-}
-
-pub fn encode_png(image: &RgbImage) -> Result<Vec<u8>> {
-    if image.rgb.len() != (image.width * image.height * 3) as usize {
-        bail!(
-            "an image of {}x{} has {} bytes",
-            image.width,
-            image.height,
-            image.rgb.len()
-        );
-    }
-    let mut out = Vec::new();
-    let mut encoder = png::Encoder::new(&mut out, image.width, image.height);
-    encoder.set_color(png::ColorType::Rgb);
-    encoder.set_depth(png::BitDepth::Eight);
-    let mut writer = encoder.write_header()?;
-    writer.write_image_data(&image.rgb)?;
-    writer.finish()?;
-    Ok(out)
 }
 
 impl DatasetWriter {
@@ -138,7 +112,7 @@ impl DatasetWriter {
             {
                 bail!("frame {k}: a NaN or infinite value in the state or action");
             }
-            for (image, name) in frame.images.iter().zip(IMAGES) {
+            for (image, name) in frame.images.iter().zip(image_features()) {
                 if (image.width, image.height) != (w, h) {
                     bail!(
                         "frame {k}: {name} is {}x{}, the dataset's images are {w}x{h}",
@@ -146,7 +120,7 @@ impl DatasetWriter {
                         image.height
                     );
                 }
-                stats.push_image(name, &image.rgb);
+                stats.push_image(&name, &image.rgb);
             }
             let timestamp = (k as f64 / self.info.fps) as f32;
             let f64s = |v: &[f32]| v.iter().map(|x| *x as f64).collect::<Vec<_>>();

@@ -4,6 +4,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use bus::Camera;
 use serde::{Deserialize, Serialize};
 
 pub const CODEBASE_VERSION: &str = "v3.0";
@@ -11,8 +12,30 @@ pub const CODEBASE_VERSION: &str = "v3.0";
 pub const CHUNK_SIZE: usize = 1000;
 pub const STATE: &str = "observation.state";
 pub const ACTION: &str = "action";
-/// Image features, base camera first.
-pub const IMAGES: [&str; 2] = ["observation.images.base", "observation.images.wrist"];
+
+/// The image feature of `camera`: `observation.images.base`, ...
+pub fn image_feature(camera: Camera) -> String {
+    format!("observation.images.{camera}")
+}
+
+/// The image features in the order a frame stores its images: the robot's cameras, `bus::Camera::ALL`.
+pub fn image_features() -> [String; 2] {
+    Camera::ALL.map(image_feature)
+}
+
+/// Where a frame stores the image of the camera named `name`.
+pub fn camera_slot(name: &str) -> Result<usize> {
+    Camera::ALL
+        .iter()
+        .position(|c| c.name() == name)
+        .with_context(|| {
+            format!(
+                "camera `{name}` is not in the dataset ({:?})",
+                Camera::ALL.map(Camera::name)
+            )
+        })
+}
+
 pub const DATA_PATH: &str = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
 
 /// `meta/info.json`.
@@ -56,9 +79,9 @@ impl Info {
         let mut features = BTreeMap::new();
         features.insert(STATE.to_string(), vector(&bus::layout::STATE_NAMES));
         features.insert(ACTION.to_string(), vector(&bus::layout::ACTION_NAMES));
-        for image in IMAGES {
+        for image in image_features() {
             features.insert(
-                image.to_string(),
+                image,
                 Feature {
                     dtype: "image".into(),
                     shape: vec![height as usize, width as usize, 3],
@@ -91,7 +114,7 @@ impl Info {
     pub fn image_size(&self) -> Result<(u32, u32)> {
         let f = self
             .features
-            .get(IMAGES[0])
+            .get(&image_feature(Camera::ALL[0]))
             .context("info.json has no base camera feature")?;
         match f.shape.as_slice() {
             [h, w, 3] => Ok((*w as u32, *h as u32)),

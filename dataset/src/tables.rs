@@ -18,7 +18,7 @@ use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ArrowWriter;
 
 use crate::files::write_atomic;
-use crate::layout::{ACTION, IMAGES, STATE};
+use crate::layout::{image_features, ACTION, STATE};
 
 /// One frame as stored: vectors, PNG bytes of both cameras, and its indices.
 #[derive(Debug, Clone, PartialEq)]
@@ -61,7 +61,7 @@ fn image_fields() -> Fields {
 
 pub fn data_schema(state_dim: usize, action_dim: usize) -> Schema {
     let mut fields = vec![Field::new(STATE, vector_type(state_dim), false)];
-    for image in IMAGES {
+    for image in image_features() {
         fields.push(Field::new(image, DataType::Struct(image_fields()), false));
     }
     fields.push(Field::new(ACTION, vector_type(action_dim), false));
@@ -185,8 +185,8 @@ pub fn read_data(path: &Path) -> Result<Vec<StoredFrame>> {
     for batch in read_parquet(path)? {
         let state = vector_column(&batch, STATE)?;
         let action = vector_column(&batch, ACTION)?;
-        let base = image_column(&batch, IMAGES[0])?;
-        let wrist = image_column(&batch, IMAGES[1])?;
+        let [base, wrist] = image_features();
+        let (base, wrist) = (image_column(&batch, &base)?, image_column(&batch, &wrist)?);
         let timestamp = column(&batch, "timestamp")?
             .as_primitive_opt::<Float32Type>()
             .context("`timestamp` is not float32")?

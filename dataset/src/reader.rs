@@ -7,7 +7,6 @@ use anyhow::{bail, Context, Result};
 
 use crate::layout::{self, Info};
 use crate::tables::{self, EpisodeRow, StoredFrame};
-use crate::writer::RgbImage;
 
 pub struct Dataset {
     root: PathBuf,
@@ -117,26 +116,4 @@ impl Dataset {
         }
         Ok(frames)
     }
-}
-
-/// Decodes a stored PNG.
-pub fn decode_png(bytes: &[u8]) -> Result<RgbImage> {
-    let mut decoder = png::Decoder::new(std::io::Cursor::new(bytes));
-    decoder.set_transformations(png::Transformations::EXPAND);
-    let mut reader = decoder.read_info().context("not a PNG")?;
-    let mut buf = vec![0; reader.output_buffer_size().context("PNG too large")?];
-    let info = reader.next_frame(&mut buf).context("corrupt PNG")?;
-    if info.color_type != png::ColorType::Rgb || info.bit_depth != png::BitDepth::Eight {
-        bail!(
-            "PNG is {:?} {:?}, expected 8-bit RGB",
-            info.color_type,
-            info.bit_depth
-        );
-    }
-    buf.truncate(info.buffer_size());
-    Ok(RgbImage {
-        width: info.width,
-        height: info.height,
-        rgb: buf,
-    })
 }

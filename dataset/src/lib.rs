@@ -1,0 +1,23 @@
+//! `dataset`: demonstrations in the LeRobot v3 layout, for the recorder
+//! that writes them and the trainer that reads them. Neither the simulator nor rerun: the laptop's policy
+//! builds on this crate and `bus` alone.
+//!
+//! - [`layout`]: paths, feature names and `meta/info.json`;
+//! - [`writer`]: appends whole episodes atomically (a crash never corrupts earlier ones);
+//! - [`reader`]: opens a dataset, reconciles a partly written last episode away, loads episodes;
+//! - [`stats`]: `meta/stats.json`, merged episode by episode;
+//! - [`windows`]: the training windows (observation pairs and 16-action chunks);
+//! - [`image`]: the cameras' 8-bit RGB images and their PNG encoding.
+
+mod files;
+pub mod image;
+pub mod layout;
+pub mod reader;
+pub mod stats;
+mod tables;
+pub mod windows;
+pub mod writer;
+
+pub use image::RgbImage;
+pub use reader::Dataset;
+pub use writer::{DatasetWriter, Episode, Frame};
