@@ -43,7 +43,7 @@ pub struct PolicyDriver {
     planned: Vec<PlannedChunk>,
 }
 
-/// Control period of the policy (stack.md section 3).
+/// Control period of the policy (docs/spec/stack.md section 3).
 pub use bus::layout::POLICY_DT;
 
 impl PolicyDriver {

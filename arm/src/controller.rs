@@ -9,7 +9,7 @@ use crate::driver::ArmFeedback;
 use crate::ik::IkSolver;
 use crate::joints::JointLimits;
 
-/// Height of the shoulder (joint 2 axis) above the arm's base_link (robot.md section 5).
+/// Height of the shoulder (joint 2 axis) above the arm's base_link (docs/spec/robot.md section 5).
 const SHOULDER_Z: f64 = 0.28481;
 
 #[derive(Debug, Clone, PartialEq)]

@@ -2,7 +2,7 @@
 //! null-space pull to the home posture.
 //!
 //! Why our own loop rather than `k::JacobianIkSolver`: `k` applies no limits to continuous joints (it returns
-//! 7.6 rad for joint 3, see robot.md section 8), has no null-space weighting per joint and no "best effort"
+//! 7.6 rad for joint 3, see docs/spec/robot.md section 8), has no null-space weighting per joint and no "best effort"
 //! answer for unreachable targets. Here every iterate is clamped to the revolute limits, continuous joints stay
 //! within half a turn of the seed, and an unreachable target returns the closest pose found with
 //! `converged: false`.

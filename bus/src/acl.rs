@@ -1,4 +1,4 @@
-//! The router's access control, generated from one role table (`stack.md` section 7) and the identities
+//! The router's access control, generated from one role table (`docs/spec/stack.md` section 7) and the identities
 //! of the robot's PKI, for zenoh's own `access_control` (default deny, subjects matched by the common name
 //! of their TLS certificate).
 //!

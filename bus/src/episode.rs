@@ -1,6 +1,6 @@
 //! Episodes: idle -> one controller in charge (teleop, policy, expert, replay) -> ended -> reset -> idle.
 //! Every transition is an `EpisodeEvent` on `<robot>/episode/event`, which is how the daemons learn who may
-//! command them (stack.md section 5). Part of the wire contract: the operator station, the evaluation and
+//! command them (docs/spec/stack.md section 5). Part of the wire contract: the operator station, the evaluation and
 //! `replay run` announce episodes the same way.
 
 use std::time::Duration;

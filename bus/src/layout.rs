@@ -1,4 +1,4 @@
-//! The meaning of each element of the policy's observation state and action vectors (`policy.md`, stack.md
+//! The meaning of each element of the policy's observation state and action vectors (`docs/spec/policy.md`, docs/spec/stack.md
 //! section 6): shared by the policy, the executor and the dataset, so all three name them the same way.
 
 /// `observation.state`, 11-D.
@@ -34,7 +34,7 @@ pub const ACTION_NAMES: [&str; 13] = [
     "gripper",
 ];
 
-/// The policy period (s): one observation frame and one action row per period (`stack.md` section 3). The
+/// The policy period (s): one observation frame and one action row per period (`docs/spec/stack.md` section 3). The
 /// one place it is written; the executor, the policy server, the replay and the evaluation all read it.
 pub const POLICY_DT: f64 = 0.1;
 

@@ -29,7 +29,7 @@ const NODES: &str = "nodes";
 /// How long a node certificate is valid (days); the CA's is ten times as long.
 const NODE_VALID_DAYS: i64 = 365;
 
-/// What an identity may do on the bus (`stack.md` section 7).
+/// What an identity may do on the bus (`docs/spec/stack.md` section 7).
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, clap::ValueEnum,
 )]

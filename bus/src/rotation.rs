@@ -1,6 +1,6 @@
 //! Rotation conversions for the action layout: unit quaternions (x, y, z, w) and the 6-D rotation of the
 //! policy's actions, which keeps the first two ROWS of R flattened row-major (pytorch3d's convention, as the
-//! reference code uses; `policy.md` section 8).
+//! reference code uses; `docs/spec/policy.md` section 8).
 
 /// Row-major 3x3 rotation matrix acting on column vectors.
 pub type Matrix3 = [[f64; 3]; 3];

@@ -1,4 +1,4 @@
-//! Training windows (policy.md section 6.4, Diffusion Policy's `SequenceSampler`): a window of `horizon`
+//! Training windows (docs/spec/policy.md section 6.4, Diffusion Policy's `SequenceSampler`): a window of `horizon`
 //! consecutive frames, of which the first `n_obs` observations are used, with `n_obs - 1` frames of padding
 //! before an episode and `n_action - 1` after it; padding repeats the first or last frame.
 

@@ -1,5 +1,5 @@
 //! The chunk executor: turns the policy's action chunks into per-tick base and arm targets on the robot's
-//! clock (`stack.md` section 4).
+//! clock (`docs/spec/stack.md` section 4).
 
 pub mod node;
 pub mod schedule;

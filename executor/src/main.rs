@@ -1,4 +1,4 @@
-//! `executor`: plays the policy's action chunks on the robot clock (`stack.md` section 4).
+//! `executor`: plays the policy's action chunks on the robot clock (`docs/spec/stack.md` section 4).
 
 use std::sync::atomic::AtomicBool;
 

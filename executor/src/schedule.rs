@@ -1,4 +1,4 @@
-//! Which action of which chunk is due now (`stack.md` section 4).
+//! Which action of which chunk is due now (`docs/spec/stack.md` section 4).
 //!
 //! A chunk's action k is due at `stamp + (k - (n_obs_steps - 1)) * dt`: the first n_obs_steps - 1 rows are
 //! the past the policy already saw, row n_obs_steps - 1 is "now" at the observation's stamp. The executor

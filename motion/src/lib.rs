@@ -3,7 +3,7 @@
 //! A thin layer over `rsruckig` (a Rust port of Ruckig, the generator TidyBot++ uses): each control tick moves
 //! the state one period along the time-optimal trajectory from wherever it is (position, velocity,
 //! acceleration) to the newest target, with every axis arriving at the same time. Jerk is unlimited (a
-//! second-order profile), as in stack.md: velocity and acceleration limits only. A new target at any tick
+//! second-order profile), as in docs/spec/stack.md: velocity and acceleration limits only. A new target at any tick
 //! replans from the current state, so interruptions are smooth and stay within the limits.
 
 use rsruckig::prelude::*;

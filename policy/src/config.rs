@@ -1,5 +1,5 @@
 //! Policy configuration. The presets (`policy/presets/*.json`) are data: the same code builds `paper` and
-//! `lite`, and every ablation of `policy.md` is a field here.
+//! `lite`, and every ablation of `docs/spec/policy.md` is a field here.
 
 use std::path::Path;
 
@@ -65,14 +65,14 @@ pub struct DistillConfig {
     pub distance: Distance,
     pub ctm_weight: f64,
     pub dsm_weight: f64,
-    /// Dropout at every residual block of the student: 0.2 in `paper` (policy.md 2.3). `lite` has 0: on its
+    /// Dropout at every residual block of the student: 0.2 in `paper` (docs/spec/policy.md 2.3). `lite` has 0: on its
     /// 50x smaller UNet the ablation (`policy distill --dropout`, README) took CP-1 on `lift_cube` from 42 %
     /// to 74 % and CP-3 from 38 % to 84 %, with the same teacher, steps and seed.
     pub dropout: f64,
     /// Target network decay mu (0: a stop-gradient copy).
     pub target_decay: f64,
     /// Deploy an exponential moving average of the student's weights (Diffusion Policy's, power 0.75, as the
-    /// teacher's) instead of its raw weights. The reference has no evaluation EMA for the student (policy.md
+    /// teacher's) instead of its raw weights. The reference has no evaluation EMA for the student (docs/spec/policy.md
     /// 3.4), and off is the default; on the `lite` student, whose success moves by 10 points between
     /// checkpoints 1000 steps apart, it is the ablation `policy distill --ema` (README).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]

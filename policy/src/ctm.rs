@@ -1,4 +1,4 @@
-//! CTM-local index sampling (`policy.md` 3.1): t on the mesh, s uniformly between t and the end, u one mesh
+//! CTM-local index sampling (`docs/spec/policy.md` 3.1): t on the mesh, s uniformly between t and the end, u one mesh
 //! step after t unless the draw lands on t itself (about 15 % of samples).
 
 use rand::rngs::StdRng;
@@ -15,7 +15,7 @@ pub struct CtmIndices {
     pub s: usize,
 }
 
-/// Which consistency objective (`policy.md` "consistency objective").
+/// Which consistency objective (`docs/spec/policy.md` "consistency objective").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum Objective {

@@ -1,5 +1,5 @@
 //! Demonstrations for training: a LeRobot v3 dataset (`dataset::Dataset`) held in memory as raw bytes and
-//! floats, cut into Diffusion Policy's windows (`dataset::windows`, policy.md 6.4) and served as normalised
+//! floats, cut into Diffusion Policy's windows (`dataset::windows`, docs/spec/policy.md 6.4) and served as normalised
 //! batches. Images stay uint8 until a batch is built (100 episodes of two 84x84 cameras fit in ~400 MB).
 
 use std::path::Path;
@@ -164,7 +164,7 @@ impl DemoData {
         }
     }
 
-    /// Min-max normalisers of state and action over every frame held (policy.md 6.3).
+    /// Min-max normalisers of state and action over every frame held (docs/spec/policy.md 6.3).
     pub fn fit_normalizers(&self) -> Result<Normalizers> {
         let rows = |dim: usize, pick: fn(&Episode) -> &Vec<f32>| -> Vec<Vec<f64>> {
             self.episodes

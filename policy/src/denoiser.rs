@@ -1,5 +1,5 @@
 //! The networks as denoisers: the EDM teacher D(x, sigma) and the consistency student G(x, t, s), both with
-//! the boundary preconditioning of `policy.md` 1.2 and 2.1.
+//! the boundary preconditioning of `docs/spec/policy.md` 1.2 and 2.1.
 
 use candle_core::{Device, Result, Tensor};
 

@@ -1,6 +1,6 @@
 //! Training jobs on a demonstration dataset: the EDM teacher or the DDPM baseline (encoder and UNet trained
 //! together, EMA evaluation weights), and CTM-local distillation of a teacher into the consistency student
-//! (frozen encoder, raw teacher weights, policy.md 2.4 and 3).
+//! (frozen encoder, raw teacher weights, docs/spec/policy.md 2.4 and 3).
 //!
 //! An output directory is a checkpoint (`config.json`, `normalizer.json`, `model.safetensors` = the weights
 //! to deploy) plus the training state (`train_state.safetensors`: raw weights, optimizer moments, EMA;
@@ -158,7 +158,7 @@ impl Job<'_> {
                 warmup_steps: self.options.warmup_steps,
                 ..OptimConfig::default()
             },
-            // Diffusion Policy's EMA (policy.md 1.7); the student deploys its raw weights (3.4) unless
+            // Diffusion Policy's EMA (docs/spec/policy.md 1.7); the student deploys its raw weights (3.4) unless
             // `DistillConfig::eval_ema`.
             ema: ema.then_some((0.75, 0.9999)),
             validate_every: self.options.validate_every,
@@ -411,7 +411,7 @@ fn validation_loss(
     Ok(Some(total / batches.len() as f64))
 }
 
-/// The teacher's raw (non-EMA) weights, which distillation starts from (policy.md 2.4): from the training
+/// The teacher's raw (non-EMA) weights, which distillation starts from (docs/spec/policy.md 2.4): from the training
 /// state when the teacher directory has one, else the checkpoint's weights.
 fn raw_teacher_tensors(
     dir: &Path,
@@ -469,7 +469,7 @@ pub fn distill(
         &config.teacher_unet(),
         frozen_builder(unet.clone(), DType::F32, device),
     )?;
-    // The frozen encoder: the teacher's raw one (policy.md 2.4).
+    // The frozen encoder: the teacher's raw one (docs/spec/policy.md 2.4).
     let encoder_tensors: HashMap<String, Tensor> = raw
         .iter()
         .filter(|(k, _)| k.starts_with("obs_encoder."))
@@ -520,7 +520,7 @@ pub fn distill(
         let obs = encoder
             .encode_window(&batch.images, &batch.states, crop)?
             .detach();
-        // phi = a stop-gradient copy of the current student (target decay 0, policy.md 3.4).
+        // phi = a stop-gradient copy of the current student (target decay 0, docs/spec/policy.md 3.4).
         let target_tensors: HashMap<String, Tensor> = frozen_tensors(&student_vars)
             .into_iter()
             .filter_map(|(k, v)| k.strip_prefix("model.").map(|n| (n.to_string(), v)))

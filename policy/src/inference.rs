@@ -32,7 +32,7 @@ pub struct Chunk {
 }
 
 impl Chunk {
-    /// The wire form (`stack.md` section 4): stamped with the newest observation used, row-major actions.
+    /// The wire form (`docs/spec/stack.md` section 4): stamped with the newest observation used, row-major actions.
     pub fn message(
         &self,
         n_obs_steps: usize,

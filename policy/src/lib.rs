@@ -1,4 +1,4 @@
-//! Consistency Policy in candle (`shared/spec/policy.md`): the Diffusion Policy UNet, the EDM teacher and the
+//! Consistency Policy in candle (`docs/spec/policy.md`): the Diffusion Policy UNet, the EDM teacher and the
 //! CTM-local consistency student, with DDPM/DDIM baselines.
 
 pub mod bench;

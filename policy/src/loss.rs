@@ -1,5 +1,5 @@
 //! Training objectives: the EDM teacher's weighted DSM, DDPM's epsilon MSE and the CTM-local consistency
-//! distillation loss with its DSM auxiliary term (`policy.md` 1.5, 3, 7.1).
+//! distillation loss with its DSM auxiliary term (`docs/spec/policy.md` 1.5, 3, 7.1).
 
 use candle_core::{Result, Tensor, D};
 use rand::rngs::StdRng;

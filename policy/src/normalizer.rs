@@ -1,4 +1,4 @@
-//! Linear normalisation of states and actions (`policy.md` 6.3): min-max to [-1, 1] per dimension for
+//! Linear normalisation of states and actions (`docs/spec/policy.md` 6.3): min-max to [-1, 1] per dimension for
 //! positions, base pose and gripper; identity for rotations (6-D) and quaternions. y = x scale + offset.
 
 use candle_core::{Result, Tensor};

@@ -18,7 +18,7 @@ pub struct OptimConfig {
 }
 
 impl Default for OptimConfig {
-    /// Diffusion Policy's (policy.md 1.7).
+    /// Diffusion Policy's (docs/spec/policy.md 1.7).
     fn default() -> Self {
         Self {
             lr: 1e-4,
@@ -295,7 +295,7 @@ mod tests {
         assert_eq!(lr_factor(500, 500, 10_500), 1.0);
         assert!((lr_factor(5_500, 500, 10_500) - 0.5).abs() < 1e-12);
         assert!(lr_factor(10_500, 500, 10_500).abs() < 1e-12);
-        // the student's schedule sized for 400 of 500 epochs rises again to ~0.146 (policy.md 3.7)
+        // the student's schedule sized for 400 of 500 epochs rises again to ~0.146 (docs/spec/policy.md 3.7)
         let steps_per_epoch = 100;
         let f = lr_factor(500 * steps_per_epoch, 500, 400 * steps_per_epoch);
         assert!((f - 0.146).abs() < 0.01, "{f}");

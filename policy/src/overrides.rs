@@ -11,13 +11,13 @@ use crate::ctm::Objective;
 pub struct StudentOverrides {
     /// Karras bins N of the student's mesh.
     pub bins: Option<usize>,
-    /// Weight of the DSM term (policy.md 3.6, beta of the paper's Eq. 8; 1 by default, 0 switches it off).
+    /// Weight of the DSM term (docs/spec/policy.md 3.6, beta of the paper's Eq. 8; 1 by default, 0 switches it off).
     pub dsm_weight: Option<f64>,
     /// Dropout probability at every residual block of the student (`DistillConfig::dropout`).
     pub dropout: Option<f64>,
     /// Deploy the EMA of the student's weights (`DistillConfig::eval_ema`).
     pub eval_ema: bool,
-    /// The consistency objective (`policy.md`: CTM-local by default; plain consistency distillation trains
+    /// The consistency objective (`docs/spec/policy.md`: CTM-local by default; plain consistency distillation trains
     /// only the jumps to sigma_min, the only ones the samplers take).
     pub objective: Option<Objective>,
 }

@@ -1,4 +1,4 @@
-//! Inference: consistency 1- and 3-step, the EDM teacher's Heun sampler, DDPM and DDIM (`policy.md` 1.8, 4,
+//! Inference: consistency 1- and 3-step, the EDM teacher's Heun sampler, DDPM and DDIM (`docs/spec/policy.md` 1.8, 4,
 //! 7). Every sampler returns a normalised chunk (B, T, D_a) in [-1, 1].
 
 use candle_core::{Result, Tensor};

@@ -1,5 +1,5 @@
 //! The training loop shared by every method (teacher, DDPM baseline, student): AdamW on diffusers' cosine
-//! schedule, Diffusion Policy's EMA of the evaluation weights (`policy.md` 1.7, 3.7), periodic validation, a
+//! schedule, Diffusion Policy's EMA of the evaluation weights (`docs/spec/policy.md` 1.7, 3.7), periodic validation, a
 //! progress bar, and state that can be saved and resumed. Each step's randomness comes from (seed, step), so
 //! a run resumed from its saved state is the run that was interrupted, bit for bit.
 

@@ -1,4 +1,4 @@
-//! Warm-starting the consistency student from the teacher (`policy.md` 2.4): every tensor copied, and each
+//! Warm-starting the consistency student from the teacher (`docs/spec/policy.md` 2.4): every tensor copied, and each
 //! FiLM Linear weight widened with zero columns for the s-embedding, so the student starts as one DDIM/Euler
 //! step of the teacher.
 

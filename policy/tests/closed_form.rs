@@ -1,4 +1,4 @@
-//! Closed-form properties of the networks and denoisers (`policy.md` sections 1.2, 2.4, 3.3, 5.1).
+//! Closed-form properties of the networks and denoisers (`docs/spec/policy.md` sections 1.2, 2.4, 3.3, 5.1).
 
 mod common;
 

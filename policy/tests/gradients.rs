@@ -1,5 +1,5 @@
 //! Backprop through the whole UNet agrees with finite differences (guards against candle ops that drop or
-//! miscompute gradients, `dependencies.md`).
+//! miscompute gradients, `docs/spec/dependencies.md`).
 
 mod common;
 

@@ -262,7 +262,7 @@ fn teacher_learns_both_modes_and_the_student_matches_it() {
     // Distil: frozen teacher, student warm-started from it, target = stop-gradient copy (decay 0).
     let t1 = Instant::now();
     // A coarser mesh for distillation: CTM-local propagates consistency one mesh step per update, so a short
-    // run needs fewer steps between sigma_min and sigma_max (N is a setting, policy.md section 1).
+    // run needs fewer steps between sigma_min and sigma_max (N is a setting, docs/spec/policy.md section 1).
     let edm = Edm { bins: 18, ..edm };
     let frozen_teacher = ConditionalUnet1D::new(
         &config(false),

@@ -1,4 +1,4 @@
-//! The UNet's module tree against the reference: parameter counts and PyTorch names (`policy.md` 5.4, 5.5).
+//! The UNet's module tree against the reference: parameter counts and PyTorch names (`docs/spec/policy.md` 5.4, 5.5).
 
 use policy::nn::inventory::ParamInventory;
 use policy::nn::{ConditionalUnet1D, UnetConfig};

@@ -188,7 +188,7 @@ fn observation_window_is_frame_major_and_fits_the_unet() {
 
 #[test]
 fn paper_encoder_is_robomimic_sized() {
-    // policy.md 5.5: ResNet-18 trunk 11,176,512 + SpatialSoftmax 1x1 conv 16,416 + Linear 4,160 per camera.
+    // docs/spec/policy.md 5.5: ResNet-18 trunk 11,176,512 + SpatialSoftmax 1x1 conv 16,416 + Linear 4,160 per camera.
     let paper = policy::config::PolicyConfig::preset("paper").unwrap();
     let inv = policy::nn::inventory::ParamInventory::default();
     let enc = policy::nn::observation::ObservationEncoder::new(&paper, inv.builder()).unwrap();

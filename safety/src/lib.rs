@@ -1,4 +1,4 @@
-//! The safety layer shared by the base and arm daemons (stack.md section 5). Each piece has one job:
+//! The safety layer shared by the base and arm daemons (docs/spec/stack.md section 5). Each piece has one job:
 //!
 //! - [`Authority`]: who is in control (from `<robot>/episode/event`), whether they are alive, and how many
 //!   commands from anyone else were ignored;
@@ -22,5 +22,5 @@ pub use guard::{Guard, Stop};
 pub use status::StatusReporter;
 pub use watchdog::Watchdog;
 
-/// The watchdog period of stack.md: 2.5 policy periods.
+/// The watchdog period of docs/spec/stack.md: 2.5 policy periods.
 pub const COMMAND_TIMEOUT_S: f64 = 0.25;

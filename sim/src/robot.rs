@@ -5,7 +5,7 @@
 use arm::joints::JointLimits;
 use serde::{Deserialize, Serialize};
 
-/// Base limits (stack.md section 3): x, y in m/s and m/s^2; theta in rad/s and rad/s^2.
+/// Base limits (docs/spec/stack.md section 3): x, y in m/s and m/s^2; theta in rad/s and rad/s^2.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct BaseLimits {
     pub velocity: [f64; 3],

@@ -8,11 +8,11 @@ use crate::robot::{finger_gap, gripper_for_gap, LowLevelCommand, RobotLimits, Ro
 use crate::scene::{props, SceneSpec, Task};
 use crate::task::{EpisodeMetrics, Judge, Snapshot};
 
-/// The default control period: commands are applied and the judge looks every 10 ms (100 Hz, stack.md
+/// The default control period: commands are applied and the judge looks every 10 ms (100 Hz, docs/spec/stack.md
 /// section 3). [`World::step_for`] takes any other period (250 Hz for a base loop like TidyBot++'s).
 pub const CONTROL_DT: f64 = 0.01;
 
-/// The policy's image size (policy.md): both cameras render 84x84 unless asked otherwise.
+/// The policy's image size (docs/spec/policy.md): both cameras render 84x84 unless asked otherwise.
 pub const POLICY_IMAGE: (u32, u32) = (84, 84);
 
 pub use bus::Camera;

@@ -24,7 +24,7 @@ pub use crate::station::{EpisodeAction, StationStatus, CONTROLLER};
 use crate::station::{Sample, Station};
 use crate::web_security::{same_origin, PageCertificate, PairingToken, TlsListener};
 
-/// Teleop samples older than this are dropped (stack.md: 2.5 policy periods).
+/// Teleop samples older than this are dropped (docs/spec/stack.md: 2.5 policy periods).
 pub const MAX_AGE_MS: f64 = 250.0;
 
 const PAGE: &str = include_str!("../web/index.html");

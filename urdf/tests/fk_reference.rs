@@ -1,5 +1,5 @@
-//! FK against the reference poses of `shared/spec/robot.md` section 4 (0.05 mm, 0.01 deg).
-// The reference configurations are written as robot.md gives them (3.14 is the SRDF value, not pi).
+//! FK against the reference poses of `docs/spec/robot.md` section 4 (0.05 mm, 0.01 deg).
+// The reference configurations are written as docs/spec/robot.md gives them (3.14 is the SRDF value, not pi).
 #![allow(clippy::approx_constant)]
 
 use urdf::kinematics::na;

@@ -94,7 +94,7 @@ impl ArmCommand {
 impl_message!(ArmCommand, "tidybot_msgs/msg/ArmCommand");
 
 /// One chunk of actions from the policy. Action k is due at
-/// `header.stamp + (k - (n_obs_steps - 1)) * dt` on the robot clock (stack.md section 4).
+/// `header.stamp + (k - (n_obs_steps - 1)) * dt` on the robot clock (docs/spec/stack.md section 4).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct ActionChunk {
     /// `stamp`: the newest observation the policy used.

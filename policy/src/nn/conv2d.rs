@@ -1,7 +1,7 @@
 //! 2-D convolution as one gather (im2col) and one matrix product.
 //!
 //! candle 0.11.1's CPU `conv2d` runs at ~24 GFLOP/s and its backward is slower still
-//! (`../shared/spec/dependencies.md`), which made the image encoder the cost of every training step. Here
+//! (`docs/spec/dependencies.md`), which made the image encoder the cost of every training step. Here
 //! the input goes channels-last, every output position's receptive field is gathered with one
 //! `index_select` (whose backward is one `index_add`), and the gathered rows meet the weight in a single 2-D
 //! matmul, which candle runs through `gemm` at matmul speed. The weight keeps PyTorch's layout

@@ -1,4 +1,4 @@
-//! The observation path (`policy.md` 1.9, 6): one encoder per camera plus the normalised proprio state make a
+//! The observation path (`docs/spec/policy.md` 1.9, 6): one encoder per camera plus the normalised proprio state make a
 //! frame's features, [cam_0 | cam_1 | ... | state]; n_obs_steps frames are concatenated frame-major into the
 //! UNet's global condition.
 

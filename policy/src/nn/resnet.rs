@@ -1,5 +1,5 @@
 //! ResNet-18 trunk with GroupNorm in place of BatchNorm (C/16 groups), as robomimic builds it for Diffusion
-//! Policy's image encoder (`policy.md` 6.1): torchvision's module names under `nets.{0,1,4,5,6,7}` (conv1,
+//! Policy's image encoder (`docs/spec/policy.md` 6.1): torchvision's module names under `nets.{0,1,4,5,6,7}` (conv1,
 //! norm, layer1..layer4), fc and avgpool removed. 76x76 in -> 512 x 3 x 3 out.
 
 use candle_core::{Result, Tensor};

@@ -1,4 +1,4 @@
-//! Diffusion Policy's ConditionalUnet1D (`policy.md` section 5), with the consistency student's extra
+//! Diffusion Policy's ConditionalUnet1D (`docs/spec/policy.md` section 5), with the consistency student's extra
 //! s-conditioning: the same step encoder embeds c_noise(t) and c_noise(s), and the global condition becomes
 //! [E(t), E(s), obs].
 

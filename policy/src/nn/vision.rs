@@ -1,5 +1,5 @@
 //! Per-camera image encoders: crop, convolutional trunk, SpatialSoftmax keypoints, Linear, ReLU
-//! (`policy.md` 6.1). The `lite` trunk is a small stride-2 CNN that trains on two CPU cores.
+//! (`docs/spec/policy.md` 6.1). The `lite` trunk is a small stride-2 CNN that trains on two CPU cores.
 
 use candle_core::{DType, Module, Result, Tensor, D};
 use candle_nn::{Linear, VarBuilder};

@@ -1,4 +1,4 @@
-//! The DDPM / DDIM baselines' schedule (`policy.md` section 7): squaredcos_cap_v2 betas over 100 training
+//! The DDPM / DDIM baselines' schedule (`docs/spec/policy.md` section 7): squaredcos_cap_v2 betas over 100 training
 //! steps, epsilon prediction, and diffusers' DDIM timestep spacing.
 
 /// The discrete diffusion schedule.

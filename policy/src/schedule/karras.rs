@@ -1,4 +1,4 @@
-//! EDM / consistency-model quantities (`policy.md` sections 1.2-1.5): the Karras mesh, the boundary
+//! EDM / consistency-model quantities (`docs/spec/policy.md` sections 1.2-1.5): the Karras mesh, the boundary
 //! preconditioning, c_noise, the Karras loss weight and the elementwise distance.
 
 use serde::{Deserialize, Serialize};
@@ -93,7 +93,7 @@ pub fn huber_c(horizon: usize, action_dim: usize) -> f64 {
     0.00054 * ((horizon * action_dim) as f64).sqrt()
 }
 
-/// Distance variants (`policy.md` "distance").
+/// Distance variants (`docs/spec/policy.md` "distance").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Distance {
@@ -129,7 +129,7 @@ mod tests {
         ];
         for (i, s) in expected {
             let got = edm.sigma(i);
-            // policy.md gives 4-5 significant digits (sigma_77 = 0.0295746 is written 0.029570).
+            // docs/spec/policy.md gives 4-5 significant digits (sigma_77 = 0.0295746 is written 0.029570).
             assert!(
                 (got - s).abs() / s < 2e-4,
                 "sigma_{i} = {got}, expected {s}"
