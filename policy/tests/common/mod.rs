@@ -4,6 +4,8 @@
 use candle_core::{DType, Tensor};
 use candle_nn::VarMap;
 
+pub mod jobs;
+
 /// Largest |a - b| over all elements (any float dtype).
 pub fn max_abs_diff(a: &Tensor, b: &Tensor) -> f64 {
     max_abs(&(a - b).unwrap())
