@@ -6,6 +6,7 @@ mod bus_tools;
 mod compare;
 mod delay_proxy;
 mod distributed;
+mod estop_cli;
 mod eval;
 mod horizon;
 mod launch_security;
@@ -37,6 +38,8 @@ enum Command {
     /// The robot's certificate authority and node identities (mutual TLS on the bus).
     #[command(subcommand)]
     Pki(pki_cli::PkiCommand),
+    /// Engage the e-stop (or --reset it: operators only); the last line is JSON: who holds it now.
+    Estop(estop_cli::EStopArgs),
     /// Benchmarks that print tables.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -81,6 +84,7 @@ fn main() -> Result<()> {
         Command::Bus(cmd) => bus_tools::run(cmd),
         Command::Bench(cmd) => bench::run(cmd),
         Command::Pki(cmd) => pki_cli::run(cmd),
+        Command::Estop(args) => estop_cli::run(&args),
         Command::Eval(args) if args.split_hosts && args.policy_netns.is_none() => {
             anyhow::ensure!(
                 args.clock == eval::EvalClock::Real,

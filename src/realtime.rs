@@ -174,9 +174,11 @@ impl Session {
             .map_err(|e| anyhow::anyhow!("judging the episode: {e}"))?
             .context("the simulator does not judge episodes")
     }
+}
 
+impl Rollouts for Session {
     /// One rollout on scene `seed` on the wall clock, recorded to `out/episode_seed_<seed>.rrd`.
-    fn rollout(&mut self, args: &EvalArgs, seed: u64) -> Result<EpisodeResult> {
+    fn episode(&mut self, args: &EvalArgs, seed: u64) -> Result<EpisodeResult> {
         self.episodes
             .reset(seed, Duration::from_secs(10))
             .map_err(|e| anyhow::anyhow!("resetting the scene: {e}"))?;
@@ -253,12 +255,6 @@ impl Session {
             failure,
             robot_held: lost,
         })
-    }
-}
-
-impl Rollouts for Session {
-    fn episode(&mut self, args: &EvalArgs, seed: u64) -> Result<EpisodeResult> {
-        self.rollout(args, seed)
     }
 
     fn finish(&mut self) -> Measured {

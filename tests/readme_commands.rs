@@ -2,7 +2,8 @@
 //! every ```sh block of README.md. The long-running ones (a trailing `&`, or a daemon's verb) start together
 //! on one bus, with a free port in place of 7447 and 8080, and must all come up and keep running; the others
 //! run one after another, in README order, in a scratch directory holding a copy of `checkpoints/`, with
-//! their sizes made small (at most 2 episodes, 2 training steps) and must exit 0. A flag declared twice, a
+//! their sizes made small (at most 2 episodes, 2 training steps) and must exit 0; those that act on a running
+//! robot ([`ON_THE_ROBOT`]) run against the long-running ones. A flag declared twice, a
 //! renamed flag or a missing verb fails here. A few lines cannot run in a test; each is named with the reason
 //! in [`SKIPPED`].
 
@@ -164,11 +165,21 @@ fn copy_dir(from: &Path, to: &Path) {
     }
 }
 
-/// The README's commands, split by kind: (long-running, finite) with their arguments, and what is skipped.
-type Sorted = (Vec<Vec<String>>, Vec<Vec<String>>, Vec<String>);
+/// Commands that act on a running robot: run once the long-running ones are up, in README order.
+const ON_THE_ROBOT: [&str; 1] = ["stack estop"];
+
+/// The README's commands by kind, with their arguments: long-running, those that act on the running robot,
+/// the others (finite); and what is skipped, with why.
+struct Sorted {
+    long: Vec<Vec<String>>,
+    on_the_robot: Vec<Vec<String>>,
+    finite: Vec<Vec<String>>,
+    skipped: Vec<String>,
+}
 
 fn sorted(readme: &str, hub: &str, http: &str) -> Sorted {
     let (mut long, mut finite, mut skipped) = (Vec::new(), Vec::new(), Vec::new());
+    let mut on_the_robot = Vec::new();
     for (command, background) in sh_commands(readme) {
         if let Some((_, why)) = SKIPPED.iter().find(|(p, _)| command.starts_with(p)) {
             skipped.push(format!("{command}: {why}"));
@@ -183,11 +194,36 @@ fn sorted(readme: &str, hub: &str, http: &str) -> Sorted {
             .any(|(b, v)| args[0] == *b && args.get(1).map(String::as_str) == Some(*v));
         if background || daemon {
             long.push(args);
+        } else if ON_THE_ROBOT.iter().any(|p| command.starts_with(p)) {
+            on_the_robot.push(args);
         } else {
             finite.push(shrink(&args));
         }
     }
-    (long, finite, skipped)
+    Sorted {
+        long,
+        on_the_robot,
+        finite,
+        skipped,
+    }
+}
+
+/// Runs `args` to its end (at most `limit`); its exit status and stderr.
+fn run_to_end(args: &[String], cwd: &Path, limit: Duration) -> (std::process::ExitStatus, String) {
+    let mut run = start(args, cwd, Stdio::null());
+    let deadline = Instant::now() + limit;
+    let status = loop {
+        if let Some(status) = run.child.try_wait().unwrap() {
+            break status;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "`{}` ran past {limit:?}",
+            run.what
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    (status, run.stderr())
 }
 
 fn readme() -> String {
@@ -213,8 +249,14 @@ fn the_readme_s_blocks_are_read_as_a_user_types_them() {
         "stack eval --episodes 2 --steps 2 --seed 100"
     );
     // The README has commands of both kinds, and each skip names a line that is there.
-    let (long, finite, skipped) = sorted(&readme(), "tcp/127.0.0.1:1", "127.0.0.1:2");
+    let Sorted {
+        long,
+        on_the_robot,
+        finite,
+        skipped,
+    } = sorted(&readme(), "tcp/127.0.0.1:1", "127.0.0.1:2");
     assert!(long.len() >= 5 && finite.len() >= 10, "{long:?} {finite:?}");
+    assert_eq!(on_the_robot.len(), 2, "{on_the_robot:?}");
     for (prefix, _) in SKIPPED {
         assert!(
             skipped.iter().any(|s| s.starts_with(prefix)),
@@ -230,7 +272,9 @@ fn the_long_running_commands_come_up_together_on_one_bus() {
     let http = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let http_address = http.local_addr().unwrap().to_string();
     drop(http);
-    let (long, _, _) = sorted(&readme(), &hub, &http_address);
+    let Sorted {
+        long, on_the_robot, ..
+    } = sorted(&readme(), &hub, &http_address);
     let scratch = tempfile::tempdir().unwrap();
     copy_dir(
         &Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints"),
@@ -264,31 +308,30 @@ fn the_long_running_commands_come_up_together_on_one_bus() {
     assert!(problems.is_empty(), "{}", problems.join("\n\n"));
     let missing: Vec<&&str> = expected.iter().filter(|n| !alive.is_alive(n)).collect();
     assert!(missing.is_empty(), "never came up: {missing:?}");
+    for args in &on_the_robot {
+        let (status, stderr) = run_to_end(args, scratch.path(), Duration::from_secs(120));
+        assert!(
+            status.success() && !stderr.contains("panicked"),
+            "`{}` failed ({status}):\n{stderr}",
+            args.join(" ")
+        );
+    }
 }
 
 #[test]
 fn every_other_command_runs_to_a_clean_exit() {
-    let (_, finite, _) = sorted(&readme(), "tcp/127.0.0.1:7447", "127.0.0.1:8080");
+    let finite = sorted(&readme(), "tcp/127.0.0.1:7447", "127.0.0.1:8080").finite;
     let scratch = tempfile::tempdir().unwrap();
     copy_dir(
         &Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints"),
         &scratch.path().join("checkpoints"),
     );
     for args in &finite {
-        let mut run = start(args, scratch.path(), Stdio::null());
-        let deadline = Instant::now() + Duration::from_secs(600);
-        let status = loop {
-            if let Some(status) = run.child.try_wait().unwrap() {
-                break status;
-            }
-            assert!(Instant::now() < deadline, "`{}` ran past 600 s", run.what);
-            std::thread::sleep(Duration::from_millis(50));
-        };
-        let stderr = run.stderr();
+        let (status, stderr) = run_to_end(args, scratch.path(), Duration::from_secs(600));
         assert!(
             status.success() && !stderr.contains("panicked"),
             "`{}` failed ({status}):\n{stderr}",
-            run.what
+            args.join(" ")
         );
     }
 }

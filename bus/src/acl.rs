@@ -54,12 +54,18 @@ pub fn publishes(role: Role) -> &'static [&'static str] {
 }
 
 /// The services (below `<robot>/`) a role may call, and those it may answer.
+///
+/// Anyone may ask who holds the e-stop engaged (`estop/state/*`); each identity answers for itself only
+/// (see [`access_control`]).
 pub fn calls_and_answers(role: Role) -> (&'static [&'static str], &'static [&'static str]) {
     match role {
-        Role::Operator | Role::Station => (&["sim/reset", "sim/judge", "policy/info"], &[]),
-        Role::Controller => (&["policy/info"], &["policy/info"]),
-        Role::Driver => (&[], &["sim/reset", "sim/judge"]),
-        Role::Daemon | Role::Viewer => (&["policy/info"], &[]),
+        Role::Operator | Role::Station => (
+            &["sim/reset", "sim/judge", "policy/info", "estop/state/*"],
+            &[],
+        ),
+        Role::Controller => (&["policy/info", "estop/state/*"], &["policy/info"]),
+        Role::Driver => (&["estop/state/*"], &["sim/reset", "sim/judge"]),
+        Role::Daemon | Role::Viewer => (&["policy/info", "estop/state/*"], &[]),
     }
 }
 
@@ -142,6 +148,14 @@ pub fn access_control(keys: &Keys, identities: &BTreeMap<String, Role>) -> Resul
             vec![format!("{robot}/status/{name}")],
         ));
         let mut own = vec![id];
+        let id = format!("own-estop-state-{name}");
+        rules.push(rule(
+            &id,
+            &["reply"],
+            &["ingress"],
+            vec![keys.estop_state(name)?],
+        ));
+        own.push(id);
         if drives(*role) {
             let id = format!("own-commands-{name}");
             let sources = std::iter::once(name.as_str()).chain(

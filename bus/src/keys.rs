@@ -154,6 +154,16 @@ impl Keys {
     pub fn estop_reset(&self) -> String {
         format!("{}/estop/reset", self.robot)
     }
+    /// Where `node` answers whether it holds the e-stop engaged: `<robot>/estop/state/<node>` (a node that
+    /// starts asks them all, so a latch outlives a restart).
+    pub fn estop_state(&self, node: &str) -> Result<String, KeyError> {
+        check_element(node)?;
+        Ok(format!("{}/estop/state/{node}", self.robot))
+    }
+    /// Every holder's answer: `<robot>/estop/state/*`.
+    pub fn estop_state_any(&self) -> String {
+        format!("{}/estop/state/*", self.robot)
+    }
     /// `<part>/<name>` where `name` must be one key element (a node name, never a path).
     fn named(&self, part: &str, name: &str) -> Result<String, KeyError> {
         check_element(name)?;

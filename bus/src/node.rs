@@ -128,6 +128,16 @@ impl Node {
         crate::service::call(&self.session, key, request, timeout)
     }
 
+    /// Calls every service on the wildcard `key`, gathering the answers that come within `timeout`.
+    pub fn call_all<Req: Message, Rep: Message>(
+        &self,
+        key: &str,
+        request: &Req,
+        timeout: std::time::Duration,
+    ) -> Result<Vec<crate::service::Answer<Rep>>, BusError> {
+        crate::service::call_all(&self.session, key, request, timeout)
+    }
+
     /// Declares `<robot>/alive/<name>` for as long as the token is held.
     pub fn declare_alive(&self) -> Result<AliveToken, BusError> {
         AliveToken::declare(&self.session, &self.keys.alive(&self.name)?)

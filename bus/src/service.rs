@@ -5,7 +5,7 @@ use std::marker::PhantomData;
 use std::time::Duration;
 
 use zenoh::handlers::FifoChannelHandler;
-use zenoh::query::{Query, Queryable};
+use zenoh::query::{Query, QueryTarget, Queryable, Reply};
 use zenoh::Wait;
 
 use crate::cdr;
@@ -24,6 +24,8 @@ pub struct Service<Req: Message, Rep: Message> {
 /// the caller time out.
 pub struct Request<Req, Rep: Message> {
     query: Query,
+    /// The key the service is declared on: the reply's, also to a query on a wildcard.
+    served: String,
     /// The decoded request, or why it does not decode (an empty payload decodes as `Req::default()`).
     pub payload: Result<Req, String>,
     _reply: PhantomData<fn() -> Rep>,
@@ -56,6 +58,7 @@ impl<Req: Message + Default, Rep: Message> Service<Req, Rep> {
         };
         Some(Request {
             query,
+            served: self.key.clone(),
             payload,
             _reply: PhantomData,
         })
@@ -64,13 +67,12 @@ impl<Req: Message + Default, Rep: Message> Service<Req, Rep> {
 
 impl<Req, Rep: Message> Request<Req, Rep> {
     pub fn reply(self, reply: &Rep) -> Result<(), BusError> {
-        let key = self.query.key_expr().clone();
         let bytes = cdr::encode(reply)?;
         self.query
-            .reply(key.clone(), bytes)
+            .reply(self.served.clone(), bytes)
             .encoding(encoding_of::<Rep>())
             .wait()
-            .map_err(|e| BusError::zenoh("reply", key.as_str(), e))
+            .map_err(|e| BusError::zenoh("reply", &self.served, e))
     }
 
     /// Answers with an error the caller sees as [`BusError::Refused`].
@@ -90,24 +92,42 @@ pub fn call<Req: Message, Rep: Message>(
     request: &Req,
     timeout: Duration,
 ) -> Result<Rep, BusError> {
-    let bytes = cdr::encode(request)?;
-    let replies = session
-        .get(key.to_string())
-        .payload(bytes)
-        .encoding(encoding_of::<Req>())
-        .timeout(timeout)
-        .wait()
-        .map_err(|e| BusError::zenoh("get", key, e))?;
+    let replies = ask(session, key, request, timeout, QueryTarget::BestMatching)?;
     let no_reply = || BusError::NoReply {
         key: key.to_string(),
         timeout_ms: timeout.as_millis(),
     };
     // Zenoh ends the reply stream at the timeout, so this wait is bounded too.
     let reply = replies.recv().map_err(|_| no_reply())?;
+    decode_reply(reply, key)
+}
+
+/// Sends the query; its replies come on the returned channel, which Zenoh closes at the timeout.
+fn ask<Req: Message>(
+    session: &zenoh::Session,
+    key: &str,
+    request: &Req,
+    timeout: Duration,
+    target: QueryTarget,
+) -> Result<FifoChannelHandler<Reply>, BusError> {
+    session
+        .get(key.to_string())
+        .payload(cdr::encode(request)?)
+        .encoding(encoding_of::<Req>())
+        .target(target)
+        // Each answer counts, also where several come from one key.
+        .consolidation(zenoh::query::ConsolidationMode::None)
+        .timeout(timeout)
+        .wait()
+        .map_err(|e| BusError::zenoh("get", key, e))
+}
+
+/// A reply's message, or why there is none: it does not decode, or the service refused the request.
+fn decode_reply<Rep: Message>(reply: Reply, key: &str) -> Result<Rep, BusError> {
     match reply.into_result() {
         Ok(sample) => {
             cdr::decode::<Rep>(&sample.payload().to_bytes()).map_err(|e| BusError::BadReply {
-                key: key.to_string(),
+                key: sample.key_expr().to_string(),
                 reason: e.to_string(),
             })
         }
@@ -120,4 +140,28 @@ pub fn call<Req: Message, Rep: Message>(
                 .unwrap_or_else(|_| "(binary error payload)".to_string()),
         }),
     }
+}
+
+/// One answer to [`call_all`]: the key it came from, and its reply.
+pub type Answer<Rep> = (String, Result<Rep, BusError>);
+
+/// Asks every service matching `key` (a wildcard: `<robot>/estop/state/*`) and gathers what they answer
+/// within `timeout`: one (the answering key, its reply) per answer, each decoded or refused on its own.
+pub fn call_all<Req: Message, Rep: Message>(
+    session: &zenoh::Session,
+    key: &str,
+    request: &Req,
+    timeout: Duration,
+) -> Result<Vec<Answer<Rep>>, BusError> {
+    let replies = ask(session, key, request, timeout, QueryTarget::All)?;
+    let mut answers = Vec::new();
+    // Zenoh ends the reply stream once every answer is in or at the timeout.
+    while let Ok(reply) = replies.recv() {
+        let from = match reply.result() {
+            Ok(sample) => sample.key_expr().to_string(),
+            Err(_) => key.to_string(),
+        };
+        answers.push((from, decode_reply(reply, key)));
+    }
+    Ok(answers)
 }

@@ -1,26 +1,51 @@
+use std::time::Duration;
+
 use bus::msg::tidybot_msgs::EStop;
+use bus::service::Service;
 use bus::{BusError, Delivery, Node, Subscriber};
+
+/// How long a node that starts waits for the other holders to say whether the e-stop is engaged.
+pub const ASK_PEERS: Duration = Duration::from_millis(400);
 
 /// `<robot>/estop` engages it; once engaged it stays engaged until a message on `<robot>/estop/reset`
 /// (with `engaged: false`) resets it. An `engaged: false` on the engage key resets nothing: the router
 /// lets anyone engage but only operators reset, and it can only tell them apart by key.
+///
+/// The latch outlives a restart: every holder (both daemons, the operator station) answers on
+/// `<robot>/estop/state/<node>` whether it holds the e-stop engaged, and a holder that starts asks them all
+/// first and comes up engaged where any of them is (a daemon killed and restarted while the e-stop is
+/// engaged stays stopped until an operator resets it).
 pub struct EStopLatch {
     estop: Subscriber<EStop>,
     reset: Subscriber<EStop>,
+    state: Service<EStop, EStop>,
     engaged: Option<EStop>,
 }
 
 impl EStopLatch {
     pub fn new(node: &Node) -> Result<Self, BusError> {
+        let keys = node.keys();
+        let estop = node.subscriber(&keys.estop(), Delivery::Fifo(32))?;
+        let reset = node.subscriber(&keys.estop_reset(), Delivery::Fifo(32))?;
+        // Asked before this node answers itself: only the others know what happened before it started.
+        let engaged = engaged_elsewhere(node)?;
+        if let Some(e) = &engaged {
+            tracing::warn!(
+                source = %e.source,
+                reason = %e.reason,
+                "the e-stop was engaged before this start: stopped until an operator resets it"
+            );
+        }
         Ok(Self {
-            estop: node.subscriber(&node.keys().estop(), Delivery::Fifo(32))?,
-            reset: node.subscriber(&node.keys().estop_reset(), Delivery::Fifo(32))?,
-            engaged: None,
+            estop,
+            reset,
+            state: node.service(&keys.estop_state(node.name())?)?,
+            engaged,
         })
     }
 
-    /// Applies pending e-stop messages; true while engaged. An engage wins over a reset that came in the
-    /// same poll (the safe side when the order between two keys is unknown).
+    /// Applies pending e-stop messages and answers who asks; true while engaged. An engage wins over a reset
+    /// that came in the same poll (the safe side when the order between two keys is unknown).
     pub fn poll(&mut self) -> bool {
         let resets: Vec<EStop> = self
             .reset
@@ -43,6 +68,7 @@ impl EStopLatch {
                 tracing::warn!(source = %m.msg.source, "e-stop reset on the engage key ignored: reset on estop/reset");
             }
         }
+        self.answer();
         self.engaged.is_some()
     }
 
@@ -50,4 +76,37 @@ impl EStopLatch {
     pub fn engaged_by(&self) -> Option<&EStop> {
         self.engaged.as_ref()
     }
+
+    fn answer(&self) {
+        while let Some(request) = self.state.try_next() {
+            let state = self.engaged.clone().unwrap_or_default();
+            if let Err(e) = request.reply(&state) {
+                tracing::warn!("cannot answer the e-stop state: {e}");
+            }
+        }
+    }
+}
+
+/// What the e-stop's holders say, by node: every answer on `<robot>/estop/state/*` within [`ASK_PEERS`].
+pub fn holders(node: &Node) -> Result<Vec<(String, EStop)>, BusError> {
+    let answers = node.call_all::<EStop, EStop>(
+        &node.keys().estop_state_any(),
+        &EStop::default(),
+        ASK_PEERS,
+    )?;
+    Ok(answers
+        .into_iter()
+        .filter_map(|(key, state)| {
+            let holder = key.rsplit('/').next()?.to_string();
+            Some((holder, state.ok()?))
+        })
+        .collect())
+}
+
+/// The first holder's engaging message where any holds the e-stop engaged.
+fn engaged_elsewhere(node: &Node) -> Result<Option<EStop>, BusError> {
+    Ok(holders(node)?
+        .into_iter()
+        .map(|(_, state)| state)
+        .find(|s| s.engaged))
 }

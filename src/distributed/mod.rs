@@ -239,9 +239,11 @@ impl Session {
     fn counters(&mut self) -> Counters {
         self.operator.counters()
     }
+}
 
+impl Rollouts for Session {
     /// One rollout on scene `seed`, recorded to `out/episode_seed_<seed>.rrd`.
-    fn rollout(&mut self, args: &EvalArgs, seed: u64) -> Result<EpisodeResult> {
+    fn episode(&mut self, args: &EvalArgs, seed: u64) -> Result<EpisodeResult> {
         let op = &mut self.operator;
         // Between two ticks: the scene, the handover, then time goes on.
         op.episodes
@@ -328,12 +330,6 @@ impl Session {
             failure,
             robot_held,
         })
-    }
-}
-
-impl Rollouts for Session {
-    fn episode(&mut self, args: &EvalArgs, seed: u64) -> Result<EpisodeResult> {
-        self.rollout(args, seed)
     }
 
     fn finish(&mut self) -> Measured {

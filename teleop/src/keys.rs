@@ -14,7 +14,8 @@
 //! | q / e | yaw left / right | | |
 //!
 //! Space toggles the gripper, `[` / `]` open / close it a tenth; Enter starts an episode, `x` ends it, `n`
-//! resets to the next scene; Esc or Ctrl-C quits.
+//! resets to the next scene; Backspace engages the e-stop and `u` resets it (then Enter starts again); Esc or
+//! Ctrl-C quits.
 
 use crate::clutch::{DevicePose, Mode};
 use crate::station::{EpisodeAction, Sample};
@@ -33,6 +34,7 @@ pub enum Key {
     Left,
     Right,
     Enter,
+    Backspace,
     Esc,
     CtrlC,
 }
@@ -49,6 +51,7 @@ impl Key {
             KeyCode::Left => Key::Left,
             KeyCode::Right => Key::Right,
             KeyCode::Enter => Key::Enter,
+            KeyCode::Backspace => Key::Backspace,
             KeyCode::Esc => Key::Esc,
             _ => return None,
         })
@@ -68,6 +71,8 @@ pub enum KeyAction {
     ToggleGripper,
     Gripper(f64),
     Episode(EpisodeAction),
+    /// Engage (true) or reset (false) the e-stop.
+    EStop(bool),
     Quit,
 }
 
@@ -108,6 +113,8 @@ pub fn action_of(key: Key) -> Option<KeyAction> {
         Key::Enter => KeyAction::Episode(EpisodeAction::Start),
         Key::Char('x') => KeyAction::Episode(EpisodeAction::End),
         Key::Char('n') => KeyAction::Episode(EpisodeAction::Reset),
+        Key::Backspace => KeyAction::EStop(true),
+        Key::Char('u') => KeyAction::EStop(false),
         Key::Esc | Key::CtrlC => KeyAction::Quit,
         Key::Char(_) => return None,
     })
@@ -168,7 +175,7 @@ impl KeyPad {
                 self.gripper = Some((from + delta).clamp(0.0, 1.0));
                 samples.push(self.sample());
             }
-            KeyAction::Episode(_) => {
+            KeyAction::Episode(_) | KeyAction::EStop(_) => {
                 self.mode = None;
                 self.gripper = None;
             }

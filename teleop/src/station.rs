@@ -7,7 +7,7 @@ use std::time::Duration;
 use anyhow::Result;
 use bus::lockstep::Newest;
 use bus::msg::geometry_msgs::Pose as PoseMsg;
-use bus::msg::tidybot_msgs::{ArmCommand, ArmState, BaseCommand, BaseState};
+use bus::msg::tidybot_msgs::{ArmCommand, ArmState, BaseCommand, BaseState, EStop};
 use bus::{Delivery, Node, Publisher, Qos};
 use serde::{Deserialize, Serialize};
 
@@ -38,6 +38,8 @@ pub struct StationStatus {
     pub episode: String,
     pub episode_index: u32,
     pub clutch: bool,
+    /// Whether the e-stop is engaged, and by whom (`source: reason`).
+    pub estop: Option<String>,
     pub last_error: Option<String>,
 }
 
@@ -59,6 +61,10 @@ pub struct Station {
     clutch: Clutch,
     targets: Option<Targets>,
     first_seed: u64,
+    /// The station holds the e-stop's latch too, so it survives a restart of both daemons.
+    estop: safety::EStopLatch,
+    estop_engage: Publisher<EStop>,
+    estop_reset: Publisher<EStop>,
     pub status: StationStatus,
     /// The daemons obey the controller only while it is alive.
     _alive: bus::liveliness::AliveToken,
@@ -74,6 +80,9 @@ impl Station {
             arm_cmd: node.publisher(&keys.arm_cmd_from(CONTROLLER)?, Qos::COMMAND)?,
             _alive: node.declare_alive()?,
             base_state: Newest::new(node.subscriber(&keys.base_state(), Delivery::Latest(1))?),
+            estop: safety::EStopLatch::new(&node)?,
+            estop_engage: node.publisher(&keys.estop(), Qos::COMMAND)?,
+            estop_reset: node.publisher(&keys.estop_reset(), Qos::COMMAND)?,
             arm_state: Newest::new(node.subscriber(&keys.arm_state(), Delivery::Latest(1))?),
             episodes: EpisodeOperator::new(node, task, first_seed)?,
             clutch: Clutch::default(),
@@ -83,8 +92,13 @@ impl Station {
         })
     }
 
-    pub fn status(&self) -> StationStatus {
+    pub fn status(&mut self) -> StationStatus {
+        let engaged = self.estop.poll();
         let mut s = self.status.clone();
+        s.estop = engaged.then(|| {
+            let by = self.estop.engaged_by().cloned().unwrap_or_default();
+            format!("{}: {}", by.source, by.reason)
+        });
         s.episode = match self.episodes.control().state() {
             EpisodeState::Idle => "idle".into(),
             EpisodeState::Running { controller } => format!("running ({controller})"),
@@ -126,6 +140,26 @@ impl Station {
             self.status.last_error = Some(e.clone());
         }
         result
+    }
+
+    /// Engages the e-stop (anyone may), or with `engage` false resets it (this station is an operator):
+    /// after a reset nothing moves until the next Start. Every grip starts again from where the robot is.
+    pub fn estop(&mut self, engage: bool, reason: &str) -> Result<()> {
+        let mut message = EStop {
+            engaged: engage,
+            source: CONTROLLER.into(),
+            reason: reason.into(),
+            ..Default::default()
+        };
+        let publisher = if engage {
+            &self.estop_engage
+        } else {
+            &self.estop_reset
+        };
+        publisher.publish(&mut message)?;
+        self.targets = None;
+        self.clutch = Clutch::default();
+        Ok(())
     }
 
     /// The robot's targets as it holds them now (where a new grip starts from).

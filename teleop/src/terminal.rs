@@ -17,7 +17,7 @@ const KEEP_ALIVE: Duration = Duration::from_millis(50);
 
 const HELP: &str = "arm: w/s fwd/back  a/d left/right  r/f up/down  q/e yaw | \
 base: arrows move  ,/. turn | space gripper, [ ] open/close | \
-Enter start, x end, n reset | Esc quit";
+Enter start, x end, n reset | Backspace E-STOP, u reset it | Esc quit";
 
 /// Leaves raw mode however the loop ends.
 struct RawMode;
@@ -59,6 +59,11 @@ pub fn run(station: &mut Station, stop: &AtomicBool) -> Result<()> {
                         pad.press(KeyAction::Episode(button));
                         message = station.episode(button).err();
                     }
+                    Some(KeyAction::EStop(engage)) => {
+                        pad.press(KeyAction::EStop(engage));
+                        let reason = "the operator's key";
+                        message = station.estop(engage, reason).err().map(|e| e.to_string());
+                    }
                     Some(other) => {
                         for sample in pad.press(other) {
                             message = station.sample(sample).err().map(|e| e.to_string());
@@ -77,7 +82,11 @@ pub fn run(station: &mut Station, stop: &AtomicBool) -> Result<()> {
         }
         let s = station.status();
         let line = format!(
-            "{} (episode {}), clutch {}, {} commands sent{}",
+            "{}{} (episode {}), clutch {}, {} commands sent{}",
+            s.estop
+                .as_ref()
+                .map(|by| format!("E-STOP ENGAGED ({by}) | "))
+                .unwrap_or_default(),
             s.episode,
             s.episode_index,
             if s.clutch { "held" } else { "free" },

@@ -46,6 +46,8 @@ enum ClientMessage {
     },
     /// Start / End / Reset.
     Episode { action: EpisodeAction },
+    /// The STOP button (engage) and its reset.
+    Estop { engage: bool },
 }
 
 /// The station and the clock the page's samples are stamped on.
@@ -74,6 +76,11 @@ impl Web {
             ClientMessage::Episode { action } => {
                 let result = self.station.episode(action);
                 serde_json::json!({"type": "status", "status": self.station.status(), "error": result.err()})
+            }
+            ClientMessage::Estop { engage } => {
+                let result = self.station.estop(engage, "the phone page's STOP button");
+                let error = result.err().map(|e| e.to_string());
+                serde_json::json!({"type": "status", "status": self.station.status(), "error": error})
             }
             ClientMessage::Teleop {
                 sent_ms,
@@ -250,8 +257,19 @@ impl WebTeleop {
                 token: token.clone(),
             });
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+        let holder = station.clone();
         let thread = std::thread::spawn(move || {
             runtime.block_on(async move {
+                // The station holds the e-stop's latch: it answers who asks whether a page is open or not.
+                tokio::spawn(async move {
+                    let mut tick = tokio::time::interval(std::time::Duration::from_millis(50));
+                    loop {
+                        tick.tick().await;
+                        let holder = holder.clone();
+                        let _ = tokio::task::spawn_blocking(move || lock(&holder).station.status())
+                            .await;
+                    }
+                });
                 let served = axum::serve(listener, app)
                     .with_graceful_shutdown(async {
                         let _ = rx.await;

@@ -1,11 +1,12 @@
 //! Keyboard teleop against the simulator and both daemons over loopback: the key map's samples through the
 //! station move the arm, then the base with the hand staying put in the world, close the gripper, and the
-//! episode keys walk the state machine. (The terminal loop around it, `teleop keys`, only reads keys.)
+//! episode keys walk the state machine, and Backspace engages the e-stop (u resets it). (The terminal loop around it, `teleop keys`, only reads keys.)
 
 mod common;
 
 use std::time::Duration;
 
+use bus::msg::tidybot_msgs::ArmState;
 use bus::Node;
 use common::SimRobot;
 use teleop::keys::{action_of, Key, KeyAction, KeyPad};
@@ -15,6 +16,10 @@ use teleop::station::Station;
 fn press(station: &mut Station, pad: &mut KeyPad, key: Key, times: usize) {
     for _ in 0..times {
         match action_of(key).expect("a mapped key") {
+            KeyAction::EStop(engage) => {
+                pad.press(KeyAction::EStop(engage));
+                station.estop(engage, "the operator's key").unwrap();
+            }
             KeyAction::Episode(button) => {
                 pad.press(KeyAction::Episode(button));
                 station.episode(button).unwrap();
@@ -74,4 +79,17 @@ fn the_keyboard_drives_the_simulated_robot_through_the_station() {
     let status = station.status();
     assert_eq!((status.episode.as_str(), status.episode_index), ("idle", 1));
     assert!(status.last_error.is_none(), "{status:?}");
+
+    // Backspace engages the e-stop on the daemons; u resets it.
+    press(&mut station, &mut pad, Key::Backspace, 1);
+    let (_, arm) = robot.states(Duration::from_millis(300));
+    assert_eq!(
+        arm.mode,
+        ArmState::MODE_ESTOP,
+        "the arm daemon did not stop"
+    );
+    assert!(station.status().estop.is_some(), "{:?}", station.status());
+    press(&mut station, &mut pad, Key::Char('u'), 1);
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(station.status().estop.is_none(), "{:?}", station.status());
 }

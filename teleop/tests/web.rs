@@ -13,6 +13,7 @@ mod common;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use bus::msg::tidybot_msgs::ArmState;
 use bus::Node;
 use common::SimRobot;
 use replay::recorder::{Recorder, RecorderConfig};
@@ -311,6 +312,23 @@ fn the_phone_page_drives_the_simulated_robot_in_a_real_browser() {
         s.episode == "idle" && s.episode_index == 1
     });
     assert!(reset.last_error.is_none(), "{reset:?}");
+    // The STOP button engages the e-stop on the daemons, and its reset frees it.
+    let stopped = wait_for(&server, "the STOP button", |s| s.estop.is_some());
+    assert!(
+        stopped
+            .estop
+            .as_deref()
+            .unwrap_or_default()
+            .contains("STOP button"),
+        "{stopped:?}"
+    );
+    let (_, arm) = robot.states(Duration::from_millis(300));
+    assert_eq!(
+        arm.mode,
+        ArmState::MODE_ESTOP,
+        "the arm daemon did not stop"
+    );
+    wait_for(&server, "the e-stop's reset", |s| s.estop.is_none());
 
     drop(robot); // stops the daemons and the recorder
                  // The recorder wrote the teleoperated episode: the simulator judged it a failure (the self-test does
