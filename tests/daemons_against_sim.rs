@@ -7,9 +7,9 @@ mod common;
 use std::time::{Duration, Instant};
 
 use bus::msg::geometry_msgs::Pose;
-use bus::msg::tidybot_msgs::{ArmCommand, ArmState, BaseCommand, BaseState};
+use bus::msg::tidybot_msgs::{ArmCommand, BaseCommand};
 use bus::session::loopback_endpoint;
-use bus::{Delivery, Qos};
+use bus::Delivery;
 use common::{binary, client_when_up, Proc};
 
 /// The 2F-85 pointing at the floor (a pre-grasp orientation).
@@ -40,24 +40,17 @@ fn base_and_arm_daemons_drive_the_simulated_robot_across_processes() {
             "{node} never came up"
         );
     }
-    let keys = teleop.keys().clone();
-    let base_state = teleop
-        .subscriber::<BaseState>(&keys.base_state(), Delivery::Latest(1))
-        .unwrap();
-    let arm_state = teleop
-        .subscriber::<ArmState>(&keys.arm_state(), Delivery::Latest(1))
-        .unwrap();
+    let common::Teleoperator {
+        base_state,
+        arm_state,
+        base_cmd,
+        arm_cmd,
+    } = common::Teleoperator::on(&teleop, Delivery::Latest(1));
     let home = arm_state
         .recv_timeout(Duration::from_secs(10))
         .expect("arm state")
         .msg
         .tool_pose;
-    let base_cmd = teleop
-        .publisher::<BaseCommand>(&keys.base_cmd_from("teleop").unwrap(), Qos::COMMAND)
-        .unwrap();
-    let arm_cmd = teleop
-        .publisher::<ArmCommand>(&keys.arm_cmd_from("teleop").unwrap(), Qos::COMMAND)
-        .unwrap();
     let base_target = [1.0, 0.0, 0.0];
     let tool_target = [
         home.position.x - 0.1,

@@ -9,9 +9,9 @@ mod common;
 
 use std::time::{Duration, Instant};
 
-use bus::msg::tidybot_msgs::{ArmCommand, ArmState, BaseCommand, BaseState};
+use bus::msg::tidybot_msgs::{ArmCommand, ArmState, BaseCommand};
 use bus::session::loopback_endpoint;
-use bus::{Delivery, Node, Qos};
+use bus::{Delivery, Node};
 use common::{binary, client_when_up, Proc};
 
 fn arm_daemon(hub: &str) -> Proc {
@@ -40,19 +40,12 @@ fn estop(hub: &str, extra: &[&str]) -> serde_json::Value {
 /// How far the robot moved while the teleoperator streamed commands towards a target away from it for
 /// `seconds`: (largest joint change, gripper change, largest base speed), and the arm's last mode.
 fn motion_while_driving(teleop: &Node, seconds: f64) -> (f64, f64, f64, u8) {
-    let keys = teleop.keys();
-    let arm_state = teleop
-        .subscriber::<ArmState>(&keys.arm_state(), Delivery::Fifo(4096))
-        .unwrap();
-    let base_state = teleop
-        .subscriber::<BaseState>(&keys.base_state(), Delivery::Fifo(4096))
-        .unwrap();
-    let arm_cmd = teleop
-        .publisher::<ArmCommand>(&keys.arm_cmd_from("teleop").unwrap(), Qos::COMMAND)
-        .unwrap();
-    let base_cmd = teleop
-        .publisher::<BaseCommand>(&keys.base_cmd_from("teleop").unwrap(), Qos::COMMAND)
-        .unwrap();
+    let common::Teleoperator {
+        base_state,
+        arm_state,
+        base_cmd,
+        arm_cmd,
+    } = common::Teleoperator::on(teleop, Delivery::Fifo(4096));
     let before = arm_state
         .recv_timeout(Duration::from_secs(10))
         .expect("the arm reports")

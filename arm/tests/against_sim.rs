@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use arm::controller::ArmConfig;
 use arm::daemon::ArmDaemon;
-use arm::driver::SimArmDriver;
+use arm::driver::{ArmDriver, ArmFeedback, DriverError, SimArmDriver};
 use bus::msg::geometry_msgs::Pose as PoseMsg;
 use bus::msg::tidybot_msgs::{ArmCommand, ArmState, Status};
 use bus::pki::Role;
@@ -40,7 +40,41 @@ impl Drop for Setup {
     }
 }
 
+/// The simulator's driver with its stamps stepped back an hour once `step` is set (a clock fault).
+struct SteppedBack {
+    inner: SimArmDriver,
+    step: Arc<AtomicBool>,
+}
+
+const HOUR: Duration = Duration::from_secs(3600);
+
+impl ArmDriver for SteppedBack {
+    fn next_feedback(&mut self, timeout: Duration) -> Result<Option<ArmFeedback>, DriverError> {
+        let mut feedback = self.inner.next_feedback(timeout)?;
+        if self.step.load(Ordering::Relaxed) {
+            if let Some(f) = &mut feedback {
+                f.stamp = bus::Time::from_secs_f64(f.stamp.as_secs_f64() - HOUR.as_secs_f64());
+            }
+        }
+        Ok(feedback)
+    }
+
+    fn command(
+        &mut self,
+        joints: [f64; 7],
+        gripper: f64,
+        stamp: bus::Time,
+    ) -> Result<(), DriverError> {
+        self.inner.command(joints, gripper, stamp)
+    }
+}
+
 fn setup() -> Setup {
+    setup_with(None)
+}
+
+/// With `step_back`: the daemon's driver steps its clock back an hour when the flag is set.
+fn setup_with(step_back: Option<Arc<AtomicBool>>) -> Setup {
     let pki = ScratchPki::new(&[("observer", Role::Viewer)]).unwrap();
     let port = bus::session::free_loopback_port().unwrap();
     let sim = BackgroundServer::spawn(
@@ -55,9 +89,20 @@ fn setup() -> Setup {
     let daemon = std::thread::spawn(move || {
         let node = Node::open("arm", &daemon_session).unwrap();
         let driver = SimArmDriver::new(&node).unwrap();
-        ArmDaemon::new(node, driver, ArmConfig::default(), "teleop")
-            .unwrap()
-            .run(&flag);
+        match step_back {
+            None => ArmDaemon::new(node, driver, ArmConfig::default(), "teleop")
+                .unwrap()
+                .run(&flag),
+            Some(step) => {
+                let driver = SteppedBack {
+                    inner: driver,
+                    step,
+                };
+                ArmDaemon::new(node, driver, ArmConfig::default(), "teleop")
+                    .unwrap()
+                    .run(&flag)
+            }
+        }
     });
     // The controlling process and a bystander that watches (the test's eyes outlive the controller).
     let teleop = Node::open("teleop", &client).unwrap();
@@ -232,6 +277,47 @@ fn killing_the_controller_makes_the_arm_hold() {
     }
     assert_eq!(b.mode, ArmState::MODE_HOLDING);
     assert!(s.codes().iter().any(|c| c == "controller_lost"));
+}
+
+#[test]
+fn a_clock_stepped_back_an_hour_still_stops_the_arm_on_silence() {
+    let step = Arc::new(AtomicBool::new(false));
+    let s = setup_with(Some(step.clone()));
+    let home = s.latest().tool_pose;
+    let target = [home.position.x, home.position.y - 0.3, home.position.z];
+    let q = home.orientation.to_xyzw();
+    s.stream(&tool_command(target, q), Duration::from_millis(400));
+    // The driver's clock steps back an hour as the controller goes quiet: the watchdog, on the daemon's
+    // own clock, fires all the same.
+    step.store(true, Ordering::Relaxed);
+    let silent = std::time::Instant::now();
+    let held_after = loop {
+        let state = s.latest();
+        if state.mode == ArmState::MODE_HOLDING {
+            break silent.elapsed();
+        }
+        assert!(
+            silent.elapsed() < Duration::from_secs(3),
+            "the arm never held after the clock stepped back (mode {})",
+            state.mode
+        );
+    };
+    assert!(
+        held_after < Duration::from_millis(350),
+        "held {held_after:?} after the last command (watchdog 250 ms)"
+    );
+    std::thread::sleep(Duration::from_millis(1000));
+    let held = s.latest();
+    assert!(
+        distance(&held.tool_pose, target) > 0.02,
+        "the arm went on to the target"
+    );
+    assert!(
+        held.velocity.iter().all(|v| v.abs() < 1e-6),
+        "{:?}",
+        held.velocity
+    );
+    assert!(s.codes().iter().any(|c| c == "watchdog"));
 }
 
 #[test]

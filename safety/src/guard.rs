@@ -27,13 +27,23 @@ pub struct Guard {
 }
 
 impl Guard {
-    /// `controller`: who is in control until an episode event hands control over.
-    pub fn new(node: &Node, controller: &str, command_timeout_s: f64) -> Result<Self, BusError> {
+    /// `controller`: who is in control until an episode event hands control over. `lockstep`: the
+    /// watchdog runs on the driver's (simulated) stamps, else on this process's own monotonic clock.
+    pub fn new(
+        node: &Node,
+        controller: &str,
+        command_timeout_s: f64,
+        lockstep: bool,
+    ) -> Result<Self, BusError> {
         Ok(Self {
             authority: Authority::new(node, controller)?,
             estop: EStopLatch::new(node)?,
             awaiting_start: false,
-            watchdog: Watchdog::new(command_timeout_s),
+            watchdog: if lockstep {
+                Watchdog::on_stamps(command_timeout_s)
+            } else {
+                Watchdog::new(command_timeout_s)
+            },
             status: StatusReporter::new(node, 1.0)?,
         })
     }
@@ -118,14 +128,14 @@ impl Guard {
             self.status.warn(
                 now,
                 "watchdog",
-                "no command within the watchdog period: stopping",
+                "no command within the watchdog period (or no fresh stream since): stopping",
             );
             return Some(Stop::Watchdog);
         }
         None
     }
 
-    pub fn command_age_s(&self, now: Time) -> f64 {
+    pub fn command_age_s(&mut self, now: Time) -> f64 {
         self.watchdog.age_s(now)
     }
 

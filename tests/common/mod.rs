@@ -260,3 +260,29 @@ pub fn kill_the_policy_server_mid_rollout(mut eval: Proc) -> serde_json::Value {
     );
     summary
 }
+
+/// A teleoperator's view of the robot: both daemons' states in (`delivery`), its commands out on its own keys.
+pub struct Teleoperator {
+    pub base_state: bus::Subscriber<bus::msg::tidybot_msgs::BaseState>,
+    pub arm_state: bus::Subscriber<bus::msg::tidybot_msgs::ArmState>,
+    pub base_cmd: bus::Publisher<bus::msg::tidybot_msgs::BaseCommand>,
+    pub arm_cmd: bus::Publisher<bus::msg::tidybot_msgs::ArmCommand>,
+}
+
+impl Teleoperator {
+    /// On `node` (identity `teleop`), as controller `teleop`.
+    pub fn on(node: &bus::Node, delivery: bus::Delivery) -> Self {
+        let keys = node.keys();
+        let command = bus::Qos::COMMAND;
+        Self {
+            base_state: node.subscriber(&keys.base_state(), delivery).unwrap(),
+            arm_state: node.subscriber(&keys.arm_state(), delivery).unwrap(),
+            base_cmd: node
+                .publisher(&keys.base_cmd_from("teleop").unwrap(), command)
+                .unwrap(),
+            arm_cmd: node
+                .publisher(&keys.arm_cmd_from("teleop").unwrap(), command)
+                .unwrap(),
+        }
+    }
+}
