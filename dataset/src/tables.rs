@@ -166,6 +166,9 @@ fn vector_column(batch: &RecordBatch, name: &str) -> Result<Vec<Vec<f32>>> {
         .as_primitive_opt::<Float32Type>()
         .with_context(|| format!("column `{name}` does not hold float32"))?;
     let n = list.value_length() as usize;
+    if n == 0 {
+        bail!("column `{name}` has rows of zero values");
+    }
     Ok(values.values().chunks(n).map(|c| c.to_vec()).collect())
 }
 
@@ -316,4 +319,20 @@ pub fn read_tasks(path: &Path) -> Result<Vec<String>> {
         }
     }
     Ok(tasks)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_zero_width_vector_column_is_a_clear_error() {
+        let values = Arc::new(Float32Array::from(Vec::<f32>::new()));
+        let item = Arc::new(Field::new("item", DataType::Float32, false));
+        let list = FixedSizeListArray::new(item, 0, values, None);
+        let schema = Schema::new(vec![Field::new(STATE, list.data_type().clone(), false)]);
+        let batch = RecordBatch::try_new(Arc::new(schema), vec![Arc::new(list)]).unwrap();
+        let err = vector_column(&batch, STATE).unwrap_err().to_string();
+        assert!(err.contains("zero values"), "{err}");
+    }
 }

@@ -29,6 +29,9 @@ pub enum Refusal {
 /// How far ahead of the executor's clock a chunk's stamp may be (s): one policy period covers clock
 /// rounding between hosts; a chunk is computed from an observation already taken, so never more.
 pub const MAX_AHEAD_S: f64 = 0.1;
+/// The shortest and longest row period a chunk may have (s).
+pub const MIN_DT_S: f64 = 1e-3;
+pub const MAX_DT_S: f64 = 10.0;
 
 impl std::fmt::Display for Refusal {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -237,8 +240,12 @@ impl ChunkSchedule {
                 chunk.n_obs_steps
             ));
         }
-        if !(chunk.dt.is_finite() && chunk.dt > 0.0) {
-            return malformed(format!("dt {}", chunk.dt));
+        // A row period outside what any robot runs at (1e-300 s, 1e300 s) would overflow the due times.
+        if !(chunk.dt.is_finite() && (MIN_DT_S..=MAX_DT_S).contains(&chunk.dt)) {
+            return malformed(format!(
+                "dt {} s outside {MIN_DT_S}..={MAX_DT_S} s",
+                chunk.dt
+            ));
         }
         if let Some(v) = chunk.actions.iter().find(|v| !v.is_finite()) {
             return malformed(format!("non-finite action value {v}"));

@@ -158,18 +158,20 @@ fn old_stale_and_malformed_chunks_are_refused() {
         s.accept(&short, at(12.0)),
         Err(Refusal::Malformed(_))
     ));
-    let mut bad_dt = chunk(12.0, 16);
-    bad_dt.dt = 0.0;
-    assert!(matches!(
-        s.accept(&bad_dt, at(12.0)),
-        Err(Refusal::Malformed(_))
-    ));
+    for dt in [0.0, 1e-300, 1e300, f64::NAN, -0.1] {
+        let mut bad_dt = chunk(12.0, 16);
+        bad_dt.dt = dt;
+        assert!(
+            matches!(s.accept(&bad_dt, at(12.0)), Err(Refusal::Malformed(_))),
+            "dt {dt}"
+        );
+    }
     // One chunk from the future would make every real chunk after it out of order: refused.
     assert_eq!(
         s.accept(&chunk(1000.0, 16), at(12.0)),
         Err(Refusal::FromTheFuture)
     );
-    assert_eq!(s.counters().chunks_refused, 7);
+    assert_eq!(s.counters().chunks_refused, 11);
     // The first chunk is still in charge, and the next real one takes over.
     assert_eq!(s.current_stamp(), Some(at(10.0)));
     assert_eq!(s.accept(&chunk(12.05, 16), at(12.0)), Ok(()));
