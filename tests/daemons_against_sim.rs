@@ -10,7 +10,7 @@ use bus::msg::geometry_msgs::Pose;
 use bus::msg::tidybot_msgs::{ArmCommand, BaseCommand};
 use bus::session::loopback_endpoint;
 use bus::Delivery;
-use common::{binary, client_when_up, Proc};
+use common::client_when_up;
 
 /// The 2F-85 pointing at the floor (a pre-grasp orientation).
 const POINTING_DOWN: [f64; 4] = [1.0, 0.0, 0.0, 0.0];
@@ -22,16 +22,8 @@ fn base_and_arm_daemons_drive_the_simulated_robot_across_processes() {
     let _sim = common::sim_router(&hub, 90, &[]);
     // The daemons start once the hub listens (a client cannot open a session without its router).
     let teleop = client_when_up("teleop", port, Duration::from_secs(30));
-    let client = [
-        "--mode",
-        "client",
-        "--connect",
-        &hub,
-        "--controller",
-        "teleop",
-    ];
-    let _base = Proc::spawn(&binary("base"), &[&["run"][..], &client].concat());
-    let _arm = Proc::spawn(&binary("arm"), &[&["run"][..], &client].concat());
+    let _base = common::daemon("base", &hub, "teleop");
+    let _arm = common::daemon("arm", &hub, "teleop");
     let _alive = teleop.declare_alive().unwrap();
     let watch = teleop.watch_alive().unwrap();
     for node in ["sim", "base", "arm"] {

@@ -12,22 +12,7 @@ use std::time::{Duration, Instant};
 use bus::msg::tidybot_msgs::{ArmCommand, ArmState, BaseCommand};
 use bus::session::loopback_endpoint;
 use bus::{Delivery, Node};
-use common::{binary, client_when_up, Proc};
-
-fn arm_daemon(hub: &str) -> Proc {
-    Proc::spawn(
-        &binary("arm"),
-        &[
-            "run",
-            "--mode",
-            "client",
-            "--connect",
-            hub,
-            "--controller",
-            "teleop",
-        ],
-    )
-}
+use common::{client_when_up, Proc};
 
 /// `stack estop` with `extra` flags; its JSON report.
 fn estop(hub: &str, extra: &[&str]) -> serde_json::Value {
@@ -102,19 +87,8 @@ fn the_e_stop_holds_through_a_daemon_restart_and_only_an_operator_frees_it() {
     let hub = loopback_endpoint(port);
     let _sim = common::sim_router(&hub, 120, &[]);
     let teleop = client_when_up("teleop", port, Duration::from_secs(60));
-    let _base = Proc::spawn(
-        &binary("base"),
-        &[
-            "run",
-            "--mode",
-            "client",
-            "--connect",
-            &hub,
-            "--controller",
-            "teleop",
-        ],
-    );
-    let mut arm = Some(arm_daemon(&hub));
+    let _base = common::daemon("base", &hub, "teleop");
+    let mut arm = Some(common::daemon("arm", &hub, "teleop"));
     let _alive = teleop.declare_alive().unwrap();
     let watch = teleop.watch_alive().unwrap();
     for node in ["sim", "base", "arm"] {
@@ -153,7 +127,7 @@ fn the_e_stop_holds_through_a_daemon_restart_and_only_an_operator_frees_it() {
         watch.wait_for("arm", false, Duration::from_secs(30)),
         "the arm daemon did not die"
     );
-    arm = Some(arm_daemon(&hub));
+    arm = Some(common::daemon("arm", &hub, "teleop"));
     assert!(
         watch.wait_for("arm", true, Duration::from_secs(60)),
         "the arm daemon did not restart"

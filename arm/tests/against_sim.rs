@@ -165,6 +165,22 @@ impl Setup {
     }
 }
 
+/// The arm's state once the watchdog held it short of `target`, asserting it did and said so.
+fn held_short_of(s: &Setup, target: [f64; 3]) -> ArmState {
+    let held = s.latest();
+    assert!(
+        distance(&held.tool_pose, target) > 0.02,
+        "the arm went on to the target"
+    );
+    assert!(
+        held.velocity.iter().all(|v| v.abs() < 1e-6),
+        "{:?}",
+        held.velocity
+    );
+    assert!(s.codes().iter().any(|c| c == "watchdog"));
+    held
+}
+
 fn tool_command(position: [f64; 3], quaternion: [f64; 4]) -> ArmCommand {
     ArmCommand {
         mode: ArmCommand::MODE_TOOL_POSE,
@@ -307,17 +323,7 @@ fn a_clock_stepped_back_an_hour_still_stops_the_arm_on_silence() {
         "held {held_after:?} after the last command (watchdog 250 ms)"
     );
     std::thread::sleep(Duration::from_millis(1000));
-    let held = s.latest();
-    assert!(
-        distance(&held.tool_pose, target) > 0.02,
-        "the arm went on to the target"
-    );
-    assert!(
-        held.velocity.iter().all(|v| v.abs() < 1e-6),
-        "{:?}",
-        held.velocity
-    );
-    assert!(s.codes().iter().any(|c| c == "watchdog"));
+    held_short_of(&s, target);
 }
 
 #[test]
@@ -329,17 +335,7 @@ fn silence_holds_the_arm_and_estop_latches() {
     // The controller lives but goes quiet mid-motion: the watchdog holds the arm short of the target.
     s.stream(&tool_command(target, q), Duration::from_millis(400));
     std::thread::sleep(Duration::from_millis(1500));
-    let held = s.latest();
-    assert!(
-        distance(&held.tool_pose, target) > 0.02,
-        "the arm went on to the target"
-    );
-    assert!(
-        held.velocity.iter().all(|v| v.abs() < 1e-6),
-        "{:?}",
-        held.velocity
-    );
-    assert!(s.codes().iter().any(|c| c == "watchdog"));
+    let held = held_short_of(&s, target);
 
     let (teleop, _) = s.teleop.as_ref().unwrap();
     let estop = teleop

@@ -151,6 +151,21 @@ pub fn sim_router(hub: &str, max_wall_s: u32, extra: &[&str]) -> Proc {
     Proc::spawn(&binary("sim"), &[&args[..], extra].concat())
 }
 
+/// A daemon (`base` or `arm`) as the README starts it: a client of the router on `hub`, obeying
+/// `controller` until an episode event says otherwise.
+pub fn daemon(name: &str, hub: &str, controller: &str) -> Proc {
+    let args = [
+        "run",
+        "--mode",
+        "client",
+        "--connect",
+        hub,
+        "--controller",
+        controller,
+    ];
+    Proc::spawn(&binary(name), &args)
+}
+
 /// The children of process `pid` whose executable is named `name` (from /proc).
 pub fn children_named(pid: u32, name: &str) -> Vec<u32> {
     children(pid)
