@@ -247,7 +247,7 @@ fn report(args: &CompareArgs, rows: &[(Method, Value)]) -> Result<String> {
         let config = &ckpt.meta.config;
         let evals = method.sampler.network_evaluations(
             config,
-            &policy::sample::sample_config(config, InitialNoise::Unit),
+            &policy::planner::sample_config(config, InitialNoise::Unit),
         );
         let latency = match (p50(s), s["latency_ms"]["p90"].as_f64()) {
             (Some(a), Some(b)) => format!("{a:.1} / {b:.1}"),

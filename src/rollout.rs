@@ -5,17 +5,15 @@
 //! Simulated time stands still while the network runs, so a rollout depends only on the seeds, never on how
 //! loaded the machine is; the wall-clock latency of every chunk is measured and reported beside it.
 
-use std::time::Instant;
+use std::time::Duration;
 
 use anyhow::{Context, Result};
 use bus::time::Time;
 use candle_core::{DType, Device};
 use executor::ChunkSchedule;
 use policy::checkpoint::Checkpoint;
-use policy::inference::Policy;
-use policy::sample::{image_input, sample_config};
-use policy::sampler::{InitialNoise, SampleConfig, SamplerKind};
-use rand::rngs::StdRng;
+use policy::planner::ChunkPlanner;
+use policy::sampler::{InitialNoise, SamplerKind};
 use sim::episode::Observation;
 use sim::stack::TeleopCommand;
 
@@ -29,16 +27,9 @@ pub struct PlannedChunk {
 }
 
 pub struct PolicyDriver {
-    policy: Policy,
-    sampler: SamplerKind,
-    sample: SampleConfig,
-    rng: StdRng,
+    planner: ChunkPlanner,
     schedule: ChunkSchedule,
-    n_obs_steps: usize,
     n_action_steps: usize,
-    image_size: usize,
-    model_id: String,
-    device: Device,
     /// Chunks planned since the last `take_chunks`.
     planned: Vec<PlannedChunk>,
 }
@@ -57,25 +48,17 @@ impl PolicyDriver {
     ) -> Result<Self> {
         let config = &ckpt.meta.config;
         Ok(Self {
-            policy: Policy::from_checkpoint(ckpt, dtype, device)?,
-            sampler,
-            sample: sample_config(config, initial),
-            rng: policy::rng::seeded(seed),
+            planner: ChunkPlanner::new(ckpt, sampler, initial, seed, dtype, device)?,
             schedule: ChunkSchedule::new(config.n_action_steps),
-            n_obs_steps: config.n_obs_steps,
             n_action_steps: config.n_action_steps,
-            image_size: config.observation.image_size,
-            model_id: ckpt.model_id(),
-            device: device.clone(),
             planned: Vec::new(),
         })
     }
 
     /// A fresh episode: no frames, no chunk, a new sampling seed.
     pub fn reset(&mut self, seed: u64) {
-        self.policy.reset();
+        self.planner.reset(seed);
         self.schedule = ChunkSchedule::new(self.n_action_steps);
-        self.rng = policy::rng::seeded(seed);
         self.planned.clear();
     }
 
@@ -92,28 +75,20 @@ impl PolicyDriver {
         let images = obs
             .images
             .context("the policy needs camera images; the episode must render")?;
-        let inputs = images
-            .iter()
-            .map(|i| image_input(&i.rgb, self.image_size, &self.device))
-            .collect::<Result<Vec<_>>>()?;
         let state: Vec<f64> = obs.state.iter().map(|&v| v as f64).collect();
-        self.policy.push_frame(obs.time_s, &inputs, &state)?;
+        self.planner
+            .push(obs.time_s, images.iter().map(|i| i.rgb.as_slice()), &state)?;
         let now = Time::from_secs_f64(obs.time_s);
         if self.schedule.executed_rows_left() == 0 {
-            let start = Instant::now();
-            let chunk = self
-                .policy
-                .sample(self.sampler, &self.sample, &mut self.rng)?;
-            let latency_s = start.elapsed().as_secs_f64();
-            let message = chunk.message(self.n_obs_steps, POLICY_DT, latency_s, &self.model_id);
+            let planned = self.planner.plan(POLICY_DT, Duration::ZERO)?;
             self.schedule
-                .accept(&message, now)
+                .accept(&planned.message, now)
                 .map_err(|r| anyhow::anyhow!("the executor refused our own chunk: {r}"))?;
             self.planned.push(PlannedChunk {
                 step: obs.step,
                 time_s: obs.time_s,
-                actions: chunk.actions,
-                latency_s,
+                actions: planned.actions,
+                latency_s: planned.latency_s,
             });
         }
         Ok(self

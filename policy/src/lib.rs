@@ -17,6 +17,7 @@ pub mod nn;
 pub mod normalizer;
 pub mod optim;
 pub mod overrides;
+pub mod planner;
 pub mod rng;
 pub mod sample;
 pub mod sampler;

@@ -3,13 +3,13 @@
 use std::path::Path;
 
 use anyhow::{bail, Result};
-use candle_core::{DType, Device, Tensor};
+use candle_core::{DType, Device};
 use serde::Serialize;
 
 use crate::checkpoint::Checkpoint;
 use crate::inference::Policy;
-use crate::nn::vision::images_to_input;
-use crate::sampler::{InitialNoise, SampleConfig, SamplerKind};
+use crate::planner::{image_input, sample_config};
+use crate::sampler::{InitialNoise, SamplerKind};
 
 #[derive(Debug, Clone, Serialize)]
 pub struct SampledChunk {
@@ -22,30 +22,6 @@ pub struct SampledChunk {
     /// horizon x action_dim, unnormalised.
     pub actions: Vec<Vec<f32>>,
     pub latency_ms: f64,
-}
-
-/// The sampler settings a checkpoint's config implies.
-pub fn sample_config(policy: &crate::config::PolicyConfig, initial: InitialNoise) -> SampleConfig {
-    SampleConfig {
-        horizon: policy.horizon,
-        action_dim: policy.action_dim,
-        initial,
-        chaining: Default::default(),
-        heun_bins: None,
-        ddim_steps: 15,
-    }
-}
-
-/// A camera image (H, W, 3 bytes) as the (1, 3, H, W) network input.
-pub fn image_input(rgb: &[u8], size: usize, device: &Device) -> Result<Tensor> {
-    if rgb.len() != size * size * 3 {
-        bail!("image has {} bytes, expected {size}x{size}x3", rgb.len());
-    }
-    Ok(images_to_input(&Tensor::from_vec(
-        rgb.to_vec(),
-        (1, size, size, 3),
-        device,
-    )?)?)
 }
 
 pub fn sample_once(

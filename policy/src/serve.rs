@@ -15,7 +15,7 @@
 //! starts a fresh observation history.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::{Context, Result};
 use bus::lockstep::{Lockstep, Newest};
@@ -25,13 +25,11 @@ use bus::msg::tidybot_msgs::{ActionChunk, ArmState, BaseState, EpisodeEvent, Sta
 use bus::time::Time;
 use bus::{Camera, Delivery, Node, Publisher, Qos, Subscriber};
 use candle_core::{DType, Device};
-use rand::rngs::StdRng;
 
 use crate::checkpoint::Checkpoint;
-use crate::inference::Policy;
 use crate::lead::ChunkLead;
-use crate::sample::{image_input, sample_config};
-use crate::sampler::{InitialNoise, SampleConfig, SamplerKind};
+use crate::planner::ChunkPlanner;
+use crate::sampler::{InitialNoise, SamplerKind};
 
 /// How far ahead of this machine's clock a camera frame may be stamped (s): clock rounding between the
 /// robot and this machine, never more.
@@ -88,16 +86,10 @@ enum Frame {
 }
 
 pub struct PolicyServer {
-    policy: Policy,
+    planner: ChunkPlanner,
     options: ServeOptions,
-    sample: SampleConfig,
-    rng: StdRng,
-    model_id: String,
-    n_obs_steps: usize,
     n_action_steps: usize,
-    image_size: usize,
     cameras: Vec<Camera>,
-    device: Device,
     images: Vec<Newest<Image>>,
     base: Newest<BaseState>,
     arm: Newest<ArmState>,
@@ -150,15 +142,16 @@ impl PolicyServer {
             })
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Self {
-            policy: Policy::from_checkpoint(ckpt, dtype, device)?,
-            sample: sample_config(&config, options.initial),
-            rng: crate::rng::seeded(options.seed),
-            model_id: ckpt.model_id(),
-            n_obs_steps: config.n_obs_steps,
+            planner: ChunkPlanner::new(
+                ckpt,
+                options.sampler,
+                options.initial,
+                options.seed,
+                dtype,
+                device,
+            )?,
             n_action_steps: config.n_action_steps,
-            image_size: config.observation.image_size,
             cameras,
-            device: device.clone(),
             images,
             base: Newest::new(node.subscriber(&keys.base_state(), Delivery::Latest(1))?),
             arm: Newest::new(node.subscriber(&keys.arm_state(), Delivery::Latest(1))?),
@@ -182,7 +175,7 @@ impl PolicyServer {
     }
 
     pub fn model_id(&self) -> &str {
-        &self.model_id
+        self.planner.model_id()
     }
 
     pub fn chunks_published(&self) -> u64 {
@@ -190,7 +183,7 @@ impl PolicyServer {
     }
 
     pub fn frames_encoded(&self) -> u64 {
-        self.policy.frames_encoded()
+        self.planner.frames_encoded()
     }
 
     /// The newest complete frame: every camera at one stamp, newer than the last frame, with base and arm
@@ -204,7 +197,7 @@ impl PolicyServer {
         if self.last_stamp.is_some_and(|l| stamp <= l) {
             return Frame::Waiting;
         }
-        let n = self.image_size;
+        let n = self.planner.image_size();
         // A frame stamped ahead of this clock (a wrong clock, a forged frame) would hold back every real
         // frame after it as older: refused, and the real ones go on.
         let ahead = stamp.seconds_since(self.node.clock().now());
@@ -288,13 +281,10 @@ impl PolicyServer {
             } => (stamp, complete_at, images, state),
         };
         self.last_stamp = Some(stamp);
-        let inputs = images
-            .iter()
-            .map(|rgb| image_input(rgb, self.image_size, &self.device))
-            .collect::<Result<Vec<_>>>()?;
+        let stamp_s = stamp.as_nanos() as f64 * 1e-9;
         if let Err(e) = self
-            .policy
-            .push_frame(stamp.as_nanos() as f64 * 1e-9, &inputs, &state)
+            .planner
+            .push(stamp_s, images.iter().map(Vec::as_slice), &state)
         {
             self.report(Status::WARN, "bad_state", &e.to_string());
             return Ok(false);
@@ -303,13 +293,10 @@ impl PolicyServer {
         if !self.chunk_due && !self.next_chunk_due(stamp) {
             return Ok(false);
         }
-        let start = Instant::now();
-        let chunk = self
-            .policy
-            .sample(self.options.sampler, &self.sample, &mut self.rng)?;
-        std::thread::sleep(self.options.inject_delay);
-        let latency = start.elapsed().as_secs_f64();
-        let mut message = chunk.message(self.n_obs_steps, self.options.dt, latency, &self.model_id);
+        let mut message = self
+            .planner
+            .plan(self.options.dt, self.options.inject_delay)?
+            .message;
         // The frame's stamp exactly as received, not as rounded through seconds.
         message.header.stamp = stamp;
         self.chunks.publish_stamped(&message)?;
@@ -359,11 +346,10 @@ impl PolicyServer {
 
     /// A new scene: no frames, a chunk on the first frame, sampling noise from the episode's own seed.
     pub fn new_episode(&mut self, episode: u32) {
-        self.policy.reset();
         self.chunk_due = true;
         self.frames_since_chunk = 0;
         self.last_chunk_stamp = None;
-        self.rng = crate::rng::seeded(
+        self.planner.reset(
             self.options
                 .seed
                 .wrapping_add(u64::from(episode).wrapping_mul(0x9E37_79B9_7F4A_7C15)),
@@ -412,14 +398,14 @@ impl PolicyServer {
 
     fn values(&self) -> Vec<KeyValue> {
         [
-            ("model_id", self.model_id.clone()),
+            ("model_id", self.planner.model_id().to_string()),
             (
                 "sampler",
                 format!("{:?}", self.options.sampler).to_lowercase(),
             ),
-            ("n_obs_steps", self.n_obs_steps.to_string()),
+            ("n_obs_steps", self.planner.n_obs_steps().to_string()),
             ("n_action_steps", self.n_action_steps.to_string()),
-            ("frames_encoded", self.policy.frames_encoded().to_string()),
+            ("frames_encoded", self.planner.frames_encoded().to_string()),
             ("chunks_published", self.chunks_published.to_string()),
             (
                 "lead_latency_ms",
@@ -439,7 +425,7 @@ impl PolicyServer {
                 level: Status::OK,
                 node: NODE_NAME.into(),
                 code: "info".into(),
-                message: format!("serving {}", self.model_id),
+                message: format!("serving {}", self.planner.model_id()),
                 values: self.values(),
                 ..Default::default()
             };

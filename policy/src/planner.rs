@@ -1,0 +1,137 @@
+//! Frames in, a chunk out when asked: the one path from camera images and the state to an `ActionChunk`,
+//! shared by the policy server (`serve`) and the in-process rollout of `stack eval`. Each keeps its own
+//! rule for *when* a chunk is due (the server counts frames or leads by its latency; the rollout asks when
+//! the executor's rows run out); what happens to a frame and how a chunk is made is written here once.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Result};
+use bus::msg::tidybot_msgs::ActionChunk;
+use candle_core::{DType, Device, Tensor};
+use rand::rngs::StdRng;
+
+use crate::checkpoint::Checkpoint;
+use crate::config::PolicyConfig;
+use crate::inference::Policy;
+use crate::nn::vision::images_to_input;
+use crate::sampler::{InitialNoise, SampleConfig, SamplerKind};
+
+/// The sampler settings a checkpoint's config implies.
+pub fn sample_config(policy: &PolicyConfig, initial: InitialNoise) -> SampleConfig {
+    SampleConfig {
+        horizon: policy.horizon,
+        action_dim: policy.action_dim,
+        initial,
+        chaining: Default::default(),
+        heun_bins: None,
+        ddim_steps: 15,
+    }
+}
+
+/// A camera image (H, W, 3 bytes) as the (1, 3, H, W) network input.
+pub fn image_input(rgb: &[u8], size: usize, device: &Device) -> Result<Tensor> {
+    if rgb.len() != size * size * 3 {
+        bail!("image has {} bytes, expected {size}x{size}x3", rgb.len());
+    }
+    Ok(images_to_input(&Tensor::from_vec(
+        rgb.to_vec(),
+        (1, size, size, 3),
+        device,
+    )?)?)
+}
+
+/// One chunk as planned: its wire form, its rows (unnormalised) and the inference time.
+pub struct Planned {
+    pub message: ActionChunk,
+    pub actions: Vec<Vec<f32>>,
+    pub latency_s: f64,
+}
+
+pub struct ChunkPlanner {
+    policy: Policy,
+    sampler: SamplerKind,
+    sample: SampleConfig,
+    rng: StdRng,
+    image_size: usize,
+    n_obs_steps: usize,
+    model_id: String,
+    device: Device,
+}
+
+impl ChunkPlanner {
+    /// The checkpoint's policy sampled with `sampler`, its noise seeded with `seed`.
+    pub fn new(
+        ckpt: &Checkpoint,
+        sampler: SamplerKind,
+        initial: InitialNoise,
+        seed: u64,
+        dtype: DType,
+        device: &Device,
+    ) -> Result<Self> {
+        let config = &ckpt.meta.config;
+        Ok(Self {
+            policy: Policy::from_checkpoint(ckpt, dtype, device)?,
+            sampler,
+            sample: sample_config(config, initial),
+            rng: crate::rng::seeded(seed),
+            image_size: config.observation.image_size,
+            n_obs_steps: config.n_obs_steps,
+            model_id: ckpt.model_id(),
+            device: device.clone(),
+        })
+    }
+
+    /// A new episode: no frames, and the sampling noise from `seed`.
+    pub fn reset(&mut self, seed: u64) {
+        self.policy.reset();
+        self.rng = crate::rng::seeded(seed);
+    }
+
+    /// One frame at `stamp_s`: each camera's image (H, W, 3 bytes, in the config's camera order) encoded
+    /// once, and the raw state.
+    pub fn push<'a>(
+        &mut self,
+        stamp_s: f64,
+        images: impl IntoIterator<Item = &'a [u8]>,
+        state: &[f64],
+    ) -> Result<()> {
+        let inputs = images
+            .into_iter()
+            .map(|rgb| image_input(rgb, self.image_size, &self.device))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(self.policy.push_frame(stamp_s, &inputs, state)?)
+    }
+
+    /// A chunk from the frames so far, rows `dt` apart; `hold` is added to the measured latency's wait (a
+    /// test's injected delay, slept inside the measurement).
+    pub fn plan(&mut self, dt: f64, hold: Duration) -> Result<Planned> {
+        let start = Instant::now();
+        let chunk = self
+            .policy
+            .sample(self.sampler, &self.sample, &mut self.rng)?;
+        std::thread::sleep(hold);
+        let latency_s = start.elapsed().as_secs_f64();
+        let message = chunk.message(self.n_obs_steps, dt, latency_s, &self.model_id);
+        Ok(Planned {
+            message,
+            actions: chunk.actions,
+            latency_s,
+        })
+    }
+
+    pub fn model_id(&self) -> &str {
+        &self.model_id
+    }
+
+    pub fn n_obs_steps(&self) -> usize {
+        self.n_obs_steps
+    }
+
+    pub fn image_size(&self) -> usize {
+        self.image_size
+    }
+
+    pub fn frames_encoded(&self) -> u64 {
+        self.policy.frames_encoded()
+    }
+}
