@@ -29,6 +29,28 @@ struct Setup {
     client: SessionConfig,
     /// Last: every session above authenticates with it.
     _pki: ScratchPki,
+    /// This test's turn: shared with the others, or the machine to itself (the flood measures latency).
+    _turn: Turn,
+}
+
+/// The tests of this file run side by side, except the one that measures latency under a flood: the
+/// others' simulators and daemons on the same two cores would be measured with it.
+static TURNS: std::sync::RwLock<()> = std::sync::RwLock::new(());
+
+enum Turn {
+    Shared(#[allow(dead_code)] std::sync::RwLockReadGuard<'static, ()>),
+    Alone(#[allow(dead_code)] std::sync::RwLockWriteGuard<'static, ()>),
+}
+
+impl Turn {
+    fn take(alone: bool) -> Self {
+        // A test that panicked while holding its turn poisons the lock; the turn is still a turn.
+        if alone {
+            Turn::Alone(TURNS.write().unwrap_or_else(|e| e.into_inner()))
+        } else {
+            Turn::Shared(TURNS.read().unwrap_or_else(|e| e.into_inner()))
+        }
+    }
 }
 
 impl Drop for Setup {
@@ -70,11 +92,13 @@ impl ArmDriver for SteppedBack {
 }
 
 fn setup() -> Setup {
-    setup_with(None)
+    setup_with(None, false)
 }
 
-/// With `step_back`: the daemon's driver steps its clock back an hour when the flag is set.
-fn setup_with(step_back: Option<Arc<AtomicBool>>) -> Setup {
+/// With `step_back`: the daemon's driver steps its clock back an hour when the flag is set. `alone`: no
+/// other test of this file runs meanwhile.
+fn setup_with(step_back: Option<Arc<AtomicBool>>, alone: bool) -> Setup {
+    let turn = Turn::take(alone);
     let pki = ScratchPki::new(&[("observer", Role::Viewer)]).unwrap();
     let port = bus::session::free_loopback_port().unwrap();
     let sim = BackgroundServer::spawn(
@@ -137,6 +161,7 @@ fn setup_with(step_back: Option<Arc<AtomicBool>>) -> Setup {
         status,
         client,
         _pki: pki,
+        _turn: turn,
     }
 }
 
@@ -298,7 +323,7 @@ fn killing_the_controller_makes_the_arm_hold() {
 #[test]
 fn a_clock_stepped_back_an_hour_still_stops_the_arm_on_silence() {
     let step = Arc::new(AtomicBool::new(false));
-    let s = setup_with(Some(step.clone()));
+    let s = setup_with(Some(step.clone()), false);
     let home = s.latest().tool_pose;
     let target = [home.position.x, home.position.y - 0.3, home.position.z];
     let q = home.orientation.to_xyzw();
@@ -399,7 +424,7 @@ fn silence_holds_the_arm_and_estop_latches() {
 fn a_flood_from_another_source_does_not_starve_the_controller_in_charge() {
     // The daemon keeps the newest few commands of each source: a second controller identity sending as
     // fast as it can on its own key pushes out only its own, and the teleoperator's stream still drives.
-    let s = setup();
+    let s = setup_with(None, true);
     let home = s.latest().tool_pose;
     let target = pre_grasp(&home);
     let flooder = Node::open("policy", &s.client).unwrap();
