@@ -12,10 +12,7 @@ use crate::nn::observation::ObservationEncoder;
 use crate::nn::store::frozen_builder;
 use crate::nn::vision::Crop;
 use crate::nn::ConditionalUnet1D;
-use crate::sampler::{
-    sample_consistency, sample_ddim, sample_ddpm, sample_heun, SampleConfig, SamplerKind,
-};
-use crate::schedule::ddpm::DdpmSchedule;
+use crate::sampler::{SampleConfig, SamplerKind};
 
 /// One encoded observation frame.
 struct Frame {
@@ -156,29 +153,14 @@ impl Policy {
         rng: &mut StdRng,
     ) -> Result<Chunk> {
         let (stamp_s, obs) = self.window()?;
-        let edm = self.config.edm;
-        let normalised = match (self.kind, sampler) {
-            (NetworkKind::ConsistencyStudent, SamplerKind::Cp1) => {
-                sample_consistency(&self.net, &edm, &obs, cfg, 1, rng)?
-            }
-            (NetworkKind::ConsistencyStudent, SamplerKind::Cp3) => {
-                sample_consistency(&self.net, &edm, &obs, cfg, 3, rng)?
-            }
-            (NetworkKind::EdmTeacher, SamplerKind::Heun) => {
-                sample_heun(&self.net, &edm, &obs, cfg, rng)?
-            }
-            (NetworkKind::Ddpm, SamplerKind::Ddpm) | (NetworkKind::Ddpm, SamplerKind::Ddim) => {
-                let sched = DdpmSchedule::squaredcos_cap_v2(self.config.ddpm_train_steps);
-                if sampler == SamplerKind::Ddpm {
-                    sample_ddpm(&self.net, &sched, &obs, cfg, rng)?
-                } else {
-                    sample_ddim(&self.net, &sched, &obs, cfg, rng)?
-                }
-            }
-            (kind, s) => {
-                candle_core::bail!("sampler {s:?} does not apply to a {kind:?} checkpoint")
-            }
-        };
+        let sampler_of_kind = sampler.sampler(&self.config);
+        if sampler_of_kind.network() != self.kind {
+            candle_core::bail!(
+                "sampler {sampler:?} does not apply to a {:?} checkpoint",
+                self.kind
+            )
+        }
+        let normalised = sampler_of_kind.sample(&self.net, &obs, cfg, rng)?;
         let actions = self
             .normalizers
             .action

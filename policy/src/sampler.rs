@@ -5,6 +5,8 @@ use candle_core::{Result, Tensor};
 use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
+use crate::checkpoint::NetworkKind;
+use crate::config::PolicyConfig;
 use crate::denoiser::{per_sample_like, student_jump, teacher_denoise};
 use crate::nn::{ConditionalUnet1D, Mode};
 use crate::rng;
@@ -98,6 +100,108 @@ fn initial_scale(cfg: &SampleConfig, edm: &Edm) -> f64 {
     match cfg.initial {
         InitialNoise::Unit => 1.0,
         InitialNoise::SigmaMax => edm.sigma_max,
+    }
+}
+
+/// A way from noise to a normalised action chunk with one network: the consistency student's one or three
+/// jumps, the EDM teacher's Heun solver, the DDPM baseline's ancestral or DDIM steps.
+pub trait Sampler {
+    /// The kind of checkpoint whose network it samples with.
+    fn network(&self) -> NetworkKind;
+    /// A (1, horizon, action_dim) chunk for the observation features `obs`.
+    fn sample(
+        &self,
+        net: &ConditionalUnet1D,
+        obs: &Tensor,
+        cfg: &SampleConfig,
+        rng: &mut StdRng,
+    ) -> Result<Tensor>;
+}
+
+/// CP-1 and CP-3: the consistency student's jumps.
+pub struct Consistency {
+    pub edm: Edm,
+    pub steps: usize,
+}
+
+/// The EDM teacher's Heun solver.
+pub struct Heun {
+    pub edm: Edm,
+}
+
+/// The DDPM baseline, sampled with every ancestral step (DDPM) or with DDIM's few.
+pub struct Ddpm {
+    pub schedule: DdpmSchedule,
+    pub implicit: bool,
+}
+
+impl Sampler for Consistency {
+    fn network(&self) -> NetworkKind {
+        NetworkKind::ConsistencyStudent
+    }
+    fn sample(
+        &self,
+        net: &ConditionalUnet1D,
+        obs: &Tensor,
+        cfg: &SampleConfig,
+        rng: &mut StdRng,
+    ) -> Result<Tensor> {
+        sample_consistency(net, &self.edm, obs, cfg, self.steps, rng)
+    }
+}
+
+impl Sampler for Heun {
+    fn network(&self) -> NetworkKind {
+        NetworkKind::EdmTeacher
+    }
+    fn sample(
+        &self,
+        net: &ConditionalUnet1D,
+        obs: &Tensor,
+        cfg: &SampleConfig,
+        rng: &mut StdRng,
+    ) -> Result<Tensor> {
+        sample_heun(net, &self.edm, obs, cfg, rng)
+    }
+}
+
+impl Sampler for Ddpm {
+    fn network(&self) -> NetworkKind {
+        NetworkKind::Ddpm
+    }
+    fn sample(
+        &self,
+        net: &ConditionalUnet1D,
+        obs: &Tensor,
+        cfg: &SampleConfig,
+        rng: &mut StdRng,
+    ) -> Result<Tensor> {
+        if self.implicit {
+            sample_ddim(net, &self.schedule, obs, cfg, rng)
+        } else {
+            sample_ddpm(net, &self.schedule, obs, cfg, rng)
+        }
+    }
+}
+
+impl SamplerKind {
+    /// The sampler of this kind with `policy`'s constants (its EDM mesh, its DDPM schedule).
+    pub fn sampler(self, policy: &PolicyConfig) -> Box<dyn Sampler> {
+        let edm = policy.edm;
+        let schedule = || DdpmSchedule::squaredcos_cap_v2(policy.ddpm_train_steps);
+        match self {
+            SamplerKind::Cp1 => Box::new(Consistency { edm, steps: 1 }),
+            SamplerKind::Cp3 => Box::new(Consistency { edm, steps: 3 }),
+            SamplerKind::Heun => Box::new(Heun { edm }),
+            SamplerKind::Ddpm => Box::new(Ddpm {
+                schedule: schedule(),
+                implicit: false,
+            }),
+            SamplerKind::Ddim => Box::new(Ddpm {
+                schedule: schedule(),
+                implicit: true,
+            }),
+        }
     }
 }
 
