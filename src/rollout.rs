@@ -9,11 +9,8 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use bus::time::Time;
-use candle_core::{DType, Device};
 use executor::ChunkSchedule;
-use policy::checkpoint::Checkpoint;
 use policy::planner::ChunkPlanner;
-use policy::sampler::{InitialNoise, SamplerKind};
 use sim::episode::Observation;
 use sim::stack::TeleopCommand;
 
@@ -38,21 +35,14 @@ pub struct PolicyDriver {
 pub use bus::layout::POLICY_DT;
 
 impl PolicyDriver {
-    pub fn new(
-        ckpt: &Checkpoint,
-        sampler: SamplerKind,
-        initial: InitialNoise,
-        seed: u64,
-        dtype: DType,
-        device: &Device,
-    ) -> Result<Self> {
-        let config = &ckpt.meta.config;
-        Ok(Self {
-            planner: ChunkPlanner::new(ckpt, sampler, initial, seed, dtype, device)?,
-            schedule: ChunkSchedule::new(config.n_action_steps),
-            n_action_steps: config.n_action_steps,
+    /// Plans with `planner`, playing `n_action_steps` rows of each chunk.
+    pub fn new(planner: ChunkPlanner, n_action_steps: usize) -> Self {
+        Self {
+            planner,
+            schedule: ChunkSchedule::new(n_action_steps),
+            n_action_steps,
             planned: Vec::new(),
-        })
+        }
     }
 
     /// A fresh episode: no frames, no chunk, a new sampling seed.

@@ -6,6 +6,7 @@ use anyhow::Result;
 use dataset::RgbImage;
 use executor::Counters;
 use policy::checkpoint::Checkpoint;
+use policy::planner::ChunkPlanner;
 use replay::rrd::EpisodeRecorder;
 use sim::episode::{run_episode, EpisodeOptions};
 
@@ -30,13 +31,16 @@ impl InProcess {
     ) -> Result<Self> {
         Ok(Self {
             driver: PolicyDriver::new(
-                ckpt,
-                args.sampler,
-                args.initial,
-                args.scenes.seed,
-                dtype,
-                device,
-            )?,
+                ChunkPlanner::new(
+                    ckpt,
+                    args.sampler,
+                    args.initial,
+                    args.scenes.seed,
+                    dtype,
+                    device,
+                )?,
+                ckpt.meta.config.n_action_steps,
+            ),
             latencies_ms: Vec::new(),
             counters: Counters::default(),
         })
