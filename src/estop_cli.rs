@@ -6,8 +6,7 @@
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
-use bus::msg::tidybot_msgs::EStop;
-use bus::{Node, Qos, SessionConfig};
+use bus::{Node, SessionConfig};
 use clap::Args;
 
 /// The identity `stack estop` acts as by default (an operator: it may reset).
@@ -31,23 +30,11 @@ pub struct EStopArgs {
 pub fn run(args: &EStopArgs) -> Result<()> {
     let node = Node::open_when_up(ESTOP_NODE, &args.session, Duration::from_secs(10))
         .context("joining the robot's bus")?;
-    let keys = node.keys();
-    let key = if args.reset {
-        keys.estop_reset()
-    } else {
-        keys.estop()
-    };
-    let publisher = node.publisher::<EStop>(&key, Qos::COMMAND)?;
+    let switch = safety::EStopSwitch::new(&node)?;
     let engage = !args.reset;
     let deadline = Instant::now() + CONFIRM_LIMIT;
     loop {
-        let mut message = EStop {
-            engaged: engage,
-            source: node.name().to_string(),
-            reason: args.reason.clone(),
-            ..Default::default()
-        };
-        publisher.publish(&mut message)?;
+        switch.press(engage, node.name(), &args.reason)?;
         let holders = safety::estop_holders(&node)?;
         if !holders.is_empty() && holders.iter().all(|(_, s)| s.engaged == engage) {
             let report = serde_json::json!({

@@ -2,7 +2,7 @@ use std::time::Duration;
 
 use bus::msg::tidybot_msgs::EStop;
 use bus::service::Service;
-use bus::{BusError, Delivery, Node, Subscriber};
+use bus::{BusError, Delivery, Node, Publisher, Qos, Subscriber};
 
 /// How long a node that starts waits for the other holders to say whether the e-stop is engaged.
 pub const ASK_PEERS: Duration = Duration::from_millis(400);
@@ -84,6 +84,35 @@ impl EStopLatch {
                 tracing::warn!("cannot answer the e-stop state: {e}");
             }
         }
+    }
+}
+
+/// The e-stop's two buttons as a node presses them: engage on `<robot>/estop` (anyone may), reset on
+/// `<robot>/estop/reset` (the router lets operators alone publish there).
+pub struct EStopSwitch {
+    engage: Publisher<EStop>,
+    reset: Publisher<EStop>,
+}
+
+impl EStopSwitch {
+    pub fn new(node: &Node) -> Result<Self, BusError> {
+        let keys = node.keys();
+        Ok(Self {
+            engage: node.publisher(&keys.estop(), Qos::COMMAND)?,
+            reset: node.publisher(&keys.estop_reset(), Qos::COMMAND)?,
+        })
+    }
+
+    /// Engages the e-stop (`engage`) or resets it, as `source`, saying why.
+    pub fn press(&self, engage: bool, source: &str, reason: &str) -> Result<(), BusError> {
+        let mut message = EStop {
+            engaged: engage,
+            source: source.to_string(),
+            reason: reason.to_string(),
+            ..Default::default()
+        };
+        let publisher = if engage { &self.engage } else { &self.reset };
+        publisher.publish(&mut message).map(drop)
     }
 }
 

@@ -17,7 +17,7 @@ mod status;
 mod watchdog;
 
 pub use authority::Authority;
-pub use estop::{holders as estop_holders, EStopLatch};
+pub use estop::{holders as estop_holders, EStopLatch, EStopSwitch};
 pub use guard::{Guard, Stop};
 pub use status::StatusReporter;
 pub use watchdog::Watchdog;

@@ -7,7 +7,7 @@ use std::time::Duration;
 use anyhow::Result;
 use bus::lockstep::Newest;
 use bus::msg::geometry_msgs::Pose as PoseMsg;
-use bus::msg::tidybot_msgs::{ArmCommand, ArmState, BaseCommand, BaseState, EStop};
+use bus::msg::tidybot_msgs::{ArmCommand, ArmState, BaseCommand, BaseState};
 use bus::{Delivery, Node, Publisher, Qos};
 use serde::{Deserialize, Serialize};
 
@@ -63,8 +63,7 @@ pub struct Station {
     first_seed: u64,
     /// The station holds the e-stop's latch too, so it survives a restart of both daemons.
     estop: safety::EStopLatch,
-    estop_engage: Publisher<EStop>,
-    estop_reset: Publisher<EStop>,
+    estop_switch: safety::EStopSwitch,
     pub status: StationStatus,
     /// The daemons obey the controller only while it is alive.
     _alive: bus::liveliness::AliveToken,
@@ -81,8 +80,7 @@ impl Station {
             _alive: node.declare_alive()?,
             base_state: Newest::new(node.subscriber(&keys.base_state(), Delivery::Latest(1))?),
             estop: safety::EStopLatch::new(&node)?,
-            estop_engage: node.publisher(&keys.estop(), Qos::COMMAND)?,
-            estop_reset: node.publisher(&keys.estop_reset(), Qos::COMMAND)?,
+            estop_switch: safety::EStopSwitch::new(&node)?,
             arm_state: Newest::new(node.subscriber(&keys.arm_state(), Delivery::Latest(1))?),
             episodes: EpisodeOperator::new(node, task, first_seed)?,
             clutch: Clutch::default(),
@@ -92,8 +90,14 @@ impl Station {
         })
     }
 
+    /// Takes in the e-stop's messages and answers who asks about it; whether it is engaged. Called
+    /// steadily (the terminal's loop, the page server's ticker) so the latch is held while nobody looks.
+    pub fn poll_estop(&mut self) -> bool {
+        self.estop.poll()
+    }
+
     pub fn status(&mut self) -> StationStatus {
-        let engaged = self.estop.poll();
+        let engaged = self.poll_estop();
         let mut s = self.status.clone();
         s.estop = engaged.then(|| {
             let by = self.estop.engaged_by().cloned().unwrap_or_default();
@@ -145,18 +149,7 @@ impl Station {
     /// Engages the e-stop (anyone may), or with `engage` false resets it (this station is an operator):
     /// after a reset nothing moves until the next Start. Every grip starts again from where the robot is.
     pub fn estop(&mut self, engage: bool, reason: &str) -> Result<()> {
-        let mut message = EStop {
-            engaged: engage,
-            source: CONTROLLER.into(),
-            reason: reason.into(),
-            ..Default::default()
-        };
-        let publisher = if engage {
-            &self.estop_engage
-        } else {
-            &self.estop_reset
-        };
-        publisher.publish(&mut message)?;
+        self.estop_switch.press(engage, CONTROLLER, reason)?;
         self.targets = None;
         self.clutch = Clutch::default();
         Ok(())

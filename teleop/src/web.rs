@@ -266,8 +266,9 @@ impl WebTeleop {
                     loop {
                         tick.tick().await;
                         let holder = holder.clone();
-                        let _ = tokio::task::spawn_blocking(move || lock(&holder).station.status())
-                            .await;
+                        let _ =
+                            tokio::task::spawn_blocking(move || lock(&holder).station.poll_estop())
+                                .await;
                     }
                 });
                 let served = axum::serve(listener, app)
