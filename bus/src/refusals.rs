@@ -9,7 +9,7 @@
 //! from any peer.
 
 use std::collections::BTreeMap;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, RecvTimeoutError};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
@@ -206,7 +206,8 @@ pub fn read(session: &zenoh::Session) -> Result<Refusals, BusError> {
 /// A router's reporter: while held, publishes the refusals on `<robot>/status/<node>` whenever their
 /// count grew (at most twice a second).
 pub struct RefusalReport {
-    stop: Arc<AtomicBool>,
+    /// Dropped to stop the reporter at once (it waits on it between reads).
+    stop: Option<mpsc::Sender<()>>,
     thread: Option<JoinHandle<()>>,
 }
 
@@ -220,24 +221,21 @@ impl RefusalReport {
         clock: Arc<dyn Clock>,
     ) -> Result<Self, BusError> {
         let publisher = Publisher::<Status>::declare(&session, status_key, Qos::COMMAND, clock)?;
-        let stop = Arc::new(AtomicBool::new(false));
+        let (stop, stopped) = mpsc::channel();
         let node = node.to_string();
         let thread = std::thread::Builder::new()
             .name("acl-refusals".into())
-            .spawn({
-                let stop = stop.clone();
-                move || report_until(&stop, &session, &publisher, &node)
-            })
+            .spawn(move || report_until(&stopped, &session, &publisher, &node))
             .map_err(|e| BusError::zenoh("spawn", status_key, e))?;
         Ok(Self {
-            stop,
+            stop: Some(stop),
             thread: Some(thread),
         })
     }
 }
 
 fn report_until(
-    stop: &AtomicBool,
+    stopped: &mpsc::Receiver<()>,
     session: &zenoh::Session,
     publisher: &Publisher<Status>,
     node: &str,
@@ -245,7 +243,7 @@ fn report_until(
     let mut seen = Refusals::default();
     let mut reported = 0;
     let mut failing = false;
-    while !stop.load(Ordering::Relaxed) {
+    loop {
         match read(session) {
             Ok(now) => {
                 failing = false;
@@ -265,7 +263,10 @@ fn report_until(
                 tracing::warn!("cannot publish the router's refusals: {err}");
             }
         }
-        std::thread::sleep(POLL);
+        match stopped.recv_timeout(POLL) {
+            Err(RecvTimeoutError::Timeout) => continue,
+            Ok(()) | Err(RecvTimeoutError::Disconnected) => return,
+        }
     }
 }
 
@@ -296,7 +297,7 @@ fn status_of(refusals: &Refusals, node: &str) -> Status {
 
 impl Drop for RefusalReport {
     fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
+        self.stop.take();
         if let Some(thread) = self.thread.take() {
             let _ = thread.join();
         }
