@@ -154,17 +154,7 @@ fn the_e_stop_holds_through_a_daemon_restart_and_only_an_operator_frees_it() {
         "--identity",
         "viewer",
     ]);
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let refused = loop {
-        if let Some(status) = viewer.child().try_wait().unwrap() {
-            break status;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "stack estop --reset as a viewer never ended"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let refused = viewer.wait(Duration::from_secs(60));
     assert!(!refused.success(), "a viewer's reset was confirmed");
     let (joints, _, _, mode) = motion_while_driving(&teleop, 0.5);
     assert!(

@@ -11,7 +11,7 @@ mod common;
 
 use std::io::Read;
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
 /// Lines that start with these run no binary of ours, or cannot run here: (prefix, why).
@@ -127,14 +127,9 @@ impl Drop for Running {
 }
 
 fn start(args: &[String], cwd: &Path, stdout: Stdio) -> Running {
-    common::test_pki();
-    let mut child = Command::new(common::binary(&args[0]))
+    let mut child = common::command(&common::binary(&args[0]))
         .args(&args[1..])
         .current_dir(cwd)
-        .env("TIDYBOT_HOME", common::test_home())
-        .env_remove("TIDYBOT_PKI")
-        .env_remove("TIDYBOT_INSECURE")
-        .stdin(Stdio::null())
         .stdout(stdout)
         .stderr(Stdio::piped())
         .spawn()
@@ -211,18 +206,7 @@ fn sorted(readme: &str, hub: &str, http: &str) -> Sorted {
 /// Runs `args` to its end (at most `limit`); its exit status and stderr.
 fn run_to_end(args: &[String], cwd: &Path, limit: Duration) -> (std::process::ExitStatus, String) {
     let mut run = start(args, cwd, Stdio::null());
-    let deadline = Instant::now() + limit;
-    let status = loop {
-        if let Some(status) = run.child.try_wait().unwrap() {
-            break status;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "`{}` ran past {limit:?}",
-            run.what
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let status = common::wait_for_exit(&mut run.child, limit, &run.what);
     (status, run.stderr())
 }
 

@@ -46,16 +46,23 @@ pub fn session(config: bus::SessionConfig) -> bus::SessionConfig {
 /// A child process that is killed if the test ends before it exits.
 pub struct Proc(Child);
 
+/// `program` as the tests start every process of the stack: on the secure default, in the tests' own home
+/// (its PKI made first), whatever the environment says; no stdin.
+pub fn command(program: &std::path::Path) -> Command {
+    test_pki();
+    let mut command = Command::new(program);
+    command
+        .env("TIDYBOT_HOME", test_home())
+        .env_remove("TIDYBOT_PKI")
+        .env_remove("TIDYBOT_INSECURE")
+        .stdin(Stdio::null());
+    command
+}
+
 impl Proc {
     pub fn spawn(program: &std::path::Path, args: &[&str]) -> Self {
-        test_pki();
-        let child = Command::new(program)
+        let child = command(program)
             .args(args)
-            // The secure default, in the tests' own home, whatever the environment says.
-            .env("TIDYBOT_HOME", test_home())
-            .env_remove("TIDYBOT_PKI")
-            .env_remove("TIDYBOT_INSECURE")
-            .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
             .spawn()
@@ -72,19 +79,14 @@ impl Proc {
         &mut self.0
     }
 
+    /// Waits for exit, failing the test after `limit`.
+    pub fn wait(&mut self, limit: Duration) -> std::process::ExitStatus {
+        wait_for_exit(&mut self.0, limit, "process")
+    }
+
     /// Waits (bounded) for exit and parses the last stdout line as JSON.
     pub fn finish(mut self, limit: Duration) -> (bool, serde_json::Value) {
-        let deadline = Instant::now() + limit;
-        let status = loop {
-            if let Some(status) = self.0.try_wait().unwrap() {
-                break status;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "process did not finish in {limit:?}"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        };
+        let status = self.wait(limit);
         let mut out = String::new();
         self.0
             .stdout
@@ -95,6 +97,21 @@ impl Proc {
         let last = out.lines().last().unwrap_or_default();
         let json = serde_json::from_str(last).unwrap_or_else(|e| panic!("{e}: {out}"));
         (status.success(), json)
+    }
+}
+
+/// Waits for `child` (`what`, for the failure message) to exit, failing the test after `limit`.
+pub fn wait_for_exit(child: &mut Child, limit: Duration, what: &str) -> std::process::ExitStatus {
+    let deadline = Instant::now() + limit;
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "`{what}` did not finish in {limit:?}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
     }
 }
 
