@@ -65,6 +65,12 @@ if [ ! -f "$work/student/report.json" ]; then
     --dropout "${STUDENT_DROPOUT:-0}" --validate-every 100 --checkpoint-every 100 "${resume[@]}"
 fi
 
+# TRAIN_ONLY=1: stop here, with the models trained (the evaluations need a quiet machine; run them later).
+if [ -n "${TRAIN_ONLY:-}" ]; then
+  echo "trained: $work/ddpm $work/teacher $work/student"
+  exit 0
+fi
+
 # N_ACTION_STEPS: rows of each chunk every method plays before the next (stack compare --n-action-steps;
 # default the checkpoints' 8). Evaluations at another horizon go to their own directory.
 horizon=()

@@ -25,4 +25,4 @@ rm -rf "$REPO_ROOT/target-demo/dataset"
 "$bin/stack" demo --out "$REPO_ROOT/target-demo/rollouts"
 "$bin/sim" bench --seconds 1
 echo
-"$bin/stack" bench bus "$@"
+"$bin/bus" bench "$@"

@@ -1,20 +1,18 @@
-//! `stack`: the launcher of the TidyBot++-class stack. It starts and stops the processes of a session; for
-//! now it carries the bus tools (soak sender/receiver, echo) and the bus latency benchmark.
+//! `stack`: the launcher of the TidyBot++-class stack. It starts and stops the processes of a session
+//! (`stack up`, `stack eval`), and holds the operator's tools (e-stop, PKI, the comparison report).
 
-mod bench;
-mod bus_tools;
 mod compare;
-mod delay_proxy;
 mod distributed;
 mod estop_cli;
 mod eval;
 mod horizon;
 mod launch_security;
 mod pki_cli;
-mod processes;
 mod realtime;
 mod rollout;
+mod session;
 mod split_hosts;
+mod up;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -32,17 +30,14 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Bus tools: a sequenced sender and receiver, and an echo node.
-    #[command(subcommand)]
-    Bus(bus_tools::BusCommand),
+    /// Start the processes of a session (`robot`: the robot's onboard half against the simulator) and wait;
+    /// Ctrl-C stops them all. `--print` shows the session as JSON.
+    Up(up::UpArgs),
     /// The robot's certificate authority and node identities (mutual TLS on the bus).
     #[command(subcommand)]
     Pki(pki_cli::PkiCommand),
     /// Engage the e-stop (or --reset it: operators only); the last line is JSON: who holds it now.
     Estop(estop_cli::EStopArgs),
-    /// Benchmarks that print tables.
-    #[command(subcommand)]
-    Bench(bench::BenchCommand),
     /// Success rate and latency of a checkpoint over a seed sequence in the simulator, every rollout recorded;
     /// the last line is a JSON summary.
     Eval(eval::EvalArgs),
@@ -81,8 +76,7 @@ fn main() -> Result<()> {
     policy::memory::retain_freed_memory(); // in-process evaluation runs the policy here
     bus::logging::init();
     match Cli::parse().command {
-        Command::Bus(cmd) => bus_tools::run(cmd),
-        Command::Bench(cmd) => bench::run(cmd),
+        Command::Up(args) => up::run(&args),
         Command::Pki(cmd) => pki_cli::run(cmd),
         Command::Estop(args) => estop_cli::run(&args),
         Command::Eval(args) if args.split_hosts && args.policy_netns.is_none() => {

@@ -87,10 +87,7 @@ mod tests {
             (replay::recorder::NODE_NAME, Role::Viewer),
             (replay::drive::CONTROLLER, Role::Station),
             (teleop::station::CONTROLLER, Role::Station),
-            (crate::distributed::EVAL_NODE, Role::Operator),
-            (crate::bus_tools::RECV_NODE, Role::Viewer),
-            (crate::bus_tools::ECHO_NODE, Role::Viewer),
-            (crate::bus_tools::BENCH_NODE, Role::Viewer),
+            (crate::session::EVAL_NODE, Role::Operator),
         ] {
             assert_eq!(role(name), Some(wanted), "{name}");
         }

@@ -23,12 +23,12 @@ use policy::checkpoint::Checkpoint;
 use sim::digest::EpisodeDigest;
 
 use crate::distributed::{
-    executor_counters, newest, recording_of, robot_holding, verdict, Processes, EVAL_NODE,
-    LOCKSTEPPED, LOST_WATCH_S, START_LIMIT,
+    executor_counters, newest, recording_of, robot_holding, verdict, LOST_WATCH_S,
 };
 use crate::eval::rollouts::{Measured, Rollouts};
 use crate::eval::{episode_path, EpisodeResult, EvalArgs, WallClockTiming};
 use crate::rollout::POLICY_DT;
+use crate::session::{Running, EVAL_NODE, START_LIMIT};
 
 /// The simulator's and the daemons' control period (s).
 const CONTROL_DT: f64 = sim::world::CONTROL_DT;
@@ -68,7 +68,7 @@ impl<M: bus::Message> Cadence<M> {
 
 /// A wall-clock evaluation session.
 pub struct Session {
-    processes: Processes,
+    processes: Running,
     alive: AliveWatch,
     episodes: EpisodeOperator,
     chunks: Subscriber<ActionChunk>,
@@ -88,7 +88,7 @@ impl Session {
     /// Starts every process on the wall clock and waits until all are up.
     pub fn start(args: &EvalArgs, ckpt: &Checkpoint) -> Result<Self> {
         let logs = args.out.join("logs");
-        let (mut processes, session) = Processes::start(args, &ckpt.meta.config, &logs)?;
+        let (mut processes, session) = crate::distributed::start(args, &ckpt.meta.config, &logs)?;
         let node = Node::open_when_up(EVAL_NODE, &session, START_LIMIT)
             .context("connecting to the simulator's router")?;
         let keys = node.keys().clone();
@@ -96,12 +96,7 @@ impl Session {
         let deadline = Instant::now() + START_LIMIT;
         loop {
             processes.check()?;
-            let missing: Vec<&str> = LOCKSTEPPED
-                .iter()
-                .chain(&["sim"])
-                .copied()
-                .filter(|n| *n != EVAL_NODE && !alive.is_alive(n))
-                .collect();
+            let missing = processes.missing(&alive);
             if missing.is_empty() {
                 break;
             }
@@ -235,7 +230,7 @@ impl Rollouts for Session {
             .map_err(|e| anyhow::anyhow!("ending the episode: {e}"))?;
         let recording = recording_of(&self.recorded, self.episodes.control().index())?;
         if failure.is_some() {
-            self.processes.start_policy()?;
+            self.processes.restart(policy::serve::NODE_NAME)?;
             anyhow::ensure!(
                 self.alive
                     .wait_for(policy::serve::NODE_NAME, true, START_LIMIT),

@@ -2,7 +2,7 @@
 //! network namespaces joined by a veth pair (`robot` 10.231.0.1, `laptop` 10.231.0.2, addresses that exist
 //! only inside them), runs itself again inside the robot's namespace (simulator, daemons, executor,
 //! recorder, operator), and that inner run starts the policy server inside the laptop's namespace, where it
-//! reaches the robot's router only across the veth link, through a delay proxy (`stack bus delay-proxy`)
+//! reaches the robot's router only across the veth link, through a delay proxy (`bus delay-proxy`)
 //! that adds `--link-delay-ms` (and `--link-jitter-ms`) each way. The namespaces are removed when the run
 //! ends. Needs root (`ip netns`); refused with a clear error otherwise.
 

@@ -8,7 +8,6 @@ use std::time::{Duration, Instant};
 
 use bus::msg::geometry_msgs::Pose;
 use bus::msg::tidybot_msgs::{ArmCommand, BaseCommand};
-use bus::session::loopback_endpoint;
 use bus::Delivery;
 use common::client_when_up;
 
@@ -18,12 +17,12 @@ const POINTING_DOWN: [f64; 4] = [1.0, 0.0, 0.0, 0.0];
 #[test]
 fn base_and_arm_daemons_drive_the_simulated_robot_across_processes() {
     let port = bus::session::free_loopback_port().unwrap();
-    let hub = loopback_endpoint(port);
-    let _sim = common::sim_router(&hub, 90, &[]);
+    let plan = common::robot_plan(port, &["--controller", "teleop", "--max-wall-s", "90"]);
+    let _sim = common::start_node(&plan, "sim");
     // The daemons start once the hub listens (a client cannot open a session without its router).
     let teleop = client_when_up("teleop", port, Duration::from_secs(30));
-    let _base = common::daemon("base", &hub, "teleop");
-    let _arm = common::daemon("arm", &hub, "teleop");
+    let _base = common::start_node(&plan, "base");
+    let _arm = common::start_node(&plan, "arm");
     let _alive = teleop.declare_alive().unwrap();
     let watch = teleop.watch_alive().unwrap();
     for node in ["sim", "base", "arm"] {

@@ -85,10 +85,11 @@ fn motion_while_driving(teleop: &Node, seconds: f64) -> (f64, f64, f64, u8) {
 fn the_e_stop_holds_through_a_daemon_restart_and_only_an_operator_frees_it() {
     let port = bus::session::free_loopback_port().unwrap();
     let hub = loopback_endpoint(port);
-    let _sim = common::sim_router(&hub, 120, &[]);
+    let plan = common::robot_plan(port, &["--controller", "teleop", "--max-wall-s", "120"]);
+    let _sim = common::start_node(&plan, "sim");
     let teleop = client_when_up("teleop", port, Duration::from_secs(60));
-    let _base = common::daemon("base", &hub, "teleop");
-    let mut arm = Some(common::daemon("arm", &hub, "teleop"));
+    let _base = common::start_node(&plan, "base");
+    let mut arm = Some(common::start_node(&plan, "arm"));
     let _alive = teleop.declare_alive().unwrap();
     let watch = teleop.watch_alive().unwrap();
     for node in ["sim", "base", "arm"] {
@@ -127,7 +128,7 @@ fn the_e_stop_holds_through_a_daemon_restart_and_only_an_operator_frees_it() {
         watch.wait_for("arm", false, Duration::from_secs(30)),
         "the arm daemon did not die"
     );
-    arm = Some(common::daemon("arm", &hub, "teleop"));
+    arm = Some(common::start_node(&plan, "arm"));
     assert!(
         watch.wait_for("arm", true, Duration::from_secs(60)),
         "the arm daemon did not restart"

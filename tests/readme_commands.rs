@@ -163,10 +163,16 @@ fn copy_dir(from: &Path, to: &Path) {
 /// Commands that act on a running robot: run once the long-running ones are up, in README order.
 const ON_THE_ROBOT: [&str; 1] = ["stack estop"];
 
+/// Commands that start a whole session of their own (its own router): each runs alone on a free port
+/// (in place of its `--port`), must say it is up, and must stop cleanly on SIGTERM. With `--print` they
+/// only print the plan (finite).
+const SESSIONS: &str = "stack up";
+
 /// The README's commands by kind, with their arguments: long-running, those that act on the running robot,
 /// the others (finite); and what is skipped, with why.
 struct Sorted {
     long: Vec<Vec<String>>,
+    sessions: Vec<Vec<String>>,
     on_the_robot: Vec<Vec<String>>,
     finite: Vec<Vec<String>>,
     skipped: Vec<String>,
@@ -174,7 +180,7 @@ struct Sorted {
 
 fn sorted(readme: &str, hub: &str, http: &str) -> Sorted {
     let (mut long, mut finite, mut skipped) = (Vec::new(), Vec::new(), Vec::new());
-    let mut on_the_robot = Vec::new();
+    let (mut on_the_robot, mut sessions) = (Vec::new(), Vec::new());
     for (command, background) in sh_commands(readme) {
         if let Some((_, why)) = SKIPPED.iter().find(|(p, _)| command.starts_with(p)) {
             skipped.push(format!("{command}: {why}"));
@@ -187,7 +193,9 @@ fn sorted(readme: &str, hub: &str, http: &str) -> Sorted {
         let daemon = LONG_RUNNING
             .iter()
             .any(|(b, v)| args[0] == *b && args.get(1).map(String::as_str) == Some(*v));
-        if background || daemon {
+        if command.starts_with(SESSIONS) && !args.iter().any(|a| a == "--print") {
+            sessions.push(args);
+        } else if background || daemon {
             long.push(args);
         } else if ON_THE_ROBOT.iter().any(|p| command.starts_with(p)) {
             on_the_robot.push(args);
@@ -197,6 +205,7 @@ fn sorted(readme: &str, hub: &str, http: &str) -> Sorted {
     }
     Sorted {
         long,
+        sessions,
         on_the_robot,
         finite,
         skipped,
@@ -235,11 +244,13 @@ fn the_readme_s_blocks_are_read_as_a_user_types_them() {
     // The README has commands of both kinds, and each skip names a line that is there.
     let Sorted {
         long,
+        sessions,
         on_the_robot,
         finite,
         skipped,
     } = sorted(&readme(), "tcp/127.0.0.1:1", "127.0.0.1:2");
     assert!(long.len() >= 5 && finite.len() >= 10, "{long:?} {finite:?}");
+    assert!(!sessions.is_empty(), "{sessions:?}");
     assert_eq!(on_the_robot.len(), 2, "{on_the_robot:?}");
     for (prefix, _) in SKIPPED {
         assert!(
@@ -316,6 +327,44 @@ fn every_other_command_runs_to_a_clean_exit() {
             status.success() && !stderr.contains("panicked"),
             "`{}` failed ({status}):\n{stderr}",
             args.join(" ")
+        );
+    }
+}
+
+#[test]
+fn every_session_comes_up_alone_and_stops_on_sigterm() {
+    use std::io::BufRead;
+    let sessions = sorted(&readme(), "tcp/127.0.0.1:7447", "127.0.0.1:8080").sessions;
+    let scratch = tempfile::tempdir().unwrap();
+    copy_dir(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints"),
+        &scratch.path().join("checkpoints"),
+    );
+    for args in &sessions {
+        let mut args = args.clone();
+        let port = bus::session::free_loopback_port().unwrap().to_string();
+        match args.iter().position(|a| a == "--port") {
+            Some(i) => args[i + 1] = port,
+            None => args.extend(["--port".to_string(), port]),
+        }
+        let mut run = start(&args, scratch.path(), Stdio::piped());
+        let stdout = run.child.stdout.take().unwrap();
+        let first = std::io::BufReader::new(stdout).lines().next();
+        let up = first.and_then(Result::ok).unwrap_or_default();
+        if !up.contains("\"up\":true") {
+            let _ = run.child.kill();
+            let _ = run.child.wait();
+            let stderr = run.stderr();
+            panic!("`{}` never came up ({up}):\n{stderr}", run.what);
+        }
+        // SAFETY: the pid of a child not yet waited for.
+        unsafe { libc::kill(run.child.id() as i32, libc::SIGTERM) };
+        let status = common::wait_for_exit(&mut run.child, Duration::from_secs(30), &run.what);
+        let stderr = run.stderr();
+        assert!(
+            status.success() && !stderr.contains("panicked"),
+            "`{}` did not stop cleanly ({status}):\n{stderr}",
+            run.what
         );
     }
 }

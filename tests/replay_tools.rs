@@ -61,23 +61,17 @@ fn a_recorded_expert_episode_shows_in_rerun_and_succeeds_again_when_replayed() {
     // lock-stepped on simulated time (an open-loop replay on the wall clock drifts on a loaded machine).
     let port = bus::session::free_loopback_port().unwrap();
     let hub = loopback_endpoint(port);
-    let _sim = common::sim_router(
-        &hub,
-        120,
-        &["--clock", "sim", "--lockstep", "base,arm,replay"],
+    let plan = common::robot_plan(
+        port,
+        &["--lockstep", "base,arm,replay", "--max-wall-s", "120"],
     );
+    let _sim = common::start_node(&plan, "sim");
     let _observer = common::client_when_up("viewer", port, Duration::from_secs(30));
     let client = ["--mode", "client", "--connect", &hub];
-    let daemon = |name: &str| {
-        let args = [
-            &["run"][..],
-            &client,
-            &["--controller", "none", "--lockstep"],
-        ]
-        .concat();
-        Proc::spawn(&binary(name), &args)
-    };
-    let (_base, _arm) = (daemon("base"), daemon("arm"));
+    let (_base, _arm) = (
+        common::start_node(&plan, "base"),
+        common::start_node(&plan, "arm"),
+    );
     let run_args = [
         &[
             "run",

@@ -1,4 +1,4 @@
-//! Cross-process tests: separate OS processes of the `stack` binary talking over Zenoh on loopback.
+//! Cross-process tests: separate OS processes of the `bus` binary talking over Zenoh on loopback.
 
 mod common;
 
@@ -12,26 +12,30 @@ fn ten_thousand_sequenced_messages_cross_processes_without_loss() {
     let port = free_loopback_port().unwrap();
     let listen = loopback_endpoint(port);
     let count = "10000";
-    let recv = Proc::stack(&[
-        "bus",
-        "recv",
-        "--listen",
-        &listen,
-        "--count",
-        count,
-        "--timeout-s",
-        "60",
-    ]);
-    let send = Proc::stack(&[
-        "bus",
-        "send",
-        "--connect",
-        &listen,
-        "--count",
-        count,
-        "--wait-timeout-s",
-        "60",
-    ]);
+    let recv = Proc::spawn(
+        &common::binary("bus"),
+        &[
+            "recv",
+            "--listen",
+            &listen,
+            "--count",
+            count,
+            "--timeout-s",
+            "60",
+        ],
+    );
+    let send = Proc::spawn(
+        &common::binary("bus"),
+        &[
+            "send",
+            "--connect",
+            &listen,
+            "--count",
+            count,
+            "--wait-timeout-s",
+            "60",
+        ],
+    );
 
     let (recv_ok, r) = recv.finish(Duration::from_secs(120));
     let (send_ok, s) = send.finish(Duration::from_secs(120));
@@ -64,16 +68,18 @@ fn a_killed_process_disappears_from_liveliness() {
     )
     .unwrap();
     let watch = node.watch_alive().unwrap();
-    let mut echo = Proc::stack(&[
-        "bus",
-        "echo",
-        "--connect",
-        &loopback_endpoint(port),
-        "--follow",
-        "nobody",
-        "--max-seconds",
-        "60",
-    ]);
+    let mut echo = Proc::spawn(
+        &common::binary("bus"),
+        &[
+            "echo",
+            "--connect",
+            &loopback_endpoint(port),
+            "--follow",
+            "nobody",
+            "--max-seconds",
+            "60",
+        ],
+    );
     assert!(watch.wait_for("bus-echo", true, Duration::from_secs(30)));
     echo.child().kill().unwrap(); // SIGKILL: no chance to say goodbye
     let t = Instant::now();
@@ -87,16 +93,18 @@ fn a_killed_process_disappears_from_liveliness() {
 #[test]
 fn a_receiver_without_a_sender_gives_up_with_an_error() {
     let port = free_loopback_port().unwrap();
-    let recv = Proc::stack(&[
-        "bus",
-        "recv",
-        "--listen",
-        &loopback_endpoint(port),
-        "--count",
-        "5",
-        "--timeout-s",
-        "0.5",
-    ]);
+    let recv = Proc::spawn(
+        &common::binary("bus"),
+        &[
+            "recv",
+            "--listen",
+            &loopback_endpoint(port),
+            "--count",
+            "5",
+            "--timeout-s",
+            "0.5",
+        ],
+    );
     let (ok, r) = recv.finish(Duration::from_secs(30));
     assert!(!ok);
     assert_eq!(r["received"], 0);

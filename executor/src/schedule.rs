@@ -48,7 +48,7 @@ impl std::fmt::Display for Refusal {
 }
 
 /// What the executor has done so far.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct Counters {
     pub chunks_accepted: u64,
     pub chunks_refused: u64,

@@ -148,7 +148,7 @@ impl PlayTiming {
 }
 
 /// The commanded tool path's |third difference| (mm per row^3).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PathJerk {
     pub at_switches: f64,
     pub within_chunks: f64,

@@ -1,5 +1,13 @@
+use super::report::{goals, wall_clock_table};
+use super::training::training_command;
 use super::*;
+use bus::percentiles::Percentiles;
+use policy::checkpoint::{CheckpointMeta, NetworkKind, FORMAT_VERSION};
+use policy::config::PolicyConfig;
+use policy::fit::{FitOptions, FitReport};
 use sim::Task;
+
+use crate::eval::{EpisodeResult, WallClockTiming};
 
 fn args() -> CompareArgs {
     CompareArgs {
@@ -20,8 +28,48 @@ fn args() -> CompareArgs {
     }
 }
 
-fn row(sampler: SamplerKind, success: f64, p50: f64) -> (Method, Value) {
-    let summary = serde_json::json!({"success_rate": success, "latency_ms": {"p50": p50}});
+/// A summary of `episodes` scenes from seed 0 of checkpoint `ckpt`, played `n_action_steps` rows a chunk.
+fn summary(ckpt: &str, episodes: usize, n_action_steps: usize) -> EvalSummary {
+    let result = |seed: u64| EpisodeResult {
+        seed,
+        success: true,
+        steps: 10,
+        elapsed_s: 1.0,
+        chunks: 1,
+        grasps: 1,
+        max_cube_lift_m: 0.1,
+        digest: String::new(),
+        recording: "r".into(),
+        failure: None,
+        robot_held: None,
+    };
+    EvalSummary {
+        ckpt: ckpt.into(),
+        sampler: SamplerKind::Cp1,
+        task: "lift_cube".into(),
+        episodes,
+        n_action_steps,
+        clock: EvalClock::Sim,
+        wall_clock: None,
+        link: None,
+        successes: episodes,
+        success_rate: 1.0,
+        stderr: 0.0,
+        grasped: episodes,
+        latency_ms: None,
+        executor: Default::default(),
+        recordings: vec![],
+        results: (0..episodes as u64).map(result).collect(),
+        seconds: 1.0,
+    }
+}
+
+fn row(sampler: SamplerKind, success: f64, p50: f64) -> (Method, EvalSummary) {
+    let summary = EvalSummary {
+        success_rate: success,
+        latency_ms: Percentiles::of(&[p50]),
+        ..summary("c", 50, 8)
+    };
     let method = Method {
         label: "x",
         sampler,
@@ -33,11 +81,23 @@ fn row(sampler: SamplerKind, success: f64, p50: f64) -> (Method, Value) {
 #[test]
 fn the_wall_clock_table_reports_latency_underruns_and_jerk() {
     let (method, mut summary) = row(SamplerKind::Cp1, 1.0, 6.0);
-    summary["executor"] =
-        serde_json::json!({"actions_skipped": 136, "reserve_ticks": 0, "underruns": 2});
-    summary["wall_clock"] = serde_json::json!({
-        "obs_to_action_ms": {"p50": 100.1, "p99": 101.0},
-        "tool_jerk_mm": {"at_switches": 21.0, "within_chunks": 28.0},
+    summary.executor.actions_skipped = 136;
+    summary.executor.underruns = 2;
+    summary.wall_clock = Some(WallClockTiming {
+        obs_to_action_ms: Some(Percentiles {
+            n: 2,
+            p50: 100.1,
+            p90: 101.0,
+            p99: 101.0,
+            max: 101.0,
+        }),
+        tool_jerk_mm: Some(executor::timing::PathJerk {
+            at_switches: 21.0,
+            within_chunks: 28.0,
+            peak_at_switches: 30.0,
+            rows: 100,
+        }),
+        ..Default::default()
     });
     let md = wall_clock_table(&[(method, summary)]);
     assert!(
@@ -78,17 +138,51 @@ fn the_papers_goals_are_checked_on_the_numbers() {
     );
 }
 
+/// A checkpoint directory's `config.json` for `config` (no weights: the report reads none).
+fn write_config(dir: &Path, kind: NetworkKind, config: PolicyConfig) {
+    let meta = CheckpointMeta {
+        format_version: FORMAT_VERSION,
+        kind,
+        step: 0,
+        seed: 0,
+        config,
+    };
+    std::fs::write(
+        dir.join("config.json"),
+        serde_json::to_string(&meta).unwrap(),
+    )
+    .unwrap();
+}
+
 #[test]
 fn each_model_is_listed_with_the_command_that_trained_it() {
-    let report = |kind: &str, stop: Value| {
-        serde_json::json!({"kind": kind, "dataset": "demos", "options": {"steps": 3000,
-            "batch_size": 16, "lr": 0.0003, "warmup_steps": 100, "seed": 1,
-            "validation_every_kth_episode": 10, "stop_after": stop}})
+    let report = |kind: NetworkKind, stop: Option<usize>| FitReport {
+        kind,
+        options: FitOptions {
+            steps: 3000,
+            batch_size: 16,
+            lr: 0.0003,
+            warmup_steps: 100,
+            seed: 1,
+            validation_every_kth_episode: 10,
+            stop_after: stop,
+            ..Default::default()
+        },
+        dataset: "demos".into(),
+        train_episodes: 90,
+        validation_episodes: 10,
+        train_frames: 5000,
+        report: Default::default(),
+        teacher: None,
     };
     let dir = tempfile::tempdir().unwrap();
-    let meta = serde_json::json!({"config": {"name": "lite"}});
-    std::fs::write(dir.path().join("config.json"), meta.to_string()).unwrap();
-    let line = training_command(dir.path(), &report("ddpm", 3000.into()), Path::new("t"));
+    let lite = PolicyConfig::preset("lite").unwrap();
+    write_config(dir.path(), NetworkKind::Ddpm, lite.clone());
+    let line = training_command(
+        dir.path(),
+        &report(NetworkKind::Ddpm, Some(3000)),
+        Path::new("t"),
+    );
     let want = format!(
         "policy train --config lite --method ddpm --dataset demos --out {} --steps 3000 \
          --batch-size 16 --lr 0.0003 --warmup-steps 100 --seed 1",
@@ -97,7 +191,7 @@ fn each_model_is_listed_with_the_command_that_trained_it() {
     assert_eq!(line, want);
     let stopped = training_command(
         dir.path(),
-        &report("edm_teacher", 700.into()),
+        &report(NetworkKind::EdmTeacher, Some(700)),
         Path::new("t"),
     );
     assert!(
@@ -105,13 +199,13 @@ fn each_model_is_listed_with_the_command_that_trained_it() {
         "{stopped}"
     );
     // A student names its teacher, else the comparison's teacher is taken.
-    let mut student = report("consistency_student", Value::Null);
+    let mut student = report(NetworkKind::ConsistencyStudent, None);
     let line = training_command(dir.path(), &student, Path::new("t"));
     assert!(
         line.starts_with("policy distill --teacher t --dataset"),
         "{line}"
     );
-    student["teacher"] = "elsewhere".into();
+    student.teacher = Some("elsewhere".into());
     let line = training_command(dir.path(), &student, Path::new("t"));
     assert!(
         line.starts_with("policy distill --teacher elsewhere "),
@@ -120,21 +214,21 @@ fn each_model_is_listed_with_the_command_that_trained_it() {
     // Where the student's config departs from its teacher's, the options that made it are listed.
     let teacher = tempfile::tempdir().unwrap();
     let config = |bins: usize, dropout: f64| {
-        let mut config = PolicyConfig::preset("lite").unwrap();
+        let mut config = lite.clone();
         config.edm.bins = bins;
         config.distill.dropout = dropout;
-        serde_json::json!({ "config": config }).to_string()
+        config
     };
-    std::fs::write(teacher.path().join("config.json"), config(80, 0.2)).unwrap();
-    std::fs::write(dir.path().join("config.json"), config(80, 0.0)).unwrap();
-    student["teacher"] = teacher.path().to_str().unwrap().into();
+    write_config(teacher.path(), NetworkKind::EdmTeacher, config(80, 0.2));
+    write_config(dir.path(), NetworkKind::ConsistencyStudent, config(80, 0.0));
+    student.teacher = Some(teacher.path().to_path_buf());
     let line = training_command(dir.path(), &student, Path::new("t"));
     let want = format!(
         "--teacher {} --dropout 0.0 --dataset",
         teacher.path().display()
     );
     assert!(line.contains(&want), "{line}");
-    std::fs::write(dir.path().join("config.json"), config(20, 0.2)).unwrap();
+    write_config(dir.path(), NetworkKind::ConsistencyStudent, config(20, 0.2));
     let line = training_command(dir.path(), &student, Path::new("t"));
     assert!(
         line.contains(" --bins 20 --dataset") && !line.contains("--dropout"),
@@ -145,14 +239,22 @@ fn each_model_is_listed_with_the_command_that_trained_it() {
 #[test]
 fn a_summary_is_reused_only_for_the_same_settings() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("cp1.json");
-    let summary = serde_json::json!({"ckpt": "s", "task": "lift_cube", "episodes": 50,
-        "results": [{"seed": 0}]});
-    std::fs::write(&path, summary.to_string()).unwrap();
+    let ckpt = dir.path().join("s");
+    std::fs::create_dir_all(&ckpt).unwrap();
+    // The checkpoint trained with 8 rows per chunk.
+    let lite = PolicyConfig::preset("lite").unwrap();
+    assert_eq!(lite.n_action_steps, 8);
+    write_config(&ckpt, NetworkKind::ConsistencyStudent, lite);
+    let write = |name: &str, s: &EvalSummary| {
+        let path = dir.path().join(name);
+        std::fs::write(&path, serde_json::to_string(s).unwrap()).unwrap();
+        path
+    };
+    let path = write("cp1.json", &summary(ckpt.to_str().unwrap(), 50, 8));
     let a = args();
-    assert!(cached(&path, Path::new("s"), &a, 50).is_some());
-    assert!(cached(&path, Path::new("other"), &a, 50).is_none());
-    assert!(cached(&path, Path::new("s"), &a, 10).is_none());
+    assert!(cached(&path, &ckpt, &a, 50).is_some());
+    assert!(cached(&path, &dir.path().join("other"), &a, 50).is_none());
+    assert!(cached(&path, &ckpt, &a, 10).is_none());
     let elsewhere = CompareArgs {
         scenes: Scenes {
             seed: 5,
@@ -160,21 +262,26 @@ fn a_summary_is_reused_only_for_the_same_settings() {
         },
         ..a.clone()
     };
-    assert!(cached(&path, Path::new("s"), &elsewhere, 50).is_none());
-    assert!(cached(&dir.path().join("missing.json"), Path::new("s"), &a, 50).is_none());
+    assert!(cached(&path, &ckpt, &elsewhere, 50).is_none());
+    let real = CompareArgs {
+        clock: EvalClock::Real,
+        ..a.clone()
+    };
+    assert!(cached(&path, &ckpt, &real, 50).is_none());
+    assert!(cached(&dir.path().join("missing.json"), &ckpt, &a, 50).is_none());
+    let garbled = dir.path().join("garbled.json");
+    std::fs::write(&garbled, "{\"ckpt\": ").unwrap();
+    assert!(cached(&garbled, &ckpt, &a, 50).is_none());
     // A summary played at another execution horizon is not reused.
     let horizon = |n: Option<usize>| CompareArgs {
         n_action_steps: n,
         ..a.clone()
     };
-    assert!(cached(&path, Path::new("s"), &horizon(Some(14)), 50).is_none());
-    let long = dir.path().join("long.json");
-    let mut played_14 = summary.clone();
-    played_14["n_action_steps"] = 14.into();
-    std::fs::write(&long, played_14.to_string()).unwrap();
-    assert!(cached(&long, Path::new("s"), &horizon(Some(14)), 50).is_some());
-    assert!(cached(&long, Path::new("s"), &horizon(Some(8)), 50).is_none());
-    assert!(cached(&long, Path::new("s"), &a, 50).is_none());
+    assert!(cached(&path, &ckpt, &horizon(Some(14)), 50).is_none());
+    let long = write("long.json", &summary(ckpt.to_str().unwrap(), 50, 14));
+    assert!(cached(&long, &ckpt, &horizon(Some(14)), 50).is_some());
+    assert!(cached(&long, &ckpt, &horizon(Some(8)), 50).is_none());
+    assert!(cached(&long, &ckpt, &a, 50).is_none());
     let few = CompareArgs {
         slow_episodes: Some(5),
         ..a.clone()

@@ -29,8 +29,9 @@ use crate::rollout::POLICY_DT;
 mod observe;
 mod processes;
 
+use crate::session::{Running, EVAL_NODE, START_LIMIT};
 pub(crate) use observe::{executor_counters, newest, recording_of, robot_holding, verdict};
-pub(crate) use processes::{Processes, EVAL_NODE, LOCKSTEPPED, LOST_WATCH_S, START_LIMIT};
+pub(crate) use processes::{start, LOST_WATCH_S};
 
 /// Longest wall-clock wait for the next tick before the simulator counts as gone (longer than the
 /// simulator waits for a slow node, its `--lockstep-timeout-ms`).
@@ -103,17 +104,13 @@ impl Operator {
 
     /// Keeps answering ticks until every node is alive (the robot idles meanwhile), then holds the next
     /// tick to work between.
-    fn wait_for_nodes(&mut self, processes: &mut Processes, limit: Duration) -> Result<()> {
+    fn wait_for_nodes(&mut self, processes: &mut Running, limit: Duration) -> Result<()> {
         let deadline = std::time::Instant::now() + limit;
         // The tick held since the last episode ended (a no-op answer before the first one).
         self.lockstep.ack(&self.held)?;
         loop {
             processes.check()?;
-            let missing: Vec<&str> = LOCKSTEPPED
-                .iter()
-                .copied()
-                .filter(|n| *n != EVAL_NODE && !self.alive.is_alive(n))
-                .collect();
+            let missing = processes.missing(&self.alive);
             if missing.is_empty() {
                 return self.hold_a_tick();
             }
@@ -212,7 +209,7 @@ impl Rollout {
 
 /// A distributed evaluation session.
 pub struct Session {
-    processes: Processes,
+    processes: Running,
     operator: Operator,
     ticks_per_period: u64,
     /// Latency of every chunk seen (ms).
@@ -223,7 +220,7 @@ impl Session {
     /// Starts every process and waits until all are up.
     pub fn start(args: &EvalArgs, ckpt: &Checkpoint) -> Result<Self> {
         let logs = args.out.join("logs");
-        let (mut processes, session) = Processes::start(args, &ckpt.meta.config, &logs)?;
+        let (mut processes, session) = start(args, &ckpt.meta.config, &logs)?;
         let mut operator = Operator::open(&session, &args.scenes.task.to_string())?;
         operator.wait_for_nodes(&mut processes, START_LIMIT)?;
         let ticks_per_period = ticks_per_period(POLICY_DT, operator.held.dt);
@@ -313,7 +310,7 @@ impl Rollouts for Session {
             .map_err(|e| anyhow::anyhow!("ending the episode: {e}"))?;
         let recording = recording_of(&op.recorded, op.episodes.control().index())?;
         if failure.is_some() {
-            self.processes.start_policy()?;
+            self.processes.restart(policy::serve::NODE_NAME)?;
             self.operator
                 .wait_for_nodes(&mut self.processes, START_LIMIT)?;
         }

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 use policy::sampler::{InitialNoise, SamplerKind};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use sim::Task;
 
 /// The held-out scenes an evaluation runs on: `episodes` scenes of `task` from seed `seed` on.
@@ -77,14 +77,14 @@ pub struct EvalArgs {
 }
 
 /// The injected delay of a two-host run's link.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
 pub struct LinkDelay {
     pub delay_ms: f64,
     pub jitter_ms: f64,
 }
 
 /// The clock an evaluation runs on.
-#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum EvalClock {
     Sim,

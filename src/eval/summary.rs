@@ -6,11 +6,11 @@ use std::path::{Path, PathBuf};
 use bus::percentiles::Percentiles;
 use executor::Counters;
 use policy::sampler::SamplerKind;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::args::{EvalClock, LinkDelay};
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EpisodeResult {
     pub seed: u64,
     pub success: bool,
@@ -30,7 +30,7 @@ pub struct EpisodeResult {
     pub robot_held: Option<bool>,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EvalSummary {
     pub ckpt: PathBuf,
     pub sampler: SamplerKind,
@@ -132,7 +132,7 @@ impl EvalSummary {
 }
 
 /// The wall-clock figures of a session, beside success.
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct WallClockTiming {
     /// Camera stamp of a chunk's observation -> its first row played (ms).
     pub obs_to_action_ms: Option<Percentiles>,

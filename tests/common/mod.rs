@@ -59,6 +59,12 @@ pub fn command(program: &std::path::Path) -> Command {
     command
 }
 
+impl From<Child> for Proc {
+    fn from(child: Child) -> Self {
+        Self(child)
+    }
+}
+
 impl Proc {
     pub fn spawn(program: &std::path::Path, args: &[&str]) -> Self {
         let child = command(program)
@@ -150,37 +156,36 @@ pub fn collect_expert(task: &str, seed: u64, episodes: u64, out: &std::path::Pat
     assert!(ok && collected["collected"] == episodes, "{collected}");
 }
 
-/// `sim serve` on `lift_cube` as the robot's router on `hub`, stopping by itself after `max_wall_s`, with
-/// `extra` flags (e.g. `--clock sim --lockstep ...`).
-pub fn sim_router(hub: &str, max_wall_s: u32, extra: &[&str]) -> Proc {
-    let limit = max_wall_s.to_string();
-    let args = [
-        "serve",
-        "--mode",
-        "router",
-        "--listen",
-        hub,
-        "--task",
-        "lift_cube",
-        "--max-wall-s",
-        &limit,
-    ];
-    Proc::spawn(&binary("sim"), &[&args[..], extra].concat())
+/// The robot session's plan on loopback `port`, as `stack up robot --port PORT EXTRA... --print` gives it:
+/// the tests start the robot's processes from the same description as `stack up` and `stack eval`.
+pub fn robot_plan(port: u16, extra: &[&str]) -> serde_json::Value {
+    let port = port.to_string();
+    let args = [&["up", "robot", "--print", "--port", &port][..], extra].concat();
+    let output = command(&binary("stack"))
+        .args(&args)
+        .output()
+        .expect("stack up runs");
+    assert!(
+        output.status.success(),
+        "stack up {args:?}: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    serde_json::from_slice(&output.stdout).expect("a plan in JSON")
 }
 
-/// A daemon (`base` or `arm`) as the README starts it: a client of the router on `hub`, obeying
-/// `controller` until an episode event says otherwise.
-pub fn daemon(name: &str, hub: &str, controller: &str) -> Proc {
-    let args = [
-        "run",
-        "--mode",
-        "client",
-        "--connect",
-        hub,
-        "--controller",
-        controller,
-    ];
-    Proc::spawn(&binary(name), &args)
+/// Node `name` of `plan` started as `stack up` starts it (its binary, its arguments).
+pub fn start_node(plan: &serde_json::Value, name: &str) -> Proc {
+    let node = plan["nodes"]
+        .as_array()
+        .and_then(|nodes| nodes.iter().find(|n| n["name"] == name))
+        .unwrap_or_else(|| panic!("the plan has no node {name}: {plan}"));
+    let args: Vec<&str> = node["args"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a.as_str().unwrap())
+        .collect();
+    Proc::spawn(&binary(node["binary"].as_str().unwrap()), &args)
 }
 
 /// The children of process `pid` whose executable is named `name` (from /proc).

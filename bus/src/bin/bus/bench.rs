@@ -1,29 +1,22 @@
-//! Benchmarks that print tables (performance targets live here, not in timed tests).
+//! `bus bench`: round-trip latency between two processes on loopback, printed as a table (performance
+//! targets live in benchmarks, not in timed tests). The far end is `bus echo`, this executable again.
 
 use std::time::{Duration, Instant};
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use bus::msg::sensor_msgs::Image;
 use bus::msg::tidybot_msgs::BaseCommand;
 use bus::msg::Header;
 use bus::session::{free_loopback_port, loopback_endpoint};
 use bus::{Delivery, Message, Node, SessionConfig};
-use clap::{Args, Subcommand};
+use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::bus_tools::{Probe, BENCH_NODE, ECHO_NODE};
-use crate::processes::ChildProcess;
+use crate::echo::{Probe, BENCH_NODE, ECHO_NODE};
 use bus::percentiles::Percentiles;
 
-#[derive(Subcommand)]
-pub enum BenchCommand {
-    /// Round-trip latency over Zenoh on loopback between two processes: an 84x84 image and a small command,
-    /// back to back and paced like a control loop.
-    Bus(BusBenchArgs),
-}
-
 #[derive(Args)]
-pub struct BusBenchArgs {
+pub struct BenchArgs {
     /// Round trips per payload, sent back to back.
     #[arg(long, default_value_t = 2000)]
     samples: usize,
@@ -38,9 +31,27 @@ pub struct BusBenchArgs {
     json: bool,
 }
 
-pub fn run(cmd: BenchCommand) -> Result<()> {
-    match cmd {
-        BenchCommand::Bus(a) => bus_latency(a),
+/// The echo as a child process, killed when dropped. It also leaves by itself when the benchmark node's
+/// liveliness token goes, so a benchmark killed before it can drop this leaves nothing behind.
+struct Echo(std::process::Child);
+
+impl Echo {
+    fn start(endpoint: String) -> Result<Self> {
+        let exe = std::env::current_exe().context("locating the bus executable")?;
+        let child = std::process::Command::new(&exe)
+            .args(["echo", "--connect", &endpoint, "--follow", BENCH_NODE])
+            .stdin(std::process::Stdio::null())
+            .stdout(std::process::Stdio::null())
+            .spawn()
+            .with_context(|| format!("starting the echo ({})", exe.display()))?;
+        Ok(Self(child))
+    }
+}
+
+impl Drop for Echo {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
     }
 }
 
@@ -124,23 +135,13 @@ fn round_trips<M: Message + Clone>(
     })
 }
 
-fn bus_latency(a: BusBenchArgs) -> Result<()> {
+pub fn run(a: BenchArgs) -> Result<()> {
     let port = free_loopback_port()?;
     let endpoint = loopback_endpoint(port);
     let node = Node::open(BENCH_NODE, &SessionConfig::listening_on(port))?;
     let watch = node.watch_alive()?;
     let _alive = node.declare_alive()?;
-    let _echo = ChildProcess::spawn_self(
-        ECHO_NODE,
-        &[
-            "bus".into(),
-            "echo".into(),
-            "--connect".into(),
-            endpoint,
-            "--follow".into(),
-            BENCH_NODE.into(),
-        ],
-    )?;
+    let _echo = Echo::start(endpoint)?;
     if !watch.wait_for(ECHO_NODE, true, Duration::from_secs(30)) {
         bail!("the echo process did not come up");
     }

@@ -1,4 +1,4 @@
-//! Child processes of a session: started from this same executable (or its siblings) and always stopped: when
+//! Child processes of a session: the stack's binaries beside this executable, always stopped: when
 //! the parent returns early with an error (drop), and when it is killed before it can drop them (the kernel's
 //! parent-death signal).
 
@@ -15,14 +15,9 @@ pub struct ChildProcess {
 
 impl ChildProcess {
     /// Runs the workspace binary `binary` (built next to this executable) with `args`, its stdout and stderr
-    /// into `log`.
-    pub fn spawn_sibling(binary: &str, args: &[String], log: &std::path::Path) -> Result<Self> {
-        Self::spawn_sibling_in(None, binary, args, log)
-    }
-
-    /// As `spawn_sibling`, inside network namespace `netns` when given (`ip netns exec`, which execs the
-    /// binary itself: the child is the binary, and dies with this process as any other).
-    pub fn spawn_sibling_in(
+    /// into `log`, inside network namespace `netns` when given (`ip netns exec`, which execs the binary
+    /// itself: the child is the binary, and dies with this process as any other).
+    pub fn spawn(
         netns: Option<&str>,
         binary: &str,
         args: &[String],
@@ -56,21 +51,6 @@ impl ChildProcess {
             child,
         })
     }
-
-    /// Runs this executable again with `args` (a node of the session).
-    pub fn spawn_self(name: &str, args: &[String]) -> Result<Self> {
-        let exe: PathBuf = std::env::current_exe().context("locating the stack executable")?;
-        let child = die_with_parent(Command::new(&exe).args(args))
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .with_context(|| format!("starting {name} ({})", exe.display()))?;
-        Ok(Self {
-            name: name.to_string(),
-            child,
-        })
-    }
 }
 
 /// Makes the child get SIGTERM when this process dies, however it dies (a SIGTERM or SIGKILL to the launcher
@@ -101,8 +81,15 @@ fn die_with_parent(command: &mut Command) -> &mut Command {
 }
 
 impl ChildProcess {
-    pub fn name(&self) -> &str {
-        &self.name
+    /// Asks it to stop (SIGTERM: the stack's processes finish their loop, a daemon holding the robot); a
+    /// child still running when this is dropped is killed.
+    pub fn terminate(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            // SAFETY: kill(2) on the pid of a child not yet reaped (try_wait said it runs), so not reused.
+            unsafe {
+                libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM);
+            }
+        }
     }
 
     /// How it ended, if it has.

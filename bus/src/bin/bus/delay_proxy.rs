@@ -1,4 +1,4 @@
-//! `stack bus delay-proxy`: a TCP relay that holds every byte for a one-way delay (plus jitter) in each
+//! `bus delay-proxy`: a TCP relay that holds every byte for a one-way delay (plus jitter) in each
 //! direction, standing in for a slow network link where the kernel has no netem. Put between a node and
 //! the router it connects to (`--connect` the node to the proxy, the proxy to the router), it delays what
 //! the node sends and what it receives alike. Bytes keep their order: a byte read later is never released

@@ -1,0 +1,145 @@
+//! A session's processes, started from its plan (the router first, the clients once it accepts
+//! connections) and stopped together: when this is dropped, and when this process dies (`child`).
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use bus::liveliness::AliveWatch;
+
+use super::child::ChildProcess;
+use super::plan::{NodeSpec, SessionPlan};
+use super::START_LIMIT;
+
+/// One node's process and how often it has been started.
+struct Started {
+    spec: NodeSpec,
+    child: ChildProcess,
+    starts: usize,
+}
+
+/// The running processes of one plan, each stopped when this is dropped.
+pub struct Running {
+    plan: SessionPlan,
+    logs: PathBuf,
+    nodes: Vec<Started>,
+}
+
+impl Running {
+    /// Starts every node of `plan`, each logging to `logs/<name>.log`; the plan itself goes to
+    /// `logs/session.json`, so what ran is on record beside what it wrote.
+    pub fn launch(plan: SessionPlan, logs: &Path) -> Result<Self> {
+        plan.validate()?;
+        std::fs::create_dir_all(logs).with_context(|| format!("creating {}", logs.display()))?;
+        let record = logs.join("session.json");
+        std::fs::write(&record, serde_json::to_string_pretty(&plan)?)
+            .with_context(|| format!("writing {}", record.display()))?;
+        let mut running = Self {
+            plan: plan.clone(),
+            logs: logs.to_path_buf(),
+            nodes: Vec::new(),
+        };
+        for spec in plan.nodes {
+            let router = spec.router;
+            running.nodes.push(Started {
+                child: spawn(&spec, &logs.join(format!("{}.log", spec.name)))?,
+                spec,
+                starts: 1,
+            });
+            if router {
+                // Clients cannot open a session before their router listens.
+                wait_for_listener(plan.port, START_LIMIT)?;
+            }
+        }
+        Ok(running)
+    }
+
+    /// The router's endpoint.
+    pub fn hub(&self) -> String {
+        bus::session::loopback_endpoint(self.plan.port)
+    }
+
+    pub fn logs(&self) -> &Path {
+        &self.logs
+    }
+
+    /// An error naming the first process that has exited (they all run for the whole session).
+    pub fn check(&mut self) -> Result<()> {
+        for node in &mut self.nodes {
+            if let Some(status) = node.child.exited() {
+                bail!(
+                    "{} exited ({status}); its log is in {}",
+                    node.spec.name,
+                    self.logs.display()
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// The first process that has exited, with how it ended.
+    pub fn exited(&mut self) -> Option<(String, std::process::ExitStatus)> {
+        self.nodes
+            .iter_mut()
+            .find_map(|n| n.child.exited().map(|s| (n.spec.name.clone(), s)))
+    }
+
+    /// The nodes of the plan that announce themselves but are not alive on `alive`.
+    pub fn missing(&self, alive: &AliveWatch) -> Vec<String> {
+        self.plan
+            .announced()
+            .into_iter()
+            .filter(|n| !alive.is_alive(n))
+            .map(String::from)
+            .collect()
+    }
+
+    /// Starts node `name` again (after it died), logging to `logs/<name>.<k>.log` for its k-th restart.
+    pub fn restart(&mut self, name: &str) -> Result<()> {
+        let node = self
+            .nodes
+            .iter_mut()
+            .find(|n| n.spec.name == name)
+            .with_context(|| format!("the session has no node {name}"))?;
+        let log = self.logs.join(format!("{name}.{}.log", node.starts));
+        node.child = spawn(&node.spec, &log)?;
+        node.starts += 1;
+        Ok(())
+    }
+}
+
+impl Drop for Running {
+    /// Asks every process to stop, gives them a moment to do so cleanly, then kills what is left
+    /// (`ChildProcess`'s drop): clients first go down with their router still there.
+    fn drop(&mut self) {
+        for node in self.nodes.iter_mut().rev() {
+            node.child.terminate();
+        }
+        let deadline = Instant::now() + STOP_GRACE;
+        while Instant::now() < deadline && self.nodes.iter_mut().any(|n| n.child.exited().is_none())
+        {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+/// How long the processes of a stopping session get to exit after SIGTERM.
+const STOP_GRACE: Duration = Duration::from_secs(3);
+
+fn spawn(spec: &NodeSpec, log: &Path) -> Result<ChildProcess> {
+    ChildProcess::spawn(spec.netns.as_deref(), &spec.binary, &spec.args, log)
+        .with_context(|| format!("starting node {}", spec.name))
+}
+
+/// Waits until something accepts TCP connections on loopback `port`.
+fn wait_for_listener(port: u16, limit: Duration) -> Result<()> {
+    let deadline = Instant::now() + limit;
+    let address = std::net::SocketAddr::from(([127, 0, 0, 1], port));
+    while std::net::TcpStream::connect_timeout(&address, Duration::from_millis(200)).is_err() {
+        if Instant::now() > deadline {
+            bail!("the router did not listen on port {port} within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Ok(())
+}
