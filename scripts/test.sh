@@ -8,6 +8,12 @@ scripts/setup-python.sh
 cargo fmt --all --check
 cargo clippy --workspace --all-targets --locked -- -D warnings
 scripts/check-laptop-deps.sh
+# No file-level import cycle in any crate (the checker first checks itself).
+python3 scripts/check-import-cycles.py --self-test
+python3 scripts/check-import-cycles.py
+# No source file over 500 lines (vendored upstream code aside: see vendor/*/PATCH.md).
+long="$(git ls-files '*.rs' | grep -v '^vendor/' | xargs wc -l | awk '$2 != "total" && $1 > 500')"
+[ -z "$long" ] || { echo "source files over 500 lines:"; echo "$long"; exit 1; }
 # The test binaries with glibc keeping freed memory, as `policy` and `stack` set it for themselves
 # (policy/src/memory.rs): the learning tests train networks, and without it every tensor faults its pages in
 # again (policy/tests/learning.rs: 141 s -> 84 s on a busy machine).

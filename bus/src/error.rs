@@ -2,7 +2,7 @@
 
 use crate::cdr::EncodeError;
 use crate::keys::KeyError;
-use crate::session::SessionError;
+use std::path::PathBuf;
 
 #[derive(Debug, thiserror::Error)]
 pub enum BusError {
@@ -34,4 +34,35 @@ impl BusError {
             reason: err.to_string(),
         }
     }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SessionError {
+    #[error("zenoh config file {path}: {reason}")]
+    ConfigFile { path: PathBuf, reason: String },
+    #[error("zenoh config `{key}`: {reason}")]
+    ConfigValue { key: &'static str, reason: String },
+    #[error("endpoint `{0}` must look like `tcp/127.0.0.1:7447`")]
+    BadEndpoint(String),
+    #[error("cannot open the zenoh session: {0}")]
+    Open(String),
+    #[error("TLS identity: {0}")]
+    Identity(#[from] crate::pki::PkiError),
+    #[error("a TLS session needs an identity to authenticate as (--identity NAME)")]
+    NoIdentity,
+    #[error(
+        "--insecure (plain TCP, no authentication) is for loopback only, and `{0}` is not on this \
+         machine: give every node an identity instead (`stack pki issue NAME --role ROLE` on the robot, \
+         then --pki DIR here)"
+    )]
+    InsecureOffLoopback(String),
+    #[error(
+        "no PKI in {0}, and this session reaches another machine: copy ca.pem and nodes/NAME/ from the \
+         robot (`stack pki issue NAME --role ROLE` there) and pass --pki DIR"
+    )]
+    NoPki(PathBuf),
+    #[error("no default PKI directory: neither TIDYBOT_HOME, XDG_DATA_HOME nor HOME is set (use --pki DIR)")]
+    NoPkiDir,
+    #[error(transparent)]
+    Key(#[from] crate::keys::KeyError),
 }

@@ -8,8 +8,8 @@ use std::net::{IpAddr, SocketAddr};
 use std::path::{Path, PathBuf};
 use std::sync::Once;
 
+use crate::error::SessionError;
 use crate::pki::{Identity, Pki};
-use crate::session::SessionError;
 
 /// What a session's links will be.
 #[derive(Debug, Clone)]

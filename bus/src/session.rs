@@ -26,36 +26,8 @@ impl Mode {
     }
 }
 
-#[derive(Debug, thiserror::Error)]
-pub enum SessionError {
-    #[error("zenoh config file {path}: {reason}")]
-    ConfigFile { path: PathBuf, reason: String },
-    #[error("zenoh config `{key}`: {reason}")]
-    ConfigValue { key: &'static str, reason: String },
-    #[error("endpoint `{0}` must look like `tcp/127.0.0.1:7447`")]
-    BadEndpoint(String),
-    #[error("cannot open the zenoh session: {0}")]
-    Open(String),
-    #[error("TLS identity: {0}")]
-    Identity(#[from] crate::pki::PkiError),
-    #[error("a TLS session needs an identity to authenticate as (--identity NAME)")]
-    NoIdentity,
-    #[error(
-        "--insecure (plain TCP, no authentication) is for loopback only, and `{0}` is not on this \
-         machine: give every node an identity instead (`stack pki issue NAME --role ROLE` on the robot, \
-         then --pki DIR here)"
-    )]
-    InsecureOffLoopback(String),
-    #[error(
-        "no PKI in {0}, and this session reaches another machine: copy ca.pem and nodes/NAME/ from the \
-         robot (`stack pki issue NAME --role ROLE` there) and pass --pki DIR"
-    )]
-    NoPki(PathBuf),
-    #[error("no default PKI directory: neither TIDYBOT_HOME, XDG_DATA_HOME nor HOME is set (use --pki DIR)")]
-    NoPkiDir,
-    #[error(transparent)]
-    Key(#[from] crate::keys::KeyError),
-}
+/// Why a session could not be configured or opened (defined with the bus's other errors).
+pub use crate::error::SessionError;
 
 /// How a process joins the bus. Also a set of CLI flags (`#[command(flatten)]`), shared by every binary.
 #[derive(Debug, Clone, PartialEq, Eq, clap::Args)]
