@@ -93,20 +93,7 @@ impl Session {
             .context("connecting to the simulator's router")?;
         let keys = node.keys().clone();
         let alive = node.watch_alive()?;
-        let deadline = Instant::now() + START_LIMIT;
-        loop {
-            processes.check()?;
-            let missing = processes.missing(&alive);
-            if missing.is_empty() {
-                break;
-            }
-            anyhow::ensure!(
-                Instant::now() < deadline,
-                "{missing:?} did not come up within {START_LIMIT:?} (logs in {})",
-                logs.display()
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
+        processes.wait_until_up(&alive, START_LIMIT)?;
         tracing::info!("distributed stack up on the wall clock");
         Ok(Self {
             processes,

@@ -4,7 +4,7 @@
 //! operator join as clients. `--print` shows the plan as JSON instead; `--plan FILE` runs one from a file.
 
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use bus::{Node, SessionConfig};
@@ -139,21 +139,7 @@ pub fn run(args: &UpArgs) -> Result<()> {
     let watcher = Node::open_when_up("viewer", &watcher_config, START_LIMIT)
         .context("joining the session's router")?;
     let alive = watcher.watch_alive()?;
-    let deadline = Instant::now() + START_LIMIT;
-    loop {
-        running.check()?;
-        let missing = running.missing(&alive);
-        if missing.is_empty() {
-            break;
-        }
-        if Instant::now() > deadline {
-            bail!(
-                "{missing:?} did not come up within {START_LIMIT:?} (logs in {})",
-                args.logs.display()
-            );
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    running.wait_until_up(&alive, START_LIMIT)?;
     eprintln!(
         "up on {} (logs in {}); Ctrl-C stops every process",
         running.hub(),

@@ -94,6 +94,26 @@ impl Running {
             .collect()
     }
 
+    /// Waits until every node that announces itself is alive on `alive` (an error naming those that are
+    /// not after `limit`, or the first process that exits meanwhile).
+    pub fn wait_until_up(&mut self, alive: &AliveWatch, limit: Duration) -> Result<()> {
+        let deadline = Instant::now() + limit;
+        loop {
+            self.check()?;
+            let missing = self.missing(alive);
+            if missing.is_empty() {
+                return Ok(());
+            }
+            if Instant::now() > deadline {
+                bail!(
+                    "{missing:?} did not come up within {limit:?} (logs in {})",
+                    self.logs.display()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
     /// Starts node `name` again (after it died), logging to `logs/<name>.<k>.log` for its k-th restart.
     pub fn restart(&mut self, name: &str) -> Result<()> {
         let node = self

@@ -11,14 +11,21 @@ use clap::Args;
 pub const SEND_NODE: &str = "bus-send";
 pub const RECV_NODE: &str = "bus-recv";
 
+/// What both ends agree on: the bus, how many messages, on which topic.
 #[derive(Args)]
-pub struct SendArgs {
+pub struct Soak {
     #[command(flatten)]
     pub session: SessionConfig,
     #[arg(long, default_value_t = 10_000)]
     count: u64,
     #[arg(long, default_value = "soak")]
     topic: String,
+}
+
+#[derive(Args)]
+pub struct SendArgs {
+    #[command(flatten)]
+    soak: Soak,
     /// Node whose liveliness token must appear before sending.
     #[arg(long, default_value = RECV_NODE)]
     wait_for: String,
@@ -29,11 +36,7 @@ pub struct SendArgs {
 #[derive(Args)]
 pub struct RecvArgs {
     #[command(flatten)]
-    pub session: SessionConfig,
-    #[arg(long, default_value_t = 10_000)]
-    count: u64,
-    #[arg(long, default_value = "soak")]
-    topic: String,
+    soak: Soak,
     /// Give up after this many seconds without a message.
     #[arg(long, default_value_t = 30.0)]
     timeout_s: f64,
@@ -56,8 +59,8 @@ fn soak_message(seq: u64) -> JointState {
 }
 
 pub fn send(a: SendArgs) -> Result<()> {
-    let node = Node::open(SEND_NODE, &a.session)?;
-    let key = node.keys().topic("bench", &a.topic)?;
+    let node = Node::open(SEND_NODE, &a.soak.session)?;
+    let key = node.keys().topic("bench", &a.soak.topic)?;
     let watch = node.watch_alive()?;
     if !watch.wait_for(&a.wait_for, true, Duration::from_secs_f64(a.wait_timeout_s)) {
         bail!(
@@ -70,13 +73,13 @@ pub fn send(a: SendArgs) -> Result<()> {
         .publisher::<JointState>(&key, Qos::STREAM)?
         .with_frame_id("base_link");
     let start = Instant::now();
-    for seq in 0..a.count {
+    for seq in 0..a.soak.count {
         let used = publisher.publish(&mut soak_message(seq))?;
         debug_assert_eq!(used, seq);
     }
     println!(
         "{}",
-        serde_json::json!({"node": SEND_NODE, "sent": a.count, "seconds": start.elapsed().as_secs_f64()})
+        serde_json::json!({"node": SEND_NODE, "sent": a.soak.count, "seconds": start.elapsed().as_secs_f64()})
     );
     // Keep the session up until the receiver has everything (it leaves when done), so nothing queued in
     // this process is lost when it exits.
@@ -89,14 +92,14 @@ pub fn send(a: SendArgs) -> Result<()> {
 }
 
 pub fn recv(a: RecvArgs) -> Result<()> {
-    let node = Node::open(RECV_NODE, &a.session)?;
-    let key = node.keys().topic("bench", &a.topic)?;
+    let node = Node::open(RECV_NODE, &a.soak.session)?;
+    let key = node.keys().topic("bench", &a.soak.topic)?;
     let sub = node.subscriber::<JointState>(&key, Delivery::Fifo(a.queue))?;
     let alive = node.declare_alive()?;
     let (mut received, mut mismatches) = (0u64, 0u64);
     let (mut first_seq, mut last_seq) = (None, None);
     let mut start = None;
-    while received < a.count {
+    while received < a.soak.count {
         let Some(r) = sub.recv_timeout(Duration::from_secs_f64(a.timeout_s)) else {
             break;
         };
@@ -115,7 +118,7 @@ pub fn recv(a: RecvArgs) -> Result<()> {
         "{}",
         serde_json::json!({
             "node": RECV_NODE,
-            "expected": a.count,
+            "expected": a.soak.count,
             "received": received,
             "first_seq": first_seq,
             "last_seq": last_seq,
@@ -124,8 +127,8 @@ pub fn recv(a: RecvArgs) -> Result<()> {
             "seconds": start.map(|s| s.elapsed().as_secs_f64()),
         })
     );
-    if received < a.count {
-        bail!("received {received} of {} messages", a.count);
+    if received < a.soak.count {
+        bail!("received {received} of {} messages", a.soak.count);
     }
     Ok(())
 }
