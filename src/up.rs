@@ -10,6 +10,7 @@ use anyhow::{bail, Context, Result};
 use bus::{Node, SessionConfig};
 use clap::{Args, ValueEnum};
 use policy::checkpoint::Checkpoint;
+use policy::config::PolicyConfig;
 use sim::Task;
 
 use crate::session::nodes::Bus;
@@ -93,7 +94,9 @@ pub fn plan(args: &UpArgs) -> Result<SessionPlan> {
         plan.validate()?;
         return Ok(plan);
     }
-    let (mut image_size, mut n_action_steps) = (84, 8);
+    // Without a checkpoint: the policy's image size and the presets' execution horizon.
+    let mut image_size = sim::world::POLICY_IMAGE.0 as usize;
+    let mut n_action_steps = PolicyConfig::preset("lite")?.n_action_steps;
     if let Some(ckpt) = &args.ckpt {
         let mut config = Checkpoint::read_meta(ckpt)
             .with_context(|| format!("reading {}", ckpt.display()))?

@@ -349,3 +349,49 @@ fn the_readme_demo_runs_the_committed_checkpoint() {
     assert_eq!(summary["n_action_steps"], 14, "the demo plays 14 rows");
     assert!(Path::new(summary["recordings"][0].as_str().unwrap()).is_file());
 }
+
+#[test]
+fn every_sampling_option_of_stack_eval_reaches_the_policy_server() {
+    // The options a user gives `stack eval` travel as flags to a separate `policy serve`; a value spelled
+    // the wrong way there (`sigmamax` for `sigma-max`) kills the server at start. The server's own account
+    // of what it serves (its log) must name each one.
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("eval");
+    let ckpt =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/lite-cp-lift-cube");
+    let args = [
+        "eval",
+        "--ckpt",
+        ckpt.to_str().unwrap(),
+        "--task",
+        "lift_cube",
+        "--episodes",
+        "1",
+        "--seed",
+        "7",
+        "--out",
+        out.to_str().unwrap(),
+        "--sampler",
+        "cp3",
+        "--initial",
+        "sigma-max",
+        "--dtype",
+        "f16",
+        "--n-action-steps",
+        "10",
+    ];
+    let (ok, summary) = Proc::stack(&args).finish(Duration::from_secs(300));
+    assert!(ok, "stack eval failed: {summary}");
+    assert_eq!(summary["episodes"], 1, "{summary}");
+    assert_eq!(summary["sampler"], "cp3", "{summary}");
+    assert_eq!(summary["n_action_steps"], 10, "{summary}");
+    assert!(
+        summary["results"][0]["chunks"].as_u64() > Some(0),
+        "{summary}"
+    );
+    let log = std::fs::read_to_string(out.join("logs/policy.log")).unwrap();
+    assert!(
+        log.contains("sampler cp3, initial sigma-max, dtype f16, 10 rows per chunk"),
+        "the policy server says otherwise:\n{log}"
+    );
+}

@@ -38,6 +38,11 @@ pub const ACTION_NAMES: [&str; 13] = [
 /// one place it is written; the executor, the policy server, the replay and the evaluation all read it.
 pub const POLICY_DT: f64 = 0.1;
 
+/// The control period (s) of the robot's loops as the simulator runs them by default: commands applied, state
+/// published and the judge looking every 10 ms (100 Hz, `docs/spec/stack.md` section 3). The simulator's
+/// `--control-hz` defaults to it; a base loop like TidyBot++'s runs at 250 Hz instead.
+pub const CONTROL_DT: f64 = 0.01;
+
 pub const STATE_DIM: usize = STATE_NAMES.len();
 pub const ACTION_DIM: usize = ACTION_NAMES.len();
 

@@ -362,6 +362,15 @@ pub fn sample_ddim(
     Ok(x)
 }
 
+/// A value as its command-line flag spells it (`sigma-max`, `cp1`): what a launcher hands a child process
+/// and what the child prints back, never the Debug form (`SigmaMax`), which the child would refuse.
+pub fn flag_value(value: impl clap::ValueEnum) -> String {
+    value
+        .to_possible_value()
+        .map(|v| v.get_name().to_string())
+        .unwrap_or_default()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

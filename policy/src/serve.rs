@@ -29,7 +29,7 @@ use candle_core::{DType, Device};
 use crate::checkpoint::Checkpoint;
 use crate::lead::ChunkLead;
 use crate::planner::ChunkPlanner;
-use crate::sampler::{InitialNoise, SamplerKind};
+use crate::sampler::{flag_value, InitialNoise, SamplerKind};
 
 /// How far ahead of this machine's clock a camera frame may be stamped (s): clock rounding between the
 /// robot and this machine, never more.
@@ -89,6 +89,8 @@ pub struct PolicyServer {
     planner: ChunkPlanner,
     options: ServeOptions,
     n_action_steps: usize,
+    /// The weights' precision, as asked for.
+    dtype: DType,
     cameras: Vec<Camera>,
     images: Vec<Newest<Image>>,
     base: Newest<BaseState>,
@@ -151,6 +153,7 @@ impl PolicyServer {
                 device,
             )?,
             n_action_steps: config.n_action_steps,
+            dtype,
             cameras,
             images,
             base: Newest::new(node.subscriber(&keys.base_state(), Delivery::Latest(1))?),
@@ -172,6 +175,19 @@ impl PolicyServer {
             options,
             node,
         })
+    }
+
+    /// What it serves and how, in one line: the model, then every sampling option as its flag spells it
+    /// (the launcher's tests read it back from the log, so no option is lost on the way).
+    pub fn describe(&self) -> String {
+        format!(
+            "serving {}: sampler {}, initial {}, dtype {}, {} rows per chunk",
+            self.planner.model_id(),
+            flag_value(self.options.sampler),
+            flag_value(self.options.initial),
+            format!("{:?}", self.dtype).to_lowercase(),
+            self.n_action_steps
+        )
     }
 
     pub fn model_id(&self) -> &str {
@@ -399,10 +415,9 @@ impl PolicyServer {
     fn values(&self) -> Vec<KeyValue> {
         [
             ("model_id", self.planner.model_id().to_string()),
-            (
-                "sampler",
-                format!("{:?}", self.options.sampler).to_lowercase(),
-            ),
+            ("sampler", flag_value(self.options.sampler)),
+            ("initial", flag_value(self.options.initial)),
+            ("dtype", format!("{:?}", self.dtype).to_lowercase()),
             ("n_obs_steps", self.planner.n_obs_steps().to_string()),
             ("n_action_steps", self.n_action_steps.to_string()),
             ("frames_encoded", self.planner.frames_encoded().to_string()),
@@ -474,7 +489,8 @@ pub fn serve(
     let ckpt = Checkpoint::load(ckpt_dir, device)
         .with_context(|| format!("loading {}", ckpt_dir.display()))?;
     let mut server = PolicyServer::new(node, &ckpt, options, dtype, device)?;
-    tracing::info!("serving {}", server.model_id());
+    // On stderr whatever the log filter: the first thing a user (or a launcher's log) should see.
+    eprintln!("{}", server.describe());
     let stop = AtomicBool::new(false);
     if lockstep {
         server.run_lockstep(&stop)

@@ -95,7 +95,7 @@ enum Command {
         #[arg(long, default_value = "84x84", value_parser = parse_size)]
         image_size: (u32, u32),
         /// Control rate of the simulated hardware (Hz): 100 by default, 250 for a base loop like TidyBot++'s.
-        #[arg(long, default_value_t = 100.0)]
+        #[arg(long, default_value_t = 1.0 / bus::layout::CONTROL_DT)]
         control_hz: f64,
         /// Stop after this many seconds of wall time (0: run until killed).
         #[arg(long, default_value_t = 0.0)]

@@ -8,9 +8,9 @@ use crate::robot::{finger_gap, gripper_for_gap, LowLevelCommand, RobotLimits, Ro
 use crate::scene::{props, SceneSpec, Task};
 use crate::task::{EpisodeMetrics, Judge, Snapshot};
 
-/// The default control period: commands are applied and the judge looks every 10 ms (100 Hz, docs/spec/stack.md
-/// section 3). [`World::step_for`] takes any other period (250 Hz for a base loop like TidyBot++'s).
-pub const CONTROL_DT: f64 = 0.01;
+/// The default control period, `bus::layout::CONTROL_DT`: commands are applied and the judge looks every 10 ms.
+/// [`World::step_for`] takes any other period (250 Hz for a base loop like TidyBot++'s).
+pub use bus::layout::CONTROL_DT;
 
 /// The policy's image size (docs/spec/policy.md): both cameras render 84x84 unless asked otherwise.
 pub const POLICY_IMAGE: (u32, u32) = (84, 84);

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use bus::session::loopback_endpoint;
-use policy::sampler::{InitialNoise, SamplerKind};
+use policy::sampler::{flag_value, InitialNoise, SamplerKind};
 use sim::Task;
 
 use super::plan::NodeSpec;
@@ -175,11 +175,11 @@ pub fn policy(bus: &Bus, o: &PolicyOptions) -> NodeSpec {
             "--ckpt",
             &o.ckpt.display().to_string(),
             "--sampler",
-            &format!("{:?}", o.sampler).to_lowercase(),
+            &flag_value(o.sampler),
             "--seed",
             &o.seed.to_string(),
             "--initial",
-            &format!("{:?}", o.initial).to_lowercase(),
+            &flag_value(o.initial),
             "--dtype",
             o.dtype,
             "--device",

@@ -131,3 +131,28 @@ fn a_plan_is_refused_without_its_router_first_or_with_a_name_twice() {
     let text = serde_json::to_string(&plan).unwrap();
     assert_eq!(serde_json::from_str::<SessionPlan>(&text).unwrap(), plan);
 }
+
+#[test]
+fn the_policy_server_is_given_every_sampler_option_as_its_flags_spell_it() {
+    use clap::ValueEnum;
+    let config = PolicyConfig::preset("lite").unwrap();
+    for sampler in SamplerKind::value_variants() {
+        for initial in policy::sampler::InitialNoise::value_variants() {
+            let mut args = eval_args(EvalClock::Sim);
+            args.sampler = *sampler;
+            args.initial = *initial;
+            args.dtype = "f16".into();
+            let plan = evaluation(&args, &config, 7603, vec![]);
+            let spelled = |v: clap::builder::PossibleValue| v.get_name().to_string();
+            assert_eq!(
+                flag(&plan, "policy", "--sampler").map(String::from),
+                sampler.to_possible_value().map(spelled)
+            );
+            assert_eq!(
+                flag(&plan, "policy", "--initial").map(String::from),
+                initial.to_possible_value().map(spelled)
+            );
+            assert_eq!(flag(&plan, "policy", "--dtype"), Some("f16"));
+        }
+    }
+}
