@@ -5,6 +5,7 @@ source "$(dirname "$0")/env.sh"
 cd "$REPO_ROOT"
 scripts/setup-system.sh
 scripts/setup-python.sh
+scripts/setup-lerobot.sh >/dev/null   # the real lerobot package, in a venv outside the clone (tests/lerobot.rs)
 cargo fmt --all --check
 cargo clippy --workspace --all-targets --locked -- -D warnings
 scripts/check-laptop-deps.sh

@@ -42,7 +42,8 @@ pub const DATA_PATH: &str = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Info {
     pub codebase_version: String,
-    pub robot_type: String,
+    /// Null in datasets LeRobot writes without a robot.
+    pub robot_type: Option<String>,
     pub total_episodes: usize,
     pub total_frames: usize,
     pub total_tasks: usize,
@@ -95,7 +96,7 @@ impl Info {
         }
         Self {
             codebase_version: CODEBASE_VERSION.into(),
-            robot_type: "tidybot_gen3_2f85".into(),
+            robot_type: Some("tidybot_gen3_2f85".into()),
             total_episodes: 0,
             total_frames: 0,
             total_tasks: 0,
@@ -141,7 +142,14 @@ pub fn data_location(episode: usize) -> (usize, usize) {
     (episode / CHUNK_SIZE, episode % CHUNK_SIZE)
 }
 
+/// Where this stack writes episode `episode`'s frames.
 pub fn data_path(root: &Path, episode: usize) -> PathBuf {
     let (chunk, file) = data_location(episode);
+    data_file(root, chunk as i64, file as i64)
+}
+
+/// Data file `file` of chunk `chunk`: where `meta/episodes` says an episode's frames are (LeRobot puts
+/// several episodes in one file).
+pub fn data_file(root: &Path, chunk: i64, file: i64) -> PathBuf {
     root.join(format!("data/chunk-{chunk:03}/file-{file:03}.parquet"))
 }

@@ -15,6 +15,7 @@ pub mod layout;
 pub mod reader;
 pub mod stats;
 mod tables;
+mod tasks;
 pub mod windows;
 pub mod writer;
 

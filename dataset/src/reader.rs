@@ -7,6 +7,7 @@ use anyhow::{bail, Context, Result};
 
 use crate::layout::{self, Info};
 use crate::tables::{self, EpisodeRow, StoredFrame};
+use crate::tasks;
 
 pub struct Dataset {
     root: PathBuf,
@@ -37,7 +38,7 @@ impl Dataset {
         let (mut episodes, mut tasks) = (Vec::new(), Vec::new());
         if info.total_episodes > 0 {
             episodes = tables::read_episodes(&layout::episodes_path(root))?;
-            tasks = tables::read_tasks(&layout::tasks_path(root))?;
+            tasks = tasks::read_tasks(&layout::tasks_path(root))?;
         }
         if episodes.len() < info.total_episodes {
             bail!(
@@ -96,8 +97,12 @@ impl Dataset {
             .episodes
             .get(i)
             .with_context(|| format!("no episode {i} (the dataset has {})", self.episodes.len()))?;
-        let path = layout::data_path(&self.root, i);
-        let frames = tables::read_data(&path)?;
+        let path = layout::data_file(&self.root, row.data_chunk_index, row.data_file_index);
+        // A file may hold several episodes (LeRobot's writer fills one up to data_files_size_in_mb).
+        let frames: Vec<StoredFrame> = tables::read_data(&path)?
+            .into_iter()
+            .filter(|f| f.episode_index == i as i64)
+            .collect();
         if frames.len() as i64 != row.length {
             bail!(
                 "{}: {} frames, meta/episodes says {}",

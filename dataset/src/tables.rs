@@ -1,4 +1,4 @@
-//! The three parquet tables of the dataset (frames, episodes, tasks) as arrow record batches, both ways.
+//! Two of the dataset's parquet tables (frames, episodes) as arrow record batches, both ways (tasks: `tasks`).
 //! Column types follow what LeRobot's Hugging Face `datasets` features become in arrow: fixed-size float32
 //! lists for vectors, `struct<bytes: binary, path: string>` for images.
 
@@ -16,6 +16,8 @@ use arrow_array::{
 use arrow_schema::{DataType, Field, Fields, Schema};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ArrowWriter;
+use parquet::file::metadata::KeyValue;
+use parquet::file::properties::WriterProperties;
 
 use crate::files::write_atomic;
 use crate::layout::{image_features, ACTION, STATE};
@@ -126,31 +128,48 @@ pub fn data_batch(
     Ok(RecordBatch::try_new(schema, columns)?)
 }
 
+/// Writes `batch` as one parquet file; the schema's metadata (e.g. pandas' index description) also goes into
+/// the file's key-value metadata, where pyarrow and pandas look for it.
 pub fn write_parquet(path: &Path, batch: &RecordBatch) -> Result<()> {
-    let mut writer = ArrowWriter::try_new(Vec::new(), batch.schema(), None)?;
+    let metadata: Vec<KeyValue> = batch
+        .schema()
+        .metadata()
+        .iter()
+        .map(|(k, v)| KeyValue::new(k.clone(), v.clone()))
+        .collect();
+    let props = WriterProperties::builder()
+        .set_key_value_metadata((!metadata.is_empty()).then_some(metadata))
+        .build();
+    let mut writer = ArrowWriter::try_new(Vec::new(), batch.schema(), Some(props))?;
     writer.write(batch)?;
     let bytes = writer.into_inner()?;
     write_atomic(path, &bytes)
 }
 
 /// Every row of a parquet file as record batches.
-pub fn read_parquet(path: &Path) -> Result<Vec<RecordBatch>> {
+pub(crate) fn read_parquet(path: &Path) -> Result<Vec<RecordBatch>> {
     let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
-    let reader = ParquetRecordBatchReaderBuilder::try_new(file)
-        .with_context(|| format!("{} is not a readable parquet file", path.display()))?
-        .build()?;
-    reader
+    let builder = ParquetRecordBatchReaderBuilder::try_new(file)
+        .with_context(|| format!("{} is not a readable parquet file", path.display()))?;
+    // The batches carry the file's schema metadata too (pandas' index description, for one).
+    let schema = builder.schema().clone();
+    let batches = builder
+        .build()?
         .collect::<Result<Vec<_>, _>>()
-        .with_context(|| format!("reading {}", path.display()))
+        .with_context(|| format!("reading {}", path.display()))?;
+    batches
+        .into_iter()
+        .map(|b| Ok(b.with_schema(schema.clone())?))
+        .collect()
 }
 
-fn column<'a>(batch: &'a RecordBatch, name: &str) -> Result<&'a ArrayRef> {
+pub(crate) fn column<'a>(batch: &'a RecordBatch, name: &str) -> Result<&'a ArrayRef> {
     batch
         .column_by_name(name)
         .with_context(|| format!("column `{name}` is missing"))
 }
 
-fn int_column(batch: &RecordBatch, name: &str) -> Result<Vec<i64>> {
+pub(crate) fn int_column(batch: &RecordBatch, name: &str) -> Result<Vec<i64>> {
     let array = column(batch, name)?
         .as_primitive_opt::<Int64Type>()
         .with_context(|| format!("column `{name}` is not int64"))?;
@@ -293,32 +312,6 @@ pub fn read_episodes(path: &Path) -> Result<Vec<EpisodeRow>> {
         }
     }
     Ok(rows)
-}
-
-pub fn tasks_batch(tasks: &[String]) -> Result<RecordBatch> {
-    let index: ArrayRef = Arc::new(Int64Array::from_iter_values(0..tasks.len() as i64));
-    let names: ArrayRef = Arc::new(StringArray::from_iter_values(tasks.iter()));
-    Ok(RecordBatch::try_from_iter(vec![
-        ("task_index", index),
-        ("task", names),
-    ])?)
-}
-
-pub fn read_tasks(path: &Path) -> Result<Vec<String>> {
-    let mut tasks = Vec::new();
-    for batch in read_parquet(path)? {
-        let names = column(&batch, "task")?
-            .as_string_opt::<i32>()
-            .context("`task` is not a string")?;
-        let index = int_column(&batch, "task_index")?;
-        for (r, &i) in index.iter().enumerate() {
-            if i as usize != tasks.len() {
-                bail!("tasks.parquet is not in task_index order");
-            }
-            tasks.push(names.value(r).to_string());
-        }
-    }
-    Ok(tasks)
 }
 
 #[cfg(test)]

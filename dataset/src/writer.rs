@@ -11,6 +11,7 @@ use crate::layout::{self, image_features, Info};
 use crate::reader::Dataset;
 use crate::stats::Stats;
 use crate::tables::{self, EpisodeRow, StoredFrame};
+use crate::tasks;
 
 /// One recorded step.
 #[derive(Debug, Clone, PartialEq)]
@@ -163,7 +164,7 @@ impl DatasetWriter {
         )?;
         tables::write_parquet(
             &layout::tasks_path(&self.root),
-            &tables::tasks_batch(&self.tasks)?,
+            &tasks::tasks_batch(&self.tasks)?,
         )?;
         tables::write_parquet(
             &layout::episodes_path(&self.root),

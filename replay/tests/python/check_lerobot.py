@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pyarrow as pa
+import pyarrow.compute  # noqa: F401  (pa.compute)
 import pyarrow.parquet as pq
 
 
@@ -42,13 +43,24 @@ def main(root):
         f = features.get(name)
         if f is None or f["dtype"] != dtype or (shape is not None and f["shape"] != shape):
             fail(f"feature {name}: {f}")
-    if len(features["observation.state"]["names"]) != 11 or len(features["action"]["names"]) != 13:
-        fail("state/action names")
+    for name, n in [("observation.state", 11), ("action", 13)]:
+        names = features[name].get("names")  # LeRobot's writer leaves them null when not given
+        if names is not None and len(names) != n:
+            fail(f"{name} names: {names}")
     height, width, channels = features["observation.images.base"]["shape"]
 
+    # LeRobot reads the task text from the pandas index of tasks.parquet (tasks.iloc[task_index].name).
     tasks = pq.read_table(root / "meta/tasks.parquet")
-    if set(tasks.column_names) < {"task_index", "task"} or tasks.num_rows != info["total_tasks"]:
-        fail(f"tasks.parquet: {tasks.schema}, {tasks.num_rows} rows")
+    pandas = tasks.schema.pandas_metadata or {}
+    index = (pandas.get("index_columns") or [None])[0]
+    if "task_index" not in tasks.column_names or not isinstance(index, str) or index not in tasks.column_names:
+        fail(f"tasks.parquet: no task text as the pandas index ({tasks.schema})")
+    if not pa.types.is_string(tasks.schema.field(index).type) and not pa.types.is_large_string(
+        tasks.schema.field(index).type
+    ):
+        fail(f"tasks.parquet: the index {index} is not text")
+    if tasks.num_rows != info["total_tasks"]:
+        fail(f"tasks.parquet: {tasks.num_rows} rows, info.json says {info['total_tasks']}")
 
     episodes = pq.read_table(root / "meta/episodes/chunk-000/file-000.parquet").to_pylist()
     if len(episodes) != info["total_episodes"]:
@@ -62,6 +74,8 @@ def main(root):
         path = root / info["data_path"].format(chunk_index=ep["data/chunk_index"], file_index=ep["data/file_index"])
         data = pq.read_table(path)
         schema = data.schema
+        # A file may hold several episodes (LeRobot's writer fills one up): this episode's rows.
+        data = data.filter(pa.compute.equal(data["episode_index"], i))
         for name in ["observation.state", "action"]:
             t = schema.field(name).type
             if not (pa.types.is_fixed_size_list(t) or pa.types.is_list(t)) or t.value_type != pa.float32():

@@ -1,0 +1,180 @@
+//! A dataset we wrote (`teleop collect`, the CLI users run), read by the real `lerobot` package (0.4.4 from
+//! PyPI, offline, in the venv `scripts/setup-lerobot.sh` keeps outside the clone): the same frames and
+//! episodes as our reader, every feature's shape and dtype, the task as its instruction text (LeRobot reads
+//! it from the pandas index of `meta/tasks.parquet`; it used to come back as `0`), and the training windows
+//! a Diffusion Policy config asks for (state at -0.1 s and 0, 16 action rows) equal to our own frames.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+/// The venv's python (made on first use; minutes the first time, nothing after).
+fn lerobot_python() -> String {
+    let setup = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/setup-lerobot.sh");
+    let out = Command::new(&setup)
+        .output()
+        .expect("setup-lerobot.sh runs");
+    assert!(
+        out.status.success(),
+        "setup-lerobot.sh: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    stdout.lines().last().unwrap().to_string()
+}
+
+#[test]
+fn lerobot_reads_our_dataset_with_its_task_text_and_training_windows() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("demos");
+    common::collect_expert("lift_cube", 1000, 2, &data);
+    let ours = dataset::Dataset::open(&data).unwrap();
+    // A frame of the second episode with a whole window around it (no padding either side).
+    let first = ours.episodes()[0].length as usize;
+    let frame = first + 5;
+
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/lerobot_reads.py");
+    let out = Command::new(lerobot_python())
+        .arg(&script)
+        .arg(&data)
+        .arg(frame.to_string())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "lerobot could not read the dataset:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    let read: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+
+    assert_eq!(read["frames"], ours.num_frames(), "{read}");
+    assert_eq!(read["episodes"], ours.episodes().len());
+    let lengths: Vec<i64> = ours.episodes().iter().map(|e| e.length).collect();
+    assert_eq!(read["episode_lengths"], serde_json::json!(lengths));
+    // The instruction, as text.
+    assert_eq!(read["task_type"], "str");
+    assert_eq!(read["tasks"], serde_json::json!(ours.tasks()));
+    assert!(!ours.tasks()[0].is_empty() && ours.tasks()[0] != "0");
+    let features = &read["features"];
+    for (name, shape) in [
+        ("observation.state", serde_json::json!([11])),
+        ("action", serde_json::json!([13])),
+        ("observation.images.base", serde_json::json!([3, 84, 84])),
+        ("observation.images.wrist", serde_json::json!([3, 84, 84])),
+    ] {
+        assert_eq!(features[name]["shape"], shape, "{name}: {features}");
+        assert_eq!(features[name]["dtype"], "float32", "{name}: {features}");
+    }
+
+    // The window at `frame` holds our frames frame-1, frame (state) and frame..frame+16 (action).
+    let episode = ours.load_episode(1).unwrap();
+    let k = frame - first;
+    let window = &read["window"];
+    let close = |got: &serde_json::Value, want: &[f32], what: &str| {
+        let got: Vec<f64> = got
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        assert_eq!(got.len(), want.len(), "{what}");
+        for (g, w) in got.iter().zip(want) {
+            assert!(
+                (g - *w as f64).abs() < 1e-6,
+                "{what}: {got:?} against {want:?}"
+            );
+        }
+    };
+    for (row, j) in [k - 1, k].into_iter().enumerate() {
+        close(&window["state"][row], &episode[j].state, "state row");
+    }
+    for row in 0..16 {
+        close(
+            &window["action"][row],
+            &episode[k + row].action,
+            "action row",
+        );
+    }
+    assert_eq!(window["state_is_pad"], serde_json::json!([false, false]));
+    assert_eq!(window["action_is_pad"], serde_json::json!(vec![false; 16]));
+}
+
+#[test]
+fn a_dataset_lerobot_wrote_is_verified_read_alike_and_trained_on() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("written");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/lerobot_writes.py");
+    let out = Command::new(lerobot_python())
+        .arg(&script)
+        .arg(&data)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "lerobot could not write a dataset:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    let theirs: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+
+    // `replay verify` (our reader and the pyarrow layout check) as a user runs it.
+    let (ok, verified) = common::Proc::spawn(
+        &common::binary("replay"),
+        &["verify", data.to_str().unwrap()],
+    )
+    .finish(std::time::Duration::from_secs(120));
+    assert!(ok, "replay verify refused LeRobot's dataset: {verified}");
+    assert_eq!(verified["frames"], theirs["frames"], "{verified}");
+
+    // Our reader sees what LeRobot reads: the same values at the same frames, the task as text.
+    let ours = dataset::Dataset::open(&data).unwrap();
+    assert_eq!(
+        ours.episodes().len() as u64,
+        theirs["episodes"].as_u64().unwrap()
+    );
+    assert_eq!(ours.tasks(), ["lift the cube"]);
+    for (index, read) in theirs["read"].as_object().unwrap() {
+        let episode = read["episode_index"].as_u64().unwrap() as usize;
+        let frame = read["frame_index"].as_u64().unwrap() as usize;
+        let stored = &ours.load_episode(episode).unwrap()[frame];
+        assert_eq!(stored.index.to_string(), *index);
+        for (name, values) in [("state", &stored.state), ("action", &stored.action)] {
+            let got: Vec<f32> = read[name]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap() as f32)
+                .collect();
+            assert_eq!(&got, values, "{name} at frame {index}");
+        }
+        for (camera, png) in ["base_mean", "wrist_mean"].iter().zip(&stored.png) {
+            let image = dataset::image::decode_png(png).unwrap();
+            let mean =
+                image.rgb.iter().map(|&b| b as f64).sum::<f64>() / image.rgb.len() as f64 / 255.0;
+            let want = read[*camera].as_f64().unwrap();
+            assert!(
+                (mean - want).abs() < 1e-9,
+                "{camera} at {index}: {mean} against {want}"
+            );
+        }
+    }
+
+    // And `policy train` learns from it for a few steps.
+    let run = tmp.path().join("run");
+    let status = common::command(&common::binary("policy"))
+        .args(["train", "--config", "lite", "--method", "edm", "--dataset"])
+        .arg(&data)
+        .arg("--out")
+        .arg(&run)
+        .args(["--steps", "2", "--batch-size", "2", "--warmup-steps", "1"])
+        .args(["--validation-every-kth-episode", "0"])
+        .status()
+        .unwrap();
+    assert!(
+        status.success(),
+        "policy train on LeRobot's dataset: {status}"
+    );
+    assert!(run.join("model.safetensors").is_file());
+}
