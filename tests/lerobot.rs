@@ -154,8 +154,10 @@ fn a_dataset_lerobot_wrote_is_verified_read_alike_and_trained_on() {
             let mean =
                 image.rgb.iter().map(|&b| b as f64).sum::<f64>() / image.rgb.len() as f64 / 255.0;
             let want = read[*camera].as_f64().unwrap();
+            // LeRobot's pixels are float32 x / 255 (a relative error of ~6e-8 each); one pixel off by one
+            // level would move the mean by 1 / (255 * 84 * 84 * 3) = 1.9e-7.
             assert!(
-                (mean - want).abs() < 1e-9,
+                (mean - want).abs() < 1e-7,
                 "{camera} at {index}: {mean} against {want}"
             );
         }
