@@ -31,14 +31,17 @@ fn options(steps: usize) -> FitOptions {
     }
 }
 
-/// `stack eval` of `student` on one `lift_cube` scene (seed 7) into `out`, then `extra`.
+/// `stack eval` of `student` on one `lift_cube` scene (seed 7) into `out`, then `extra` (CP-1 unless `extra`
+/// names a sampler).
 fn eval_args<'a>(student: &'a Path, out: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {
+    let sampler: &[&str] = match extra.contains(&"--sampler") {
+        true => &[],
+        false => &["--sampler", "cp1"],
+    };
     let args = [
         "eval",
         "--ckpt",
         student.to_str().unwrap(),
-        "--sampler",
-        "cp1",
         "--task",
         "lift_cube",
         "--episodes",
@@ -48,7 +51,7 @@ fn eval_args<'a>(student: &'a Path, out: &'a Path, extra: &[&'a str]) -> Vec<&'a
         "--out",
         out.to_str().unwrap(),
     ];
-    [&args[..], extra].concat()
+    [&args[..], sampler, extra].concat()
 }
 
 fn eval(student: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
@@ -359,18 +362,7 @@ fn every_sampling_option_of_stack_eval_reaches_the_policy_server() {
     let out = tmp.path().join("eval");
     let ckpt =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/lite-cp-lift-cube");
-    let args = [
-        "eval",
-        "--ckpt",
-        ckpt.to_str().unwrap(),
-        "--task",
-        "lift_cube",
-        "--episodes",
-        "1",
-        "--seed",
-        "7",
-        "--out",
-        out.to_str().unwrap(),
+    let options = [
         "--sampler",
         "cp3",
         "--initial",
@@ -380,8 +372,7 @@ fn every_sampling_option_of_stack_eval_reaches_the_policy_server() {
         "--n-action-steps",
         "10",
     ];
-    let (ok, summary) = Proc::stack(&args).finish(Duration::from_secs(300));
-    assert!(ok, "stack eval failed: {summary}");
+    let summary = eval(&ckpt, &out, &options);
     assert_eq!(summary["episodes"], 1, "{summary}");
     assert_eq!(summary["sampler"], "cp3", "{summary}");
     assert_eq!(summary["n_action_steps"], 10, "{summary}");

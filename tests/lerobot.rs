@@ -24,6 +24,26 @@ fn lerobot_python() -> String {
     stdout.lines().last().unwrap().to_string()
 }
 
+/// Runs `tests/python/SCRIPT ARGS...` with the lerobot venv's python; the JSON object it prints last.
+fn lerobot(script: &str, args: &[&std::ffi::OsStr]) -> serde_json::Value {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/python")
+        .join(script);
+    let out = Command::new(lerobot_python())
+        .arg(&script)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}:\n{}",
+        script.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    serde_json::from_str(stdout.lines().last().unwrap()).unwrap()
+}
+
 #[test]
 fn lerobot_reads_our_dataset_with_its_task_text_and_training_windows() {
     let tmp = tempfile::tempdir().unwrap();
@@ -34,20 +54,10 @@ fn lerobot_reads_our_dataset_with_its_task_text_and_training_windows() {
     let first = ours.episodes()[0].length as usize;
     let frame = first + 5;
 
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/lerobot_reads.py");
-    let out = Command::new(lerobot_python())
-        .arg(&script)
-        .arg(&data)
-        .arg(frame.to_string())
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "lerobot could not read the dataset:\n{}",
-        String::from_utf8_lossy(&out.stderr)
+    let read = lerobot(
+        "lerobot_reads.py",
+        &[data.as_os_str(), frame.to_string().as_ref()],
     );
-    let stdout = String::from_utf8(out.stdout).unwrap();
-    let read: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
 
     assert_eq!(read["frames"], ours.num_frames(), "{read}");
     assert_eq!(read["episodes"], ours.episodes().len());
@@ -105,19 +115,7 @@ fn lerobot_reads_our_dataset_with_its_task_text_and_training_windows() {
 fn a_dataset_lerobot_wrote_is_verified_read_alike_and_trained_on() {
     let tmp = tempfile::tempdir().unwrap();
     let data = tmp.path().join("written");
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/lerobot_writes.py");
-    let out = Command::new(lerobot_python())
-        .arg(&script)
-        .arg(&data)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "lerobot could not write a dataset:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let stdout = String::from_utf8(out.stdout).unwrap();
-    let theirs: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    let theirs = lerobot("lerobot_writes.py", &[data.as_os_str()]);
 
     // `replay verify` (our reader and the pyarrow layout check) as a user runs it.
     let (ok, verified) = common::Proc::spawn(
