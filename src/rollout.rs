@@ -1,5 +1,7 @@
 //! The policy driving the simulated robot in-process: each 10 Hz observation is encoded once, a chunk is
-//! sampled whenever the executed part of the current one is used up, and the chunk executor's schedule
+//! sampled by the planner's one rule (`ChunkPlanner::due_every`: every n_action_steps frames, as the
+//! lock-stepped policy server does, when the executed part of the current one is used up), and the chunk
+//! executor's schedule
 //! (`executor::ChunkSchedule`, the same code the robot runs) picks the action due at each step.
 //!
 //! Simulated time stands still while the network runs, so a rollout depends only on the seeds, never on how
@@ -69,7 +71,7 @@ impl PolicyDriver {
         self.planner
             .push(obs.time_s, images.iter().map(|i| i.rgb.as_slice()), &state)?;
         let now = Time::from_secs_f64(obs.time_s);
-        if self.schedule.executed_rows_left() == 0 {
+        if self.planner.due_every(self.n_action_steps) {
             let planned = self.planner.plan(POLICY_DT, Duration::ZERO)?;
             self.schedule
                 .accept(&planned.message, now)

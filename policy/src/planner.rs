@@ -1,7 +1,8 @@
-//! Frames in, a chunk out when asked: the one path from camera images and the state to an `ActionChunk`,
-//! shared by the policy server (`serve`) and the in-process rollout of `stack eval`. Each keeps its own
-//! rule for *when* a chunk is due (the server counts frames or leads by its latency; the rollout asks when
-//! the executor's rows run out); what happens to a frame and how a chunk is made is written here once.
+//! Frames in, a chunk out when due: the one path from camera images and the state to an `ActionChunk`,
+//! shared by the policy server (`serve`) and the in-process rollout of `stack eval`. On simulated time both
+//! plan by one rule, [`ChunkPlanner::due_every`]: on the first frame of an episode, then every
+//! n_action_steps frames. Only the server on the wall clock departs from it, asking early by its measured
+//! latency (`lead`), because there inference takes real time.
 
 use std::time::{Duration, Instant};
 
@@ -56,6 +57,8 @@ pub struct ChunkPlanner {
     n_obs_steps: usize,
     model_id: String,
     device: Device,
+    /// Frames pushed since the last chunk was planned; None before the episode's first chunk.
+    frames_since_plan: Option<usize>,
 }
 
 impl ChunkPlanner {
@@ -78,6 +81,7 @@ impl ChunkPlanner {
             n_obs_steps: config.n_obs_steps,
             model_id: ckpt.model_id(),
             device: device.clone(),
+            frames_since_plan: None,
         })
     }
 
@@ -85,6 +89,13 @@ impl ChunkPlanner {
     pub fn reset(&mut self, seed: u64) {
         self.policy.reset();
         self.rng = crate::rng::seeded(seed);
+        self.frames_since_plan = None;
+    }
+
+    /// Whether a chunk is due on simulated time, where inference takes none: on the episode's first frame,
+    /// then once `n_action_steps` frames (the rows each chunk plays) have come since the last.
+    pub fn due_every(&self, n_action_steps: usize) -> bool {
+        self.frames_since_plan.is_none_or(|n| n >= n_action_steps)
     }
 
     /// One frame at `stamp_s`: each camera's image (H, W, 3 bytes, in the config's camera order) encoded
@@ -99,7 +110,11 @@ impl ChunkPlanner {
             .into_iter()
             .map(|rgb| image_input(rgb, self.image_size, &self.device))
             .collect::<Result<Vec<_>>>()?;
-        Ok(self.policy.push_frame(stamp_s, &inputs, state)?)
+        self.policy.push_frame(stamp_s, &inputs, state)?;
+        if let Some(n) = &mut self.frames_since_plan {
+            *n += 1;
+        }
+        Ok(())
     }
 
     /// A chunk from the frames so far, rows `dt` apart; `hold` is added to the measured latency's wait (a
@@ -112,6 +127,7 @@ impl ChunkPlanner {
         std::thread::sleep(hold);
         let latency_s = start.elapsed().as_secs_f64();
         let message = chunk.message(self.n_obs_steps, dt, latency_s, &self.model_id);
+        self.frames_since_plan = Some(0);
         Ok(Planned {
             message,
             actions: chunk.actions,

@@ -102,8 +102,6 @@ pub struct PolicyServer {
     _alive: bus::liveliness::AliveToken,
     last_stamp: Option<Time>,
     /// The next frame gets a chunk whatever the count (the first frame of an episode).
-    chunk_due: bool,
-    frames_since_chunk: usize,
     chunks_published: u64,
     /// Stamp of the frame the last chunk came from (wall clock: when the next is due).
     last_chunk_stamp: Option<Time>,
@@ -165,8 +163,6 @@ impl PolicyServer {
             lockstep: options.lockstep.then(|| Lockstep::new(&node)).transpose()?,
             _alive: node.declare_alive()?,
             last_stamp: None,
-            chunk_due: true,
-            frames_since_chunk: 0,
             chunks_published: 0,
             last_chunk_stamp: None,
             lead: ChunkLead::default(),
@@ -305,8 +301,7 @@ impl PolicyServer {
             self.report(Status::WARN, "bad_state", &e.to_string());
             return Ok(false);
         }
-        self.frames_since_chunk += 1;
-        if !self.chunk_due && !self.next_chunk_due(stamp) {
+        if !self.next_chunk_due(stamp) {
             return Ok(false);
         }
         let mut message = self
@@ -317,8 +312,6 @@ impl PolicyServer {
         message.header.stamp = stamp;
         self.chunks.publish_stamped(&message)?;
         self.chunks_published += 1;
-        self.frames_since_chunk = 0;
-        self.chunk_due = false;
         self.last_chunk_stamp = Some(stamp);
         if !self.options.lockstep {
             let clock = self.node.clock();
@@ -336,7 +329,7 @@ impl PolicyServer {
     /// missed while it was busy does not shift the schedule).
     fn next_chunk_due(&self, stamp: Time) -> bool {
         if self.options.lockstep {
-            return self.frames_since_chunk >= self.n_action_steps;
+            return self.planner.due_every(self.n_action_steps);
         }
         let Some(last) = self.last_chunk_stamp else {
             return true;
@@ -362,8 +355,6 @@ impl PolicyServer {
 
     /// A new scene: no frames, a chunk on the first frame, sampling noise from the episode's own seed.
     pub fn new_episode(&mut self, episode: u32) {
-        self.chunk_due = true;
-        self.frames_since_chunk = 0;
         self.last_chunk_stamp = None;
         self.planner.reset(
             self.options
