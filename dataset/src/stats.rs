@@ -110,6 +110,11 @@ impl Stats {
             .merge(&r);
     }
 
+    /// How many frames these statistics cover (the samples of the `index` feature), if any.
+    pub fn frames(&self) -> Option<u64> {
+        self.features.get("index").map(|(r, _)| r.count)
+    }
+
     pub fn merge(&mut self, other: &Stats) {
         for (name, (running, image)) in &other.features {
             self.features

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 
 use crate::files::write_atomic;
-use crate::image::{encode_png, RgbImage};
+use crate::image::{decode_png, encode_png, RgbImage};
 use crate::layout::{self, image_features, Info};
 use crate::reader::Dataset;
 use crate::stats::Stats;
@@ -26,6 +26,36 @@ pub struct Frame {
 pub struct Episode {
     pub task: String,
     pub frames: Vec<Frame>,
+}
+
+/// What one stored frame adds to the statistics; `images` are its cameras' decoded RGB bytes.
+fn push_frame_stats(stats: &mut Stats, frame: &StoredFrame, images: [&[u8]; 2]) {
+    for (rgb, name) in images.iter().zip(image_features()) {
+        stats.push_image(&name, rgb);
+    }
+    let f64s = |v: &[f32]| v.iter().map(|x| *x as f64).collect::<Vec<_>>();
+    stats.push(layout::STATE, &f64s(&frame.state), false);
+    stats.push(layout::ACTION, &f64s(&frame.action), false);
+    stats.push("timestamp", &[frame.timestamp as f64], false);
+    stats.push("frame_index", &[frame.frame_index as f64], false);
+    stats.push("episode_index", &[frame.episode_index as f64], false);
+    stats.push("index", &[frame.index as f64], false);
+    stats.push("task_index", &[frame.task_index as f64], false);
+}
+
+/// The statistics of the committed episodes, from their frames, merged episode by episode as `append`
+/// merges them (so they equal what an uninterrupted run of appends wrote).
+fn committed_stats(dataset: &Dataset) -> Result<Stats> {
+    let mut stats = Stats::default();
+    for i in 0..dataset.episodes().len() {
+        let mut episode = Stats::default();
+        for frame in dataset.load_episode(i)? {
+            let images = [decode_png(&frame.png[0])?, decode_png(&frame.png[1])?];
+            push_frame_stats(&mut episode, &frame, [&images[0].rgb, &images[1].rgb]);
+        }
+        stats.merge(&episode);
+    }
+    Ok(stats)
 }
 
 pub struct DatasetWriter {
@@ -50,11 +80,17 @@ impl DatasetWriter {
                     info.image_size()?
                 );
             }
-            let stats = match std::fs::read(layout::stats_path(root)) {
-                Ok(bytes) => Stats::from_json(
-                    &serde_json::from_slice(&bytes).context("meta/stats.json does not parse")?,
-                ),
-                Err(_) => Stats::default(),
+            // stats.json is written just before the commit point (info.json): after a crash between the
+            // two it also counts the episode that never committed. It is only trusted when it covers
+            // exactly the committed frames, else made again from them.
+            let written = std::fs::read(layout::stats_path(root))
+                .ok()
+                .and_then(|bytes| serde_json::from_slice(&bytes).ok())
+                .map(|json| Stats::from_json(&json));
+            let stats = match written {
+                Some(s) if s.frames() == Some(info.total_frames as u64) => s,
+                _ if info.total_frames == 0 => Stats::default(),
+                _ => committed_stats(&dataset)?,
             };
             return Ok(Self {
                 root: root.to_path_buf(),
@@ -121,18 +157,9 @@ impl DatasetWriter {
                         image.height
                     );
                 }
-                stats.push_image(&name, &image.rgb);
             }
             let timestamp = (k as f64 / self.info.fps) as f32;
-            let f64s = |v: &[f32]| v.iter().map(|x| *x as f64).collect::<Vec<_>>();
-            stats.push(layout::STATE, &f64s(&frame.state), false);
-            stats.push(layout::ACTION, &f64s(&frame.action), false);
-            stats.push("timestamp", &[timestamp as f64], false);
-            stats.push("frame_index", &[k as f64], false);
-            stats.push("episode_index", &[index as f64], false);
-            stats.push("index", &[(first + k as i64) as f64], false);
-            stats.push("task_index", &[task_index as f64], false);
-            stored.push(StoredFrame {
+            let stored_frame = StoredFrame {
                 state: frame.state.clone(),
                 action: frame.action.clone(),
                 png: [encode_png(&frame.images[0])?, encode_png(&frame.images[1])?],
@@ -141,7 +168,13 @@ impl DatasetWriter {
                 episode_index: index as i64,
                 index: first + k as i64,
                 task_index: task_index as i64,
-            });
+            };
+            push_frame_stats(
+                &mut stats,
+                &stored_frame,
+                [&frame.images[0].rgb, &frame.images[1].rgb],
+            );
+            stored.push(stored_frame);
         }
         let batch = tables::data_batch(&stored, bus::layout::STATE_DIM, bus::layout::ACTION_DIM)?;
         tables::write_parquet(&layout::data_path(&self.root, index), &batch)?;

@@ -98,7 +98,19 @@ fn an_append_cut_short_before_its_commit_is_invisible_and_overwritten() {
     let d = Dataset::open(&root).unwrap();
     assert_eq!(d.load_episode(1).unwrap()[0].state[0], 3.0);
     replay::verify::with_pyarrow(&root, &replay::verify::default_python()).unwrap();
+    // stats.json counted the episode that never committed; it now says what appends of the committed
+    // episodes alone write, byte for byte.
+    let clean = scratch("interrupted-clean");
+    let mut w = DatasetWriter::create_or_append(&clean, 10.0, (16, 12)).unwrap();
+    w.append(&episode(1, 10, "pick")).unwrap();
+    w.append(&episode(3, 8, "pick")).unwrap();
+    assert_eq!(
+        std::fs::read(root.join("meta/stats.json")).unwrap(),
+        std::fs::read(clean.join("meta/stats.json")).unwrap(),
+        "stats.json still counts the interrupted append"
+    );
     std::fs::remove_dir_all(&root).ok();
+    std::fs::remove_dir_all(&clean).ok();
 }
 
 #[test]
