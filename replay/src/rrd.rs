@@ -84,7 +84,9 @@ impl EpisodeRecorder {
         self.stream().set_duration_secs("robot_time", robot_time_s);
     }
 
-    /// One step: both camera images, the state and action, the paths so far.
+    /// One step: both camera images, the state and action, where base and tool are now. The paths they
+    /// trace are logged once, whole, when the recording finishes: re-logging the path so far at every step
+    /// made a file grow with the square of the episode's length.
     pub fn step(
         &mut self,
         step: i64,
@@ -108,17 +110,12 @@ impl EpisodeRecorder {
             rec.log(format!("action/{name}"), &rerun::Scalars::single(*v as f64))?;
         }
         if state.len() >= 6 {
-            self.base_path.push([state[0], state[1], 0.0]);
-            self.tool_path.push(tool_in_world(state));
+            let (base, tool) = ([state[0], state[1], 0.0], tool_in_world(state));
+            self.base_path.push(base);
+            self.tool_path.push(tool);
             let rec = self.stream();
-            rec.log(
-                "world/base_path",
-                &rerun::LineStrips3D::new([self.base_path.clone()]),
-            )?;
-            rec.log(
-                "world/tool_path",
-                &rerun::LineStrips3D::new([self.tool_path.clone()]),
-            )?;
+            rec.log("world/base", &rerun::Points3D::new([base]))?;
+            rec.log("world/tool", &rerun::Points3D::new([tool]))?;
         }
         Ok(())
     }
@@ -214,6 +211,17 @@ impl EpisodeRecorder {
 
     /// Completes the file (its footer is written when the stream drops) and moves it to `path`.
     pub fn finish(mut self, path: &Path) -> Result<PathBuf> {
+        if !self.tool_path.is_empty() {
+            let rec = self.stream();
+            rec.log_static(
+                "world/base_path",
+                &rerun::LineStrips3D::new([self.base_path.clone()]),
+            )?;
+            rec.log_static(
+                "world/tool_path",
+                &rerun::LineStrips3D::new([self.tool_path.clone()]),
+            )?;
+        }
         if let Some(stream) = self.stream.take() {
             stream.flush_blocking()?;
             drop(stream);
@@ -254,5 +262,37 @@ mod tests {
         let made: Vec<_> = std::fs::read_dir(&inner).unwrap().flatten().collect();
         assert_eq!(made.len(), 1, "{made:?}");
         assert!(!dir.path().join("outside.partial.rrd").exists());
+    }
+
+    /// The bytes of a finished recording of `steps` steps (tiny images: the rest of a step is what grows).
+    fn recorded_bytes(steps: i64) -> u64 {
+        let dir = tempfile::tempdir().unwrap();
+        let mut recorder = EpisodeRecorder::create(dir.path(), "growth").unwrap();
+        let image = RgbImage {
+            width: 2,
+            height: 2,
+            rgb: vec![7; 12],
+        };
+        for k in 0..steps {
+            let state: Vec<f32> = (0..11)
+                .map(|i| (k as f32 * 0.01).sin() + i as f32)
+                .collect();
+            recorder
+                .step(k, k as f64 * 0.1, [&image, &image], &state, &[0.0; 13])
+                .unwrap();
+        }
+        let path = recorder.finish(&dir.path().join("growth.rrd")).unwrap();
+        std::fs::metadata(path).unwrap().len()
+    }
+
+    #[test]
+    fn a_recording_grows_linearly_with_the_episode() {
+        // Re-logging the whole path at every step made 4x the steps about 9x the bytes.
+        let (short, long) = (recorded_bytes(200), recorded_bytes(800));
+        let ratio = long as f64 / short as f64;
+        assert!(
+            ratio < 4.6,
+            "800 steps take {long} bytes, 200 steps {short}: {ratio:.2}x"
+        );
     }
 }
