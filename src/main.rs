@@ -79,14 +79,8 @@ fn main() -> Result<()> {
         Command::Up(args) => up::run(&args),
         Command::Pki(cmd) => pki_cli::run(cmd),
         Command::Estop(args) => estop_cli::run(&args),
-        Command::Eval(args) if args.split_hosts && args.policy_netns.is_none() => {
-            anyhow::ensure!(
-                args.clock == eval::EvalClock::Real,
-                "--split-hosts needs --clock real (a robot's link does not lock-step)"
-            );
-            let status = split_hosts::run()?;
-            std::process::exit(status.code().unwrap_or(1));
-        }
+        Command::Eval(args) if args.hosts.outer() => split_hosts::run_outer(args.clock),
+        Command::Compare(args) if args.hosts.outer() => split_hosts::run_outer(args.clock),
         Command::Eval(args) => run_eval(&args),
         Command::Compare(args) => {
             let bar = policy::train::progress_bar("compare");

@@ -4,11 +4,46 @@
 //! recorder, operator), and that inner run starts the policy server inside the laptop's namespace, where it
 //! reaches the robot's router only across the veth link, through a delay proxy (`bus delay-proxy`)
 //! that adds `--link-delay-ms` (and `--link-jitter-ms`) each way. The namespaces are removed when the run
-//! ends. Needs root (`ip netns`); refused with a clear error otherwise.
+//! ends. Needs root (`ip netns`); refused with a clear error otherwise. `stack compare --split-hosts` runs
+//! all its evaluations inside the same two hosts.
 
 use std::process::{Command, Stdio};
 
 use anyhow::{bail, Context, Result};
+use clap::Args;
+
+/// Where the policy server runs: on this host (the default) or on a "laptop" of its own behind a link.
+#[derive(Args, Debug, Clone, Default, PartialEq)]
+pub struct TwoHostsArgs {
+    /// The laptop and the robot as two hosts: the policy server in its own network namespace, across a
+    /// veth link with `--link-delay-ms` each way. Needs root; with `--clock real`.
+    #[arg(long)]
+    pub split_hosts: bool,
+    /// One-way delay of the laptop <-> robot link (ms), with `--split-hosts`.
+    #[arg(long, default_value_t = 0.0)]
+    pub link_delay_ms: f64,
+    /// Extra one-way delay, uniform in [0, J] (ms), with `--split-hosts`.
+    #[arg(long, default_value_t = 0.0)]
+    pub link_jitter_ms: f64,
+    /// Set by `--split-hosts` for the run inside the robot's namespace: the laptop's namespace.
+    #[arg(long, hide = true)]
+    pub policy_netns: Option<String>,
+}
+
+impl TwoHostsArgs {
+    /// Whether this is the outer run, which must make the namespaces and run itself again inside.
+    pub fn outer(&self) -> bool {
+        self.split_hosts && self.policy_netns.is_none()
+    }
+
+    /// The link's injected delay, inside a two-host run.
+    pub fn link(&self) -> Option<crate::eval::LinkDelay> {
+        self.policy_netns.as_ref().map(|_| crate::eval::LinkDelay {
+            delay_ms: self.link_delay_ms,
+            jitter_ms: self.link_jitter_ms,
+        })
+    }
+}
 
 /// The robot's address on the link (the laptop's is `.2`), inside the namespaces only.
 pub const ROBOT_ADDRESS: &str = "10.231.0.1";
@@ -85,8 +120,19 @@ impl Drop for TwoHosts {
     }
 }
 
-/// Makes the two hosts and runs this evaluation again inside the robot's, the policy server placed in the
-/// laptop's; its output is this run's. Returns its exit status.
+/// The outer run of `--split-hosts` (on `clock`, which must be the wall clock): this command again inside
+/// the two hosts, exiting with its status.
+pub fn run_outer(clock: crate::eval::EvalClock) -> Result<()> {
+    anyhow::ensure!(
+        clock == crate::eval::EvalClock::Real,
+        "--split-hosts needs --clock real (a robot's link does not lock-step)"
+    );
+    let status = run()?;
+    std::process::exit(status.code().unwrap_or(1));
+}
+
+/// Makes the two hosts and runs this command (an evaluation or a comparison) again inside the robot's, the
+/// policy server placed in the laptop's; its output is this run's. Returns its exit status.
 pub fn run() -> Result<std::process::ExitStatus> {
     let hosts = TwoHosts::create()?;
     let exe = std::env::current_exe().context("locating the stack executable")?;

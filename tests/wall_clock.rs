@@ -194,3 +194,63 @@ fn namespaces() -> std::collections::BTreeSet<String> {
         .filter_map(|l| l.split_whitespace().next().map(String::from))
         .collect()
 }
+
+#[test]
+fn a_comparison_across_the_delayed_link_runs_every_method_there_and_says_so() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    if !netns_available() {
+        eprintln!(
+            "SKIPPED a_comparison_across_the_delayed_link_runs_every_method_there_and_says_so: \
+             `ip netns add` is not allowed here (needs root and iproute2)"
+        );
+        return;
+    }
+    let before = namespaces();
+    let tmp = tempfile::tempdir().unwrap();
+    let (out, report) = (tmp.path().join("compare"), tmp.path().join("report.md"));
+    let student = Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/lite-cp-lift-cube");
+    // Only CP-1 (the committed student): the baselines' checkpoints are not committed.
+    let status = Proc::stack(&[
+        "compare",
+        "--ddpm",
+        "unused",
+        "--teacher",
+        "unused",
+        "--student",
+        student.to_str().unwrap(),
+        "--samplers",
+        "cp1",
+        "--task",
+        "lift_cube",
+        "--episodes",
+        "1",
+        "--n-action-steps",
+        "14",
+        "--clock",
+        "real",
+        "--split-hosts",
+        "--link-delay-ms",
+        "20",
+        "--out",
+        out.to_str().unwrap(),
+        "--report",
+        report.to_str().unwrap(),
+    ])
+    .wait(Duration::from_secs(300));
+    assert!(
+        status.success(),
+        "stack compare --split-hosts failed ({status})"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("cp1.json")).unwrap()).unwrap();
+    assert_eq!(summary["link"]["delay_ms"], 20.0, "{summary}");
+    assert_eq!(summary["clock"], "real", "{summary}");
+    let report = std::fs::read_to_string(report).unwrap();
+    assert!(
+        report.contains("with 20 ms (+ up to 0 ms jitter) each way")
+            && report.contains("--split-hosts --link-delay-ms 20"),
+        "{report}"
+    );
+    let added: Vec<String> = namespaces().difference(&before).cloned().collect();
+    assert!(added.is_empty(), "namespaces left behind: {added:?}");
+}

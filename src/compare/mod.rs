@@ -51,6 +51,9 @@ pub struct CompareArgs {
     /// The clock every method runs on (`stack eval --clock`).
     #[arg(long, value_enum, default_value = "sim")]
     pub clock: EvalClock,
+    /// Every method with the policy server on a host of its own behind a link (`stack eval --split-hosts`).
+    #[command(flatten)]
+    pub hosts: crate::split_hosts::TwoHostsArgs,
 }
 
 /// Whether a sampler is one of the many-step ones `--slow-episodes` applies to.
@@ -115,8 +118,14 @@ fn cached(path: &Path, ckpt: &Path, args: &CompareArgs, episodes: u64) -> Option
         && summary.episodes as u64 == episodes
         && summary.results.first().map(|r| r.seed) == Some(args.scenes.seed)
         && summary.n_action_steps == config.n_action_steps
-        && summary.clock == args.clock;
+        && summary.clock == args.clock
+        && link_key(summary.link) == link_key(args.hosts.link());
     same.then_some(summary)
+}
+
+/// A link's delay and jitter as comparable numbers (no link: none).
+fn link_key(link: Option<crate::eval::LinkDelay>) -> Option<(u64, u64)> {
+    link.map(|l| (l.delay_ms.to_bits(), l.jitter_ms.to_bits()))
 }
 
 /// Evaluates every method (or reuses its summary) and returns the markdown report.
@@ -135,6 +144,7 @@ pub fn run(args: &CompareArgs, bar: &indicatif::ProgressBar) -> Result<String> {
                 let eval_args = EvalArgs {
                     n_action_steps: args.n_action_steps,
                     clock: args.clock,
+                    hosts: args.hosts.clone(),
                     ..EvalArgs::new(
                         method.ckpt.clone(),
                         method.sampler,

@@ -110,6 +110,14 @@ fn protocol(args: &CompareArgs) -> String {
              place of the n_action_steps each checkpoint was trained with)."
         )
     });
+    let link_note = match args.hosts.link() {
+        Some(l) => format!(
+            " The policy server ran on a host of its own (`--split-hosts`: two network namespaces and a veth \
+             link) with {} ms (+ up to {} ms jitter) each way.",
+            l.delay_ms, l.jitter_ms
+        ),
+        None => String::new(),
+    };
     let clock_note = match args.clock {
         EvalClock::Sim => "lock-stepped on simulated time, so success does not depend on the machine",
         EvalClock::Real => {
@@ -120,7 +128,7 @@ fn protocol(args: &CompareArgs) -> String {
     format!(
         "{} held-out scenes (seeds {}..{}), each rollout over the distributed stack (sim, base, arm, executor \
          and policy server as processes on Zenoh, {clock_note}). Latency is the wall-clock network time of one chunk (the encoder runs once per frame, \
-         outside it), measured on this machine: {}.{slow_note}{horizon_note} \"Grasped the cube\" counts the episodes in \
+         outside it), measured on this machine: {}.{slow_note}{horizon_note}{link_note} \"Grasped the cube\" counts the episodes in \
          which the gripper took hold of the cube at least once (the simulator's judge), to tell the failures \
          that never grasp from those that lose the cube later.\n\n",
         args.scenes.episodes,
@@ -177,7 +185,7 @@ fn models(args: &CompareArgs, rows: &[(Method, EvalSummary)]) -> String {
 /// The command that gives this report again.
 fn regenerate(args: &CompareArgs) -> String {
     format!(
-        "\nRegenerate: `stack compare --ddpm {} --teacher {} --student {} --task {} --episodes {} --seed {} --out {}{}{}{}{}` \
+        "\nRegenerate: `stack compare --ddpm {} --teacher {} --student {} --task {} --episodes {} --seed {} --out {}{}{}{}{}{}` \
          (`scripts/compare.sh` trains the three checkpoints first when they are missing). Per-episode results, \
          recordings and process logs are under the `--out` directory.\n",
         args.ddpm.display(),
@@ -197,6 +205,15 @@ fn regenerate(args: &CompareArgs) -> String {
             EvalClock::Real => " --clock real",
             EvalClock::Sim => "",
         },
+        // Inside the two hosts the run knows its link by the laptop's namespace (`--split-hosts` itself
+        // was the outer run's).
+        args.hosts
+            .link()
+            .map(|l| format!(
+                " --split-hosts --link-delay-ms {} --link-jitter-ms {}",
+                l.delay_ms, l.jitter_ms
+            ))
+            .unwrap_or_default(),
         args.report
             .as_ref()
             .map(|r| format!(" --report {}", r.display()))

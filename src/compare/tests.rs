@@ -25,6 +25,7 @@ fn args() -> CompareArgs {
         slow_episodes: None,
         n_action_steps: None,
         clock: EvalClock::Sim,
+        hosts: Default::default(),
     }
 }
 
@@ -268,6 +269,23 @@ fn a_summary_is_reused_only_for_the_same_settings() {
         ..a.clone()
     };
     assert!(cached(&path, &ckpt, &real, 50).is_none());
+    // Nor one run on one host for a run across a delayed link, nor across another delay.
+    let linked = |delay_ms: f64| CompareArgs {
+        hosts: crate::split_hosts::TwoHostsArgs {
+            split_hosts: true,
+            link_delay_ms: delay_ms,
+            link_jitter_ms: 0.0,
+            policy_netns: Some("laptop".into()),
+        },
+        ..a.clone()
+    };
+    assert!(cached(&path, &ckpt, &linked(50.0), 50).is_none());
+    let mut over_link = summary(ckpt.to_str().unwrap(), 50, 8);
+    over_link.link = linked(50.0).hosts.link();
+    let over_link = write("link.json", &over_link);
+    assert!(cached(&over_link, &ckpt, &linked(50.0), 50).is_some());
+    assert!(cached(&over_link, &ckpt, &linked(20.0), 50).is_none());
+    assert!(cached(&over_link, &ckpt, &a, 50).is_none());
     assert!(cached(&dir.path().join("missing.json"), &ckpt, &a, 50).is_none());
     let garbled = dir.path().join("garbled.json");
     std::fs::write(&garbled, "{\"ckpt\": ").unwrap();

@@ -56,22 +56,11 @@ pub struct EvalArgs {
     /// Testing only: the policy server holds every chunk this long (ms) before publishing it.
     #[arg(long, default_value_t = 0)]
     pub inject_delay_ms: u64,
-    /// The laptop and the robot as two hosts (`split_hosts`): the policy server in its own network
-    /// namespace, across a veth link with `--link-delay-ms` each way. Needs root; with `--clock real`.
-    #[arg(long)]
-    pub split_hosts: bool,
-    /// One-way delay of the laptop <-> robot link (ms), with `--split-hosts`.
-    #[arg(long, default_value_t = 0.0)]
-    pub link_delay_ms: f64,
-    /// Extra one-way delay, uniform in [0, J] (ms), with `--split-hosts`.
-    #[arg(long, default_value_t = 0.0)]
-    pub link_jitter_ms: f64,
+    #[command(flatten)]
+    pub hosts: crate::split_hosts::TwoHostsArgs,
     /// Rows of each new chunk the executor blends with the chunk it replaces (0: plain switching).
     #[arg(long, default_value_t = 0)]
     pub blend_rows: usize,
-    /// Set by `--split-hosts` for the run inside the robot's namespace: the laptop's namespace.
-    #[arg(long, hide = true)]
-    pub policy_netns: Option<String>,
     #[command(flatten)]
     pub security: crate::launch_security::LaunchSecurityArgs,
 }
@@ -135,11 +124,8 @@ impl EvalArgs {
             n_action_steps: None,
             clock: EvalClock::Sim,
             inject_delay_ms: 0,
-            split_hosts: false,
-            link_delay_ms: 0.0,
-            link_jitter_ms: 0.0,
+            hosts: Default::default(),
             blend_rows: 0,
-            policy_netns: None,
             security: Default::default(),
         }
     }

@@ -18,7 +18,9 @@ pub use summary::{episode_path, EpisodeResult, EvalSummary, WallClockTiming};
 
 pub fn run(args: &EvalArgs, bar: &indicatif::ProgressBar) -> Result<EvalSummary> {
     let start = std::time::Instant::now();
-    if (args.split_hosts || args.policy_netns.is_some()) && args.clock != EvalClock::Real {
+    if (args.hosts.split_hosts || args.hosts.policy_netns.is_some())
+        && args.clock != EvalClock::Real
+    {
         anyhow::bail!("--split-hosts needs --clock real (a robot's link does not lock-step)");
     }
     if args.in_process && (args.clock == EvalClock::Real || args.inject_delay_ms > 0) {
@@ -70,10 +72,7 @@ pub fn run(args: &EvalArgs, bar: &indicatif::ProgressBar) -> Result<EvalSummary>
         n_action_steps: ckpt.meta.config.n_action_steps,
         clock: args.clock,
         wall_clock: measured.wall_clock,
-        link: args.policy_netns.as_ref().map(|_| LinkDelay {
-            delay_ms: args.link_delay_ms,
-            jitter_ms: args.link_jitter_ms,
-        }),
+        link: args.hosts.link(),
         successes,
         success_rate: p,
         stderr: (p * (1.0 - p) / n.max(1) as f64).sqrt(),

@@ -105,14 +105,14 @@ pub fn evaluation(
     // and port, is the proxy in that namespace).
     let link_endpoint = format!("tcp/{}:{port}", crate::split_hosts::ROBOT_ADDRESS);
     let mut also_listen = Vec::new();
-    if let Some(ns) = &args.policy_netns {
+    if let Some(ns) = &args.hosts.policy_netns {
         also_listen.push(link_endpoint);
         clients.push(nodes::delay_proxy(
             ns,
             port,
             &format!("{}:{port}", crate::split_hosts::ROBOT_ADDRESS),
-            args.link_delay_ms,
-            args.link_jitter_ms,
+            args.hosts.link_delay_ms,
+            args.hosts.link_jitter_ms,
         ));
         policy.netns = Some(ns.clone());
     }

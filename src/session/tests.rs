@@ -73,8 +73,8 @@ fn a_lock_stepped_evaluation_waits_for_exactly_its_lock_stepped_nodes_and_the_op
 fn on_the_wall_clock_nothing_is_lock_stepped_and_split_hosts_put_the_policy_behind_the_link() {
     let config = PolicyConfig::preset("lite").unwrap();
     let mut args = eval_args(EvalClock::Real);
-    args.policy_netns = Some("laptop".into());
-    args.link_delay_ms = 50.0;
+    args.hosts.policy_netns = Some("laptop".into());
+    args.hosts.link_delay_ms = 50.0;
     let plan = evaluation(&args, &config, 7601, vec!["--insecure".into()]);
     plan.validate().unwrap();
     assert!(plan.nodes.iter().all(|n| !n.lockstepped));
