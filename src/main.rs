@@ -79,8 +79,12 @@ fn main() -> Result<()> {
         Command::Up(args) => up::run(&args),
         Command::Pki(cmd) => pki_cli::run(cmd),
         Command::Estop(args) => estop_cli::run(&args),
-        Command::Eval(args) if args.hosts.outer() => split_hosts::run_outer(args.clock),
-        Command::Compare(args) if args.hosts.outer() => split_hosts::run_outer(args.clock),
+        Command::Eval(args) if args.hosts.outer() => {
+            split_hosts::run_outer(args.clock == eval::EvalClock::Real)
+        }
+        Command::Compare(args) if args.hosts.outer() => {
+            split_hosts::run_outer(args.clock == eval::EvalClock::Real)
+        }
         Command::Eval(args) => run_eval(&args),
         Command::Compare(args) => {
             let bar = policy::train::progress_bar("compare");

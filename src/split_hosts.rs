@@ -11,6 +11,14 @@ use std::process::{Command, Stdio};
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use serde::{Deserialize, Serialize};
+
+/// The injected delay of a two-host run's link.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub struct LinkDelay {
+    pub delay_ms: f64,
+    pub jitter_ms: f64,
+}
 
 /// Where the policy server runs: on this host (the default) or on a "laptop" of its own behind a link.
 #[derive(Args, Debug, Clone, Default, PartialEq)]
@@ -37,8 +45,8 @@ impl TwoHostsArgs {
     }
 
     /// The link's injected delay, inside a two-host run.
-    pub fn link(&self) -> Option<crate::eval::LinkDelay> {
-        self.policy_netns.as_ref().map(|_| crate::eval::LinkDelay {
+    pub fn link(&self) -> Option<LinkDelay> {
+        self.policy_netns.as_ref().map(|_| LinkDelay {
             delay_ms: self.link_delay_ms,
             jitter_ms: self.link_jitter_ms,
         })
@@ -120,11 +128,11 @@ impl Drop for TwoHosts {
     }
 }
 
-/// The outer run of `--split-hosts` (on `clock`, which must be the wall clock): this command again inside
-/// the two hosts, exiting with its status.
-pub fn run_outer(clock: crate::eval::EvalClock) -> Result<()> {
+/// The outer run of `--split-hosts` (which must be on the wall clock): this command again inside the two
+/// hosts, exiting with its status.
+pub fn run_outer(on_the_wall_clock: bool) -> Result<()> {
     anyhow::ensure!(
-        clock == crate::eval::EvalClock::Real,
+        on_the_wall_clock,
         "--split-hosts needs --clock real (a robot's link does not lock-step)"
     );
     let status = run()?;

@@ -65,12 +65,7 @@ pub struct EvalArgs {
     pub security: crate::launch_security::LaunchSecurityArgs,
 }
 
-/// The injected delay of a two-host run's link.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-pub struct LinkDelay {
-    pub delay_ms: f64,
-    pub jitter_ms: f64,
-}
+pub use crate::split_hosts::LinkDelay;
 
 /// The clock an evaluation runs on.
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
