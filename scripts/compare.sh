@@ -79,6 +79,9 @@ if [ -n "${N_ACTION_STEPS:-}" ]; then
   horizon=(--n-action-steps "$N_ACTION_STEPS")
   eval_dir="$work/eval_n$N_ACTION_STEPS"
 fi
+# COMPARE_ARGS: more `stack compare` flags, e.g. "--clock real" or "--clock real --split-hosts
+# --link-delay-ms 50" (as root), with EVAL_DIR and REPORT naming where those evaluations and their report go.
+read -ra more <<<"${COMPARE_ARGS:-}"
 "$bin/stack" compare --ddpm "$work/ddpm" --teacher "$work/teacher" --student "$work/student" \
-  --task "$task" --episodes "$episodes" --slow-episodes "$slow_episodes" --seed 0 --out "$eval_dir" \
-  --report "docs/comparison_$task.md" "${horizon[@]}"
+  --task "$task" --episodes "$episodes" --slow-episodes "$slow_episodes" --seed 0 --out "${EVAL_DIR:-$eval_dir}" \
+  --report "${REPORT:-docs/comparison_$task.md}" "${horizon[@]}" "${more[@]}"
