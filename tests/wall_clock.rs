@@ -149,14 +149,11 @@ fn netns_available() -> bool {
 #[test]
 fn the_policy_on_its_own_host_across_a_delayed_link_keeps_the_robot_supplied() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    if !netns_available() {
-        eprintln!(
-            "SKIPPED the_policy_on_its_own_host_across_a_delayed_link_keeps_the_robot_supplied: \
-             `ip netns add` is not allowed here (needs root and iproute2)"
-        );
+    let Some(before) = namespaces_or_skip(
+        "the_policy_on_its_own_host_across_a_delayed_link_keeps_the_robot_supplied",
+    ) else {
         return;
-    }
-    let before = namespaces();
+    };
     let tmp = tempfile::tempdir().unwrap();
     let summary = eval_on_the_wall_clock(
         &tmp.path().join("eval"),
@@ -183,6 +180,16 @@ fn the_policy_on_its_own_host_across_a_delayed_link_keeps_the_robot_supplied() {
     assert!(added.is_empty(), "namespaces left behind: {added:?}");
 }
 
+/// The network namespaces that exist before a two-host test (to find any it leaves behind); None, with
+/// the test named as SKIPPED, where namespaces cannot be made here.
+fn namespaces_or_skip(test: &str) -> Option<std::collections::BTreeSet<String>> {
+    if !netns_available() {
+        eprintln!("SKIPPED {test}: `ip netns add` is not allowed here (needs root and iproute2)");
+        return None;
+    }
+    Some(namespaces())
+}
+
 /// The network namespaces that exist now.
 fn namespaces() -> std::collections::BTreeSet<String> {
     let out = std::process::Command::new("ip")
@@ -198,14 +205,11 @@ fn namespaces() -> std::collections::BTreeSet<String> {
 #[test]
 fn a_comparison_across_the_delayed_link_runs_every_method_there_and_says_so() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    if !netns_available() {
-        eprintln!(
-            "SKIPPED a_comparison_across_the_delayed_link_runs_every_method_there_and_says_so: \
-             `ip netns add` is not allowed here (needs root and iproute2)"
-        );
+    let Some(before) = namespaces_or_skip(
+        "a_comparison_across_the_delayed_link_runs_every_method_there_and_says_so",
+    ) else {
         return;
-    }
-    let before = namespaces();
+    };
     let tmp = tempfile::tempdir().unwrap();
     let (out, report) = (tmp.path().join("compare"), tmp.path().join("report.md"));
     let student = Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/lite-cp-lift-cube");
