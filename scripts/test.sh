@@ -15,6 +15,11 @@ python3 scripts/check-import-cycles.py
 # No source file over 500 lines (vendored upstream code aside: see vendor/*/PATCH.md).
 long="$(git ls-files '*.rs' | grep -v '^vendor/' | xargs wc -l | awk '$2 != "total" && $1 > 500')"
 [ -z "$long" ] || { echo "source files over 500 lines:"; echo "$long"; exit 1; }
+# Every document a source file cites is in the repository (the spec's files by their docs/spec/ path).
+missing="$({ git grep -ohE 'docs/[A-Za-z0-9_/.-]+\.md' -- '*.rs' || true; } | sort -u | while read -r f; do
+  [ -f "$f" ] || echo "$f"; done)"
+bare="$({ git grep -nE '\b(stack|policy|robot|dependencies)\.md' -- '*.rs' || true; } | grep -v 'docs/spec/' || true)"
+[ -z "$missing$bare" ] || { echo "citations that do not resolve:"; echo "$missing$bare"; exit 1; }
 # The test binaries with glibc keeping freed memory, as `policy` and `stack` set it for themselves
 # (policy/src/memory.rs): the learning tests train networks, and without it every tensor faults its pages in
 # again (policy/tests/learning.rs: 141 s -> 84 s on a busy machine).
