@@ -13,7 +13,6 @@ use super::START_LIMIT;
 
 /// One node's process and how often it has been started.
 struct Started {
-    spec: NodeSpec,
     child: ChildProcess,
     starts: usize,
 }
@@ -22,6 +21,7 @@ struct Started {
 pub struct Running {
     plan: SessionPlan,
     logs: PathBuf,
+    /// The process of each of the plan's nodes, in the plan's order.
     nodes: Vec<Started>,
 }
 
@@ -34,24 +34,22 @@ impl Running {
         let record = logs.join("session.json");
         std::fs::write(&record, serde_json::to_string_pretty(&plan)?)
             .with_context(|| format!("writing {}", record.display()))?;
-        let mut running = Self {
-            plan: plan.clone(),
-            logs: logs.to_path_buf(),
-            nodes: Vec::new(),
-        };
-        for spec in plan.nodes {
-            let router = spec.router;
-            running.nodes.push(Started {
-                child: spawn(&spec, &logs.join(format!("{}.log", spec.name)))?,
-                spec,
+        let mut nodes = Vec::with_capacity(plan.nodes.len());
+        for spec in &plan.nodes {
+            nodes.push(Started {
+                child: spawn(spec, &logs.join(format!("{}.log", spec.name)))?,
                 starts: 1,
             });
-            if router {
+            if spec.router {
                 // Clients cannot open a session before their router listens.
                 wait_for_listener(plan.port, START_LIMIT)?;
             }
         }
-        Ok(running)
+        Ok(Self {
+            plan,
+            logs: logs.to_path_buf(),
+            nodes,
+        })
     }
 
     /// The router's endpoint.
@@ -65,23 +63,22 @@ impl Running {
 
     /// An error naming the first process that has exited (they all run for the whole session).
     pub fn check(&mut self) -> Result<()> {
-        for node in &mut self.nodes {
-            if let Some(status) = node.child.exited() {
-                bail!(
-                    "{} exited ({status}); its log is in {}",
-                    node.spec.name,
-                    self.logs.display()
-                );
-            }
+        match self.exited() {
+            Some((name, status)) => bail!(
+                "{name} exited ({status}); its log is in {}",
+                self.logs.display()
+            ),
+            None => Ok(()),
         }
-        Ok(())
     }
 
     /// The first process that has exited, with how it ended.
     pub fn exited(&mut self) -> Option<(String, std::process::ExitStatus)> {
-        self.nodes
-            .iter_mut()
-            .find_map(|n| n.child.exited().map(|s| (n.spec.name.clone(), s)))
+        self.plan
+            .nodes
+            .iter()
+            .zip(&mut self.nodes)
+            .find_map(|(spec, n)| n.child.exited().map(|s| (spec.name.clone(), s)))
     }
 
     /// The nodes of the plan that announce themselves but are not alive on `alive`.
@@ -116,13 +113,15 @@ impl Running {
 
     /// Starts node `name` again (after it died), logging to `logs/<name>.<k>.log` for its k-th restart.
     pub fn restart(&mut self, name: &str) -> Result<()> {
-        let node = self
+        let i = self
+            .plan
             .nodes
-            .iter_mut()
-            .find(|n| n.spec.name == name)
+            .iter()
+            .position(|n| n.name == name)
             .with_context(|| format!("the session has no node {name}"))?;
+        let node = &mut self.nodes[i];
         let log = self.logs.join(format!("{name}.{}.log", node.starts));
-        node.child = spawn(&node.spec, &log)?;
+        node.child = spawn(&self.plan.nodes[i], &log)?;
         node.starts += 1;
         Ok(())
     }
