@@ -1,7 +1,7 @@
 //! How the processes a launcher starts (`stack eval`, `stack demo`, `stack compare`) authenticate: with the
 //! PKI the user names (`--pki`, `TIDYBOT_PKI`), else with a short-lived one the launcher makes in its own
 //! output directory, so a session never depends on, or writes to, the user's default PKI. Plain TCP only
-//! with `--insecure`.
+//! with `--insecure`. `stack up` starts what a user would start by hand, so it names a PKI only when told.
 
 use std::path::{Path, PathBuf};
 
@@ -25,9 +25,21 @@ pub struct LaunchSecurityArgs {
 pub enum LaunchSecurity {
     Pki(PathBuf),
     Insecure,
+    /// Nothing: each process uses its own default PKI, as when started by hand (`stack up`).
+    ProcessDefault,
 }
 
 impl LaunchSecurity {
+    /// The security of processes a user could have started by hand: the PKI named (each process opens
+    /// it), plain TCP, or else each process's own default.
+    pub fn as_named(pki: Option<&Path>, insecure: bool) -> Self {
+        match (pki, insecure) {
+            (_, true) => Self::Insecure,
+            (Some(dir), false) => Self::Pki(dir.to_path_buf()),
+            (None, false) => Self::ProcessDefault,
+        }
+    }
+
     /// The session's security; makes `out/pki` where no PKI is named.
     pub fn for_session(args: &LaunchSecurityArgs, out: &Path) -> Result<Self> {
         if args.insecure {
@@ -50,6 +62,7 @@ impl LaunchSecurity {
         match self {
             Self::Pki(dir) => vec!["--pki".into(), dir.display().to_string()],
             Self::Insecure => vec!["--insecure".into()],
+            Self::ProcessDefault => Vec::new(),
         }
     }
 
@@ -58,6 +71,7 @@ impl LaunchSecurity {
         match self {
             Self::Pki(dir) => config.with_pki(dir),
             Self::Insecure => config.insecure(),
+            Self::ProcessDefault => config,
         }
     }
 }

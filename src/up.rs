@@ -13,6 +13,7 @@ use policy::checkpoint::Checkpoint;
 use policy::config::PolicyConfig;
 use sim::Task;
 
+use crate::launch_security::LaunchSecurity;
 use crate::session::nodes::Bus;
 use crate::session::{RobotOptions, Running, SessionPlan, START_LIMIT};
 
@@ -74,17 +75,12 @@ pub struct UpArgs {
     pub insecure: bool,
 }
 
-/// The flags that give every child the security asked for (none: each uses its default, as `stack up`'s
-/// own watcher does).
-fn security_args(args: &UpArgs) -> Vec<String> {
-    match (&args.pki, args.insecure) {
-        (_, true) => vec!["--insecure".into()],
-        (Some(dir), false) => vec!["--pki".into(), dir.display().to_string()],
-        (None, false) => Vec::new(),
-    }
+/// The plan `args` ask for.
+/// The security every process is given: the PKI or `--insecure` asked for, else each process's default.
+fn security(args: &UpArgs) -> LaunchSecurity {
+    LaunchSecurity::as_named(args.pki.as_deref(), args.insecure)
 }
 
-/// The plan `args` ask for.
 pub fn plan(args: &UpArgs) -> Result<SessionPlan> {
     if let Some(file) = &args.plan {
         let text = std::fs::read_to_string(file)
@@ -106,7 +102,7 @@ pub fn plan(args: &UpArgs) -> Result<SessionPlan> {
     }
     let bus = Bus {
         port: args.port,
-        security: security_args(args),
+        security: security(args).child_args(),
         lockstep: false,
     };
     let options = RobotOptions {
@@ -133,12 +129,7 @@ pub fn run(args: &UpArgs) -> Result<()> {
     let stop = bus::shutdown::on_terminate().context("installing the signal handler")?;
     let port = plan.port;
     let mut running = Running::launch(plan, &args.logs)?;
-    let mut watcher_config = SessionConfig::client_of(port);
-    if args.insecure {
-        watcher_config = watcher_config.insecure();
-    } else if let Some(dir) = &args.pki {
-        watcher_config = watcher_config.with_pki(dir);
-    }
+    let watcher_config = security(args).apply(SessionConfig::client_of(port));
     let watcher = Node::open_when_up("viewer", &watcher_config, START_LIMIT)
         .context("joining the session's router")?;
     let alive = watcher.watch_alive()?;
