@@ -119,13 +119,8 @@ fn cached(path: &Path, ckpt: &Path, args: &CompareArgs, episodes: u64) -> Option
         && summary.results.first().map(|r| r.seed) == Some(args.scenes.seed)
         && summary.n_action_steps == config.n_action_steps
         && summary.clock == args.clock
-        && link_key(summary.link) == link_key(args.hosts.link());
+        && summary.link == args.hosts.link();
     same.then_some(summary)
-}
-
-/// A link's delay and jitter as comparable numbers (no link: none).
-fn link_key(link: Option<crate::eval::LinkDelay>) -> Option<(u64, u64)> {
-    link.map(|l| (l.delay_ms.to_bits(), l.jitter_ms.to_bits()))
 }
 
 /// Evaluates every method (or reuses its summary) and returns the markdown report.

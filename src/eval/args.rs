@@ -65,8 +65,6 @@ pub struct EvalArgs {
     pub security: crate::launch_security::LaunchSecurityArgs,
 }
 
-pub use crate::split_hosts::LinkDelay;
-
 /// The clock an evaluation runs on.
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]

@@ -8,7 +8,8 @@ use executor::Counters;
 use policy::sampler::SamplerKind;
 use serde::{Deserialize, Serialize};
 
-use super::args::{EvalClock, LinkDelay};
+use super::args::EvalClock;
+use crate::split_hosts::LinkDelay;
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EpisodeResult {
