@@ -163,7 +163,7 @@ pub(crate) fn read_parquet(path: &Path) -> Result<Vec<RecordBatch>> {
         .collect()
 }
 
-pub(crate) fn column<'a>(batch: &'a RecordBatch, name: &str) -> Result<&'a ArrayRef> {
+fn column<'a>(batch: &'a RecordBatch, name: &str) -> Result<&'a ArrayRef> {
     batch
         .column_by_name(name)
         .with_context(|| format!("column `{name}` is missing"))

@@ -11,7 +11,9 @@ use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
 use arrow_array::cast::AsArray;
-use arrow_array::{Array, ArrayRef, Int64Array, LargeStringArray, RecordBatch};
+use arrow_array::{
+    ArrayRef, GenericStringArray, Int64Array, LargeStringArray, OffsetSizeTrait, RecordBatch,
+};
 use arrow_schema::{DataType, Field, Schema};
 
 use crate::tables::{int_column, read_parquet};
@@ -73,27 +75,25 @@ fn text_column(batch: &RecordBatch) -> Result<String> {
     bail!("tasks.parquet has no task text (no pandas index column and no `task` column)")
 }
 
+/// Every value of string column `name`; a null is an error.
+fn texts<O: OffsetSizeTrait>(column: &GenericStringArray<O>, name: &str) -> Result<Vec<String>> {
+    column
+        .iter()
+        .enumerate()
+        .map(|(i, v)| {
+            v.map(String::from)
+                .with_context(|| format!("task {i} in `{name}` is null"))
+        })
+        .collect()
+}
+
 /// The text of a string column, whichever width of offsets it was written with.
 fn strings(column: &ArrayRef, name: &str) -> Result<Vec<String>> {
-    let text = |i: usize, value: &str| -> Result<String> {
-        if column.is_null(i) {
-            bail!("task {i} in `{name}` is null");
-        }
-        Ok(value.to_string())
-    };
     if let Some(a) = column.as_string_opt::<i32>() {
-        return a
-            .iter()
-            .enumerate()
-            .map(|(i, v)| text(i, v.unwrap_or("")))
-            .collect();
+        return texts(a, name);
     }
     if let Some(a) = column.as_string_opt::<i64>() {
-        return a
-            .iter()
-            .enumerate()
-            .map(|(i, v)| text(i, v.unwrap_or("")))
-            .collect();
+        return texts(a, name);
     }
     bail!("`{name}` in tasks.parquet is not a string column")
 }
