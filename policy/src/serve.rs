@@ -101,7 +101,6 @@ pub struct PolicyServer {
     lockstep: Option<Lockstep>,
     _alive: bus::liveliness::AliveToken,
     last_stamp: Option<Time>,
-    /// The next frame gets a chunk whatever the count (the first frame of an episode).
     chunks_published: u64,
     /// Stamp of the frame the last chunk came from (wall clock: when the next is due).
     last_chunk_stamp: Option<Time>,
@@ -181,9 +180,14 @@ impl PolicyServer {
             self.planner.model_id(),
             flag_value(self.options.sampler),
             flag_value(self.options.initial),
-            format!("{:?}", self.dtype).to_lowercase(),
+            self.dtype_name(),
             self.n_action_steps
         )
+    }
+
+    /// The weights' precision as `--dtype` spells it.
+    fn dtype_name(&self) -> String {
+        format!("{:?}", self.dtype).to_lowercase()
     }
 
     pub fn model_id(&self) -> &str {
@@ -408,7 +412,7 @@ impl PolicyServer {
             ("model_id", self.planner.model_id().to_string()),
             ("sampler", flag_value(self.options.sampler)),
             ("initial", flag_value(self.options.initial)),
-            ("dtype", format!("{:?}", self.dtype).to_lowercase()),
+            ("dtype", self.dtype_name()),
             ("n_obs_steps", self.planner.n_obs_steps().to_string()),
             ("n_action_steps", self.n_action_steps.to_string()),
             ("frames_encoded", self.planner.frames_encoded().to_string()),
