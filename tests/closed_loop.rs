@@ -386,3 +386,53 @@ fn every_sampling_option_of_stack_eval_reaches_the_policy_server() {
         "the policy server says otherwise:\n{log}"
     );
 }
+
+#[test]
+fn the_committed_student_succeeds_alike_with_every_weight_precision_offered() {
+    // `--dtype bf16` once failed every request in silence (candle's CPU convolution has no bf16 product), so
+    // the robot never moved. Every precision `--dtype` offers must keep the policy's success, episode by
+    // episode, over the bus, on held-out scenes.
+    let tmp = tempfile::tempdir().unwrap();
+    let ckpt = Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/lite-cp-lift-cube");
+    let outcome = |dtype: &str| -> Vec<bool> {
+        let out = tmp.path().join(dtype);
+        let args = [
+            "eval",
+            "--ckpt",
+            ckpt.to_str().unwrap(),
+            "--task",
+            "lift_cube",
+            "--episodes",
+            "2",
+            "--seed",
+            "72000",
+            "--sampler",
+            "cp1",
+            "--n-action-steps",
+            "14",
+            "--dtype",
+            dtype,
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        let (ok, summary) = Proc::stack(&args).finish(Duration::from_secs(300));
+        assert!(ok, "stack eval --dtype {dtype} failed: {summary}");
+        let log = std::fs::read_to_string(out.join("logs/policy.log")).unwrap();
+        assert!(log.contains(&format!("dtype {dtype}")), "{log}");
+        summary["results"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r["success"].as_bool().unwrap())
+            .collect()
+    };
+    let full = outcome("f32");
+    assert_eq!(
+        full,
+        [true, true],
+        "the committed student lifts both scenes in f32"
+    );
+    for dtype in ["bf16", "f16"] {
+        assert_eq!(outcome(dtype), full, "{dtype} weights change the outcome");
+    }
+}

@@ -43,7 +43,8 @@ pub struct Timing {
     pub runs: usize,
 }
 
-/// CP-1 in a reduced precision: its time, and the largest change of the chunk (normalised units) from f32.
+/// CP-1 with weights stored in a reduced precision: its time, and the largest change of the chunk (normalised
+/// units) from f32 weights.
 #[derive(Debug, Clone, Serialize)]
 pub struct ReducedPrecision {
     pub dtype: String,
@@ -58,7 +59,7 @@ pub struct PresetReport {
     pub student_params: usize,
     /// sampler -> network time per chunk
     pub samplers: Vec<(String, usize, Timing)>,
-    /// CP-1 with the student's weights and activations in bf16, then in f16.
+    /// CP-1 with the student's weight matrices stored in bf16, then in f16 (activations f32).
     pub cp1_reduced: Vec<ReducedPrecision>,
     pub teacher_train_steps_per_s: f64,
     pub train_batch: usize,
@@ -68,8 +69,9 @@ pub struct PresetReport {
     /// Encoding one new frame of every camera (what a server does per request; the older frame is cached).
     /// None for a preset without cameras.
     pub encoder_new_frame: Option<Timing>,
-    /// One new frame of every camera encoded, then CP-1 on the cached window (the server's path per chunk).
-    pub cp1_end_to_end: Option<Timing>,
+    /// One new frame of every camera encoded, then CP-1 on the cached window (the server's path per chunk),
+    /// per precision of the stored weights (f32, bf16, f16). Empty for a preset without cameras.
+    pub cp1_end_to_end: Vec<(String, Timing)>,
 }
 
 fn time_runs(runs: usize, bar: &ProgressBar, mut f: impl FnMut() -> Result<()>) -> Result<Timing> {
@@ -162,7 +164,8 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
         sample_heun(&teacher, &edm, &obs, &sample_cfg, r).map(drop)
     })?;
 
-    // Reduced precision: the same student in bf16 and in f16, against f32 from the same initial noise.
+    // Reduced precision: the same student's weights stored in bf16 and in f16, against f32 from the same
+    // initial noise.
     let full = sample_consistency(&student, &edm, &obs, &sample_cfg, 1, &mut rng::seeded(9))?;
     let mut cp1_reduced = Vec::new();
     for dtype in [DType::BF16, DType::F16] {
@@ -171,13 +174,11 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
             &scfg,
             frozen_builder(frozen_tensors(&student_vars), dtype, &dev),
         )?;
-        let obs_low = obs.to_dtype(dtype)?;
         let timing = time_runs(runs, bar, || {
-            sample_consistency(&low, &edm, &obs_low, &sample_cfg, 1, &mut r)?;
+            sample_consistency(&low, &edm, &obs, &sample_cfg, 1, &mut r)?;
             Ok(())
         })?;
-        let half = sample_consistency(&low, &edm, &obs_low, &sample_cfg, 1, &mut rng::seeded(9))?
-            .to_dtype(DType::F32)?;
+        let half = sample_consistency(&low, &edm, &obs, &sample_cfg, 1, &mut rng::seeded(9))?;
         let change = (&full - half)?.abs()?.max_all()?.to_scalar::<f32>()?;
         cp1_reduced.push(ReducedPrecision {
             dtype: format!("{dtype:?}").to_lowercase(),
@@ -235,21 +236,25 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
         }
     };
     bar.set_message(format!("{} end to end", cfg.name));
-    let cp1_end_to_end = match &encoder {
-        Some(_) => Some(end_to_end_cp1(
-            cfg,
-            &student_vars,
-            &enc_vars,
-            &frame,
-            &sample_cfg,
-            runs,
-            bar,
-        )?),
-        None => {
-            bar.inc(runs as u64);
-            None
+    let mut cp1_end_to_end = Vec::new();
+    for weights in WEIGHT_PRECISIONS {
+        match &encoder {
+            Some(_) => cp1_end_to_end.push((
+                format!("{weights:?}").to_lowercase(),
+                end_to_end_cp1(
+                    cfg,
+                    &student_vars,
+                    &enc_vars,
+                    &frame,
+                    &sample_cfg,
+                    weights,
+                    runs,
+                    bar,
+                )?,
+            )),
+            None => bar.inc(runs as u64),
         }
-    };
+    }
     bar.set_message(format!("{} train, encoder", cfg.name));
     let full_train = match &encoder {
         Some(_) => Some(full_teacher_step(cfg, slow_runs, bar)?),
@@ -271,6 +276,9 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
         train_batch: batch,
     })
 }
+
+/// The precisions the end-to-end row stores the weights in.
+const WEIGHT_PRECISIONS: [DType; 3] = [DType::F32, DType::BF16, DType::F16];
 
 /// The batch size of the whole-step training row: `scripts/compare.sh`'s.
 const FULL_TRAIN_BATCH: usize = 16;
@@ -325,6 +333,7 @@ fn end_to_end_cp1(
     encoder_vars: &VarMap,
     frame: &Tensor,
     sample_cfg: &SampleConfig,
+    weights: DType,
     runs: usize,
     bar: &ProgressBar,
 ) -> Result<Timing> {
@@ -341,7 +350,7 @@ fn end_to_end_cp1(
         action: unit_normalizer("action", cfg.action_dim)?,
     };
     let ckpt = Checkpoint::from_varmap(meta, normalizers, student_vars).with_encoder(encoder_vars);
-    let mut policy = Policy::from_checkpoint(&ckpt, DType::F32, &Device::Cpu)?;
+    let mut policy = Policy::from_checkpoint(&ckpt, weights, &Device::Cpu)?;
     let images = vec![frame.clone(); cfg.observation.cameras.len()];
     let state = vec![0.0; state_dim];
     let mut rng = rng::seeded(6);
@@ -367,7 +376,7 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
         .iter()
         .map(|p| PolicyConfig::preset(p))
         .collect::<Result<_, _>>()?;
-    let per_preset = 5 * runs + 4 * (runs / 4).max(3) + 2 * runs;
+    let per_preset = 5 * runs + 4 * (runs / 4).max(3) + (1 + WEIGHT_PRECISIONS.len()) * runs;
     let kernel_runs = 2 * 6 * runs;
     let bar = ProgressBar::new((per_preset * configs.len() + kernel_runs) as u64).with_style(
         ProgressStyle::with_template("{msg:>16} [{bar:30}] {pos}/{len}").expect("valid template"),
@@ -405,9 +414,9 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
             ),
             None => println!("| {} | encoder | - | no cameras | |", r.preset),
         }
-        if let Some(t) = &r.cp1_end_to_end {
+        for (weights, t) in &r.cp1_end_to_end {
             println!(
-                "| {} | cp1 end to end: new frame encoded + CP-1 | 1 | {:.2} | {:.2} |",
+                "| {} | cp1 end to end: new frame encoded + CP-1, {weights} weights | 1 | {:.2} | {:.2} |",
                 r.preset, t.median_ms, t.p90_ms
             );
         }

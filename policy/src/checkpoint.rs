@@ -196,15 +196,16 @@ impl Checkpoint {
         checked_unet_tensors(&self.tensors, config)
     }
 
-    /// The UNet with frozen weights, in `dtype` (inference; f16/bf16 for reduced precision).
+    /// The UNet with frozen weights, its weight matrices stored in `weights` (inference; f16/bf16 halve the
+    /// bytes read per evaluation, activations stay f32).
     pub fn frozen_unet(
         &self,
-        dtype: DType,
+        weights: DType,
         device: &Device,
     ) -> Result<ConditionalUnet1D, CheckpointError> {
         let config = self.meta.unet_config();
         let tensors = self.unet_tensors(&config)?;
-        ConditionalUnet1D::new(&config, frozen_builder(tensors, dtype, device))
+        ConditionalUnet1D::new(&config, frozen_builder(tensors, weights, device))
             .map_err(|e| CheckpointError::Build(e.to_string()))
     }
 }

@@ -61,18 +61,18 @@ pub struct Policy {
     frames: VecDeque<Frame>,
     frames_encoded: u64,
     device: Device,
-    dtype: DType,
 }
 
 impl Policy {
-    /// Builds the network and the encoder from a checkpoint (encoder tensors under `obs_encoder.`).
+    /// Builds the network and the encoder from a checkpoint (encoder tensors under `obs_encoder.`), with the
+    /// weight matrices stored in `weights` (f32, f16 or bf16; activations are f32 whatever it is).
     pub fn from_checkpoint(
         ckpt: &Checkpoint,
-        dtype: DType,
+        weights: DType,
         device: &Device,
     ) -> anyhow::Result<Self> {
-        let net = ckpt.frozen_unet(dtype, device)?;
-        let vb = frozen_builder(ckpt.tensors.clone(), dtype, device);
+        let net = ckpt.frozen_unet(weights, device)?;
+        let vb = frozen_builder(ckpt.tensors.clone(), weights, device);
         let encoder = ObservationEncoder::new(&ckpt.meta.config, vb)?;
         Ok(Self {
             config: ckpt.meta.config.clone(),
@@ -83,7 +83,6 @@ impl Policy {
             frames: VecDeque::new(),
             frames_encoded: 0,
             device: device.clone(),
-            dtype,
         })
     }
 
@@ -107,18 +106,11 @@ impl Policy {
             (1, state.len()),
             &self.device,
         )?;
-        let state = self
-            .normalizers
-            .state
-            .normalize(&raw)?
-            .to_dtype(self.dtype)?;
+        let state = self.normalizers.state.normalize(&raw)?;
         let cams = images
             .iter()
             .enumerate()
-            .map(|(c, img)| {
-                self.encoder
-                    .encode_camera(c, &img.to_dtype(self.dtype)?, Crop::Center)
-            })
+            .map(|(c, img)| self.encoder.encode_camera(c, img, Crop::Center))
             .collect::<Result<Vec<_>>>()?;
         let features = self.encoder.frame(&cams, &state)?;
         self.frames.push_back(Frame { stamp_s, features });
@@ -164,7 +156,7 @@ impl Policy {
         let actions = self
             .normalizers
             .action
-            .unnormalize(&normalised.to_dtype(DType::F32)?)?
+            .unnormalize(&normalised)?
             .squeeze(0)?
             .to_vec2::<f32>()?;
         Ok(Chunk { stamp_s, actions })

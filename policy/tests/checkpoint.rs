@@ -171,27 +171,21 @@ fn corrupt_and_incomplete_checkpoints_are_clear_errors() {
 }
 
 #[test]
-fn reduced_precision_weights_load() {
+fn reduced_precision_weights_load_narrow_and_take_f32_activations() {
     let (dir, net, config, _) = saved(NetworkKind::EdmTeacher, "bf16");
     let ckpt = Checkpoint::load(&dir, &DEV).unwrap();
-    let half = ckpt.frozen_unet(DType::BF16, &DEV).unwrap();
     let mut r = rng::seeded(3);
     let x = rng::randn(&mut r, (1, config.horizon, config.action_dim), &DEV).unwrap();
     let obs = rng::randn(&mut r, (1, config.teacher_unet().obs_dim), &DEV).unwrap();
     let t = Tensor::new(&[10.0f32], &DEV).unwrap();
     let full = net.forward(&x, &t, None, &obs, &mut Mode::Eval).unwrap();
-    let low = half
-        .forward(
-            &x.to_dtype(DType::BF16).unwrap(),
-            &t.to_dtype(DType::BF16).unwrap(),
-            None,
-            &obs.to_dtype(DType::BF16).unwrap(),
-            &mut Mode::Eval,
-        )
-        .unwrap()
-        .to_dtype(DType::F32)
-        .unwrap();
-    let diff = common::max_abs_diff(&full, &low);
-    assert!(diff < 0.1, "bf16 output differs by {diff}");
+    for (dtype, tol) in [(DType::F16, 1e-2), (DType::BF16, 5e-2)] {
+        let half = ckpt.frozen_unet(dtype, &DEV).unwrap();
+        let low = half.forward(&x, &t, None, &obs, &mut Mode::Eval).unwrap();
+        assert_eq!(low.dtype(), DType::F32);
+        let diff = common::max_abs_diff(&full, &low);
+        assert!(diff < tol, "{dtype:?} output differs by {diff}");
+        assert!(diff > 0.0, "{dtype:?} weights were not narrowed");
+    }
     std::fs::remove_dir_all(dir).ok();
 }

@@ -107,3 +107,58 @@ fn frames_are_encoded_once_and_chunks_come_back_unnormalised() {
         "reset forgets frames"
     );
 }
+
+#[test]
+fn narrow_weights_keep_the_committed_students_chunks_within_a_hundredth_of_f32() {
+    // The acceptance bound of `--dtype`: in normalised action units (the network's own scale, [-1, 1] over
+    // the demonstrations' range), every row of a chunk from f16 or bf16 weights is within 1e-2 of f32's.
+    let dir =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../checkpoints/lite-cp-lift-cube");
+    let ckpt = policy::checkpoint::Checkpoint::load(&dir, &DEV).unwrap();
+    let config = ckpt.meta.config.clone();
+    let cfg = SampleConfig {
+        horizon: config.horizon,
+        action_dim: config.action_dim,
+        initial: Default::default(),
+        chaining: Default::default(),
+        heun_bins: None,
+        ddim_steps: 15,
+    };
+    let size = config.observation.image_size;
+    let cameras = config.observation.cameras.len();
+    let state_dim = config.observation.state_dim;
+    let normalised = |weights: DType, sampler: SamplerKind| -> Tensor {
+        let mut policy = Policy::from_checkpoint(&ckpt, weights, &DEV).unwrap();
+        let mut r = rng::seeded(11);
+        for k in 0..config.n_obs_steps {
+            let images: Vec<Tensor> = (0..cameras)
+                .map(|_| rng::uniform(&mut r, -1.0, 1.0, (1, 3, size, size), &DEV).unwrap())
+                .collect();
+            let state: Vec<f64> = ckpt
+                .normalizers
+                .state
+                .min
+                .iter()
+                .zip(&ckpt.normalizers.state.max)
+                .map(|(lo, hi)| lo + (hi - lo) * (0.3 + 0.1 * k as f64))
+                .collect();
+            assert_eq!(state.len(), state_dim);
+            policy.push_frame(k as f64 * 0.1, &images, &state).unwrap();
+        }
+        let chunk = policy.sample(sampler, &cfg, &mut rng::seeded(5)).unwrap();
+        let flat: Vec<f32> = chunk.actions.concat();
+        let t = Tensor::from_vec(flat, (1, cfg.horizon, cfg.action_dim), &DEV).unwrap();
+        ckpt.normalizers.action.normalize(&t).unwrap()
+    };
+    for sampler in [SamplerKind::Cp1, SamplerKind::Cp3] {
+        let full = normalised(DType::F32, sampler);
+        for weights in [DType::F16, DType::BF16] {
+            let change = common::max_abs_diff(&full, &normalised(weights, sampler));
+            assert!(
+                change < 1e-2,
+                "{sampler:?} with {weights:?} weights moves the chunk by {change}"
+            );
+            assert!(change > 0.0, "{weights:?}: the weights were not narrowed");
+        }
+    }
+}

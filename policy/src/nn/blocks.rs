@@ -1,11 +1,12 @@
 //! Diffusion Policy's 1-D components: Conv1dBlock, down/upsampling, the sinusoidal step embedding and
 //! the FiLM-conditioned residual block.
 
-use candle_core::{DType, Module, Result, Tensor, D};
-use candle_nn::{Linear, VarBuilder};
+use candle_core::{DType, Result, Tensor, D};
+use candle_nn::VarBuilder;
 
 use super::activation::{mish, Activation};
 use super::conv::{Conv1d, ConvTranspose1d};
+use super::linear::Linear;
 use super::norm::GroupNormAct;
 use super::Mode;
 
@@ -94,17 +95,16 @@ impl StepEncoder {
     pub fn new(dim: usize, vb: VarBuilder) -> Result<Self> {
         Ok(Self {
             dim,
-            l1: candle_nn::linear(dim, dim * 4, vb.pp("1"))?,
-            l2: candle_nn::linear(dim * 4, dim, vb.pp("3"))?,
+            l1: Linear::new(dim, dim * 4, vb.pp("1"))?,
+            l2: Linear::new(dim * 4, dim, vb.pp("3"))?,
         })
     }
 
     /// `steps`: (B,) timestep inputs (the integer DDPM step, or c_noise for EDM/CTM). The sinusoids are
-    /// computed in f32 whatever the weights' dtype: c_noise reaches +-1000, where bf16 cannot even tell
+    /// computed in f32, as every activation is: c_noise reaches +-1000, where bf16 cannot even tell
     /// neighbouring integers apart.
     pub fn forward(&self, steps: &Tensor) -> Result<Tensor> {
-        let e = sinusoidal_embedding(&steps.to_dtype(DType::F32)?, self.dim)?
-            .to_dtype(self.l1.weight().dtype())?;
+        let e = sinusoidal_embedding(&steps.to_dtype(DType::F32)?, self.dim)?;
         self.l2.forward(&mish(&self.l1.forward(&e)?)?)
     }
 }
@@ -133,7 +133,7 @@ impl ResidualBlock {
             Conv1dBlock::new(c_in, c_out, kernel, n_groups, vb.pp("blocks.0"))?,
             Conv1dBlock::new(c_out, c_out, kernel, n_groups, vb.pp("blocks.1"))?,
         ];
-        let cond_encoder = candle_nn::linear(cond_dim, 2 * c_out, vb.pp("cond_encoder.1"))?;
+        let cond_encoder = Linear::new(cond_dim, 2 * c_out, vb.pp("cond_encoder.1"))?;
         let residual_conv = if c_in != c_out {
             Some(Conv1d::new(c_in, c_out, 1, 1, 0, vb.pp("residual_conv"))?)
         } else {

@@ -10,6 +10,7 @@ use candle_core::{Result, Tensor};
 use candle_nn::{Init, VarBuilder};
 
 use super::im2col::{self, Geometry};
+use super::{cpu_f32, skinny};
 
 pub(super) fn uniform_bound(fan_in: usize) -> Init {
     let b = 1.0 / (fan_in as f64).sqrt();
@@ -110,7 +111,9 @@ impl Conv1d {
             .permute((0, 3, 1, 2))?
             .contiguous()?
             .reshape((b * l_out, c_in * k))?;
-        let w = self.0.weight.reshape((c_out, c_in * k))?.t()?;
+        let w = cpu_f32::widened(&self.0.weight, x)?
+            .reshape((c_out, c_in * k))?
+            .t()?;
         let y = cols
             .matmul(&w)?
             .reshape((b, l_out, c_out))?
@@ -121,8 +124,12 @@ impl Conv1d {
 }
 
 /// ConvTranspose1d(C_in -> C_out, K, stride, padding) with bias; weight (C_in, C_out, K), K a multiple of
-/// the stride.
-pub struct ConvTranspose1d(ConvParams);
+/// the stride. A frozen one also keeps its weight transposed, (C_out K, C_in) row-major: the layout in which
+/// `skinny` streams it against a few input positions.
+pub struct ConvTranspose1d {
+    params: ConvParams,
+    weight_t: Option<Tensor>,
+}
 
 impl ConvTranspose1d {
     pub fn new(
@@ -139,7 +146,7 @@ impl ConvTranspose1d {
             );
         }
         let init = uniform_bound(c_out * kernel);
-        Ok(Self(ConvParams::load(
+        let params = ConvParams::load(
             &vb,
             (c_in, c_out, kernel),
             init,
@@ -147,22 +154,42 @@ impl ConvTranspose1d {
             init,
             stride,
             padding,
-        )?))
+        )?;
+        let weight_t = if params.weight.track_op() {
+            None
+        } else {
+            Some(
+                params
+                    .weight
+                    .reshape((c_in, c_out * kernel))?
+                    .t()?
+                    .contiguous()?,
+            )
+        };
+        Ok(Self { params, weight_t })
     }
 
     /// x: (B, C_in, L) -> (B, C_out, (L - 1) stride - 2 padding + K).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let (c_in, c_out, k) = self.0.weight.dims3()?;
+        let (c_in, c_out, k) = self.params.weight.dims3()?;
         let (b, _, l) = x.dims3()?;
-        let s = self.0.stride;
+        let s = self.params.stride;
         let q_n = k / s;
         // z[b, l, o, kk] = sum_i x[b, i, l] w[i, o, kk], as one 2-D matmul.
-        let z = x
-            .transpose(1, 2)?
-            .contiguous()?
-            .reshape((b * l, c_in))?
-            .matmul(&self.0.weight.reshape((c_in, c_out * k))?)?
-            .reshape((b, l, c_out, q_n, s))?;
+        let rows = x.transpose(1, 2)?.contiguous()?.reshape((b * l, c_in))?;
+        let z = match &self.weight_t {
+            Some(wt)
+                if cpu_f32::inference_with_weight(x, wt) && skinny::suits(wt.dtype(), b * l) =>
+            {
+                let xt = cpu_f32::with_slice(&rows, |v: &[f32]| v.to_vec())?;
+                let zt = skinny::matmul_tensor(wt, &xt, b * l)?;
+                Tensor::from_vec(zt, (c_out * k, b * l), x.device())?.t()?
+            }
+            _ => {
+                rows.matmul(&cpu_f32::widened(&self.params.weight, x)?.reshape((c_in, c_out * k))?)?
+            }
+        }
+        .reshape((b, l, c_out, q_n, s))?;
         // Output position (l + q) s + r collects z[l, kk = q s + r]: shift each q by q rows and add.
         let rows = l + q_n - 1;
         let mut acc: Option<Tensor> = None;
@@ -178,7 +205,97 @@ impl ConvTranspose1d {
             .expect("kernel >= stride")
             .permute((0, 2, 1, 3))? // (B, C_out, rows, s)
             .reshape((b, c_out, rows * s))?;
-        let len = (l - 1) * s + k - 2 * self.0.padding;
-        self.0.add_bias(&full.narrow(2, self.0.padding, len)?)
+        let len = (l - 1) * s + k - 2 * self.params.padding;
+        self.params
+            .add_bias(&full.narrow(2, self.params.padding, len)?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::init::SeededVarMap;
+    use crate::nn::store::{frozen_builder, frozen_tensors};
+    use candle_core::{DType, Device};
+    use candle_nn::VarMap;
+
+    fn largest_difference(a: &Tensor, b: &Tensor) -> f32 {
+        (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar()
+            .unwrap()
+    }
+
+    #[test]
+    fn a_frozen_transposed_convolution_streams_its_weight_and_agrees_with_the_trainable_one() {
+        let dev = Device::Cpu;
+        let vars = VarMap::new();
+        let trainable = ConvTranspose1d::new(
+            6,
+            5,
+            4,
+            2,
+            1,
+            SeededVarMap::builder(&vars, 3, DType::F32, &dev),
+        )
+        .unwrap();
+        assert!(trainable.weight_t.is_none());
+        // 1 x 3 positions take the streaming kernel; 2 x 20 go through candle's product.
+        for (b, l) in [(1, 3), (2, 20)] {
+            let x = crate::rng::randn(&mut crate::rng::seeded(b as u64), (b, 6, l), &dev).unwrap();
+            let want = trainable.forward(&x).unwrap();
+            for (dtype, tol) in [(DType::F32, 1e-5), (DType::F16, 1e-2), (DType::BF16, 5e-2)] {
+                let frozen = ConvTranspose1d::new(
+                    6,
+                    5,
+                    4,
+                    2,
+                    1,
+                    frozen_builder(frozen_tensors(&vars), dtype, &dev),
+                )
+                .unwrap();
+                assert!(frozen.weight_t.is_some());
+                let got = frozen.forward(&x).unwrap();
+                assert_eq!(got.dims(), &[b, 5, 2 * l]);
+                let worst = largest_difference(&got, &want);
+                assert!(worst < tol, "b {b}, l {l}, {dtype:?}: {worst}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_convolution_with_narrow_weights_agrees_with_f32_on_every_path() {
+        let dev = Device::Cpu;
+        let vars = VarMap::new();
+        let trainable = Conv1d::new(
+            6,
+            7,
+            5,
+            1,
+            2,
+            SeededVarMap::builder(&vars, 4, DType::F32, &dev),
+        )
+        .unwrap();
+        for l in [4, 40] {
+            let x = crate::rng::randn(&mut crate::rng::seeded(l as u64), (1, 6, l), &dev).unwrap();
+            let want = trainable.forward(&x).unwrap();
+            for (dtype, tol) in [(DType::F16, 1e-2), (DType::BF16, 5e-2)] {
+                let frozen = Conv1d::new(
+                    6,
+                    7,
+                    5,
+                    1,
+                    2,
+                    frozen_builder(frozen_tensors(&vars), dtype, &dev),
+                )
+                .unwrap();
+                let worst = largest_difference(&frozen.forward(&x).unwrap(), &want);
+                assert!(worst < tol, "l {l}, {dtype:?}: {worst}");
+            }
+        }
     }
 }

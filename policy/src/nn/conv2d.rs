@@ -83,8 +83,9 @@ impl Conv2d {
             return im2col::conv_forward(x, &self.weight, self.bias.as_ref(), &g);
         }
         if !(self.weight.track_op() || x.track_op()) {
-            // No gradient will flow in another dtype or on another device: candle's own forward.
-            let y = x.conv2d(&self.weight, p, s, 1, 1)?;
+            // No gradient will flow on another device: candle's own forward, the weight widened to the
+            // activations' f32 where it is stored narrower.
+            let y = x.conv2d(&super::cpu_f32::widened(&self.weight, x)?, p, s, 1, 1)?;
             return match &self.bias {
                 Some(bias) => y.broadcast_add(&bias.reshape((1, c_out, 1, 1))?),
                 None => Ok(y),

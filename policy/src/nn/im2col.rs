@@ -76,9 +76,10 @@ impl Geometry {
     }
 }
 
-/// Whether the fast path applies: a CPU tensor in f32 through which no gradient flows.
+/// Whether the fast path applies: an f32 input and a weight (f32, f16 or bf16) on the CPU, through which no
+/// gradient flows.
 pub fn applies(x: &Tensor, weight: &Tensor) -> bool {
-    cpu_f32::inference(&[x, weight])
+    cpu_f32::inference_with_weight(x, weight)
 }
 
 /// x: (B, C_in, H, W); weight: (C_out, C_in, K_h, K_w) or (C_out, C_in, K) in PyTorch's layout; bias (C_out).
@@ -103,16 +104,13 @@ pub fn conv_forward(
     let (h_out, w_out) = g.out();
     let n = b * h_out * w_out;
     let depth = g.c_in * g.kh * g.kw;
-    let mut y = if n <= skinny::MAX_COLUMNS {
+    let mut y = if skinny::suits(weight.dtype(), n) {
         // A few output positions: stream the weight once against all of them.
         let cols_t = cpu_f32::with_slice(x, |data| gather_rows(data, b, g))?;
-        let weight = weight.contiguous()?;
-        let mut y = vec![0f32; c_out * n];
-        cpu_f32::with_slice(&weight, |w| {
-            skinny::matmul_wide(w, c_out, depth, &cols_t, n, &mut y)
-        })?;
+        let y = skinny::matmul_tensor(weight, &cols_t, n)?;
         Tensor::from_vec(y, (c_out, n), x.device())?
     } else {
+        let weight = cpu_f32::widened(weight, x)?;
         let cols = if g.is_pointwise() && b == 1 {
             x.reshape((g.c_in, n))?
         } else {
@@ -261,18 +259,31 @@ mod tests {
             .map(|i| ((i * 53 % 89) as f32 - 44.0) / 44.0)
             .collect();
         let x = Tensor::from_vec(xs.clone(), (b, g.c_in, g.h, g.w), &dev).unwrap();
-        let w = Tensor::from_vec(ws.clone(), (c_out, g.c_in, g.kh, g.kw), &dev).unwrap();
-        assert!(applies(&x, &w));
-        let got = conv_forward(&x, &w, None, &g).unwrap();
-        let (h_out, w_out) = g.out();
-        assert_eq!(got.dims4().unwrap(), (b, c_out, h_out, w_out));
-        let got = got.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        let want = reference(&xs, b, &ws, c_out, &g);
-        for (k, (a, e)) in got.iter().zip(&want).enumerate() {
-            assert!(
-                (a - e).abs() < 1e-3 * (1.0 + e.abs()),
-                "{g:?} b={b} at {k}: {a} vs {e}"
-            );
+        // Weights stored in each precision the kernels take, against the definition on the stored values.
+        for dtype in [DType::F32, DType::F16, DType::BF16] {
+            let w = Tensor::from_vec(ws.clone(), (c_out, g.c_in, g.kh, g.kw), &dev)
+                .unwrap()
+                .to_dtype(dtype)
+                .unwrap();
+            let stored = w
+                .to_dtype(DType::F32)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap();
+            assert!(applies(&x, &w));
+            let got = conv_forward(&x, &w, None, &g).unwrap();
+            let (h_out, w_out) = g.out();
+            assert_eq!(got.dims4().unwrap(), (b, c_out, h_out, w_out));
+            let got = got.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            let want = reference(&xs, b, &stored, c_out, &g);
+            for (k, (a, e)) in got.iter().zip(&want).enumerate() {
+                assert!(
+                    (a - e).abs() < 1e-3 * (1.0 + e.abs()),
+                    "{g:?} {dtype:?} b={b} at {k}: {a} vs {e}"
+                );
+            }
         }
     }
 
@@ -289,9 +300,11 @@ mod tests {
         check(2, 7, Geometry::one_d(6, 4, 5, 1, 2));
         check(1, 7, Geometry::one_d(6, 16, 5, 1, 2));
         check(2, 7, Geometry::one_d(6, 8, 3, 2, 1));
-        // Past skinny::MAX_COLUMNS positions the product goes through gemm.
+        // Past skinny::MAX_COLUMNS positions the product goes through gemm (for f32 weights: half-width
+        // ones up to MAX_COLUMNS_HALF still stream; 25 positions is ResNet-18's third stage).
         check(1, 7, Geometry::one_d(6, 40, 5, 1, 2));
         check(1, 6, Geometry::square(4, 7, 7, 1, 1, 0));
+        check(1, 5, Geometry::square(3, 5, 5, 3, 1, 1));
     }
 
     #[test]

@@ -10,6 +10,7 @@ pub mod cpu_f32;
 pub mod im2col;
 pub mod init;
 pub mod inventory;
+pub mod linear;
 pub mod mode;
 pub mod norm;
 pub mod observation;

@@ -1,49 +1,188 @@
 //! `y = W x` for a wide weight matrix and a handful of columns: the batch-1 shape of the UNet's convolutions
-//! (a 1024 x 5120 weight against 4 time steps) and of ResNet-18's last stages (9 to 25 positions).
+//! (a 1024 x 5120 weight against 4 time steps), of its FiLM layers (one column) and of ResNet-18's last
+//! stages (9 to 25 positions).
 //!
-//! There the whole cost is reading W once from memory (268 MB per evaluation of the `paper` UNet), and
+//! There the whole cost is reading W once from memory (268 MB per evaluation of the `paper` UNet in f32), and
 //! `gemm` reaches only 5-10 GB/s on these shapes because it repacks W and fills 6-column tiles with 4
 //! columns. This kernel streams each row of W once, against every column held in cache, and splits the rows
-//! between threads: about the memory bandwidth. AVX2 + FMA where the CPU has them (checked at run time),
+//! between threads: about the memory bandwidth. W may be stored in f16 or bf16 (`WeightElem`): each 8 weights
+//! are widened to f32 in registers and everything is accumulated in f32, so half the bytes are read for a
+//! result within the weights' own rounding. AVX2 + FMA + F16C where the CPU has them (checked at run time),
 //! otherwise plain loops that the compiler vectorises as it can.
 
+use candle_core::{DType, Result, Tensor};
+use half::{bf16, f16};
 use rayon::prelude::*;
 
-/// Columns up to which the kernel beats `gemm` here (`policy bench` prints both for the networks' shapes).
+use super::cpu_f32;
+
+/// Columns up to which the kernel beats `gemm` here for f32 weights (`policy bench` prints both for the
+/// networks' shapes).
 pub const MAX_COLUMNS: usize = 16;
+
+/// Columns up to which half-width weights go through this kernel: past `MAX_COLUMNS` it is slower than
+/// `gemm` on f32, but widening the whole weight for `gemm` first costs more still.
+pub const MAX_COLUMNS_HALF: usize = 32;
 
 /// Rows of W per parallel task: large enough that a task outweighs its scheduling.
 const ROWS_PER_TASK: usize = 16;
 
+/// How one stored weight becomes an f32: exactly for f32, by the IEEE conversion for f16, and by appending 16
+/// zero bits for bf16 (which is the top half of an f32).
+pub trait WeightElem: Copy + Send + Sync + 'static {
+    fn widen(self) -> f32;
+
+    /// Eight consecutive weights from `p`, widened.
+    ///
+    /// # Safety
+    /// `p` must point at 8 readable elements, and the CPU must have AVX2 and F16C.
+    #[cfg(target_arch = "x86_64")]
+    unsafe fn load8(p: *const Self) -> std::arch::x86_64::__m256;
+}
+
+impl WeightElem for f32 {
+    fn widen(self) -> f32 {
+        self
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn load8(p: *const Self) -> std::arch::x86_64::__m256 {
+        std::arch::x86_64::_mm256_loadu_ps(p)
+    }
+}
+
+impl WeightElem for f16 {
+    fn widen(self) -> f32 {
+        self.to_f32()
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn load8(p: *const Self) -> std::arch::x86_64::__m256 {
+        use std::arch::x86_64::*;
+        _mm256_cvtph_ps(_mm_loadu_si128(p.cast()))
+    }
+}
+
+impl WeightElem for bf16 {
+    fn widen(self) -> f32 {
+        self.to_f32()
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn load8(p: *const Self) -> std::arch::x86_64::__m256 {
+        use std::arch::x86_64::*;
+        let wide = _mm256_cvtepu16_epi32(_mm_loadu_si128(p.cast()));
+        _mm256_castsi256_ps(_mm256_slli_epi32(wide, 16))
+    }
+}
+
+/// Whether a weight of `dtype` times `n` columns should go through this kernel.
+pub fn suits(dtype: DType, n: usize) -> bool {
+    match dtype {
+        DType::F32 => n <= MAX_COLUMNS,
+        DType::F16 | DType::BF16 => n <= MAX_COLUMNS_HALF,
+        _ => false,
+    }
+}
+
+/// `y` (m x n) for a CPU weight tensor whose first dimension is m (f32, f16 or bf16; the rest flattened into
+/// k) against `xt` (n x k, one column per row).
+pub fn matmul_tensor(weight: &Tensor, xt: &[f32], n: usize) -> Result<Vec<f32>> {
+    let m = weight.dim(0)?;
+    let k = weight.elem_count() / m.max(1);
+    if xt.len() != n * k {
+        candle_core::bail!(
+            "skinny: {n} columns of depth {k} need {} values, got {}",
+            n * k,
+            xt.len()
+        );
+    }
+    let mut y = vec![0f32; m * n];
+    match weight.dtype() {
+        DType::F32 => {
+            cpu_f32::with_slice::<f32, _>(weight, |w| matmul_wide(w, m, k, xt, n, &mut y))?
+        }
+        DType::F16 => {
+            cpu_f32::with_slice::<f16, _>(weight, |w| matmul_wide(w, m, k, xt, n, &mut y))?
+        }
+        DType::BF16 => {
+            cpu_f32::with_slice::<bf16, _>(weight, |w| matmul_wide(w, m, k, xt, n, &mut y))?
+        }
+        other => candle_core::bail!("skinny: weights in {other:?} are not supported"),
+    }
+    Ok(y)
+}
+
 /// y (m x n, row-major) = W (m x k, row-major) times X, where X is given transposed: `xt` (n x k, row-major,
 /// one column of X per row). Panics if a slice is shorter than its shape says (a programming error, not input).
-pub fn matmul_wide(w: &[f32], m: usize, k: usize, xt: &[f32], n: usize, y: &mut [f32]) {
+pub fn matmul_wide<W: WeightElem>(
+    w: &[W],
+    m: usize,
+    k: usize,
+    xt: &[f32],
+    n: usize,
+    y: &mut [f32],
+) {
+    matmul_wide_on(best_path(), w, m, k, xt, n, y)
+}
+
+/// The instruction sets a kernel may use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Path {
+    Portable,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+}
+
+/// The fastest path this CPU runs.
+pub fn best_path() -> Path {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma")
+            && std::arch::is_x86_feature_detected!("f16c")
+        {
+            return Path::Avx2;
+        }
+    }
+    Path::Portable
+}
+
+/// `matmul_wide` on a given path (tests run every path this CPU has). Panics if `path` is not one the CPU runs.
+pub fn matmul_wide_on<W: WeightElem>(
+    path: Path,
+    w: &[W],
+    m: usize,
+    k: usize,
+    xt: &[f32],
+    n: usize,
+    y: &mut [f32],
+) {
     assert!(w.len() >= m * k && xt.len() >= n * k && y.len() >= m * n);
     if m == 0 || n == 0 {
         return;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if path == Path::Avx2 {
+        assert_eq!(best_path(), Path::Avx2, "this CPU lacks AVX2, FMA or F16C");
     }
     let w = &w[..m * k];
     y[..m * n]
         .par_chunks_mut(ROWS_PER_TASK * n)
         .zip(w.par_chunks(ROWS_PER_TASK * k))
-        .for_each(|(y_rows, w_rows)| rows(w_rows, k, &xt[..n * k], n, y_rows));
-}
-
-fn rows(w: &[f32], k: usize, xt: &[f32], n: usize, y: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: the CPU has AVX2 and FMA (checked just above); `rows_avx2` reads only inside the
+        .for_each(|(y_rows, w_rows)| match path {
+            Path::Portable => rows_portable(w_rows, k, &xt[..n * k], n, y_rows),
+            // SAFETY: the CPU has AVX2, FMA and F16C (asserted above); `rows_avx2` reads only inside the
             // slices it is given.
-            unsafe { rows_avx2(w, k, xt, n, y) };
-            return;
-        }
-    }
-    rows_portable(w, k, xt, n, y);
+            #[cfg(target_arch = "x86_64")]
+            Path::Avx2 => unsafe { rows_avx2(w_rows, k, &xt[..n * k], n, y_rows) },
+        });
 }
 
-fn rows_portable(w: &[f32], k: usize, xt: &[f32], n: usize, y: &mut [f32]) {
+fn rows_portable<W: WeightElem>(w: &[W], k: usize, xt: &[f32], n: usize, y: &mut [f32]) {
     for (w_row, y_row) in w.chunks_exact(k).zip(y.chunks_exact_mut(n)) {
         for (x_col, out) in xt.chunks_exact(k).zip(y_row.iter_mut()) {
             *out = dot(w_row, x_col);
@@ -52,18 +191,18 @@ fn rows_portable(w: &[f32], k: usize, xt: &[f32], n: usize, y: &mut [f32]) {
 }
 
 /// A dot product in 8 independent partial sums (so the loop vectorises without reassociating floats).
-fn dot(a: &[f32], b: &[f32]) -> f32 {
+fn dot<W: WeightElem>(a: &[W], b: &[f32]) -> f32 {
     let mut acc = [0f32; 8];
     let (a8, b8) = (a.chunks_exact(8), b.chunks_exact(8));
     let tail: f32 = a8
         .remainder()
         .iter()
         .zip(b8.remainder())
-        .map(|(x, y)| x * y)
+        .map(|(x, y)| x.widen() * y)
         .sum();
     for (x, y) in a8.zip(b8) {
         for l in 0..8 {
-            acc[l] += x[l] * y[l];
+            acc[l] += x[l].widen() * y[l];
         }
     }
     acc.iter().sum::<f32>() + tail
@@ -72,8 +211,8 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 /// Two rows of W against up to four columns at a time: 8 accumulators, each W load used four times and
 /// each X load twice.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn rows_avx2(w: &[f32], k: usize, xt: &[f32], n: usize, y: &mut [f32]) {
+#[target_feature(enable = "avx2,fma,f16c")]
+unsafe fn rows_avx2<W: WeightElem>(w: &[W], k: usize, xt: &[f32], n: usize, y: &mut [f32]) {
     use std::arch::x86_64::*;
 
     #[inline(always)]
@@ -104,10 +243,7 @@ unsafe fn rows_avx2(w: &[f32], k: usize, xt: &[f32], n: usize, y: &mut [f32]) {
             let (mut b0, mut b1, mut b2, mut b3) = (z(), z(), z(), z());
             let mut c = 0;
             while c < k8 {
-                let (v0, v1) = (
-                    _mm256_loadu_ps(w0.wrapping_add(c)),
-                    _mm256_loadu_ps(w1.wrapping_add(c)),
-                );
+                let (v0, v1) = (W::load8(w0.wrapping_add(c)), W::load8(w1.wrapping_add(c)));
                 let (u0, u1) = (
                     _mm256_loadu_ps(x0.wrapping_add(c)),
                     _mm256_loadu_ps(x1.wrapping_add(c)),
@@ -130,8 +266,9 @@ unsafe fn rows_avx2(w: &[f32], k: usize, xt: &[f32], n: usize, y: &mut [f32]) {
             let sums1 = [hsum(b0), hsum(b1), hsum(b2), hsum(b3)];
             for jj in 0..nj {
                 let xs = std::slice::from_raw_parts(x(jj), k);
-                let tail =
-                    |wr: *const f32| -> f32 { (k8..k).map(|i| *wr.add(i) * xs[i]).sum::<f32>() };
+                let tail = |wr: *const W| -> f32 {
+                    (k8..k).map(|i| (*wr.add(i)).widen() * xs[i]).sum::<f32>()
+                };
                 y[o * n + j0 + jj] = sums0[jj] + tail(w0);
                 if two {
                     y[(o + 1) * n + j0 + jj] = sums1[jj] + tail(w1);
@@ -147,11 +284,14 @@ unsafe fn rows_avx2(w: &[f32], k: usize, xt: &[f32], n: usize, y: &mut [f32]) {
 mod tests {
     use super::*;
 
-    fn reference(w: &[f32], m: usize, k: usize, xt: &[f32], n: usize) -> Vec<f32> {
+    /// The definition in f64, on the weights as stored (widened exactly).
+    fn reference<W: WeightElem>(w: &[W], m: usize, k: usize, xt: &[f32], n: usize) -> Vec<f32> {
         let mut y = vec![0f32; m * n];
         for o in 0..m {
             for j in 0..n {
-                y[o * n + j] = (0..k).map(|i| w[o * k + i] * xt[j * k + i]).sum();
+                y[o * n + j] = (0..k)
+                    .map(|i| w[o * k + i].widen() as f64 * xt[j * k + i] as f64)
+                    .sum::<f64>() as f32;
             }
         }
         y
@@ -163,34 +303,81 @@ mod tests {
             .collect()
     }
 
-    #[test]
-    fn agrees_with_the_definition_for_odd_shapes() {
-        // Odd row counts (a last single row), column counts that are not multiples of 4, depths with and
-        // without a tail past the last 8, and more rows than one task.
-        for &(m, k, n) in &[
-            (1, 1, 1),
-            (3, 7, 5),
-            (5, 8, 4),
-            (33, 45, 3),
-            (40, 130, 9),
-            (64, 576, 16),
-            (7, 19, 32),
-        ] {
-            let (w, xt) = (values(m * k, 31), values(n * k, 17));
-            let mut y = vec![f32::NAN; m * n];
-            matmul_wide(&w, m, k, &xt, n, &mut y);
-            let want = reference(&w, m, k, &xt, n);
-            for (i, (a, e)) in y.iter().zip(&want).enumerate() {
-                assert!(
-                    (a - e).abs() < 1e-4 * (1.0 + e.abs()),
-                    "({m},{k},{n}) at {i}: {a} vs {e}"
-                );
-            }
-            let mut portable = vec![f32::NAN; m * n];
-            rows_portable(&w, k, &xt, n, &mut portable);
-            for (a, e) in portable.iter().zip(&want) {
-                assert!((a - e).abs() < 1e-4 * (1.0 + e.abs()));
+    fn paths() -> Vec<Path> {
+        let mut all = vec![Path::Portable];
+        if best_path() != Path::Portable {
+            all.push(best_path());
+        }
+        all
+    }
+
+    // Odd row counts (a last single row), column counts that are not multiples of 4, depths with and without
+    // a tail past the last 8, and more rows than one task.
+    const SHAPES: [(usize, usize, usize); 8] = [
+        (1, 1, 1),
+        (3, 7, 5),
+        (5, 8, 4),
+        (33, 45, 3),
+        (40, 130, 9),
+        (64, 576, 16),
+        (7, 19, 32),
+        (17, 1031, 1),
+    ];
+
+    fn agrees_on_every_path<W: WeightElem>(narrow: impl Fn(f32) -> W) {
+        for path in paths() {
+            for &(m, k, n) in &SHAPES {
+                let w: Vec<W> = values(m * k, 31).into_iter().map(&narrow).collect();
+                let xt = values(n * k, 17);
+                let mut y = vec![f32::NAN; m * n];
+                matmul_wide_on(path, &w, m, k, &xt, n, &mut y);
+                let want = reference(&w, m, k, &xt, n);
+                for (i, (a, e)) in y.iter().zip(&want).enumerate() {
+                    assert!(
+                        (a - e).abs() < 1e-4 * (1.0 + e.abs()),
+                        "{path:?} ({m},{k},{n}) at {i}: {a} vs {e}"
+                    );
+                }
             }
         }
+    }
+
+    #[test]
+    fn f32_weights_agree_with_the_definition_for_odd_shapes_on_every_path() {
+        agrees_on_every_path(|v| v);
+    }
+
+    #[test]
+    fn f16_weights_agree_with_the_definition_of_their_widened_values() {
+        agrees_on_every_path(f16::from_f32);
+    }
+
+    #[test]
+    fn bf16_weights_agree_with_the_definition_of_their_widened_values() {
+        agrees_on_every_path(bf16::from_f32);
+    }
+
+    #[test]
+    fn the_tensor_entry_point_reads_each_dtype_and_refuses_others() {
+        let (m, k, n) = (9, 21, 3);
+        let w = Tensor::from_vec(values(m * k, 13), (m, k), &candle_core::Device::Cpu).unwrap();
+        let xt = values(n * k, 7);
+        let full = matmul_tensor(&w, &xt, n).unwrap();
+        for dtype in [DType::F16, DType::BF16] {
+            let half = matmul_tensor(&w.to_dtype(dtype).unwrap(), &xt, n).unwrap();
+            let worst = full
+                .iter()
+                .zip(&half)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0f32, f32::max);
+            // One rounding of each weight (2^-9 relative for bf16) over 21 terms of size <= 1.
+            assert!(worst < 21.0 * 2f32.powi(-8), "{dtype:?}: {worst}");
+            assert!(
+                worst > 0.0,
+                "{dtype:?} rounded nothing: the widening path did not run"
+            );
+        }
+        assert!(matmul_tensor(&w.to_dtype(DType::F64).unwrap(), &xt, n).is_err());
+        assert!(matmul_tensor(&w, &xt[1..], n).is_err());
     }
 }

@@ -1,13 +1,14 @@
 //! Per-camera image encoders: crop, convolutional trunk, SpatialSoftmax keypoints, Linear, ReLU
 //! (`docs/spec/policy.md` 6.1). The `lite` trunk is a small stride-2 CNN that trains on two CPU cores.
 
-use candle_core::{DType, Module, Result, Tensor, D};
-use candle_nn::{Linear, VarBuilder};
+use candle_core::{DType, Result, Tensor, D};
+use candle_nn::VarBuilder;
 use rand::rngs::StdRng;
 use rand::Rng;
 
 use super::activation::Activation;
 use super::conv2d::Conv2d;
+use super::linear::Linear;
 use super::norm::GroupNormAct;
 
 /// Where a crop is taken.
@@ -179,7 +180,7 @@ impl CameraEncoder {
                 keypoints,
                 vb.pp("pool"),
             )?,
-            linear: candle_nn::linear(2 * keypoints, feature_dim, vb.pp("linear"))?,
+            linear: Linear::new(2 * keypoints, feature_dim, vb.pp("linear"))?,
         })
     }
 
@@ -195,7 +196,7 @@ impl CameraEncoder {
         Ok(Self {
             backbone: Backbone::SmallCnn(SmallCnn::new(channels, vb.pp("backbone"))?),
             pool: SpatialSoftmax::new(last, keypoints, vb.pp("pool"))?,
-            linear: candle_nn::linear(2 * keypoints, feature_dim, vb.pp("linear"))?,
+            linear: Linear::new(2 * keypoints, feature_dim, vb.pp("linear"))?,
         })
     }
 
