@@ -33,6 +33,7 @@ use crate::schedule::ddpm::DdpmSchedule;
 use crate::schedule::karras::huber_c;
 
 mod kernels;
+pub mod versus;
 use kernels::bench_kernels;
 pub use kernels::{peak_memory_mib, KernelTiming};
 
@@ -74,7 +75,11 @@ pub struct PresetReport {
     pub cp1_end_to_end: Vec<(String, Timing)>,
 }
 
-fn time_runs(runs: usize, bar: &ProgressBar, mut f: impl FnMut() -> Result<()>) -> Result<Timing> {
+pub(crate) fn time_runs(
+    runs: usize,
+    bar: &ProgressBar,
+    mut f: impl FnMut() -> Result<()>,
+) -> Result<Timing> {
     f()?; // warm-up: first-touch allocations and thread pools
     let mut ms = Vec::with_capacity(runs);
     for _ in 0..runs {
@@ -337,19 +342,8 @@ fn end_to_end_cp1(
     runs: usize,
     bar: &ProgressBar,
 ) -> Result<Timing> {
-    let meta = CheckpointMeta {
-        format_version: FORMAT_VERSION,
-        kind: NetworkKind::ConsistencyStudent,
-        step: 0,
-        seed: 0,
-        config: cfg.clone(),
-    };
+    let ckpt = student_checkpoint(cfg, student_vars, encoder_vars)?;
     let state_dim = cfg.observation.state_dim;
-    let normalizers = Normalizers {
-        state: unit_normalizer("state", state_dim)?,
-        action: unit_normalizer("action", cfg.action_dim)?,
-    };
-    let ckpt = Checkpoint::from_varmap(meta, normalizers, student_vars).with_encoder(encoder_vars);
     let mut policy = Policy::from_checkpoint(&ckpt, weights, &Device::Cpu)?;
     let images = vec![frame.clone(); cfg.observation.cameras.len()];
     let state = vec![0.0; state_dim];
@@ -362,6 +356,26 @@ fn end_to_end_cp1(
         policy.sample(SamplerKind::Cp1, sample_cfg, &mut rng)?;
         Ok(())
     })
+}
+
+/// A consistency student's checkpoint of the bench's seeded weights, with identity normalisers.
+pub(crate) fn student_checkpoint(
+    cfg: &PolicyConfig,
+    student_vars: &VarMap,
+    encoder_vars: &VarMap,
+) -> Result<Checkpoint> {
+    let meta = CheckpointMeta {
+        format_version: FORMAT_VERSION,
+        kind: NetworkKind::ConsistencyStudent,
+        step: 0,
+        seed: 0,
+        config: cfg.clone(),
+    };
+    let normalizers = Normalizers {
+        state: unit_normalizer("state", cfg.observation.state_dim)?,
+        action: unit_normalizer("action", cfg.action_dim)?,
+    };
+    Ok(Checkpoint::from_varmap(meta, normalizers, student_vars).with_encoder(encoder_vars))
 }
 
 /// The identity on [-1, 1] for `d` dimensions named `<prefix>_<i>` (the bench's weights are random anyway).
@@ -377,7 +391,7 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
         .map(|p| PolicyConfig::preset(p))
         .collect::<Result<_, _>>()?;
     let per_preset = 5 * runs + 4 * (runs / 4).max(3) + (1 + WEIGHT_PRECISIONS.len()) * runs;
-    let kernel_runs = 2 * 6 * runs;
+    let kernel_runs = 4 * 6 * runs;
     let bar = ProgressBar::new((per_preset * configs.len() + kernel_runs) as u64).with_style(
         ProgressStyle::with_template("{msg:>16} [{bar:30}] {pos}/{len}").expect("valid template"),
     );
@@ -453,17 +467,23 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
         "\nWeight x columns products at batch 1 (why `nn::skinny` takes up to {} columns):\n",
         crate::nn::skinny::MAX_COLUMNS
     );
-    println!("| weight | columns | gemm ms | skinny ms | skinny weight GB/s |");
-    println!("|---|---:|---:|---:|---:|");
+    println!("| weight | columns | gemm ms | skinny ms | skinny weight GB/s | skinny bf16 ms | skinny f16 ms |");
+    println!("|---|---:|---:|---:|---:|---:|---:|");
     for k in &kernels {
+        let half: Vec<String> = k
+            .skinny_half
+            .iter()
+            .map(|(_, t)| format!("{:.3}", t.median_ms))
+            .collect();
         println!(
-            "| {} x {} | {} | {:.3} | {:.3} | {:.1} |",
+            "| {} x {} | {} | {:.3} | {:.3} | {:.1} | {} |",
             k.rows,
             k.depth,
             k.columns,
             k.gemm.median_ms,
             k.skinny.median_ms,
-            (k.rows * k.depth * 4) as f64 / k.skinny.median_ms / 1e6
+            (k.rows * k.depth * 4) as f64 / k.skinny.median_ms / 1e6,
+            half.join(" | ")
         );
     }
     if let Some(p) = peak {

@@ -181,6 +181,17 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Write one CP-1 step of a preset's networks (seeded weights, inputs, our outputs and times) for
+    /// `scripts/bench_vs.sh` to run in PyTorch and ONNX Runtime.
+    BenchExport {
+        #[arg(long, default_value = "paper")]
+        preset: String,
+        #[arg(long)]
+        out: PathBuf,
+        /// Timed runs of each part.
+        #[arg(long, default_value_t = 20)]
+        runs: usize,
+    },
 }
 
 fn load_config(name: &str) -> Result<PolicyConfig> {
@@ -305,6 +316,9 @@ fn main() -> Result<()> {
             runs,
             json,
         } => policy::bench::run(&presets, runs, json)?,
+        Command::BenchExport { preset, out, runs } => {
+            policy::bench::versus::export(&preset, &out, runs)?
+        }
     }
     Ok(())
 }

@@ -11,6 +11,8 @@ pub struct KernelTiming {
     pub columns: usize,
     pub gemm: Timing,
     pub skinny: Timing,
+    /// The same product with the weight stored in bf16, then f16 (widened in the kernel).
+    pub skinny_half: Vec<(String, Timing)>,
 }
 
 /// The batch-1 shapes of the `paper` networks: the UNet's deepest and middle levels (kernel 5 at 4 and 8
@@ -45,12 +47,22 @@ pub(super) fn bench_kernels(runs: usize, bar: &ProgressBar) -> Result<Vec<Kernel
                 crate::nn::skinny::matmul_wide(&wv, rows, depth, &xt, columns, &mut y);
                 Ok(())
             })?;
+            let mut skinny_half = Vec::new();
+            for dtype in [DType::BF16, DType::F16] {
+                let narrow = w.to_dtype(dtype)?;
+                let timing = time_runs(runs, bar, || {
+                    crate::nn::skinny::matmul_tensor(&narrow, &xt, columns)?;
+                    Ok(())
+                })?;
+                skinny_half.push((format!("{dtype:?}").to_lowercase(), timing));
+            }
             Ok(KernelTiming {
                 rows,
                 depth,
                 columns,
                 gemm,
                 skinny,
+                skinny_half,
             })
         })
         .collect()
