@@ -78,16 +78,20 @@ pub struct PresetReport {
 pub(crate) fn time_runs(
     runs: usize,
     bar: &ProgressBar,
-    mut f: impl FnMut() -> Result<()>,
+    mut f: impl FnMut() -> Result<()> + Send,
 ) -> Result<Timing> {
-    f()?; // warm-up: first-touch allocations and thread pools
-    let mut ms = Vec::with_capacity(runs);
-    for _ in 0..runs {
-        let t = Instant::now();
-        f()?;
-        ms.push(t.elapsed().as_secs_f64() * 1e3);
-        bar.inc(1);
-    }
+    // On a pool worker, as `inference::Policy` runs (`workers`).
+    let mut ms = crate::workers::on_pool(|| -> Result<Vec<f64>> {
+        f()?; // warm-up: first-touch allocations and thread pools
+        let mut ms = Vec::with_capacity(runs);
+        for _ in 0..runs {
+            let t = Instant::now();
+            f()?;
+            ms.push(t.elapsed().as_secs_f64() * 1e3);
+            bar.inc(1);
+        }
+        Ok(ms)
+    })?;
     ms.sort_by(f64::total_cmp);
     let at = |q: f64| ms[((q * ms.len() as f64).ceil() as usize).clamp(1, ms.len()) - 1];
     Ok(Timing {
@@ -143,7 +147,7 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
     let mut timed = |name: &str,
                      evals: usize,
                      n: usize,
-                     f: &mut dyn FnMut(&mut StdRng) -> candle_core::Result<()>|
+                     f: &mut (dyn FnMut(&mut StdRng) -> candle_core::Result<()> + Send)|
      -> Result<()> {
         bar.set_message(format!("{} {name}", cfg.name));
         samplers.push((
@@ -229,12 +233,12 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
     let size = cfg.observation.image_size;
     let frame = rng::randn(&mut r, (1, 3, size, size), &dev)?;
     let encoder_new_frame = match &encoder {
-        Some(enc) => Some(time_runs(runs, bar, || {
-            for c in 0..cfg.observation.cameras.len() {
-                enc.encode_camera(c, &frame, Crop::Center)?;
-            }
-            Ok(())
-        })?),
+        Some(enc) => {
+            let images = vec![frame.clone(); cfg.observation.cameras.len()];
+            Some(time_runs(runs, bar, || {
+                Ok(enc.encode_frame(&images).map(drop)?)
+            })?)
+        }
         None => {
             bar.inc(runs as u64);
             None

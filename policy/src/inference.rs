@@ -10,7 +10,6 @@ use crate::checkpoint::{Checkpoint, NetworkKind, Normalizers};
 use crate::config::PolicyConfig;
 use crate::nn::observation::ObservationEncoder;
 use crate::nn::store::frozen_builder;
-use crate::nn::vision::Crop;
 use crate::nn::ConditionalUnet1D;
 use crate::sampler::{SampleConfig, SamplerKind};
 
@@ -107,11 +106,8 @@ impl Policy {
             &self.device,
         )?;
         let state = self.normalizers.state.normalize(&raw)?;
-        let cams = images
-            .iter()
-            .enumerate()
-            .map(|(c, img)| self.encoder.encode_camera(c, img, Crop::Center))
-            .collect::<Result<Vec<_>>>()?;
+        let encoder = &self.encoder;
+        let cams = crate::workers::on_pool(|| encoder.encode_frame(images))?;
         let features = self.encoder.frame(&cams, &state)?;
         self.frames.push_back(Frame { stamp_s, features });
         while self.frames.len() > self.config.n_obs_steps {
@@ -137,8 +133,18 @@ impl Policy {
         Ok((newest.stamp_s, Tensor::cat(&parts, 1)?))
     }
 
-    /// Samples one chunk with `sampler` (which must suit the checkpoint's network kind).
+    /// Samples one chunk with `sampler` (which must suit the checkpoint's network kind), on a worker of the
+    /// thread pool (`workers`).
     pub fn sample(
+        &self,
+        sampler: SamplerKind,
+        cfg: &SampleConfig,
+        rng: &mut StdRng,
+    ) -> Result<Chunk> {
+        crate::workers::on_pool(|| self.sample_here(sampler, cfg, rng))
+    }
+
+    fn sample_here(
         &self,
         sampler: SamplerKind,
         cfg: &SampleConfig,

@@ -28,3 +28,4 @@ pub mod train;
 #[cfg(test)]
 mod testing;
 pub mod warm_start;
+pub mod workers;

@@ -78,11 +78,7 @@ pub fn export(preset: &str, out: &Path, runs: usize) -> Result<()> {
         let net = ckpt.frozen_unet(weights, &dev)?;
         let encoder =
             ObservationEncoder::new(&cfg, frozen_builder(ckpt.tensors.clone(), weights, &dev))?;
-        let encode = || -> candle_core::Result<Vec<Tensor>> {
-            (0..images.len())
-                .map(|c| encoder.encode_camera(c, &images[c], Crop::Center))
-                .collect()
-        };
+        let encode = || encoder.encode_frame(&images);
         let window = |features: &[Tensor]| -> candle_core::Result<Tensor> {
             let frame = encoder.frame(features, &state)?;
             Tensor::cat(&vec![&frame; cfg.n_obs_steps], 1)

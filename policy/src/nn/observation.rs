@@ -66,6 +66,20 @@ impl ObservationEncoder {
         enc.forward(&crop(images, self.crop_size, how)?)
     }
 
+    /// Every camera's features for one new frame (`images` in config order, centre crop), the cameras
+    /// encoded side by side on the thread pool: at batch 1 one camera's small products leave a core idle.
+    pub fn encode_frame(&self, images: &[Tensor]) -> Result<Vec<Tensor>> {
+        use rayon::prelude::*;
+        if images.len() != self.cameras.len() {
+            candle_core::bail!("{} images for {} cameras", images.len(), self.cameras.len());
+        }
+        images
+            .par_iter()
+            .enumerate()
+            .map(|(c, img)| self.encode_camera(c, img, Crop::Center))
+            .collect()
+    }
+
     /// A frame's features from already-encoded cameras and the normalised state (B, state_dim).
     pub fn frame(&self, camera_features: &[Tensor], state: &Tensor) -> Result<Tensor> {
         if camera_features.len() != self.cameras.len() {
