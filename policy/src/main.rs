@@ -129,7 +129,8 @@ enum Command {
         frame: usize,
         #[arg(long, value_enum, default_value = "unit")]
         initial: InitialNoise,
-        /// Weights' precision: f32, bf16 or f16.
+        /// How the weight matrices are stored: f32, or bf16/f16 (half the bytes read per chunk; activations
+        /// stay f32).
         #[arg(long, default_value = "f32")]
         dtype: String,
         #[arg(long, default_value = "cpu")]
@@ -146,7 +147,8 @@ enum Command {
         seed: u64,
         #[arg(long, value_enum, default_value = "unit")]
         initial: InitialNoise,
-        /// Weights' precision: f32, bf16 or f16.
+        /// How the weight matrices are stored: f32, or bf16/f16 (half the bytes read per chunk; activations
+        /// stay f32).
         #[arg(long, default_value = "f32")]
         dtype: String,
         #[arg(long, default_value = "cpu")]

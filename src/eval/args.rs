@@ -33,7 +33,7 @@ pub struct EvalArgs {
     pub out: PathBuf,
     #[arg(long, value_enum, default_value = "unit")]
     pub initial: InitialNoise,
-    /// Weights' precision: f32, bf16 or f16.
+    /// How the policy server stores the weight matrices: f32, or bf16/f16 (activations stay f32).
     #[arg(long, default_value = "f32")]
     pub dtype: String,
     #[arg(long, default_value = "cpu")]
