@@ -234,3 +234,60 @@ proptest! {
         prop_assert_eq!(back, chunk);
     }
 }
+
+#[test]
+fn type_hashes_of_standard_types_equal_those_ros_2_generates() {
+    // RIHS01 values as ROS 2's rosidl_generator_c writes them into each type's generated
+    // `<type>__description.c` (`<type>__get_type_hash` and the `*__EXPECTED_HASH` tables of the types that
+    // reference it), e.g. std_msgs' `header__description.c` in the micro-ROS Kilted headers of
+    // hpm_sdk (middleware/microros/kilted/include/std_msgs/std_msgs/msg/detail/) and the geometry_msgs
+    // tables of ariac_msgs' generated `assembly_task__description.c`. The same values ship in every ROS 2
+    // install's `share/<pkg>/msg/<Type>.json` (`type_hashes`).
+    let expected = [
+        (
+            "builtin_interfaces/msg/Time",
+            "b106235e25a4c5ed35098aa0a61a3ee9c9b18d197f398b0e4206cea9acf9c197",
+        ),
+        (
+            "std_msgs/msg/Header",
+            "f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01",
+        ),
+        (
+            "geometry_msgs/msg/Point",
+            "6963084842a9b04494d6b2941d11444708d892da2f4b09843b9c43f42a7f6881",
+        ),
+        (
+            "geometry_msgs/msg/Quaternion",
+            "8a765f66778c8ff7c8ab94afcc590a2ed5325a1d9a076ffff38fbce36f458684",
+        ),
+        (
+            "geometry_msgs/msg/Pose",
+            "d501954e9476cea2996984e812054b68026ae0bfae789d9a10b23daf35cc90fa",
+        ),
+        (
+            "geometry_msgs/msg/PoseStamped",
+            "10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8",
+        ),
+        (
+            "sensor_msgs/msg/Image",
+            "d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47",
+        ),
+        (
+            "sensor_msgs/msg/JointState",
+            "a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e",
+        ),
+    ];
+    for (name, hash) in expected {
+        assert_eq!(
+            bus::msg::ros2_type_hash(name).unwrap(),
+            format!("RIHS01_{hash}"),
+            "{name}"
+        );
+    }
+    // Every one of our own types hashes too (their definitions parse), each to its own value.
+    let ours: std::collections::BTreeSet<String> = bus::msg::ALL_TYPES
+        .iter()
+        .map(|name| bus::msg::ros2_type_hash(name).unwrap())
+        .collect();
+    assert_eq!(ours.len(), bus::msg::ALL_TYPES.len());
+}

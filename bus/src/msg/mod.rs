@@ -8,6 +8,7 @@ pub mod geometry_msgs;
 pub mod sensor_msgs;
 pub mod std_msgs;
 pub mod tidybot_msgs;
+pub mod type_hash;
 
 use serde::de::DeserializeOwned;
 use serde::Serialize;
@@ -53,9 +54,21 @@ macro_rules! impl_message {
 }
 pub(crate) use impl_message;
 
-/// Every ROS 2 type this crate defines, top-level messages and the types nested in them, with the path of its
-/// `.msg` file below `bus/msg/`.
-pub const ALL_TYPES: [&str; 21] = [
+/// Defines [`ALL_TYPES`] and [`DEFINITIONS`] from one list of type names, each `.msg` file compiled in.
+macro_rules! message_types {
+    ($($name:literal),* $(,)?) => {
+        /// Every ROS 2 type this crate defines, top-level messages and the types nested in them, with the path
+        /// of its `.msg` file below `bus/msg/`.
+        pub const ALL_TYPES: [&str; [$($name),*].len()] = [$($name),*];
+
+        /// Each type of [`ALL_TYPES`] with its `.msg` text, compiled into the binary (a deployed robot has
+        /// no source tree).
+        pub const DEFINITIONS: [(&str, &str); ALL_TYPES.len()] =
+            [$(($name, include_str!(concat!("../../msg/", $name, ".msg")))),*];
+    };
+}
+
+message_types![
     "builtin_interfaces/msg/Time",
     "std_msgs/msg/Header",
     "geometry_msgs/msg/Point",
@@ -78,6 +91,20 @@ pub const ALL_TYPES: [&str; 21] = [
     "tidybot_msgs/msg/SimTick",
     "tidybot_msgs/msg/SimAck",
 ];
+
+/// The `.msg` text of one of our types.
+pub fn definition(type_name: &str) -> Option<&'static str> {
+    DEFINITIONS
+        .iter()
+        .find(|(name, _)| *name == type_name)
+        .map(|(_, text)| *text)
+}
+
+/// The RIHS01 type hash ROS 2 gives `type_name` (one of [`ALL_TYPES`]), as rmw_zenoh puts it in key
+/// expressions.
+pub fn ros2_type_hash(type_name: &str) -> Result<String, type_hash::TypeHashError> {
+    type_hash::type_hash(type_name, definition)
+}
 
 /// Path of a type's `.msg` file relative to `bus/msg/` (`sensor_msgs/msg/Image` -> `sensor_msgs/msg/Image.msg`).
 pub fn msg_file(type_name: &str) -> String {
