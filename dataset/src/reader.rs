@@ -98,11 +98,33 @@ impl Dataset {
             .get(i)
             .with_context(|| format!("no episode {i} (the dataset has {})", self.episodes.len()))?;
         let path = layout::data_file(&self.root, row.data_chunk_index, row.data_file_index);
-        // A file may hold several episodes (LeRobot's writer fills one up to data_files_size_in_mb).
-        let frames: Vec<StoredFrame> = tables::read_data(&path)?
-            .into_iter()
-            .filter(|f| f.episode_index == i as i64)
-            .collect();
+        // A file may hold several episodes (LeRobot's writer fills one up to data_files_size_in_mb), one after
+        // another in index order: this one's rows start where its first index is past the file's first.
+        let file_start = self
+            .episodes
+            .iter()
+            .filter(|e| {
+                (e.data_chunk_index, e.data_file_index)
+                    == (row.data_chunk_index, row.data_file_index)
+            })
+            .map(|e| e.dataset_from_index)
+            .min()
+            .unwrap_or(row.dataset_from_index);
+        let rows = tables::RowRange {
+            skip: usize::try_from(row.dataset_from_index - file_start)
+                .context("negative row offset")?,
+            take: usize::try_from(row.length).context("negative episode length")?,
+        };
+        let selected = tables::read_data_rows(&path, Some(rows));
+        let frames: Vec<StoredFrame> = match selected {
+            Ok(frames) if frames.iter().all(|f| f.episode_index == i as i64) => frames,
+            // A file laid out otherwise (episodes interleaved, or rows the metadata does not account for):
+            // read it whole and keep this episode's rows; the checks below still apply.
+            _ => tables::read_data(&path)?
+                .into_iter()
+                .filter(|f| f.episode_index == i as i64)
+                .collect(),
+        };
         if frames.len() as i64 != row.length {
             bail!(
                 "{}: {} frames, meta/episodes says {}",

@@ -14,7 +14,7 @@ use arrow_array::{
     StringArray, StructArray,
 };
 use arrow_schema::{DataType, Field, Fields, Schema};
-use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use parquet::arrow::arrow_reader::{ParquetRecordBatchReaderBuilder, RowSelection, RowSelector};
 use parquet::arrow::ArrowWriter;
 use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
@@ -148,9 +148,29 @@ pub fn write_parquet(path: &Path, batch: &RecordBatch) -> Result<()> {
 
 /// Every row of a parquet file as record batches.
 pub(crate) fn read_parquet(path: &Path) -> Result<Vec<RecordBatch>> {
+    read_parquet_rows(path, None)
+}
+
+/// Rows `skip..skip + take` of a file (all of them with `None`): the parquet reader skips the rest without
+/// decoding what it can avoid, so one episode of a file holding many costs about that episode.
+fn read_parquet_rows(path: &Path, rows: Option<RowRange>) -> Result<Vec<RecordBatch>> {
     let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
-    let builder = ParquetRecordBatchReaderBuilder::try_new(file)
+    let mut builder = ParquetRecordBatchReaderBuilder::try_new(file)
         .with_context(|| format!("{} is not a readable parquet file", path.display()))?;
+    if let Some(RowRange { skip, take }) = rows {
+        let in_file = builder.metadata().file_metadata().num_rows().max(0) as usize;
+        if skip + take > in_file {
+            bail!(
+                "{}: rows {skip}..{} asked of a file of {in_file}",
+                path.display(),
+                skip + take
+            );
+        }
+        builder = builder.with_row_selection(RowSelection::from(vec![
+            RowSelector::skip(skip),
+            RowSelector::select(take),
+        ]));
+    }
     // The batches carry the file's schema metadata too (pandas' index description, for one).
     let schema = builder.schema().clone();
     let batches = builder
@@ -202,9 +222,21 @@ fn image_column(batch: &RecordBatch, name: &str) -> Result<Vec<Vec<u8>>> {
     Ok((0..bytes.len()).map(|i| bytes.value(i).to_vec()).collect())
 }
 
+/// Consecutive rows of a table file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RowRange {
+    pub skip: usize,
+    pub take: usize,
+}
+
 pub fn read_data(path: &Path) -> Result<Vec<StoredFrame>> {
+    read_data_rows(path, None)
+}
+
+/// The frames in `rows` of a data file (all of them with `None`).
+pub fn read_data_rows(path: &Path, rows: Option<RowRange>) -> Result<Vec<StoredFrame>> {
     let mut frames = Vec::new();
-    for batch in read_parquet(path)? {
+    for batch in read_parquet_rows(path, rows)? {
         let state = vector_column(&batch, STATE)?;
         let action = vector_column(&batch, ACTION)?;
         let [base, wrist] = image_features();
@@ -317,6 +349,41 @@ pub fn read_episodes(path: &Path) -> Result<Vec<EpisodeRow>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_row_range_reads_those_rows_across_row_groups_and_refuses_rows_past_the_end() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.parquet");
+        let schema = Arc::new(Schema::new(vec![Field::new(
+            "index",
+            DataType::Int64,
+            false,
+        )]));
+        let batch = RecordBatch::try_new(
+            schema.clone(),
+            vec![Arc::new(Int64Array::from_iter_values(0..100))],
+        )
+        .unwrap();
+        let props = WriterProperties::builder()
+            .set_max_row_group_size(16)
+            .build();
+        let mut writer =
+            ArrowWriter::try_new(std::fs::File::create(&path).unwrap(), schema, Some(props))
+                .unwrap();
+        writer.write(&batch).unwrap();
+        writer.close().unwrap();
+        let read = |skip, take| -> Vec<i64> {
+            read_parquet_rows(&path, Some(RowRange { skip, take }))
+                .unwrap()
+                .iter()
+                .flat_map(|b| int_column(b, "index").unwrap())
+                .collect()
+        };
+        assert_eq!(read(37, 20), (37..57).collect::<Vec<_>>());
+        assert_eq!(read(0, 100), (0..100).collect::<Vec<_>>());
+        assert_eq!(read(99, 1), vec![99]);
+        assert!(read_parquet_rows(&path, Some(RowRange { skip: 90, take: 11 })).is_err());
+    }
 
     #[test]
     fn a_zero_width_vector_column_is_a_clear_error() {
