@@ -365,7 +365,7 @@ mod tests {
         )
         .unwrap();
         let props = WriterProperties::builder()
-            .set_max_row_group_size(16)
+            .set_max_row_group_row_count(Some(16))
             .build();
         let mut writer =
             ArrowWriter::try_new(std::fs::File::create(&path).unwrap(), schema, Some(props))
