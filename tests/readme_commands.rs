@@ -161,7 +161,7 @@ fn copy_dir(from: &Path, to: &Path) {
 }
 
 /// Commands that act on a running robot: run once the long-running ones are up, in README order.
-const ON_THE_ROBOT: [&str; 1] = ["stack estop"];
+const ON_THE_ROBOT: [&str; 2] = ["stack estop", "replay bag"];
 
 /// Commands that start a whole session of their own (its own router): each runs alone on a free port
 /// (in place of its `--port`), must say it is up, and must stop cleanly on SIGTERM. With `--print` they
@@ -251,7 +251,7 @@ fn the_readme_s_blocks_are_read_as_a_user_types_them() {
     } = sorted(&readme(), "tcp/127.0.0.1:1", "127.0.0.1:2");
     assert!(long.len() >= 5 && finite.len() >= 10, "{long:?} {finite:?}");
     assert!(!sessions.is_empty(), "{sessions:?}");
-    assert_eq!(on_the_robot.len(), 2, "{on_the_robot:?}");
+    assert_eq!(on_the_robot.len(), 3, "{on_the_robot:?}");
     for (prefix, _) in SKIPPED {
         assert!(
             skipped.iter().any(|s| s.starts_with(prefix)),

@@ -5,8 +5,10 @@
 //! - [`rrd`]: one rerun `.rrd` per episode (cameras, state, actions, paths, events);
 //! - [`review`]: a dataset's episodes written as rerun recordings to look at;
 //! - [`drive`]: a recorded episode played to the robot over the bus (`replay run --bus`);
-//! - [`verify`]: our reader over every episode, and an independent pyarrow check of the layout.
+//! - [`verify`]: our reader over every episode, and an independent pyarrow check of the layout;
+//! - [`bag`]: the robot's topics as a ROS 2 bag in MCAP (`replay bag`).
 
+pub mod bag;
 pub mod drive;
 pub mod recorder;
 pub mod review;

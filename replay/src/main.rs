@@ -75,6 +75,16 @@ enum Command {
         #[arg(long)]
         sim_scene: bool,
     },
+    /// The robot's topics (cameras, states, commands, chunks, episode events, e-stops) as a ROS 2 bag in
+    /// MCAP for Foxglove or `ros2 bag`, until SIGINT/SIGTERM or --seconds; prints per-topic counts as JSON.
+    Bag {
+        #[command(flatten)]
+        session: bus::SessionConfig,
+        #[arg(long)]
+        mcap: PathBuf,
+        #[arg(long)]
+        seconds: Option<f64>,
+    },
     /// meta/stats.json as a table (mean and std per component); `--json` prints it whole.
     Stats {
         dataset: PathBuf,
@@ -148,6 +158,22 @@ fn main() -> Result<()> {
                     "demonstrations": recorded.iter().filter(|r| r.dataset_episode.is_some()).count(),
                     "frames_dropped": recorder.frames_dropped})
             );
+        }
+        Command::Bag {
+            session,
+            mcap,
+            seconds,
+        } => {
+            bus::logging::init();
+            let stop = bus::shutdown::on_terminate()?;
+            let duration = match seconds {
+                Some(s) if s.is_finite() && s > 0.0 => Some(std::time::Duration::from_secs_f64(s)),
+                Some(s) => anyhow::bail!("--seconds {s}: a positive number of seconds"),
+                None => None,
+            };
+            let node = bus::Node::open(replay::bag::NODE_NAME, &session)?;
+            let summary = replay::bag::record(&node, &mcap, duration, &stop)?;
+            println!("{}", serde_json::to_string(&summary)?);
         }
         Command::List { dataset } => {
             let d = Dataset::open(&dataset)?;

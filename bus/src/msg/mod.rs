@@ -100,6 +100,22 @@ pub fn definition(type_name: &str) -> Option<&'static str> {
         .map(|(_, text)| *text)
 }
 
+/// `type_name`'s schema as rosbag2 writes it into MCAP (`ros2msg` encoding): its `.msg` text, then for each
+/// type it refers to a line of 80 `=`, `MSG: pkg/Name` and that type's text.
+pub fn ros2msg_schema(type_name: &str) -> Result<String, type_hash::TypeHashError> {
+    let text = |name: &str| {
+        definition(name).ok_or_else(|| type_hash::TypeHashError::Unknown(name.to_string()))
+    };
+    let mut schema = text(type_name)?.trim_end().to_string();
+    for dependency in type_hash::referenced_types(type_name, definition)? {
+        let short = dependency.replacen("/msg/", "/", 1);
+        schema.push_str(&format!("\n{}\nMSG: {short}\n", "=".repeat(80)));
+        schema.push_str(text(&dependency)?.trim_end());
+    }
+    schema.push('\n');
+    Ok(schema)
+}
+
 /// The RIHS01 type hash ROS 2 gives `type_name` (one of [`ALL_TYPES`]), as rmw_zenoh puts it in key
 /// expressions.
 pub fn ros2_type_hash(type_name: &str) -> Result<String, type_hash::TypeHashError> {

@@ -47,14 +47,22 @@ pub fn type_hash<'a>(
     Ok(format!("RIHS01_{hex}"))
 }
 
-/// The JSON text that is hashed.
-fn hashable_description<'a>(
+/// Every type `type_name` refers to, directly or through others, sorted by name (`pkg/msg/Name`).
+pub fn referenced_types<'a>(
     type_name: &str,
+    definitions: impl Fn(&str) -> Option<&'a str>,
+) -> Result<Vec<String>, TypeHashError> {
+    let top = parse(type_name, &definitions)?;
+    Ok(references(&top, &definitions)?.into_keys().collect())
+}
+
+/// The fields of every type `fields` refer to, by name.
+fn references<'a>(
+    fields: &[Field],
     definitions: &impl Fn(&str) -> Option<&'a str>,
-) -> Result<String, TypeHashError> {
+) -> Result<BTreeMap<String, Vec<Field>>, TypeHashError> {
     let mut described = BTreeMap::new();
-    let top = parse(type_name, definitions)?;
-    let mut pending: Vec<String> = top.iter().map(|f| f.nested.clone()).collect();
+    let mut pending: Vec<String> = fields.iter().map(|f| f.nested.clone()).collect();
     let mut referenced = BTreeSet::new();
     while let Some(name) = pending.pop() {
         if name.is_empty() || !referenced.insert(name.clone()) {
@@ -64,6 +72,16 @@ fn hashable_description<'a>(
         pending.extend(fields.iter().map(|f| f.nested.clone()));
         described.insert(name, fields);
     }
+    Ok(described)
+}
+
+/// The JSON text that is hashed.
+fn hashable_description<'a>(
+    type_name: &str,
+    definitions: &impl Fn(&str) -> Option<&'a str>,
+) -> Result<String, TypeHashError> {
+    let top = parse(type_name, definitions)?;
+    let described = references(&top, definitions)?;
     let references: Vec<String> = described
         .iter()
         .map(|(name, fields)| individual(name, fields))
