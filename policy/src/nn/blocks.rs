@@ -101,10 +101,11 @@ impl StepEncoder {
     }
 
     /// `steps`: (B,) timestep inputs (the integer DDPM step, or c_noise for EDM/CTM). The sinusoids are
-    /// computed in f32, as every activation is: c_noise reaches +-1000, where bf16 cannot even tell
-    /// neighbouring integers apart.
+    /// computed in f32 whatever the network's precision (c_noise reaches +-1000, where bf16 cannot even tell
+    /// neighbouring integers apart), then given the activations' dtype (f64 in the gradient tests).
     pub fn forward(&self, steps: &Tensor) -> Result<Tensor> {
-        let e = sinusoidal_embedding(&steps.to_dtype(DType::F32)?, self.dim)?;
+        let e = sinusoidal_embedding(&steps.to_dtype(DType::F32)?, self.dim)?
+            .to_dtype(self.l1.activation_dtype())?;
         self.l2.forward(&mish(&self.l1.forward(&e)?)?)
     }
 }

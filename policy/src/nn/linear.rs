@@ -21,6 +21,12 @@ impl Linear {
         self.0.weight()
     }
 
+    /// The dtype of the activations the layer takes and gives: its bias's (a weight may be stored narrower,
+    /// `store::frozen_builder`; a bias never is).
+    pub fn activation_dtype(&self) -> candle_core::DType {
+        self.0.bias().unwrap_or(self.0.weight()).dtype()
+    }
+
     /// x: (B, in) -> (B, out).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let weight = self.0.weight();
