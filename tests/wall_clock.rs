@@ -249,6 +249,10 @@ fn a_comparison_across_the_delayed_link_runs_every_method_there_and_says_so() {
         serde_json::from_str(&std::fs::read_to_string(out.join("cp1.json")).unwrap()).unwrap();
     assert_eq!(summary["link"]["delay_ms"], 20.0, "{summary}");
     assert_eq!(summary["clock"], "real", "{summary}");
+    assert!(
+        report.with_extension("rrd").is_file(),
+        "the plots beside the report"
+    );
     let report = std::fs::read_to_string(report).unwrap();
     assert!(
         report.contains("with 20 ms (+ up to 0 ms jitter) each way")

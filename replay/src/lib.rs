@@ -6,10 +6,12 @@
 //! - [`review`]: a dataset's episodes written as rerun recordings to look at;
 //! - [`drive`]: a recorded episode played to the robot over the bus (`replay run --bus`);
 //! - [`verify`]: our reader over every episode, and an independent pyarrow check of the layout;
-//! - [`bag`]: the robot's topics as a ROS 2 bag in MCAP (`replay bag`).
+//! - [`bag`]: the robot's topics as a ROS 2 bag in MCAP (`replay bag`);
+//! - [`figure`]: figures (points, bars) as rerun recordings, for `stack compare`'s plots.
 
 pub mod bag;
 pub mod drive;
+pub mod figure;
 pub mod recorder;
 pub mod review;
 pub mod rrd;

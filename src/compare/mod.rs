@@ -13,6 +13,7 @@ use policy::sampler::SamplerKind;
 
 use crate::eval::{self, EvalArgs, EvalClock, EvalSummary, Scenes};
 
+mod plots;
 mod report;
 mod training;
 

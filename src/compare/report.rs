@@ -40,7 +40,7 @@ pub(super) fn wall_clock_table(rows: &[(Method, EvalSummary)]) -> String {
     md
 }
 
-/// The whole report; also written to `--report` when given.
+/// The whole report; also written to `--report` when given, with its plots beside it (`plots`).
 pub(super) fn report(args: &CompareArgs, rows: &[(Method, EvalSummary)]) -> Result<String> {
     let mut md = format!(
         "# Consistency Policy against its teacher and the DDPM baseline: `{}`\n\n",
@@ -91,6 +91,7 @@ pub(super) fn report(args: &CompareArgs, rows: &[(Method, EvalSummary)]) -> Resu
     md += &regenerate(args);
     if let Some(path) = &args.report {
         std::fs::write(path, &md).with_context(|| format!("writing {}", path.display()))?;
+        super::plots::write(&path.with_extension("rrd"), rows)?;
     }
     Ok(md)
 }

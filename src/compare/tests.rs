@@ -317,3 +317,35 @@ fn a_summary_is_reused_only_for_the_same_settings() {
     );
     assert_eq!(methods(&a).len(), 5);
 }
+
+#[test]
+fn the_plots_beside_the_report_open_in_rerun_with_a_point_per_method() {
+    let (cp1, mut wall) = row(SamplerKind::Cp1, 0.98, 6.0);
+    wall.wall_clock = Some(WallClockTiming {
+        obs_to_action_ms: Percentiles::of(&[100.0, 101.0]),
+        tool_jerk_mm: Some(executor::timing::PathJerk {
+            at_switches: 21.0,
+            within_chunks: 28.0,
+            peak_at_switches: 30.0,
+            rows: 100,
+        }),
+        ..Default::default()
+    });
+    let ddim = row(SamplerKind::Ddim, 0.5, 80.0);
+    let tmp = tempfile::tempdir().unwrap();
+    let path = super::plots::write(&tmp.path().join("report.rrd"), &[(cp1, wall), ddim]).unwrap();
+    let listing =
+        replay::verify::rrd_with_rerun_cli(&path, &replay::verify::default_rerun()).unwrap();
+    for entity in [
+        "about",
+        "success_vs_latency/cp1",
+        "success_vs_latency/ddim",
+        "tool_jerk/cp1",
+    ] {
+        assert!(listing.contains(entity), "{entity} missing:\n{listing}");
+    }
+    assert!(
+        !listing.contains("tool_jerk/ddim"),
+        "no wall-clock jerk for DDIM here"
+    );
+}
