@@ -79,6 +79,16 @@ fn row(sampler: SamplerKind, success: f64, p50: f64) -> (Method, EvalSummary) {
     (method, summary)
 }
 
+/// A tool path rougher within chunks than at switches.
+fn jerk() -> executor::timing::PathJerk {
+    executor::timing::PathJerk {
+        at_switches: 21.0,
+        within_chunks: 28.0,
+        peak_at_switches: 30.0,
+        rows: 100,
+    }
+}
+
 #[test]
 fn the_wall_clock_table_reports_latency_underruns_and_jerk() {
     let (method, mut summary) = row(SamplerKind::Cp1, 1.0, 6.0);
@@ -92,12 +102,7 @@ fn the_wall_clock_table_reports_latency_underruns_and_jerk() {
             p99: 101.0,
             max: 101.0,
         }),
-        tool_jerk_mm: Some(executor::timing::PathJerk {
-            at_switches: 21.0,
-            within_chunks: 28.0,
-            peak_at_switches: 30.0,
-            rows: 100,
-        }),
+        tool_jerk_mm: Some(jerk()),
         ..Default::default()
     });
     let md = wall_clock_table(&[(method, summary)]);
@@ -323,12 +328,7 @@ fn the_plots_beside_the_report_open_in_rerun_with_a_point_per_method() {
     let (cp1, mut wall) = row(SamplerKind::Cp1, 0.98, 6.0);
     wall.wall_clock = Some(WallClockTiming {
         obs_to_action_ms: Percentiles::of(&[100.0, 101.0]),
-        tool_jerk_mm: Some(executor::timing::PathJerk {
-            at_switches: 21.0,
-            within_chunks: 28.0,
-            peak_at_switches: 30.0,
-            rows: 100,
-        }),
+        tool_jerk_mm: Some(jerk()),
         ..Default::default()
     });
     let ddim = row(SamplerKind::Ddim, 0.5, 80.0);
