@@ -275,7 +275,9 @@ pub fn eval_rolling(out: &std::path::Path, episodes: &str, extra: &[&str]) -> Pr
 /// server and that the daemons held the robot.
 pub fn kill_the_policy_server_mid_rollout(mut eval: Proc) -> serde_json::Value {
     let pid = eval.child().id();
-    std::thread::sleep(Duration::from_millis(1500));
+    // Soon after the episode opened: lock-stepped, a whole `lift_cube` rollout of the committed student now
+    // takes well under 1.5 s of wall time, so a later kill can come after the episode succeeded.
+    std::thread::sleep(Duration::from_millis(300));
     let servers = children_named(pid, "policy");
     assert_eq!(servers.len(), 1, "one policy server: {servers:?}");
     let killed = Command::new("kill")
