@@ -181,9 +181,7 @@ impl ConvTranspose1d {
             Some(wt)
                 if cpu_f32::inference_with_weight(x, wt) && skinny::suits(wt.dtype(), b * l) =>
             {
-                let xt = cpu_f32::with_slice(&rows, |v: &[f32]| v.to_vec())?;
-                let zt = skinny::matmul_tensor(wt, &xt, b * l)?;
-                Tensor::from_vec(zt, (c_out * k, b * l), x.device())?.t()?
+                skinny::rows_times_transposed(&rows, wt)?
             }
             _ => {
                 rows.matmul(&cpu_f32::widened(&self.params.weight, x)?.reshape((c_in, c_out * k))?)?

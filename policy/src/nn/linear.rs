@@ -32,10 +32,7 @@ impl Linear {
         let weight = self.0.weight();
         if let [rows, _] = *x.dims() {
             if cpu_f32::inference_with_weight(x, weight) && skinny::suits(weight.dtype(), rows) {
-                let xt = cpu_f32::with_slice(x, |v: &[f32]| v.to_vec())?;
-                let yt = skinny::matmul_tensor(weight, &xt, rows)?;
-                // skinny gives (out, rows); the layer's output is (rows, out).
-                let y = Tensor::from_vec(yt, (weight.dim(0)?, rows), x.device())?.t()?;
+                let y = skinny::rows_times_transposed(x, weight)?;
                 return match self.0.bias() {
                     Some(bias) => y.broadcast_add(bias),
                     None => Ok(y),

@@ -116,6 +116,15 @@ pub fn matmul_tensor(weight: &Tensor, xt: &[f32], n: usize) -> Result<Vec<f32>> 
     Ok(y)
 }
 
+/// `rows W^T` as a tensor (n x m): the layers whose input rows are the kernel's columns (a linear layer's
+/// batch, a transposed convolution's positions), `rows` an f32 CPU tensor (n x k) and `weight` (m x k).
+pub fn rows_times_transposed(rows: &Tensor, weight: &Tensor) -> Result<Tensor> {
+    let n = rows.dim(0)?;
+    let y = cpu_f32::with_slice(rows, |xt: &[f32]| matmul_tensor(weight, xt, n))??;
+    // The kernel gives (m, n).
+    Tensor::from_vec(y, (weight.dim(0)?, n), rows.device())?.t()
+}
+
 /// y (m x n, row-major) = W (m x k, row-major) times X, where X is given transposed: `xt` (n x k, row-major,
 /// one column of X per row). Panics if a slice is shorter than its shape says (a programming error, not input).
 pub fn matmul_wide<W: WeightElem>(
