@@ -192,7 +192,7 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
         let half = sample_consistency(&low, &edm, &obs, &sample_cfg, 1, &mut rng::seeded(9))?;
         let change = (&full - half)?.abs()?.max_all()?.to_scalar::<f32>()?;
         cp1_reduced.push(ReducedPrecision {
-            dtype: format!("{dtype:?}").to_lowercase(),
+            dtype: crate::device::dtype_name(dtype),
             timing,
             max_abs_change: change,
         });
@@ -251,7 +251,7 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
     for weights in WEIGHT_PRECISIONS {
         match &encoder {
             Some(_) => cp1_end_to_end.push((
-                format!("{weights:?}").to_lowercase(),
+                crate::device::dtype_name(weights),
                 end_to_end_cp1(
                     cfg,
                     &student_vars,

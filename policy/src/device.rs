@@ -32,6 +32,11 @@ pub fn parse_dtype(name: &str) -> Result<DType> {
     }
 }
 
+/// A dtype as `--dtype` spells it (`parse_dtype`'s inverse): `f32`, `bf16`, `f16`.
+pub fn dtype_name(dtype: DType) -> String {
+    format!("{dtype:?}").to_lowercase()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -43,5 +48,8 @@ mod tests {
         assert!(parse("cuda:x").is_err());
         assert_eq!(parse_dtype("bf16").unwrap(), DType::BF16);
         assert!(parse_dtype("f64").is_err());
+        for dtype in [DType::F32, DType::BF16, DType::F16] {
+            assert_eq!(parse_dtype(&dtype_name(dtype)).unwrap(), dtype);
+        }
     }
 }

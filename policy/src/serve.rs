@@ -187,7 +187,7 @@ impl PolicyServer {
 
     /// The weights' precision as `--dtype` spells it.
     fn dtype_name(&self) -> String {
-        format!("{:?}", self.dtype).to_lowercase()
+        crate::device::dtype_name(self.dtype)
     }
 
     pub fn model_id(&self) -> &str {

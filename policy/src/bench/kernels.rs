@@ -54,7 +54,7 @@ pub(super) fn bench_kernels(runs: usize, bar: &ProgressBar) -> Result<Vec<Kernel
                     crate::nn::skinny::matmul_tensor(&narrow, &xt, columns)?;
                     Ok(())
                 })?;
-                skinny_half.push((format!("{dtype:?}").to_lowercase(), timing));
+                skinny_half.push((crate::device::dtype_name(dtype), timing));
             }
             Ok(KernelTiming {
                 rows,

@@ -73,7 +73,7 @@ pub fn export(preset: &str, out: &Path, runs: usize) -> Result<()> {
     let mut ours = Vec::new();
     let mut outputs = HashMap::new();
     for weights in WEIGHT_PRECISIONS {
-        let name = format!("{weights:?}").to_lowercase();
+        let name = crate::device::dtype_name(weights);
         bar.set_message(name.clone());
         let net = ckpt.frozen_unet(weights, &dev)?;
         let encoder =
