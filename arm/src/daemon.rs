@@ -6,13 +6,14 @@ use std::time::Duration;
 use bus::liveliness::AliveToken;
 use bus::lockstep::DeferredCommands;
 use bus::msg::geometry_msgs::Pose as PoseMsg;
-use bus::msg::tidybot_msgs::{ArmCommand, ArmState, EpisodeEvent};
+use bus::msg::tidybot_msgs::{ArmCommand, ArmState, EpisodeEvent, Status};
 use bus::msg::Header;
 use bus::{BusError, Delivery, Node, Publisher, Qos, Subscriber, Time};
 use safety::{Guard, Stop};
 
 use crate::controller::{ArmConfig, ArmController};
 use crate::driver::{ArmDriver, ArmFeedback, DriverError};
+use crate::stop_meter::StopMeter;
 
 /// The name the daemon runs under (`<robot>/alive/arm`, `<robot>/status/arm`).
 pub const NODE_NAME: &str = "arm";
@@ -25,6 +26,7 @@ pub struct ArmDaemon<D: ArmDriver> {
     commands: Subscriber<ArmCommand>,
     deferred: DeferredCommands<ArmCommand>,
     state: Publisher<ArmState>,
+    stop_meter: StopMeter,
     _alive: AliveToken,
 }
 
@@ -44,6 +46,7 @@ impl<D: ArmDriver> ArmDaemon<D> {
             deferred: DeferredCommands::new(config.lockstep),
             state: node.publisher(&keys.arm_state(), Qos::STREAM)?,
             controller: ArmController::new(config),
+            stop_meter: StopMeter::default(),
             _alive: node.declare_alive()?,
             driver,
             node,
@@ -87,7 +90,10 @@ impl<D: ArmDriver> ArmDaemon<D> {
         self.controller.observe(&feedback);
         for received in self.deferred.due(self.commands.drain(), now) {
             let cmd = received.msg;
-            if !self.guard.admit(now, &received.key, &cmd.source) {
+            if !self
+                .guard
+                .admit(now, cmd.header.stamp, &received.key, &cmd.source)
+            {
                 continue;
             }
             match self.controller.check(&cmd) {
@@ -102,7 +108,9 @@ impl<D: ArmDriver> ArmDaemon<D> {
             }
         }
         let moving = self.controller.goal().is_some();
-        let stop = self.guard.stop(now, moving).map(|reason| match reason {
+        let reason = self.guard.stop(now, moving);
+        self.report_stop(reason, moving && reason.is_none(), &feedback);
+        let stop = reason.map(|reason| match reason {
             Stop::EStop => ArmState::MODE_ESTOP,
             Stop::ControllerLost | Stop::Watchdog => ArmState::MODE_HOLDING,
         });
@@ -111,6 +119,35 @@ impl<D: ArmDriver> ArmDaemon<D> {
             tracing::warn!("arm driver: {err}");
         }
         self.publish_state(now, &feedback);
+    }
+
+    /// Measures a stop on the reports the driver gives and, once the arm is at rest, says on status how long
+    /// it took and how far it went.
+    fn report_stop(&mut self, reason: Option<Stop>, tracking: bool, feedback: &ArmFeedback) {
+        let reason = reason.map(|r| match r {
+            Stop::EStop => "estop",
+            Stop::ControllerLost => "controller_lost",
+            Stop::Watchdog => "watchdog",
+        });
+        let tool = self
+            .controller
+            .measured_tool()
+            .map_or([0.0; 3], |p| p.position);
+        if let Some(report) = self.stop_meter.observe(reason, tracking, feedback, tool) {
+            let message = format!(
+                "stopped ({}) in {:.3} s, tool {:.1} mm",
+                report.reason,
+                report.time_s,
+                report.tool_travel_m * 1e3
+            );
+            self.guard.status().report_values(
+                feedback.stamp,
+                Status::OK,
+                "arm_stopped",
+                &message,
+                report.values(),
+            );
+        }
     }
 
     fn publish_state(&mut self, now: Time, feedback: &ArmFeedback) {

@@ -101,7 +101,10 @@ impl<D: BaseDriver> BaseDaemon<D> {
         self.controller.observe(&feedback);
         for received in self.deferred.due(self.commands.drain(), now) {
             let cmd = received.msg;
-            if !self.guard.admit(now, &received.key, &cmd.source) {
+            if !self
+                .guard
+                .admit(now, cmd.header.stamp, &received.key, &cmd.source)
+            {
                 continue;
             }
             match self.controller.check(&cmd) {

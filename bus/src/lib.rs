@@ -11,10 +11,12 @@
 //! - [`liveliness`]: who is alive; [`clock`]: where stamps come from ([`sim_clock`]: the simulator's).
 //! - [`lockstep`]: answering the simulated clock so results do not depend on load.
 //! - [`refusals`]: a router's count of what its access control refused, on its status.
+//! - [`delay_proxy`]: a TCP relay that delays or partitions a link (slow links and partitions in tests).
 
 pub mod acl;
 pub mod cdr;
 pub mod clock;
+pub mod delay_proxy;
 pub mod episode;
 mod error;
 pub mod keys;

@@ -14,6 +14,13 @@ pub struct Time {
 
 const NANOS_PER_SEC: i64 = 1_000_000_000;
 
+/// How far ahead of a receiver's clock an input may be stamped (s) and still be taken: one policy period
+/// covers clock rounding between synchronised hosts. Every input is computed from or commanded at a moment
+/// already past, so anything later is a fault (a host's clock stepped, a spoofed stamp) and is refused: taken
+/// in, it would make every real input after it look old or out of order. Daemons, executor and policy server
+/// all judge by it.
+pub const MAX_AHEAD_S: f64 = 0.1;
+
 impl Time {
     pub const ZERO: Time = Time { sec: 0, nanosec: 0 };
 

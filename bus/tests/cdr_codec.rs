@@ -291,3 +291,41 @@ fn type_hashes_of_standard_types_equal_those_ros_2_generates() {
         .collect();
     assert_eq!(ours.len(), bus::msg::ALL_TYPES.len());
 }
+
+#[test]
+fn the_fuzz_seed_corpus_holds_every_message_type_as_it_encodes_today() {
+    // fuzz/corpus/cdr_messages/: one file per type, its selector byte (the type's place in
+    // `for_each_example!`, as fuzz/fuzz_targets/cdr_messages.rs matches it) then the example's CDR bytes.
+    // FUZZ_SEEDS_WRITE=1 rewrites them after a change to the messages.
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fuzz/corpus/cdr_messages");
+    let write = std::env::var_os("FUZZ_SEEDS_WRITE").is_some();
+    let mut index = 0u8;
+    macro_rules! seed {
+        ($ty:ty, $value:expr) => {{
+            let value: $ty = $value;
+            let mut bytes = vec![index];
+            bytes.extend(cdr::encode(&value).unwrap());
+            let name = <$ty>::TYPE_NAME.rsplit('/').next().unwrap();
+            let path = dir.join(format!("{index:02}-{name}"));
+            if write {
+                std::fs::create_dir_all(&dir).unwrap();
+                std::fs::write(&path, &bytes).unwrap();
+            }
+            let committed = std::fs::read(&path).unwrap_or_else(|e| {
+                panic!("{}: {e} (FUZZ_SEEDS_WRITE=1 writes it)", path.display())
+            });
+            assert_eq!(
+                committed,
+                bytes,
+                "{} is stale: FUZZ_SEEDS_WRITE=1 rewrites it",
+                path.display()
+            );
+            index += 1;
+        }};
+    }
+    for_each_example!(seed);
+    assert_eq!(
+        index, 15,
+        "fuzz/fuzz_targets/cdr_messages.rs picks among 15 types"
+    );
+}

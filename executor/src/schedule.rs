@@ -26,9 +26,9 @@ pub enum Refusal {
     FromTheFuture,
 }
 
-/// How far ahead of the executor's clock a chunk's stamp may be (s): one policy period covers clock
-/// rounding between hosts; a chunk is computed from an observation already taken, so never more.
-pub const MAX_AHEAD_S: f64 = 0.1;
+/// How far ahead of the executor's clock a chunk's stamp may be (s): a chunk is computed from an observation
+/// already taken.
+pub use bus::time::MAX_AHEAD_S;
 /// The shortest and longest row period a chunk may have (s).
 pub const MIN_DT_S: f64 = 1e-3;
 pub const MAX_DT_S: f64 = 10.0;

@@ -161,10 +161,17 @@ impl Checkpoint {
 
     /// What network the checkpoint in `dir` is and its full policy config (`config.json`), without its weights.
     pub fn read_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
-        let meta: CheckpointMeta = read_json(&dir.join("config.json"))?;
+        let path = dir.join("config.json");
+        let meta: CheckpointMeta = read_json(&path)?;
         if meta.format_version != FORMAT_VERSION {
             return Err(CheckpointError::Version(meta.format_version));
         }
+        meta.config
+            .validate()
+            .map_err(|e| CheckpointError::Corrupt {
+                path,
+                reason: e.to_string(),
+            })?;
         Ok(meta)
     }
 

@@ -140,7 +140,9 @@ impl PolicyConfig {
         }
     }
 
-    fn validate(&self) -> Result<(), ConfigError> {
+    /// Whether a network can be built from this config: run on every parse, checkpoints' included, so a
+    /// bad file is refused with a reason instead of panicking deep in the tensor library.
+    pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |m: String| Err(ConfigError::Invalid(m));
         let levels = self.unet.down_dims.len();
         if levels == 0 {

@@ -31,9 +31,8 @@ use crate::lead::ChunkLead;
 use crate::planner::ChunkPlanner;
 use crate::sampler::{flag_value, InitialNoise, SamplerKind};
 
-/// How far ahead of this machine's clock a camera frame may be stamped (s): clock rounding between the
-/// robot and this machine, never more.
-pub const MAX_AHEAD_S: f64 = 0.1;
+/// How far ahead of this machine's clock a camera frame may be stamped (s).
+pub use bus::time::MAX_AHEAD_S;
 
 /// Name of the server's node (`<robot>/alive/policy`, `<robot>/status/policy`).
 pub const NODE_NAME: &str = "policy";

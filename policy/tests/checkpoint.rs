@@ -158,6 +158,18 @@ fn corrupt_and_incomplete_checkpoints_are_clear_errors() {
         Checkpoint::load(&dir, &DEV),
         Err(CheckpointError::Corrupt { .. })
     ));
+    // a config that parses but names no buildable network (it panicked in the tensor library at load)
+    let good = std::fs::read_to_string(dir.join("config.json")).unwrap();
+    for (field, bad) in [("down_dims", "[]"), ("n_groups", "0"), ("kernel_size", "4")] {
+        let mut meta: serde_json::Value = serde_json::from_str(&good).unwrap();
+        meta["config"]["unet"][field] = serde_json::from_str(bad).unwrap();
+        std::fs::write(dir.join("config.json"), meta.to_string()).unwrap();
+        let err = Checkpoint::load(&dir, &DEV).err().unwrap().to_string();
+        assert!(
+            err.contains("config.json") && err.contains("unet."),
+            "{field}: {err}"
+        );
+    }
     // garbage config
     std::fs::write(dir.join("config.json"), "{ not json").unwrap();
     let err = Checkpoint::load(&dir, &DEV).err().unwrap();

@@ -65,10 +65,29 @@ impl Guard {
         events
     }
 
-    /// Whether a command that arrived on `key` and says it is from `source` counts; if not, says why on the
-    /// status topic. The key's last element is who sent it, as the router authenticated it (only that
-    /// identity may publish there), so a `source` that names anyone else is refused.
-    pub fn admit(&mut self, now: Time, key: &str, source: &str) -> bool {
+    /// Whether a command stamped `stamp` that arrived on `key` and says it is from `source` counts; if not,
+    /// says why on the status topic. The key's last element is who sent it, as the router authenticated it
+    /// (only that identity may publish there), so a `source` that names anyone else is refused. On the robot's
+    /// clock (`now`, the driver's report), a command from the future or older than
+    /// [`crate::MAX_COMMAND_AGE_S`] is refused too.
+    pub fn admit(&mut self, now: Time, stamp: Time, key: &str, source: &str) -> bool {
+        let age = now.seconds_since(stamp);
+        if age < -bus::time::MAX_AHEAD_S {
+            let message = format!(
+                "command from `{source}` stamped {:.3} s ahead of the robot's clock: ignored",
+                -age
+            );
+            self.status.warn(now, "command_from_the_future", &message);
+            return false;
+        }
+        if age > crate::MAX_COMMAND_AGE_S {
+            let message = format!(
+                "command from `{source}` is {age:.3} s old (at most {} s): ignored",
+                crate::MAX_COMMAND_AGE_S
+            );
+            self.status.warn(now, "stale_command", &message);
+            return false;
+        }
         if bus::Keys::command_source(key) != Some(source) {
             let message = format!("command on `{key}` says it is from `{source}`: ignored");
             self.status.warn(now, "source_mismatch", &message);

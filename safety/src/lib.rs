@@ -24,3 +24,9 @@ pub use watchdog::Watchdog;
 
 /// The watchdog period of docs/spec/stack.md: 2.5 policy periods.
 pub const COMMAND_TIMEOUT_S: f64 = 0.25;
+
+/// The oldest a command may be, on the robot's clock, when a daemon takes it (s). Commands held up by a
+/// network partition arrive together once it heals; applying them would replay motion the controller asked
+/// for long ago. Two watchdog periods: by then the daemon has stopped for want of them, and the controller's
+/// next fresh command resumes.
+pub const MAX_COMMAND_AGE_S: f64 = 2.0 * COMMAND_TIMEOUT_S;

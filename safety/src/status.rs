@@ -27,6 +27,18 @@ impl StatusReporter {
 
     /// Reports `code` (machine-readable) with a message for people.
     pub fn report(&mut self, now: Time, level: u8, code: &str, message: &str) {
+        self.report_values(now, level, code, message, Vec::new());
+    }
+
+    /// [`Self::report`] with measured values beside the count (e.g. how long a stop took).
+    pub fn report_values(
+        &mut self,
+        now: Time,
+        level: u8,
+        code: &str,
+        message: &str,
+        mut values: Vec<KeyValue>,
+    ) {
         let entry = self.counts.entry(code.to_string()).or_insert((0, None));
         entry.0 += 1;
         let due = entry
@@ -42,10 +54,16 @@ impl StatusReporter {
             node: self.node.clone(),
             code: code.to_string(),
             message: message.to_string(),
-            values: vec![KeyValue {
-                key: "count".into(),
-                value: entry.0.to_string(),
-            }],
+            values: {
+                values.insert(
+                    0,
+                    KeyValue {
+                        key: "count".into(),
+                        value: entry.0.to_string(),
+                    },
+                );
+                values
+            },
         };
         if let Err(err) = self.publisher.publish(&mut status) {
             tracing::warn!("cannot publish status: {err}");

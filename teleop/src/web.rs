@@ -50,18 +50,32 @@ enum ClientMessage {
     Estop { engage: bool },
 }
 
-/// The station and the clock the page's samples are stamped on.
-struct Web {
+/// What answers the page's WebSocket: the station and the clock the page's samples are stamped on. Every
+/// text frame goes through [`Web::handle`] (public so the fuzz target in `fuzz/` drives exactly this).
+pub struct Web {
     station: Station,
     start: Instant,
 }
 
 impl Web {
-    fn now_ms(&self) -> f64 {
+    pub fn new(station: Station) -> Self {
+        Self {
+            station,
+            start: Instant::now(),
+        }
+    }
+
+    pub fn station(&mut self) -> &mut Station {
+        &mut self.station
+    }
+
+    /// The clock the page stamps its samples on (ms since the server started).
+    pub fn now_ms(&self) -> f64 {
         self.start.elapsed().as_secs_f64() * 1e3
     }
 
-    fn handle(&mut self, text: &str) -> serde_json::Value {
+    /// The reply to one text frame; anything malformed is counted and answered with an error.
+    pub fn handle(&mut self, text: &str) -> serde_json::Value {
         let message: ClientMessage = match serde_json::from_str(text) {
             Ok(m) => m,
             Err(e) => {
@@ -230,10 +244,7 @@ impl WebTeleop {
         task: &str,
         first_seed: u64,
     ) -> Result<Self> {
-        let station: Shared = Arc::new(Mutex::new(Web {
-            station: Station::new(node, task, first_seed)?,
-            start: Instant::now(),
-        }));
+        let station: Shared = Arc::new(Mutex::new(Web::new(Station::new(node, task, first_seed)?)));
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(1)
             .enable_all()

@@ -3,7 +3,6 @@
 //! that makes a slow link where the kernel has no netem.
 
 mod bench;
-mod delay_proxy;
 mod echo;
 mod soak;
 
@@ -33,7 +32,7 @@ enum Command {
     /// image and a small command, back to back and paced like a control loop, as a table.
     Bench(bench::BenchArgs),
     /// Relay TCP with a one-way delay and jitter each way (a slow link where the kernel has no netem).
-    DelayProxy(delay_proxy::DelayProxyArgs),
+    DelayProxy(bus::delay_proxy::DelayProxyArgs),
 }
 
 fn main() -> Result<()> {
@@ -43,7 +42,7 @@ fn main() -> Result<()> {
         Command::Recv(a) => soak::recv(a),
         Command::Echo(a) => echo::echo(a),
         Command::Bench(a) => bench::run(a),
-        Command::DelayProxy(a) => delay_proxy::serve(&a),
+        Command::DelayProxy(a) => bus::delay_proxy::serve(&a),
     }
 }
 

@@ -3,6 +3,10 @@
 //! the router it connects to (`--connect` the node to the proxy, the proxy to the router), it delays what
 //! the node sends and what it receives alike. Bytes keep their order: a byte read later is never released
 //! earlier, so the jitter stretches gaps rather than reordering a stream.
+//!
+//! It can also partition the link: while `held` is set nothing crosses (in either direction) and bytes pile
+//! up, to be delivered in order once it clears, as TCP delivers its backlog when a partition heals. The
+//! fault-injection tests use that to show no command held up by a partition moves the robot afterwards.
 
 use std::io::{Read, Write};
 use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};
@@ -43,15 +47,20 @@ struct Link {
     delay: Duration,
     jitter_s: f64,
     seed: u64,
+    held: Arc<AtomicBool>,
 }
 
 impl Link {
     /// Copies `from` to `to`, each read released `delay + U(0, jitter)` after it arrived, in order.
     fn relay(self, mut from: TcpStream, mut to: TcpStream) {
         let (tx, rx) = mpsc::channel::<(Instant, Vec<u8>)>();
+        let held = self.held.clone();
         let writer = std::thread::spawn(move || {
             for (due, bytes) in rx {
                 std::thread::sleep(due.saturating_duration_since(Instant::now()));
+                while held.load(Ordering::Relaxed) {
+                    std::thread::sleep(Duration::from_millis(2));
+                }
                 if to.write_all(&bytes).is_err() {
                     break;
                 }
@@ -84,6 +93,15 @@ impl Link {
 
 /// Accepts and relays until `stop` (or `max_seconds`).
 pub fn run(args: &DelayProxyArgs, stop: &AtomicBool) -> Result<()> {
+    run_partitionable(args, stop, Arc::new(AtomicBool::new(false)))
+}
+
+/// As [`run`], holding every byte back while `held` is set (a partition) and releasing them in order after.
+pub fn run_partitionable(
+    args: &DelayProxyArgs,
+    stop: &AtomicBool,
+    held: Arc<AtomicBool>,
+) -> Result<()> {
     let listener =
         TcpListener::bind(args.listen).with_context(|| format!("listening on {}", args.listen))?;
     listener.set_nonblocking(true)?;
@@ -119,6 +137,7 @@ pub fn run(args: &DelayProxyArgs, stop: &AtomicBool) -> Result<()> {
             delay: Duration::from_secs_f64(args.delay_ms.max(0.0) / 1e3),
             jitter_s: args.jitter_ms.max(0.0) / 1e3,
             seed: args.seed ^ (connections << 1 | direction),
+            held: held.clone(),
         };
         let (c2, u2) = (client.try_clone()?, upstream.try_clone()?);
         let (up, down) = (link(0), link(1));
@@ -131,7 +150,7 @@ pub fn run(args: &DelayProxyArgs, stop: &AtomicBool) -> Result<()> {
 
 /// Runs until SIGTERM/SIGINT.
 pub fn serve(args: &DelayProxyArgs) -> Result<()> {
-    let stop: Arc<AtomicBool> = bus::shutdown::on_terminate()?;
+    let stop: Arc<AtomicBool> = crate::shutdown::on_terminate()?;
     run(args, &stop)
 }
 

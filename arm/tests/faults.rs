@@ -1,0 +1,120 @@
+//! Commands the arm daemon must not carry out although they are well formed and from the controller in
+//! charge: stamped in the future (a host's clock stepped, a spoof), older than `safety::MAX_COMMAND_AGE_S`,
+//! or held up by a network partition (a loopback TCP proxy between the controller and the router) and
+//! delivered when it heals.
+
+mod common;
+
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use bus::delay_proxy::{run_partitionable, DelayProxyArgs};
+use bus::msg::geometry_msgs::Pose as PoseMsg;
+use bus::Time;
+use common::*;
+
+fn assert_still(before: &[f64; 7], after: &[f64; 7], what: &str) {
+    for i in 0..7 {
+        assert!(
+            (after[i] - before[i]).abs() < 1e-6,
+            "joint {} moved {} rad: {what}",
+            i + 1,
+            after[i] - before[i]
+        );
+    }
+}
+
+fn position(p: &PoseMsg) -> [f64; 3] {
+    [p.position.x, p.position.y, p.position.z]
+}
+
+#[test]
+fn commands_stamped_in_the_future_or_long_ago_are_refused_and_counted() {
+    let s = setup();
+    let start = s.latest();
+    let target = pre_grasp(&start.tool_pose);
+    let clock = s.teleop.as_ref().unwrap().0.clock().clone();
+    for (offset_s, why) in [
+        (3600.0, "an hour ahead"),
+        (0.3, "0.3 s ahead"),
+        (-1.0, "a second old"),
+    ] {
+        for _ in 0..6 {
+            let mut cmd = tool_command(target, [1.0, 0.0, 0.0, 0.0]);
+            cmd.header.stamp = Time::from_secs_f64(clock.now().as_secs_f64() + offset_s);
+            s.cmd.publish_stamped(&cmd).unwrap();
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        std::thread::sleep(Duration::from_millis(100));
+        assert_still(&start.position, &s.latest().position, why);
+    }
+    let codes = s.codes();
+    for code in ["command_from_the_future", "stale_command"] {
+        assert!(codes.iter().any(|c| c == code), "no `{code}` in {codes:?}");
+    }
+    // Freshly stamped, the same command is carried out.
+    s.stream(
+        &tool_command(target, [1.0, 0.0, 0.0, 0.0]),
+        Duration::from_secs(3),
+    );
+    assert!(distance(&s.latest().tool_pose, target) < 0.005);
+}
+
+#[test]
+fn commands_held_up_by_a_partition_do_not_move_the_arm_once_it_heals() {
+    let held = Arc::new(AtomicBool::new(false));
+    let stop_proxy = Arc::new(AtomicBool::new(false));
+    let proxy_port = bus::session::free_loopback_port().unwrap();
+    let (h, stop) = (held.clone(), stop_proxy.clone());
+    let s = setup_full(None, false, move |router| {
+        let args = DelayProxyArgs {
+            listen: SocketAddr::from(([127, 0, 0, 1], proxy_port)),
+            upstream: SocketAddr::from(([127, 0, 0, 1], router)),
+            delay_ms: 0.0,
+            jitter_ms: 0.0,
+            seed: 0,
+            max_seconds: 120.0,
+        };
+        std::thread::spawn(move || run_partitionable(&args, &stop, h));
+        proxy_port
+    });
+    let home = s.latest().tool_pose;
+    let q = [1.0, 0.0, 0.0, 0.0];
+    let a = pre_grasp(&home);
+    // Through the proxy the controller drives the arm as ever.
+    s.stream(&tool_command(a, q), Duration::from_secs(3));
+    let at_a = s.latest();
+    assert!(
+        distance(&at_a.tool_pose, a) < 0.005,
+        "not at {a:?} through the proxy"
+    );
+    // The link goes down; the controller asks for another pose for 0.6 s and then gives up.
+    held.store(true, Ordering::Relaxed);
+    let b = [a[0], a[1] + 0.2, a[2]];
+    s.stream(&tool_command(b, q), Duration::from_millis(600));
+    std::thread::sleep(Duration::from_millis(700));
+    let before = s.latest();
+    assert_still(&at_a.position, &before.position, "during the partition");
+    // It heals: every held command arrives, all older than the daemon takes.
+    held.store(false, Ordering::Relaxed);
+    std::thread::sleep(Duration::from_millis(1000));
+    let after = s.latest();
+    assert_still(
+        &before.position,
+        &after.position,
+        "after the partition healed",
+    );
+    assert!(
+        distance(&after.tool_pose, a) < 0.005,
+        "moved toward {b:?}: at {:?}",
+        position(&after.tool_pose)
+    );
+    let codes = s.codes();
+    assert!(
+        codes.iter().any(|c| c == "stale_command"),
+        "the held commands never arrived: {codes:?}"
+    );
+    stop_proxy.store(true, Ordering::Relaxed);
+}
