@@ -7,6 +7,7 @@ scripts/setup-system.sh
 scripts/setup-python.sh
 scripts/setup-lerobot.sh >/dev/null   # the real lerobot package, in a venv outside the clone (tests/lerobot.rs)
 cargo fmt --all --check
+cargo fmt --manifest-path fuzz/Cargo.toml --check   # the fuzz targets: their own workspace (fuzz/README.md)
 cargo clippy --workspace --all-targets --locked -- -D warnings
 scripts/check-laptop-deps.sh
 # No file-level import cycle in any crate (the checker first checks itself).
@@ -24,3 +25,8 @@ bare="$({ git grep -nE '\b(stack|policy|robot|dependencies)\.md' -- '*.rs' || tr
 # (policy/src/memory.rs): the learning tests train networks, and without it every tensor faults its pages in
 # again (policy/tests/learning.rs: 141 s -> 84 s on a busy machine).
 MALLOC_MMAP_THRESHOLD_=33554432 MALLOC_TRIM_THRESHOLD_=2147483647 cargo test --workspace --locked
+# Every fuzz target from its committed seed corpus, briefly (a smoke: it builds, and nothing it reaches in that
+# time crashes); FUZZ_SECONDS=0 skips it. Longer runs and their figures: fuzz/README.md.
+if [ "${FUZZ_SECONDS:-60}" != 0 ]; then
+  scripts/fuzz.sh "${FUZZ_SECONDS:-60}"
+fi

@@ -12,6 +12,7 @@ use std::time::Duration;
 
 use bus::delay_proxy::{run_partitionable, DelayProxyArgs};
 use bus::msg::geometry_msgs::Pose as PoseMsg;
+use bus::msg::tidybot_msgs::{ArmState, EStop};
 use bus::Time;
 use common::*;
 
@@ -117,4 +118,84 @@ fn commands_held_up_by_a_partition_do_not_move_the_arm_once_it_heals() {
         "the held commands never arrived: {codes:?}"
     );
     stop_proxy.store(true, Ordering::Relaxed);
+}
+
+/// Floods `key` with `message` from node `policy` as fast as it can until the returned flag is set; the
+/// thread returns how many it sent.
+fn flood<M: bus::Message + Clone>(
+    s: &Setup,
+    key: &str,
+    message: M,
+    qos: bus::Qos,
+) -> (Arc<AtomicBool>, std::thread::JoinHandle<u64>) {
+    let node = bus::Node::open("policy", &s.client).unwrap();
+    let publisher = node.publisher::<M>(key, qos).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    let thread = std::thread::spawn(move || {
+        let _node = node;
+        let mut message = message;
+        let mut sent = 0u64;
+        while !flag.load(Ordering::Relaxed) {
+            if publisher.publish(&mut message).is_ok() {
+                sent += 1;
+            }
+        }
+        sent
+    });
+    (stop, thread)
+}
+
+#[test]
+fn a_real_estop_gets_through_a_flood_of_resets_on_its_key_at_once() {
+    // Anyone may engage, so anyone may flood the engage key; what floods it (resets, which it ignores) must
+    // not crowd out the operator's engage.
+    let s = setup_with(None, true);
+    let teleop = &s.teleop.as_ref().unwrap().0;
+    let keys = teleop.keys().clone();
+    let states = teleop
+        .subscriber::<ArmState>(&keys.arm_state(), bus::Delivery::Fifo(4096))
+        .unwrap();
+    let spoof = EStop {
+        engaged: false,
+        source: "policy".into(),
+        ..Default::default()
+    };
+    let (stop, flooding) = flood(&s, &keys.estop(), spoof, bus::Qos::COMMAND);
+    std::thread::sleep(Duration::from_millis(500));
+    let engage = teleop
+        .publisher::<EStop>(&keys.estop(), bus::Qos::ESTOP)
+        .unwrap();
+    states.drain();
+    let pressed = std::time::Instant::now();
+    engage
+        .publish(&mut EStop {
+            engaged: true,
+            source: "teleop".into(),
+            ..Default::default()
+        })
+        .unwrap();
+    let honoured = loop {
+        let state = states
+            .recv_timeout(Duration::from_secs(2))
+            .expect("arm state flows");
+        if state.msg.mode == ArmState::MODE_ESTOP {
+            break state.arrived - pressed;
+        }
+        assert!(
+            pressed.elapsed() < Duration::from_secs(2),
+            "the e-stop never took"
+        );
+    };
+    stop.store(true, Ordering::Relaxed);
+    let rate = flooding.join().unwrap() as f64 / (pressed.elapsed().as_secs_f64() + 0.5);
+    eprintln!("e-stop honoured {honoured:?} after the press, under a flood of {rate:.0} resets/s");
+    assert!(rate > 2000.0, "a flood of only {rate:.0}/s");
+    // The daemon checks the latch every period (10 ms) and publishes the state that says so in that period;
+    // the rest is the flooded router and two loaded cores (22-42 ms measured with a fuzzer on one of them).
+    // An engage crowded out of a first-come inbox, as before, never takes at all.
+    assert!(
+        honoured < Duration::from_millis(100),
+        "the e-stop took {honoured:?} under a flood of {rate:.0} resets/s"
+    );
 }

@@ -110,6 +110,17 @@ impl Node {
         Subscriber::declare(&self.session, key, delivery)
     }
 
+    /// A subscriber whose [`Delivery::NewestPerKey`] inbox keeps the newest samples of each class
+    /// `class_of` names (e.g. the e-stop's engages apart from everything else on its key).
+    pub fn subscriber_classed<M: Message>(
+        &self,
+        key: &str,
+        delivery: Delivery,
+        class_of: fn(&crate::Received<M>) -> &str,
+    ) -> Result<Subscriber<M>, BusError> {
+        Subscriber::declare_classed(&self.session, key, delivery, class_of)
+    }
+
     /// Serves requests on `key` (poll it with [`Service::try_next`]).
     pub fn service<Req: Message + Default, Rep: Message>(
         &self,

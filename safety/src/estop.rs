@@ -25,8 +25,17 @@ pub struct EStopLatch {
 impl EStopLatch {
     pub fn new(node: &Node) -> Result<Self, BusError> {
         let keys = node.keys();
-        let estop = node.subscriber(&keys.estop(), Delivery::Fifo(32))?;
-        let reset = node.subscriber(&keys.estop_reset(), Delivery::Fifo(32))?;
+        // Anyone may publish on the engage key, so a flood there (of resets, which it ignores) must never
+        // push out or crowd out a real engage: the newest few of each kind are kept apart.
+        let estop =
+            node.subscriber_classed::<EStop>(&keys.estop(), Delivery::NewestPerKey(4), |r| {
+                if r.msg.engaged {
+                    "engage"
+                } else {
+                    "not an engage"
+                }
+            })?;
+        let reset = node.subscriber(&keys.estop_reset(), Delivery::Latest(4))?;
         // Asked before this node answers itself: only the others know what happened before it started.
         let engaged = engaged_elsewhere(node)?;
         if let Some(e) = &engaged {
@@ -98,8 +107,8 @@ impl EStopSwitch {
     pub fn new(node: &Node) -> Result<Self, BusError> {
         let keys = node.keys();
         Ok(Self {
-            engage: node.publisher(&keys.estop(), Qos::COMMAND)?,
-            reset: node.publisher(&keys.estop_reset(), Qos::COMMAND)?,
+            engage: node.publisher(&keys.estop(), Qos::ESTOP)?,
+            reset: node.publisher(&keys.estop_reset(), Qos::ESTOP)?,
         })
     }
 

@@ -44,6 +44,13 @@ impl Qos {
         priority: Priority::InteractiveHigh,
         express: true,
     };
+    /// The e-stop: reliable, unbatched, and alone on the highest priority, so no flood of commands or
+    /// anything else on a link can queue ahead of it.
+    pub const ESTOP: Qos = Qos {
+        congestion: CongestionControl::Block,
+        priority: Priority::RealTime,
+        express: true,
+    };
     /// State and chunk streams: every sample delivered.
     pub const STREAM: Qos = Qos {
         congestion: CongestionControl::Block,
@@ -200,7 +207,18 @@ impl<M: Message> Subscriber<M> {
         key: &str,
         delivery: Delivery,
     ) -> Result<Self, BusError> {
-        let inbox = Arc::new(Inbox::keyed(delivery, |r: &Received<M>| r.key.as_str()));
+        Self::declare_classed(session, key, delivery, |r: &Received<M>| r.key.as_str())
+    }
+
+    /// As [`Self::declare`], [`Delivery::NewestPerKey`] keeping the newest of each class `class_of` names
+    /// instead of each key (the e-stop: engages never pushed out by a flood of anything else).
+    pub(crate) fn declare_classed(
+        session: &zenoh::Session,
+        key: &str,
+        delivery: Delivery,
+        class_of: fn(&Received<M>) -> &str,
+    ) -> Result<Self, BusError> {
+        let inbox = Arc::new(Inbox::keyed(delivery, class_of));
         let stats = Arc::new(StreamStats::default());
         let burst = BurstLog::new(Duration::from_secs(1));
         let expected_encoding = encoding_of::<M>().to_string();
