@@ -199,3 +199,37 @@ fn a_real_estop_gets_through_a_flood_of_resets_on_its_key_at_once() {
         "the e-stop took {honoured:?} under a flood of {rate:.0} resets/s"
     );
 }
+
+#[test]
+fn the_controller_flooding_its_own_key_is_taken_once_a_period_and_still_drives() {
+    // A controller gone wrong sends its target as fast as it can: the daemon takes its newest command once
+    // a control period (counting the rest as superseded, unchecked) and the arm still goes where they say.
+    let s = setup_with(None, true);
+    let home = s.latest().tool_pose;
+    let target = pre_grasp(&home);
+    let teleop = &s.teleop.as_ref().unwrap().0;
+    let key = teleop.keys().arm_cmd_from("teleop").unwrap();
+    let node = bus::Node::open("teleop", &s.client).unwrap();
+    let publisher = node
+        .publisher::<bus::msg::tidybot_msgs::ArmCommand>(&key, bus::Qos::COMMAND)
+        .unwrap();
+    let started = std::time::Instant::now();
+    let mut sent = 0u64;
+    let mut cmd = tool_command(target, [1.0, 0.0, 0.0, 0.0]);
+    // 2 kHz, twenty per control period: what the loop can be buried in while the link keeps up (a flood
+    // the link cannot carry arrives late, and late commands are refused as stale).
+    while started.elapsed() < Duration::from_secs(3) {
+        publisher.publish(&mut cmd).unwrap();
+        sent += 1;
+        std::thread::sleep(Duration::from_micros(500));
+    }
+    let rate = sent as f64 / started.elapsed().as_secs_f64();
+    assert!(rate > 1000.0, "a flood of only {rate:.0}/s");
+    let error = distance(&s.latest().tool_pose, target);
+    let codes = s.codes();
+    assert!(
+        error < 0.005,
+        "{error} m from the target under its own flood of {rate:.0}/s: {codes:?}"
+    );
+    assert!(codes.iter().any(|c| c == "superseded"), "{codes:?}");
+}

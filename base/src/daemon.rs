@@ -99,7 +99,8 @@ impl<D: BaseDriver> BaseDaemon<D> {
             }
         }
         self.controller.observe(&feedback);
-        for received in self.deferred.due(self.commands.drain(), now) {
+        let due = self.deferred.due(self.commands.drain(), now);
+        for received in self.guard.newest_per_source(now, due) {
             let cmd = received.msg;
             if !self
                 .guard

@@ -2,7 +2,7 @@
 //! way: is this command from the controller, and must the robot stop now (and why).
 
 use bus::msg::tidybot_msgs::EpisodeEvent;
-use bus::{BusError, Node, Time};
+use bus::{BusError, Node, Received, Time};
 
 use crate::{Authority, EStopLatch, StatusReporter, Watchdog};
 
@@ -102,6 +102,31 @@ impl Guard {
         );
         self.status.warn(now, "not_controller", &message);
         false
+    }
+
+    /// Of the commands due in one control period, each source's newest (in arrival order): an older one from
+    /// the same source would be replaced by it within the period anyway, so checking it (IK for the arm)
+    /// is work a flood from the controller itself could bury the loop in. How many were passed over is
+    /// said on status (`superseded`) with the count.
+    pub fn newest_per_source<M>(
+        &mut self,
+        now: Time,
+        commands: Vec<Received<M>>,
+    ) -> Vec<Received<M>> {
+        let total = commands.len();
+        let mut newest: Vec<Received<M>> = Vec::with_capacity(total);
+        for received in commands {
+            newest.retain(|kept| kept.key != received.key);
+            newest.push(received);
+        }
+        let superseded = total - newest.len();
+        if superseded > 0 {
+            let message = format!(
+                "{superseded} commands superseded within one control period: only each source's newest is taken"
+            );
+            self.status.warn(now, "superseded", &message);
+        }
+        newest
     }
 
     /// A command passed every check.
