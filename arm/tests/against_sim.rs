@@ -3,7 +3,7 @@
 
 mod common;
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -102,7 +102,7 @@ fn killing_the_controller_makes_the_arm_hold() {
 
 #[test]
 fn a_clock_stepped_back_an_hour_still_stops_the_arm_on_silence() {
-    let step = Arc::new(AtomicBool::new(false));
+    let step = Arc::new(AtomicI64::new(0));
     let s = setup_with(Some(step.clone()), false);
     let home = s.latest().tool_pose;
     let target = [home.position.x, home.position.y - 0.3, home.position.z];
@@ -110,7 +110,7 @@ fn a_clock_stepped_back_an_hour_still_stops_the_arm_on_silence() {
     s.stream(&tool_command(target, q), Duration::from_millis(400));
     // The driver's clock steps back an hour as the controller goes quiet: the watchdog, on the daemon's
     // own clock, fires all the same.
-    step.store(true, Ordering::Relaxed);
+    step.store(-HOUR_S, Ordering::Relaxed);
     let silent = std::time::Instant::now();
     let held_after = loop {
         let state = s.latest();

@@ -233,3 +233,37 @@ fn the_controller_flooding_its_own_key_is_taken_once_a_period_and_still_drives()
     );
     assert!(codes.iter().any(|c| c == "superseded"), "{codes:?}");
 }
+
+#[test]
+fn a_robot_clock_stepped_an_hour_either_way_mid_motion_holds_the_arm_and_says_why() {
+    // The controller's commands keep coming, stamped on its own (correct) clock; the robot's clock jumps.
+    // Forward, every command looks an hour old; back, an hour ahead: either way none is taken, and the arm
+    // holds within the watchdog period instead of following commands it cannot place in time.
+    for (step_s, code) in [
+        (HOUR_S, "stale_command"),
+        (-HOUR_S, "command_from_the_future"),
+    ] {
+        let step = Arc::new(std::sync::atomic::AtomicI64::new(0));
+        let s = setup_with(Some(step.clone()), false);
+        let home = s.latest().tool_pose;
+        let target = [home.position.x, home.position.y + 0.3, home.position.z];
+        let cmd = tool_command(target, home.orientation.to_xyzw());
+        s.stream(&cmd, Duration::from_millis(300));
+        step.store(step_s, Ordering::Relaxed);
+        s.stream(&cmd, Duration::from_millis(1200));
+        let held = s.latest();
+        std::thread::sleep(Duration::from_millis(200));
+        let later = s.latest();
+        assert_eq!(later.mode, ArmState::MODE_HOLDING, "step {step_s} s");
+        assert_still(&held.position, &later.position, "commands kept coming");
+        assert!(
+            distance(&later.tool_pose, target) > 0.02,
+            "went on to the target"
+        );
+        let codes = s.codes();
+        assert!(
+            codes.iter().any(|c| c == code),
+            "step {step_s} s: {codes:?}"
+        );
+    }
+}

@@ -1,6 +1,6 @@
 //! What the arm daemon tests share: the simulator as the router, the arm daemon on a thread, a controller.
 #![allow(dead_code)]
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -61,21 +61,20 @@ impl Drop for Setup {
     }
 }
 
-/// The simulator's driver with its stamps stepped back an hour once `step` is set (a clock fault).
-pub struct SteppedBack {
+/// The simulator's driver with its stamps stepped by `step_s` seconds (0: not stepped; a clock fault).
+pub struct SteppedClock {
     pub inner: SimArmDriver,
-    pub step: Arc<AtomicBool>,
+    pub step_s: Arc<AtomicI64>,
 }
 
-pub const HOUR: Duration = Duration::from_secs(3600);
+pub const HOUR_S: i64 = 3600;
 
-impl ArmDriver for SteppedBack {
+impl ArmDriver for SteppedClock {
     fn next_feedback(&mut self, timeout: Duration) -> Result<Option<ArmFeedback>, DriverError> {
         let mut feedback = self.inner.next_feedback(timeout)?;
-        if self.step.load(Ordering::Relaxed) {
-            if let Some(f) = &mut feedback {
-                f.stamp = bus::Time::from_secs_f64(f.stamp.as_secs_f64() - HOUR.as_secs_f64());
-            }
+        let step = self.step_s.load(Ordering::Relaxed);
+        if let Some(f) = &mut feedback {
+            f.stamp = bus::Time::from_secs_f64(f.stamp.as_secs_f64() + step as f64);
         }
         Ok(feedback)
     }
@@ -94,16 +93,16 @@ pub fn setup() -> Setup {
     setup_with(None, false)
 }
 
-/// With `step_back`: the daemon's driver steps its clock back an hour when the flag is set. `alone`: no
-/// other test of this file runs meanwhile.
-pub fn setup_with(step_back: Option<Arc<AtomicBool>>, alone: bool) -> Setup {
-    setup_full(step_back, alone, |port| port)
+/// With `clock_step`: the daemon's driver steps its stamps by that many seconds whenever it is set. `alone`:
+/// no other test of this file runs meanwhile.
+pub fn setup_with(clock_step: Option<Arc<AtomicI64>>, alone: bool) -> Setup {
+    setup_full(clock_step, alone, |port| port)
 }
 
 /// As [`setup_with`], the controller `teleop` reaching the router at the port `teleop_port` gives for the
 /// router's (a proxy's, to put a faulty link between them).
 pub fn setup_full(
-    step_back: Option<Arc<AtomicBool>>,
+    clock_step: Option<Arc<AtomicI64>>,
     alone: bool,
     teleop_port: impl FnOnce(u16) -> u16,
 ) -> Setup {
@@ -122,14 +121,14 @@ pub fn setup_full(
     let daemon = std::thread::spawn(move || {
         let node = Node::open("arm", &daemon_session).unwrap();
         let driver = SimArmDriver::new(&node).unwrap();
-        match step_back {
+        match clock_step {
             None => ArmDaemon::new(node, driver, ArmConfig::default(), "teleop")
                 .unwrap()
                 .run(&flag),
-            Some(step) => {
-                let driver = SteppedBack {
+            Some(step_s) => {
+                let driver = SteppedClock {
                     inner: driver,
-                    step,
+                    step_s,
                 };
                 ArmDaemon::new(node, driver, ArmConfig::default(), "teleop")
                     .unwrap()
