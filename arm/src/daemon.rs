@@ -125,16 +125,11 @@ impl<D: ArmDriver> ArmDaemon<D> {
     /// Measures a stop on the reports the driver gives and, once the arm is at rest, says on status how long
     /// it took and how far it went.
     fn report_stop(&mut self, reason: Option<Stop>, tracking: bool, feedback: &ArmFeedback) {
-        let reason = reason.map(|r| match r {
-            Stop::EStop => "estop",
-            Stop::ControllerLost => "controller_lost",
-            Stop::Watchdog => "watchdog",
-        });
-        let tool = self
-            .controller
-            .measured_tool()
-            .map_or([0.0; 3], |p| p.position);
-        if let Some(report) = self.stop_meter.observe(reason, tracking, feedback, tool) {
+        let Some(tool) = self.controller.measured_tool() else {
+            return;
+        };
+        let reason = reason.map(Stop::code);
+        if let Some(report) = self.stop_meter.observe(reason, tracking, feedback, &tool) {
             let message = format!(
                 "stopped ({}) in {:.3} s, tool {:.1} mm",
                 report.reason,

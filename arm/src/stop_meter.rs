@@ -5,6 +5,7 @@
 
 use bus::msg::diagnostic_msgs::KeyValue;
 use bus::Time;
+use urdf::Pose;
 
 use crate::driver::ArmFeedback;
 
@@ -58,7 +59,7 @@ struct Stopping {
     started: Time,
     joints: [f64; 7],
     speed: [f64; 7],
-    tool: [f64; 3],
+    tool: Pose,
     travel: [f64; 7],
 }
 
@@ -84,14 +85,14 @@ impl Default for StopMeter {
 impl StopMeter {
     /// One period: `stopping` is why a stop is ordered in this period (the guard orders it while the arm
     /// still has a goal, then holds it without one), `tracking` whether the arm follows a goal again (the
-    /// stop is over), `tool` where the tool is at the measured joints. Returns the report in the period the
+    /// stop is over), `tool` the tool pose at the measured joints. Returns the report in the period the
     /// arm comes to rest.
     pub fn observe(
         &mut self,
         stopping: Option<&'static str>,
         tracking: bool,
         feedback: &ArmFeedback,
-        tool: [f64; 3],
+        tool: &Pose,
     ) -> Option<StopReport> {
         if tracking {
             self.phase = Phase::Free;
@@ -112,7 +113,7 @@ impl StopMeter {
                         started: feedback.stamp,
                         joints: feedback.joints,
                         speed: feedback.velocities.map(f64::abs),
-                        tool,
+                        tool: *tool,
                         travel: [0.0; 7],
                     }))
                 };
@@ -130,7 +131,7 @@ impl StopMeter {
                     time_s: feedback.stamp.seconds_since(s.started),
                     joint_travel_rad: s.travel,
                     joint_speed_rad_s: s.speed,
-                    tool_travel_m: distance(&tool, &s.tool),
+                    tool_travel_m: tool.distance_to(&s.tool),
                 };
                 self.phase = Phase::Done;
                 Some(report)
@@ -140,17 +141,17 @@ impl StopMeter {
     }
 }
 
-fn distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).powi(2))
-        .sum::<f64>()
-        .sqrt()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A tool pose at `x` on the x axis.
+    fn tool(x: f64) -> Pose {
+        Pose {
+            position: [x, 0.0, 0.0],
+            quaternion: [0.0, 0.0, 0.0, 1.0],
+        }
+    }
 
     fn at(t: f64, q0: f64, v0: f64) -> ArmFeedback {
         ArmFeedback {
@@ -166,7 +167,7 @@ mod tests {
         // Joint 1 at 1 rad/s braking at 4 rad/s^2: 0.25 s and 0.125 rad.
         let mut meter = StopMeter::default();
         assert_eq!(
-            meter.observe(None, true, &at(0.0, 0.0, 1.0), [0.0; 3]),
+            meter.observe(None, true, &at(0.0, 0.0, 1.0), &tool(0.0)),
             None
         );
         let (dt, a) = (0.01, 4.0);
@@ -177,7 +178,7 @@ mod tests {
             let q = if v > 0.0 { t - a * t * t / 2.0 } else { 0.125 };
             // Ordered once; the periods after hold without a goal and without a new order.
             let order = (k == 0).then_some("estop");
-            report = report.or(meter.observe(order, false, &at(1.0 + t, q, v), [q, 0.0, 0.0]));
+            report = report.or(meter.observe(order, false, &at(1.0 + t, q, v), &tool(q)));
         }
         let report = report.expect("a report once at rest");
         assert_eq!(report.reason, "estop");
@@ -187,7 +188,7 @@ mod tests {
         assert!((report.tool_travel_m - 0.125).abs() < 1e-9);
         // Still stopped: one report per stop.
         assert_eq!(
-            meter.observe(Some("estop"), false, &at(2.0, 0.125, 0.0), [0.0; 3]),
+            meter.observe(Some("estop"), false, &at(2.0, 0.125, 0.0), &tool(0.0)),
             None
         );
     }
@@ -196,18 +197,18 @@ mod tests {
     fn a_stop_ordered_at_rest_or_lifted_before_rest_reports_nothing() {
         let mut meter = StopMeter::default();
         assert_eq!(
-            meter.observe(Some("watchdog"), false, &at(0.0, 0.0, 0.0), [0.0; 3]),
+            meter.observe(Some("watchdog"), false, &at(0.0, 0.0, 0.0), &tool(0.0)),
             None
         );
         assert_eq!(
-            meter.observe(None, false, &at(0.1, 0.0, 0.0), [0.0; 3]),
+            meter.observe(None, false, &at(0.1, 0.0, 0.0), &tool(0.0)),
             None
         );
         let mut meter = StopMeter::default();
-        meter.observe(Some("watchdog"), false, &at(0.0, 0.0, 1.0), [0.0; 3]);
-        meter.observe(None, true, &at(0.01, 0.01, 1.0), [0.0; 3]);
+        meter.observe(Some("watchdog"), false, &at(0.0, 0.0, 1.0), &tool(0.0));
+        meter.observe(None, true, &at(0.01, 0.01, 1.0), &tool(0.0));
         assert_eq!(
-            meter.observe(None, false, &at(0.02, 0.02, 0.0), [0.0; 3]),
+            meter.observe(None, false, &at(0.02, 0.02, 0.0), &tool(0.0)),
             None
         );
     }

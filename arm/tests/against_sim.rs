@@ -3,12 +3,12 @@
 
 mod common;
 
-use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
+use std::sync::atomic::{AtomicI64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
 use bus::msg::tidybot_msgs::{ArmCommand, ArmState};
-use bus::{Delivery, Node, Qos};
+use bus::{Delivery, Qos};
 use common::*;
 #[test]
 fn a_commanded_tool_pose_is_reached_within_5_mm_in_3_s() {
@@ -207,33 +207,17 @@ fn a_flood_from_another_source_does_not_starve_the_controller_in_charge() {
     let s = setup_with(None, true);
     let home = s.latest().tool_pose;
     let target = pre_grasp(&home);
-    let flooder = Node::open("policy", &s.client).unwrap();
-    let states = flooder
-        .subscriber::<ArmState>(&flooder.keys().arm_state(), Delivery::Fifo(4096))
+    let teleop = &s.teleop.as_ref().unwrap().0;
+    let states = teleop
+        .subscriber::<ArmState>(&teleop.keys().arm_state(), Delivery::Fifo(4096))
         .unwrap();
-    let flood = flooder
-        .publisher::<ArmCommand>(
-            &flooder.keys().arm_cmd_from("policy").unwrap(),
-            Qos::COMMAND,
-        )
-        .unwrap();
-    let stop = Arc::new(AtomicBool::new(false));
-    let flooding = {
-        let stop = stop.clone();
-        let mut spoof = tool_command(
-            [home.position.x, home.position.y, home.position.z + 0.2],
-            [1.0, 0.0, 0.0, 0.0],
-        );
-        spoof.source = "policy".into();
-        std::thread::spawn(move || {
-            let mut sent = 0u64;
-            while !stop.load(Ordering::Relaxed) {
-                flood.publish(&mut spoof).unwrap();
-                sent += 1;
-            }
-            sent
-        })
-    };
+    let mut spoof = tool_command(
+        [home.position.x, home.position.y, home.position.z + 0.2],
+        [1.0, 0.0, 0.0, 0.0],
+    );
+    spoof.source = "policy".into();
+    let key = teleop.keys().arm_cmd_from("policy").unwrap();
+    let (stop, flooding) = flood(&s, &key, spoof, Qos::COMMAND);
     let started = std::time::Instant::now();
     s.stream(
         &tool_command(target, [1.0, 0.0, 0.0, 0.0]),

@@ -120,32 +120,6 @@ fn commands_held_up_by_a_partition_do_not_move_the_arm_once_it_heals() {
     stop_proxy.store(true, Ordering::Relaxed);
 }
 
-/// Floods `key` with `message` from node `policy` as fast as it can until the returned flag is set; the
-/// thread returns how many it sent.
-fn flood<M: bus::Message + Clone>(
-    s: &Setup,
-    key: &str,
-    message: M,
-    qos: bus::Qos,
-) -> (Arc<AtomicBool>, std::thread::JoinHandle<u64>) {
-    let node = bus::Node::open("policy", &s.client).unwrap();
-    let publisher = node.publisher::<M>(key, qos).unwrap();
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    let thread = std::thread::spawn(move || {
-        let _node = node;
-        let mut message = message;
-        let mut sent = 0u64;
-        while !flag.load(Ordering::Relaxed) {
-            if publisher.publish(&mut message).is_ok() {
-                sent += 1;
-            }
-        }
-        sent
-    });
-    (stop, thread)
-}
-
 #[test]
 fn a_real_estop_gets_through_a_flood_of_resets_on_its_key_at_once() {
     // Anyone may engage, so anyone may flood the engage key; what floods it (resets, which it ignores) must

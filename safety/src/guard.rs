@@ -17,6 +17,17 @@ pub enum Stop {
     Watchdog,
 }
 
+impl Stop {
+    /// Its machine-readable name, as status reports say it (`estop`, `controller_lost`, `watchdog`).
+    pub fn code(self) -> &'static str {
+        match self {
+            Stop::EStop => "estop",
+            Stop::ControllerLost => "controller_lost",
+            Stop::Watchdog => "watchdog",
+        }
+    }
+}
+
 pub struct Guard {
     authority: Authority,
     estop: EStopLatch,
@@ -163,7 +174,7 @@ impl Guard {
         if !self.authority.controller_alive() {
             self.status.warn(
                 now,
-                "controller_lost",
+                Stop::ControllerLost.code(),
                 "the controlling process is gone: stopping",
             );
             return Some(Stop::ControllerLost);
@@ -171,7 +182,7 @@ impl Guard {
         if self.watchdog.expired(now) {
             self.status.warn(
                 now,
-                "watchdog",
+                Stop::Watchdog.code(),
                 "no command within the watchdog period (or no fresh stream since): stopping",
             );
             return Some(Stop::Watchdog);

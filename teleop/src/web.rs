@@ -65,10 +65,6 @@ impl Web {
         }
     }
 
-    pub fn station(&mut self) -> &mut Station {
-        &mut self.station
-    }
-
     /// The clock the page stamps its samples on (ms since the server started).
     pub fn now_ms(&self) -> f64 {
         self.start.elapsed().as_secs_f64() * 1e3

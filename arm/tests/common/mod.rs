@@ -241,3 +241,29 @@ pub fn pre_grasp(home: &PoseMsg) -> [f64; 3] {
         home.position.z - 0.15,
     ]
 }
+
+/// Floods `key` with `message` from node `policy` as fast as it can until the returned flag is set; the
+/// thread returns how many it sent.
+pub fn flood<M: bus::Message + Clone>(
+    s: &Setup,
+    key: &str,
+    message: M,
+    qos: bus::Qos,
+) -> (Arc<AtomicBool>, std::thread::JoinHandle<u64>) {
+    let node = bus::Node::open("policy", &s.client).unwrap();
+    let publisher = node.publisher::<M>(key, qos).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    let thread = std::thread::spawn(move || {
+        let _node = node;
+        let mut message = message;
+        let mut sent = 0u64;
+        while !flag.load(Ordering::Relaxed) {
+            if publisher.publish(&mut message).is_ok() {
+                sent += 1;
+            }
+        }
+        sent
+    });
+    (stop, thread)
+}
