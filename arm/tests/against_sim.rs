@@ -223,15 +223,17 @@ fn a_flood_from_another_source_does_not_starve_the_controller_in_charge() {
         &tool_command(target, [1.0, 0.0, 0.0, 0.0]),
         Duration::from_secs(3),
     );
+    let streamed = std::time::Instant::now();
     stop.store(true, Ordering::Relaxed);
     let rate = flooding.join().unwrap() as f64 / started.elapsed().as_secs_f64();
-    // How long since the daemon last applied one of the teleoperator's commands (sent every 50 ms), after
-    // the first half second: with every one applied, under 50 ms plus a control period or two (here about
-    // 0.04 s at a 22 kHz flood; with the oldest-first inbox of before, 0.33 s).
+    // How long since the daemon last applied one of the teleoperator's commands (sent every 50 ms), from
+    // half a second in to the stream's end (after it, the age grows as it should): with every one applied,
+    // under 50 ms plus a control period or two (here about 0.04 s at a 22 kHz flood; with the oldest-first
+    // inbox of before, 0.33 s).
     let mut ages: Vec<f64> = states
         .drain()
         .into_iter()
-        .filter(|r| r.arrived > started + Duration::from_millis(500))
+        .filter(|r| r.arrived > started + Duration::from_millis(500) && r.arrived < streamed)
         .map(|r| r.msg.command_age_s)
         .collect();
     ages.sort_by(f64::total_cmp);
