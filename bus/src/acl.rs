@@ -16,6 +16,7 @@ use serde_json::{json, Value};
 
 use crate::keys::{KeyError, Keys};
 use crate::pki::Role;
+use crate::ros2::Ros2;
 
 /// Identities that send commands in another's name: the executor plays the policy server's chunks on the
 /// robot, so its commands are the policy's (`source: policy`, on `<robot>/{base,arm}/cmd/policy`).
@@ -84,12 +85,31 @@ fn role_name(role: Role) -> String {
 }
 
 /// The `access_control` section for a router of the robot of `keys` whose clients are `identities` (whose
-/// names are key elements: `pki` issues no other).
-pub fn access_control(keys: &Keys, identities: &BTreeMap<String, Role>) -> Result<Value, KeyError> {
+/// names are key elements: `pki` issues no other). In ROS 2 mode (`ros2`) topics travel on rmw_zenoh's data
+/// keys, so each publishing grant covers its key's type and hash too; services stay on our keys.
+pub fn access_control(
+    keys: &Keys,
+    identities: &BTreeMap<String, Role>,
+    ros2: Option<Ros2>,
+) -> Result<Value, KeyError> {
     let robot = keys.robot();
-    let under =
-        |keys: &[&str]| -> Vec<String> { keys.iter().map(|k| format!("{robot}/{k}")).collect() };
-    let everything = vec![format!("{robot}/**")];
+    // Where samples on our key `key` travel (the type and hash of a ROS 2 data key are two elements).
+    let topic = |key: String| -> String {
+        match ros2 {
+            Some(r) => format!("{}/{key}/*/*", r.domain),
+            None => key,
+        }
+    };
+    let under = |keys: &[&str]| -> Vec<String> {
+        keys.iter().map(|k| topic(format!("{robot}/{k}"))).collect()
+    };
+    let mut everything = vec![format!("{robot}/**")];
+    let mut declarable = everything.clone();
+    if let Some(r) = ros2 {
+        everything.push(format!("{}/{robot}/**", r.domain));
+        declarable = everything.clone();
+        declarable.push(crate::ros2::graph::graph_key(r.domain));
+    }
     let mut rules = vec![
         rule(
             "declare",
@@ -101,7 +121,7 @@ pub fn access_control(keys: &Keys, identities: &BTreeMap<String, Role>) -> Resul
                 "liveliness_query",
             ],
             &["ingress", "egress"],
-            everything.clone(),
+            declarable,
         ),
         rule(
             "receive",
@@ -117,17 +137,20 @@ pub fn access_control(keys: &Keys, identities: &BTreeMap<String, Role>) -> Resul
         let name = role_name(role);
         let (calls, answers) = calls_and_answers(role);
         let mut role_rules = Vec::new();
-        let granted: [(&str, &[&str], &[&str]); 3] = [
-            ("publish", &["put", "delete"], publishes(role)),
-            ("call", &["query"], calls),
-            ("answer", &["reply"], answers),
+        let services = |keys: &[&str]| -> Vec<String> {
+            keys.iter().map(|k| format!("{robot}/{k}")).collect()
+        };
+        let granted: [(&str, &[&str], Vec<String>); 3] = [
+            ("publish", &["put", "delete"], under(publishes(role))),
+            ("call", &["query"], services(calls)),
+            ("answer", &["reply"], services(answers)),
         ];
         for (what, messages, keys) in granted {
             if keys.is_empty() {
                 continue;
             }
             let id = format!("{name}-{what}");
-            rules.push(rule(&id, messages, &["ingress"], under(keys)));
+            rules.push(rule(&id, messages, &["ingress"], keys));
             role_rules.push(id);
         }
         let members: Vec<&String> = identities
@@ -145,7 +168,7 @@ pub fn access_control(keys: &Keys, identities: &BTreeMap<String, Role>) -> Resul
             &id,
             &["put"],
             &["ingress"],
-            vec![format!("{robot}/status/{name}")],
+            vec![topic(format!("{robot}/status/{name}"))],
         ));
         let mut own = vec![id];
         let id = format!("own-estop-state-{name}");
@@ -166,7 +189,10 @@ pub fn access_control(keys: &Keys, identities: &BTreeMap<String, Role>) -> Resul
             );
             let mut commands = Vec::new();
             for source in sources {
-                commands.extend([keys.base_cmd_from(source)?, keys.arm_cmd_from(source)?]);
+                commands.extend([
+                    topic(keys.base_cmd_from(source)?),
+                    topic(keys.arm_cmd_from(source)?),
+                ]);
             }
             rules.push(rule(&id, &["put"], &["ingress"], commands));
             own.push(id);
@@ -213,7 +239,7 @@ mod tests {
             ("executor".to_string(), Role::Controller),
             ("viewer".to_string(), Role::Viewer),
         ]);
-        let acl = access_control(&Keys::default(), &ids).unwrap();
+        let acl = access_control(&Keys::default(), &ids, None).unwrap();
         assert_eq!(acl["default_permission"], "deny");
         let own_commands = |name: &str| -> Vec<String> {
             let rules = acl["rules"].as_array().unwrap();
@@ -230,6 +256,31 @@ mod tests {
         assert!(own_commands("executor").contains(&"tidybot/arm/cmd/policy".to_string()));
         assert!(own_commands("viewer").is_empty());
         // It parses as zenoh's own configuration.
+        let mut config = zenoh::Config::default();
+        config
+            .insert_json5("access_control", &acl.to_string())
+            .unwrap();
+    }
+
+    #[test]
+    fn in_ros_2_mode_topics_are_granted_on_their_data_keys_and_services_on_ours() {
+        let ids = BTreeMap::from([
+            ("teleop".to_string(), Role::Station),
+            ("sim".to_string(), Role::Driver),
+        ]);
+        let acl = access_control(&Keys::default(), &ids, Some(Ros2 { domain: 3 })).unwrap();
+        let keys_of = |id: &str| -> Vec<String> {
+            let rules = acl["rules"].as_array().unwrap();
+            let rule = rules.iter().find(|r| r["id"] == id).unwrap();
+            serde_json::from_value(rule["key_exprs"].clone()).unwrap()
+        };
+        assert!(
+            keys_of("own-commands-teleop").contains(&"3/tidybot/arm/cmd/teleop/*/*".to_string())
+        );
+        assert_eq!(keys_of("own-status-sim"), ["3/tidybot/status/sim/*/*"]);
+        assert!(keys_of("driver-publish").contains(&"3/tidybot/camera/*/image/*/*".to_string()));
+        assert!(keys_of("driver-answer").contains(&"tidybot/sim/reset".to_string()));
+        assert!(keys_of("declare").contains(&"@ros2_lv/3/**".to_string()));
         let mut config = zenoh::Config::default();
         config
             .insert_json5("access_control", &acl.to_string())

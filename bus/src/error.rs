@@ -24,6 +24,8 @@ pub enum BusError {
     Refused { key: String, reason: String },
     #[error("the reply from `{key}` does not decode: {reason}")]
     BadReply { key: String, reason: String },
+    #[error("ROS 2 mode: {0}")]
+    Ros2(String),
 }
 
 impl BusError {
@@ -65,4 +67,9 @@ pub enum SessionError {
     NoPkiDir,
     #[error(transparent)]
     Key(#[from] crate::keys::KeyError),
+    #[error(
+        "--ros2: `{0}` is not a ROS 2 name (letters, digits and `_`, not starting with a digit): the robot \
+         and node names become the ROS 2 namespace and node name"
+    )]
+    NotRosName(String),
 }

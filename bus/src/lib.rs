@@ -11,6 +11,7 @@
 //! - [`liveliness`]: who is alive; [`clock`]: where stamps come from ([`sim_clock`]: the simulator's).
 //! - [`lockstep`]: answering the simulated clock so results do not depend on load.
 //! - [`refusals`]: a router's count of what its access control refused, on its status.
+//! - [`ros2`]: rmw_zenoh's keys, attachment and graph tokens (`--ros2`), so ROS 2 nodes and ours meet;
 //! - [`delay_proxy`]: a TCP relay that delays or partitions a link (slow links and partitions in tests).
 
 pub mod acl;
@@ -30,6 +31,7 @@ pub mod percentiles;
 pub mod pki;
 pub mod pubsub;
 pub mod refusals;
+pub mod ros2;
 pub mod rotation;
 pub mod scratch_pki;
 pub mod security;

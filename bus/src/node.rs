@@ -10,8 +10,9 @@ use crate::liveliness::{AliveToken, AliveWatch};
 use crate::msg::Message;
 use crate::pubsub::{Delivery, Publisher, Qos, Subscriber};
 use crate::refusals::RefusalReport;
+use crate::ros2::presence::GraphNode;
 use crate::service::Service;
-use crate::session::SessionConfig;
+use crate::session::{SessionConfig, SessionError};
 
 pub struct Node {
     name: String,
@@ -20,6 +21,8 @@ pub struct Node {
     clock: Arc<dyn Clock>,
     /// A router's report of what its access control refused, on `<robot>/status/<name>`.
     refusals: Option<RefusalReport>,
+    /// In ROS 2 mode (`--ros2`): the node in ROS 2's graph, through which its topics are declared.
+    graph: Option<GraphNode>,
 }
 
 impl Node {
@@ -29,12 +32,24 @@ impl Node {
         // The name becomes a key element (`<robot>/alive/<name>`), so it obeys the same rules.
         keys.alive(name)?;
         let (session, enforcing) = config.open_enforcing(Some(name))?;
+        let graph = match config.ros2() {
+            Some(ros2) => {
+                for element in [keys.robot(), name] {
+                    if !crate::ros2::names::is_ros_name_element(element) {
+                        return Err(SessionError::NotRosName(element.to_string()).into());
+                    }
+                }
+                Some(GraphNode::declare(&session, ros2, keys.robot(), name)?)
+            }
+            None => None,
+        };
         let mut node = Self {
             name: name.to_string(),
             session,
             keys,
             clock: Arc::new(WallClock),
             refusals: None,
+            graph,
         };
         if enforcing {
             node.report_refusals()?;
@@ -48,6 +63,7 @@ impl Node {
             &self.name,
             &self.keys.status(&self.name)?,
             self.clock.clone(),
+            self.graph.as_ref(),
         )?);
         Ok(())
     }
@@ -99,7 +115,13 @@ impl Node {
     }
 
     pub fn publisher<M: Message>(&self, key: &str, qos: Qos) -> Result<Publisher<M>, BusError> {
-        Publisher::declare(&self.session, key, qos, self.clock.clone())
+        Publisher::declare(
+            &self.session,
+            key,
+            qos,
+            self.clock.clone(),
+            self.graph.as_ref(),
+        )
     }
 
     pub fn subscriber<M: Message>(
@@ -107,7 +129,7 @@ impl Node {
         key: &str,
         delivery: Delivery,
     ) -> Result<Subscriber<M>, BusError> {
-        Subscriber::declare(&self.session, key, delivery)
+        Subscriber::declare(&self.session, key, delivery, self.graph.as_ref())
     }
 
     /// A subscriber whose [`Delivery::NewestPerKey`] inbox keeps the newest samples of each class
@@ -118,7 +140,7 @@ impl Node {
         delivery: Delivery,
         class_of: fn(&crate::Received<M>) -> &str,
     ) -> Result<Subscriber<M>, BusError> {
-        Subscriber::declare_classed(&self.session, key, delivery, class_of)
+        Subscriber::declare_classed(&self.session, key, delivery, class_of, self.graph.as_ref())
     }
 
     /// Serves requests on `key` (poll it with [`Service::try_next`]).

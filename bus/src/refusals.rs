@@ -219,8 +219,10 @@ impl RefusalReport {
         node: &str,
         status_key: &str,
         clock: Arc<dyn Clock>,
+        graph: Option<&crate::ros2::presence::GraphNode>,
     ) -> Result<Self, BusError> {
-        let publisher = Publisher::<Status>::declare(&session, status_key, Qos::COMMAND, clock)?;
+        let publisher =
+            Publisher::<Status>::declare(&session, status_key, Qos::COMMAND, clock, graph)?;
         let (stop, stopped) = mpsc::channel();
         let node = node.to_string();
         let thread = std::thread::Builder::new()

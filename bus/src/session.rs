@@ -66,6 +66,18 @@ pub struct SessionConfig {
     /// The identity to authenticate as, issued in `--pki` (default: the node's own name).
     #[arg(long, value_name = "NAME")]
     pub identity: Option<String>,
+    /// Speak rmw_zenoh's format: topics on ROS 2 key expressions, in ROS 2's graph (`ros2 topic list`),
+    /// so ROS 2 nodes on `rmw_zenoh_cpp` and ours read each other. Every process of a robot must agree.
+    #[arg(long, env = "TIDYBOT_ROS2")]
+    pub ros2: bool,
+    /// The ROS 2 domain with `--ros2`.
+    #[arg(
+        long = "ros-domain",
+        value_name = "N",
+        env = "ROS_DOMAIN_ID",
+        default_value_t = 0
+    )]
+    pub ros_domain: u32,
 }
 
 impl Default for SessionConfig {
@@ -83,6 +95,11 @@ impl Default for SessionConfig {
             pki: std::env::var_os("TIDYBOT_PKI").map(PathBuf::from),
             insecure: std::env::var("TIDYBOT_INSECURE").is_ok_and(|v| truthy(&v)),
             identity: None,
+            ros2: std::env::var("TIDYBOT_ROS2").is_ok_and(|v| truthy(&v)),
+            ros_domain: std::env::var("ROS_DOMAIN_ID")
+                .ok()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(0),
         }
     }
 }
@@ -167,6 +184,13 @@ impl SessionConfig {
         self
     }
 
+    /// ROS 2 mode, if `--ros2`.
+    pub fn ros2(&self) -> Option<crate::ros2::Ros2> {
+        self.ros2.then_some(crate::ros2::Ros2 {
+            domain: self.ros_domain,
+        })
+    }
+
     /// Authenticating with the PKI in `dir`.
     pub fn with_pki(mut self, dir: impl Into<PathBuf>) -> Self {
         self.pki = Some(dir.into());
@@ -241,7 +265,8 @@ impl SessionConfig {
             }
             // The robot's router admits each identity to what its role may do, nothing else.
             if self.mode == Some(Mode::Router) {
-                let acl = crate::acl::access_control(&self.keys()?, &pki.identities()?)?;
+                let acl =
+                    crate::acl::access_control(&self.keys()?, &pki.identities()?, self.ros2())?;
                 set(&mut config, "access_control", acl.to_string())?;
                 // Its own admin space tells it what the access control refused (`crate::refusals`);
                 // no peer may query it (the access control admits no query on `@/**`).

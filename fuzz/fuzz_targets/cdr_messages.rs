@@ -1,6 +1,6 @@
 //! Every message type of the wire contract, decoded from untrusted bytes as a subscriber does (CDR, then the
-//! type's own invariants), and the 24-byte stream attachment. Whatever decodes must encode, and encode to
-//! bytes that decode to the same bytes again: a receiver can forward what it accepted.
+//! type's own invariants), and the stream attachment (rmw_zenoh's 33 bytes). Whatever decodes must encode,
+//! and encode to bytes that decode to the same bytes again: a receiver can forward what it accepted.
 #![no_main]
 
 use bus::msg::geometry_msgs::PoseStamped;

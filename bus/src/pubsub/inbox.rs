@@ -22,6 +22,13 @@ pub enum Delivery {
 pub const MAX_KEYS: usize = 16;
 
 impl Delivery {
+    /// How many samples it keeps of one key (a ROS 2 subscription's depth).
+    pub(crate) fn depth(self) -> usize {
+        match self {
+            Delivery::Fifo(n) | Delivery::Latest(n) | Delivery::NewestPerKey(n) => n.max(1),
+        }
+    }
+
     fn capacity(self) -> usize {
         match self {
             Delivery::Fifo(n) | Delivery::Latest(n) => n.max(1),

@@ -25,6 +25,8 @@ use crate::cdr::{self, DecodeError};
 use crate::clock::Clock;
 use crate::error::BusError;
 use crate::msg::Message;
+use crate::ros2::graph::{Durability, EntityKind, History, QosProfile, Reliability};
+use crate::ros2::presence::{Endpoint, GraphNode};
 
 /// How samples of a topic travel. Commands and the e-stop go on a higher priority than images (one priority
 /// is one pipeline in Zenoh, so a burst of images cannot delay a stop).
@@ -77,6 +79,23 @@ impl Qos {
         priority: Priority::Background,
         express: true,
     };
+
+    /// How a ROS 2 tool should read this publisher's QoS: what blocks never drops (reliable, every sample
+    /// kept); what drops is sensor data (best effort, the newest few, as rclcpp's `SensorDataQoS`).
+    fn ros2_profile(&self) -> QosProfile {
+        match self.congestion {
+            CongestionControl::Drop => QosProfile {
+                reliability: Reliability::BestEffort,
+                durability: Durability::Volatile,
+                history: History::KeepLast,
+                depth: 5,
+            },
+            _ => QosProfile {
+                history: History::KeepAll,
+                ..QosProfile::DEFAULT
+            },
+        }
+    }
 }
 
 /// How a CDR encoding with a type name starts, as Zenoh prints it.
@@ -90,9 +109,12 @@ pub fn encoding_of<M: Message>() -> Encoding {
 /// Publishes messages of one type on one key.
 pub struct Publisher<M: Message> {
     inner: zenoh::pubsub::Publisher<'static>,
+    /// Our key (in ROS 2 mode the data key differs).
+    key: String,
     clock: Arc<dyn Clock>,
     frame_id: String,
-    source_id: u64,
+    /// Its GID in every sample's attachment, and its graph token in ROS 2 mode.
+    endpoint: Endpoint,
     next_seq: AtomicU64,
     _type: PhantomData<fn(M)>,
 }
@@ -103,20 +125,34 @@ impl<M: Message> Publisher<M> {
         key: &str,
         qos: Qos,
         clock: Arc<dyn Clock>,
+        graph: Option<&GraphNode>,
     ) -> Result<Self, BusError> {
+        let (wire_key, endpoint) = match graph {
+            None => (key.to_string(), Endpoint::unlisted(meta::new_source_id())),
+            Some(g) => (
+                g.data_key(key, M::TYPE_NAME)?,
+                g.endpoint(
+                    EntityKind::Publisher,
+                    key,
+                    M::TYPE_NAME,
+                    &qos.ros2_profile(),
+                )?,
+            ),
+        };
         let inner = session
-            .declare_publisher(key.to_string())
+            .declare_publisher(wire_key.clone())
             .encoding(encoding_of::<M>())
             .congestion_control(qos.congestion)
             .priority(qos.priority)
             .express(qos.express)
             .wait()
-            .map_err(|e| BusError::zenoh("declare publisher", key, e))?;
+            .map_err(|e| BusError::zenoh("declare publisher", &wire_key, e))?;
         Ok(Self {
             inner,
+            key: key.to_string(),
             clock,
             frame_id: String::new(),
-            source_id: meta::new_source_id(),
+            endpoint,
             next_seq: AtomicU64::new(0),
             _type: PhantomData,
         })
@@ -129,7 +165,7 @@ impl<M: Message> Publisher<M> {
     }
 
     pub fn key(&self) -> &str {
-        self.inner.key_expr().as_str()
+        &self.key
     }
 
     /// Stamps the header with the clock's time (and the publisher's frame id if it has none), then sends.
@@ -171,14 +207,14 @@ impl<M: Message> Publisher<M> {
         let seq = self.next_seq.fetch_add(1, Ordering::Relaxed);
         let meta = StreamMeta {
             seq,
-            source_id: self.source_id,
+            source: self.endpoint.gid,
             sent: self.clock.now(),
         };
         self.inner
             .put(payload)
             .attachment(meta.to_bytes().to_vec())
             .wait()
-            .map_err(|e| BusError::zenoh("put", self.key(), e))?;
+            .map_err(|e| BusError::zenoh("put", self.inner.key_expr().as_str(), e))?;
         Ok(seq)
     }
 }
@@ -197,6 +233,7 @@ pub struct Received<M> {
 /// Receives messages of one type; never panics and never blocks Zenoh's receive thread.
 pub struct Subscriber<M: Message> {
     _inner: zenoh::pubsub::Subscriber<()>,
+    _endpoint: Endpoint,
     inbox: Arc<Inbox<Received<M>>>,
     stats: Arc<StreamStats>,
 }
@@ -206,8 +243,15 @@ impl<M: Message> Subscriber<M> {
         session: &zenoh::Session,
         key: &str,
         delivery: Delivery,
+        graph: Option<&GraphNode>,
     ) -> Result<Self, BusError> {
-        Self::declare_classed(session, key, delivery, |r: &Received<M>| r.key.as_str())
+        Self::declare_classed(
+            session,
+            key,
+            delivery,
+            |r: &Received<M>| r.key.as_str(),
+            graph,
+        )
     }
 
     /// As [`Self::declare`], [`Delivery::NewestPerKey`] keeping the newest of each class `class_of` names
@@ -217,29 +261,56 @@ impl<M: Message> Subscriber<M> {
         key: &str,
         delivery: Delivery,
         class_of: fn(&Received<M>) -> &str,
+        graph: Option<&GraphNode>,
     ) -> Result<Self, BusError> {
+        let (wire_key, endpoint) = match graph {
+            None => (key.to_string(), Endpoint::unlisted(meta::new_source_id())),
+            Some(g) => {
+                let profile = QosProfile {
+                    depth: delivery.depth(),
+                    ..QosProfile::DEFAULT
+                };
+                (
+                    g.data_key(key, M::TYPE_NAME)?,
+                    g.endpoint(EntityKind::Subscription, key, M::TYPE_NAME, &profile)?,
+                )
+            }
+        };
+        let ros2 = graph.is_some();
         let inbox = Arc::new(Inbox::keyed(delivery, class_of));
         let stats = Arc::new(StreamStats::default());
         let burst = BurstLog::new(Duration::from_secs(1));
         let expected_encoding = encoding_of::<M>().to_string();
         let (q, s) = (inbox.clone(), stats.clone());
         let inner = session
-            .declare_subscriber(key.to_string())
+            .declare_subscriber(wire_key.clone())
             .callback(
                 move |sample: Sample| match decode_sample::<M>(&sample, &expected_encoding) {
                     Ok(msg) => {
-                        let meta = sample
-                            .attachment()
-                            .and_then(|a| StreamMeta::from_bytes(&a.to_bytes()));
-                        match meta {
-                            Some(m) => s.sequence(m.source_id, m.seq),
-                            None => s.unsequenced(),
-                        }
+                        let meta = match sample.attachment() {
+                            None => {
+                                s.unsequenced();
+                                None
+                            }
+                            Some(a) => {
+                                let meta = StreamMeta::from_bytes(&a.to_bytes());
+                                match meta {
+                                    Some(m) => s.sequence(m.source, m.seq),
+                                    None => s.bad_attachment(),
+                                }
+                                meta
+                            }
+                        };
                         s.received();
+                        let wire = sample.key_expr().as_str();
+                        let key = match ros2 {
+                            true => crate::ros2::names::key_of_data_key(wire).unwrap_or(wire),
+                            false => wire,
+                        };
                         let item = Received {
                             msg,
                             meta,
-                            key: sample.key_expr().as_str().to_string(),
+                            key: key.to_string(),
                             arrived: Instant::now(),
                         };
                         if q.push(item) {
@@ -259,9 +330,10 @@ impl<M: Message> Subscriber<M> {
                 },
             )
             .wait()
-            .map_err(|e| BusError::zenoh("declare subscriber", key, e))?;
+            .map_err(|e| BusError::zenoh("declare subscriber", &wire_key, e))?;
         Ok(Self {
             _inner: inner,
+            _endpoint: endpoint,
             inbox,
             stats,
         })

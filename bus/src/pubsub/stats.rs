@@ -22,6 +22,10 @@ pub struct StatsSnapshot {
     pub unsequenced: u64,
     /// Decoded samples dropped because the reader fell behind (see [`crate::Delivery`]).
     pub dropped: u64,
+    /// Samples whose attachment is not rmw_zenoh's layout (a foreign or broken publisher): decoded and
+    /// counted, not gap-checked.
+    #[serde(default)]
+    pub bad_attachments: u64,
 }
 
 #[derive(Default)]
@@ -32,7 +36,8 @@ pub(crate) struct StreamStats {
     reordered: AtomicU64,
     unsequenced: AtomicU64,
     dropped: AtomicU64,
-    last_seq: Mutex<HashMap<u64, u64>>,
+    bad_attachments: AtomicU64,
+    last_seq: Mutex<HashMap<[u8; 16], u64>>,
 }
 
 fn bump(counter: &AtomicU64, n: u64) {
@@ -52,10 +57,13 @@ impl StreamStats {
     pub fn unsequenced(&self) {
         bump(&self.unsequenced, 1)
     }
+    pub fn bad_attachment(&self) {
+        bump(&self.bad_attachments, 1)
+    }
 
     /// Records sequence number `seq` from publisher `source`. The first sample seen from a publisher sets its
     /// baseline (a late joiner has lost nothing).
-    pub fn sequence(&self, source: u64, seq: u64) {
+    pub fn sequence(&self, source: [u8; 16], seq: u64) {
         let mut last = self.last_seq.lock().unwrap_or_else(|p| p.into_inner());
         match last.get(&source).copied() {
             None => {
@@ -78,6 +86,7 @@ impl StreamStats {
             reordered: get(&self.reordered),
             unsequenced: get(&self.unsequenced),
             dropped: get(&self.dropped),
+            bad_attachments: get(&self.bad_attachments),
         }
     }
 }
@@ -123,10 +132,10 @@ mod tests {
     fn gaps_and_reorders_are_counted_per_source() {
         let s = StreamStats::default();
         for seq in [5, 6, 9, 8, 10] {
-            s.sequence(1, seq);
+            s.sequence([1; 16], seq);
         }
-        s.sequence(2, 100);
-        s.sequence(2, 101);
+        s.sequence([2; 16], 100);
+        s.sequence([2; 16], 101);
         let snap = s.snapshot();
         assert_eq!(snap.lost, 2, "7 and 8 were missing when 9 arrived");
         assert_eq!(snap.reordered, 1, "8 came after 9");
