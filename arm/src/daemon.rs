@@ -60,17 +60,21 @@ impl<D: ArmDriver> ArmDaemon<D> {
     }
 
     fn driver_report(&mut self) -> Option<ArmFeedback> {
-        let problem = match self.driver.next_feedback(Duration::from_millis(200)) {
+        let (code, message) = match self.driver.next_feedback(Duration::from_millis(200)) {
             Ok(Some(f)) => return Some(f),
-            Ok(None) => ("driver_silent", "no report from the arm driver"),
-            Err(DriverError::NotFinite) => ("driver_not_finite", "the arm driver reported NaN"),
+            Ok(None) => ("driver_silent", "no report from the arm driver".to_string()),
+            Err(DriverError::NotFinite) => (
+                "driver_not_finite",
+                "the arm driver reported NaN".to_string(),
+            ),
+            Err(err @ DriverError::Report(_)) => ("driver_report", err.to_string()),
             Err(err) => {
                 tracing::warn!("arm driver: {err}");
                 return None;
             }
         };
         let now = self.node.clock().now();
-        self.guard.status().warn(now, problem.0, problem.1);
+        self.guard.status().warn(now, code, &message);
         None
     }
 

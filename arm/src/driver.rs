@@ -1,6 +1,6 @@
 //! The hardware boundary of the arm daemon: joint feedback in, joint position targets (and the gripper) out,
-//! once per control period. The simulator's driver is the only backend so far; a Kortex low-level driver
-//! implements the same trait.
+//! once per control period: the simulator's ([`SimArmDriver`]), or ros2_control's on a real Gen3
+//! ([`crate::ros2_driver::Ros2ArmDriver`]).
 
 use std::time::Duration;
 
@@ -23,6 +23,8 @@ pub enum DriverError {
     Bus(#[from] BusError),
     #[error("arm driver report is not finite")]
     NotFinite,
+    #[error("arm driver report: {0}")]
+    Report(String),
 }
 
 pub trait ArmDriver {

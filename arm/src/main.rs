@@ -15,26 +15,48 @@ struct Cli {
     command: Command,
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum DriverKind {
+    Sim,
+    Ros2,
+}
+
+#[derive(clap::Args)]
+struct RunArgs {
+    #[command(flatten)]
+    session: bus::SessionConfig,
+    /// Who is in control until an episode event hands control over (`none`: nobody).
+    #[arg(long, default_value = "none")]
+    controller: String,
+    /// Tool targets farther than this from the current tool pose are refused (m).
+    #[arg(long, default_value_t = 0.5, value_parser = safety::limit_arg::positive_finite)]
+    max_tool_step_m: f64,
+    /// Control period (s); the loop runs once per driver report, which should come at this rate.
+    #[arg(long, default_value_t = 0.01, value_parser = safety::limit_arg::positive_finite)]
+    dt: f64,
+    /// Lock-stepped with `sim serve --clock sim --lockstep ...`: a command takes effect at the first
+    /// driver report stamped after it, so results do not depend on message timing.
+    #[arg(long)]
+    lockstep: bool,
+    /// What drives the joints: the simulator (`sim serve`), or ros2_control on a real Gen3
+    /// (ros2_kortex in the namespace `/<robot>/hw/arm`; needs `--ros2`).
+    #[arg(long, value_enum, default_value = "sim")]
+    driver: DriverKind,
+    /// With `--driver ros2`: the arm's joint_trajectory_controller.
+    #[arg(long, default_value = "joint_trajectory_controller")]
+    arm_controller: String,
+    /// With `--driver ros2`: the gripper's joint_trajectory_controller (on its finger joint).
+    #[arg(long, default_value = "gripper_trajectory_controller")]
+    gripper_controller: String,
+    /// With `--driver ros2`: the 2F-85's finger joint in the robot description.
+    #[arg(long, default_value = "finger_joint")]
+    gripper_joint: String,
+}
+
 #[derive(Subcommand)]
 enum Command {
-    /// Runs the daemon: <robot>/arm/cmd in, <robot>/arm/state out, the driver below (today: the simulator's).
-    Run {
-        #[command(flatten)]
-        session: bus::SessionConfig,
-        /// Who is in control until an episode event hands control over (`none`: nobody).
-        #[arg(long, default_value = "none")]
-        controller: String,
-        /// Tool targets farther than this from the current tool pose are refused (m).
-        #[arg(long, default_value_t = 0.5, value_parser = safety::limit_arg::positive_finite)]
-        max_tool_step_m: f64,
-        /// Control period (s); the loop runs once per driver report, which should come at this rate.
-        #[arg(long, default_value_t = 0.01, value_parser = safety::limit_arg::positive_finite)]
-        dt: f64,
-        /// Lock-stepped with `sim serve --clock sim --lockstep ...`: a command takes effect at the first
-        /// driver report stamped after it, so results do not depend on message timing.
-        #[arg(long)]
-        lockstep: bool,
-    },
+    /// Runs the daemon: <robot>/arm/cmd in, <robot>/arm/state out, the driver below (`--driver`).
+    Run(Box<RunArgs>),
     /// Forward kinematics: prints {"position":[x,y,z],"quaternion":[x,y,z,w]} in base_link (metres, w >= 0).
     Fk {
         /// Seven joint positions in radians, joint_1 first.
@@ -94,25 +116,49 @@ fn finite_array<const N: usize>(values: &[f64], what: &str) -> Result<[f64; N]> 
 
 fn main() -> Result<()> {
     match Cli::parse().command {
-        Command::Run {
-            session,
-            controller,
-            max_tool_step_m,
-            dt,
-            lockstep,
-        } => {
+        Command::Run(args) => {
+            let RunArgs {
+                session,
+                controller,
+                max_tool_step_m,
+                dt,
+                lockstep,
+                driver,
+                arm_controller,
+                gripper_controller,
+                gripper_joint,
+            } = *args;
             anyhow::ensure!(dt > 0.0 && dt <= 0.1, "--dt must be in (0, 0.1] s");
+            anyhow::ensure!(
+                driver == DriverKind::Sim || session.ros2,
+                "--driver ros2 speaks to ROS 2 nodes: it needs --ros2 (on every process of the robot)"
+            );
             bus::logging::init();
             let node = bus::Node::open(arm::daemon::NODE_NAME, &session)?;
-            let driver = arm::driver::SimArmDriver::new(&node)?;
             let config = arm::controller::ArmConfig {
                 max_tool_step_m,
                 dt,
                 lockstep,
                 ..Default::default()
             };
-            let mut daemon = arm::daemon::ArmDaemon::new(node, driver, config, &controller)?;
-            daemon.run(&std::sync::atomic::AtomicBool::new(false));
+            let stop = std::sync::atomic::AtomicBool::new(false);
+            match driver {
+                DriverKind::Sim => {
+                    let driver = arm::driver::SimArmDriver::new(&node)?;
+                    arm::daemon::ArmDaemon::new(node, driver, config, &controller)?.run(&stop);
+                }
+                DriverKind::Ros2 => {
+                    let topics = arm::ros2_driver::Ros2ArmTopics {
+                        arm_controller,
+                        gripper_controller,
+                        gripper_joint,
+                        period_s: dt,
+                        ..Default::default()
+                    };
+                    let driver = arm::ros2_driver::Ros2ArmDriver::new(&node, topics)?;
+                    arm::daemon::ArmDaemon::new(node, driver, config, &controller)?.run(&stop);
+                }
+            }
         }
         Command::Fk { joints, frame } => {
             let q: [f64; 7] = finite_array(&joints, "joint positions")?;

@@ -37,6 +37,8 @@ pub fn publishes(role: Role) -> &'static [&'static str] {
         Role::Driver => &[
             "hw/base/state",
             "hw/arm/state",
+            // A ROS 2 driver's (ros2_kortex in `/<robot>/hw/arm`) joint_state_broadcaster.
+            "hw/arm/joint_states",
             "camera/*/image",
             "sim/clock",
             "estop",
@@ -44,6 +46,8 @@ pub fn publishes(role: Role) -> &'static [&'static str] {
         Role::Daemon => &[
             "hw/base/cmd",
             "hw/arm/cmd",
+            // The arm daemon's ROS 2 driver: ros2_control's trajectory controllers.
+            "hw/arm/*/joint_trajectory",
             "base/state",
             "arm/state",
             "estop",

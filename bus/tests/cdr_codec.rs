@@ -276,6 +276,20 @@ fn type_hashes_of_standard_types_equal_those_ros_2_generates() {
             "sensor_msgs/msg/JointState",
             "a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e",
         ),
+        // The `*__EXPECTED_HASH` tables of moveit_msgs' generated `grasp__description.c` (a Grasp holds
+        // two JointTrajectory postures).
+        (
+            "builtin_interfaces/msg/Duration",
+            "e8d009f659816f758b75334ee1a9ca5b5c0b859843261f14c7f937349599d93b",
+        ),
+        (
+            "trajectory_msgs/msg/JointTrajectoryPoint",
+            "de8907036d8bd45aac6f30cc9044a3d4a329c42cbf719aff7d95a584cfa532d7",
+        ),
+        (
+            "trajectory_msgs/msg/JointTrajectory",
+            "179b33eba59d676f6d967ac71fe35e7ca2f64b2f3928f4a018cec115e213796e",
+        ),
     ];
     for (name, hash) in expected {
         assert_eq!(

@@ -1,6 +1,6 @@
 //! Message types. Each mirrors a ROS 2 message definition field for field, in the same order, so any CDR
 //! library can decode our topics from the `.msg` files in `bus/msg/` alone: the standard definition where one
-//! exists (`std_msgs`, `geometry_msgs`, `sensor_msgs`, `diagnostic_msgs`), a project one (`tidybot_msgs`)
+//! exists (`std_msgs`, `geometry_msgs`, `sensor_msgs`, `diagnostic_msgs`, `trajectory_msgs`), a project one (`tidybot_msgs`)
 //! otherwise.
 
 pub mod diagnostic_msgs;
@@ -8,6 +8,7 @@ pub mod geometry_msgs;
 pub mod sensor_msgs;
 pub mod std_msgs;
 pub mod tidybot_msgs;
+pub mod trajectory_msgs;
 pub mod type_hash;
 
 use serde::de::DeserializeOwned;
@@ -77,6 +78,9 @@ message_types![
     "geometry_msgs/msg/PoseStamped",
     "sensor_msgs/msg/Image",
     "sensor_msgs/msg/JointState",
+    "builtin_interfaces/msg/Duration",
+    "trajectory_msgs/msg/JointTrajectoryPoint",
+    "trajectory_msgs/msg/JointTrajectory",
     "diagnostic_msgs/msg/KeyValue",
     "tidybot_msgs/msg/BaseState",
     "tidybot_msgs/msg/BaseCommand",

@@ -1,0 +1,3 @@
+# A span of time (standard builtin_interfaces/Duration).
+int32 sec
+uint32 nanosec
