@@ -53,8 +53,10 @@ pub enum Role {
 /// The identities of the stack's own processes as one machine runs them all (`stack pki init`, and the
 /// default PKI a process makes on first use): the robot's processes, the operators of `stack eval` and of a
 /// teleop station, the policy server, replay, a viewer (a laptop watching), and the bus tools.
-pub const LOCAL_IDENTITIES: [(&str, Role); 15] = [
+pub const LOCAL_IDENTITIES: [(&str, Role); 17] = [
     ("sim", Role::Driver),
+    ("camera_base", Role::Driver),
+    ("camera_wrist", Role::Driver),
     ("base", Role::Daemon),
     ("arm", Role::Daemon),
     ("executor", Role::Controller),
