@@ -97,6 +97,32 @@ fn garbage_and_wrong_types_are_counted_and_the_stream_goes_on() {
 }
 
 #[test]
+fn a_foreign_attachment_of_another_layout_is_counted_and_the_sample_still_decoded() {
+    let (a, b) = common::node_pair("foreign", "listener");
+    let key = a.keys().estop();
+    let sub = b.subscriber::<EStop>(&key, Delivery::Fifo(4)).unwrap();
+    let _alive = b.declare_alive().unwrap();
+    common::wait_until_alive(&a, "listener");
+    let payload = bus::cdr::encode(&common::estop()).unwrap();
+    // rmw_zenoh's layout is 33 bytes with the GID's length (16) at byte 16: a shorter one, and one whose
+    // length byte lies.
+    let mut lying = [0u8; 33];
+    lying[16] = 200;
+    for attachment in [vec![1u8, 2, 3], lying.to_vec()] {
+        a.session()
+            .put(key.clone(), payload.clone())
+            .attachment(attachment)
+            .wait()
+            .unwrap();
+        let got = sub.recv_timeout(WAIT).unwrap();
+        assert!(got.meta.is_none());
+        assert_eq!(got.msg, common::estop());
+    }
+    let stats = sub.stats();
+    assert_eq!((stats.bad_attachments, stats.unsequenced, stats.received), (2, 0, 2));
+}
+
+#[test]
 fn unsequenced_samples_from_foreign_publishers_are_decoded_and_counted() {
     let (a, b) = common::node_pair("foreign", "listener");
     let key = a.keys().estop();
