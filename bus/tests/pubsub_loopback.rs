@@ -119,7 +119,10 @@ fn a_foreign_attachment_of_another_layout_is_counted_and_the_sample_still_decode
         assert_eq!(got.msg, common::estop());
     }
     let stats = sub.stats();
-    assert_eq!((stats.bad_attachments, stats.unsequenced, stats.received), (2, 0, 2));
+    assert_eq!(
+        (stats.bad_attachments, stats.unsequenced, stats.received),
+        (2, 0, 2)
+    );
 }
 
 #[test]
