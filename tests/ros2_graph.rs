@@ -17,15 +17,7 @@ use bus::{Delivery, Qos, Time};
 use common::{binary, Proc};
 
 /// The Gen3's home posture, as the stand-in starts.
-const HOME: [f64; 7] = [
-    0.0,
-    0.261_799_39,
-    std::f64::consts::PI,
-    -2.268_928_03,
-    0.0,
-    0.959_931_09,
-    std::f64::consts::FRAC_PI_2,
-];
+const HOME: [f64; 7] = arm::joints::HOME;
 
 #[test]
 fn a_ros_2_node_finds_reads_and_drives_the_robot_through_rmw_zenoh_s_format() {

@@ -96,13 +96,26 @@ fn garbage_and_wrong_types_are_counted_and_the_stream_goes_on() {
     assert!(sub.try_recv().is_none());
 }
 
+/// A foreign node `a` and a listener of the e-stop key, alive and seen by `a`: (a, its subscriber, the
+/// listener's node and token, held for the test).
+fn foreign_estop_listener() -> (
+    bus::Node,
+    bus::Subscriber<EStop>,
+    (bus::Node, bus::liveliness::AliveToken),
+) {
+    let (a, b) = common::node_pair("foreign", "listener");
+    let sub = b
+        .subscriber::<EStop>(&a.keys().estop(), Delivery::Fifo(4))
+        .unwrap();
+    let alive = b.declare_alive().unwrap();
+    common::wait_until_alive(&a, "listener");
+    (a, sub, (b, alive))
+}
+
 #[test]
 fn a_foreign_attachment_of_another_layout_is_counted_and_the_sample_still_decoded() {
-    let (a, b) = common::node_pair("foreign", "listener");
+    let (a, sub, _listener) = foreign_estop_listener();
     let key = a.keys().estop();
-    let sub = b.subscriber::<EStop>(&key, Delivery::Fifo(4)).unwrap();
-    let _alive = b.declare_alive().unwrap();
-    common::wait_until_alive(&a, "listener");
     let payload = bus::cdr::encode(&common::estop()).unwrap();
     // rmw_zenoh's layout is 33 bytes with the GID's length (16) at byte 16: a shorter one, and one whose
     // length byte lies.
@@ -127,11 +140,8 @@ fn a_foreign_attachment_of_another_layout_is_counted_and_the_sample_still_decode
 
 #[test]
 fn unsequenced_samples_from_foreign_publishers_are_decoded_and_counted() {
-    let (a, b) = common::node_pair("foreign", "listener");
+    let (a, sub, _listener) = foreign_estop_listener();
     let key = a.keys().estop();
-    let sub = b.subscriber::<EStop>(&key, Delivery::Fifo(4)).unwrap();
-    let _alive = b.declare_alive().unwrap();
-    common::wait_until_alive(&a, "listener");
     // What a plain ROS 2 tool would send: the CDR payload, no schema, no attachment.
     let payload = bus::cdr::encode(&common::estop()).unwrap();
     a.session().put(key.clone(), payload).wait().unwrap();
