@@ -1,4 +1,4 @@
-//! rmw_zenoh's wire format as we write it, against the examples of rmw_zenoh's own `docs/design.md`
+//! rmw_zenoh's wire format as we write it, against the examples of rmw_zenoh's own design document
 //! (ros2/rmw_zenoh, rolling: "Graph Cache" and "Topic and Service name mapping to Zenoh key expressions",
 //! from the demo_nodes_cpp talker and listener) and the type hashes ROS 2 generates.
 
