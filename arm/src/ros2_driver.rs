@@ -50,6 +50,8 @@ pub struct Ros2ArmDriver {
     arm: Publisher<JointTrajectory>,
     gripper: Publisher<JointTrajectory>,
     topics: Ros2ArmTopics,
+    /// The joint names of every arm trajectory ([`ARM_JOINTS`]), made once.
+    arm_names: Vec<String>,
     /// The previous report, to differentiate positions where the broadcaster sends no velocities.
     previous: Option<ArmFeedback>,
     /// The gripper target last sent (sent again only when it changes).
@@ -71,6 +73,7 @@ impl Ros2ArmDriver {
             arm: node.publisher(&trajectory(&topics.arm_controller)?, bus::Qos::COMMAND)?,
             gripper: node.publisher(&trajectory(&topics.gripper_controller)?, bus::Qos::COMMAND)?,
             topics,
+            arm_names: ARM_JOINTS.iter().map(|n| n.to_string()).collect(),
             previous: None,
             gripper_sent: None,
         })
@@ -142,9 +145,8 @@ impl ArmDriver for Ros2ArmDriver {
     }
 
     fn command(&mut self, joints: [f64; 7], gripper: f64, _stamp: Time) -> Result<(), DriverError> {
-        let names = ARM_JOINTS.iter().map(|n| n.to_string()).collect();
         self.arm
-            .publish_stamped(&self.trajectory(names, joints.to_vec()))?;
+            .publish_stamped(&self.trajectory(self.arm_names.clone(), joints.to_vec()))?;
         if self
             .gripper_sent
             .is_none_or(|sent| (sent - gripper).abs() > 1e-3)

@@ -11,8 +11,8 @@ pub struct KeyError {
     pub reason: &'static str,
 }
 
-/// The two cameras of the robot.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+/// The two cameras of the robot (also a CLI value: `--camera base|wrist`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, clap::ValueEnum)]
 pub enum Camera {
     Base,
     Wrist,

@@ -23,19 +23,13 @@ struct Cli {
     command: Command,
 }
 
-#[derive(Clone, Copy, clap::ValueEnum)]
-enum Which {
-    Base,
-    Wrist,
-}
-
 #[derive(clap::Args)]
 struct RunArgs {
     #[command(flatten)]
     session: bus::SessionConfig,
     /// Which camera this is (its topic, and its identity `camera_<camera>`).
     #[arg(long, value_enum)]
-    camera: Which,
+    camera: Camera,
     /// The GStreamer source, e.g. `v4l2src device=/dev/video0`, `rtspsrc location=rtsp://192.168.1.10/color
     /// latency=0 ! decodebin`, `videotestsrc is-live=true`.
     #[arg(long, value_name = "PIPELINE")]
@@ -65,10 +59,7 @@ enum Command {
 fn main() -> Result<()> {
     let Command::Run(args) = Cli::parse().command;
     bus::logging::init();
-    let camera = match args.camera {
-        Which::Base => Camera::Base,
-        Which::Wrist => Camera::Wrist,
-    };
+    let camera = args.camera;
     anyhow::ensure!(
         args.width > 0 && args.height > 0 && args.fps > 0,
         "--width, --height and --fps must be positive"

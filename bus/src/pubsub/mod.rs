@@ -26,7 +26,7 @@ use crate::clock::Clock;
 use crate::error::BusError;
 use crate::msg::Message;
 use crate::ros2::graph::{Durability, EntityKind, History, QosProfile, Reliability};
-use crate::ros2::presence::{Endpoint, GraphNode};
+use crate::ros2::presence::{wire, Endpoint, GraphNode};
 
 /// How samples of a topic travel. Commands and the e-stop go on a higher priority than images (one priority
 /// is one pipeline in Zenoh, so a burst of images cannot delay a stop).
@@ -127,18 +127,9 @@ impl<M: Message> Publisher<M> {
         clock: Arc<dyn Clock>,
         graph: Option<&GraphNode>,
     ) -> Result<Self, BusError> {
-        let (wire_key, endpoint) = match graph {
-            None => (key.to_string(), Endpoint::unlisted(meta::new_source_id())),
-            Some(g) => (
-                g.data_key(key, M::TYPE_NAME)?,
-                g.endpoint(
-                    EntityKind::Publisher,
-                    key,
-                    M::TYPE_NAME,
-                    &qos.ros2_profile(),
-                )?,
-            ),
-        };
+        let (wire_key, endpoint) = wire(graph, EntityKind::Publisher, key, M::TYPE_NAME, || {
+            qos.ros2_profile()
+        })?;
         let inner = session
             .declare_publisher(wire_key.clone())
             .encoding(encoding_of::<M>())
@@ -263,19 +254,13 @@ impl<M: Message> Subscriber<M> {
         class_of: fn(&Received<M>) -> &str,
         graph: Option<&GraphNode>,
     ) -> Result<Self, BusError> {
-        let (wire_key, endpoint) = match graph {
-            None => (key.to_string(), Endpoint::unlisted(meta::new_source_id())),
-            Some(g) => {
-                let profile = QosProfile {
+        let (wire_key, endpoint) =
+            wire(graph, EntityKind::Subscription, key, M::TYPE_NAME, || {
+                QosProfile {
                     depth: delivery.depth(),
                     ..QosProfile::DEFAULT
-                };
-                (
-                    g.data_key(key, M::TYPE_NAME)?,
-                    g.endpoint(EntityKind::Subscription, key, M::TYPE_NAME, &profile)?,
-                )
-            }
-        };
+                }
+            })?;
         let ros2 = graph.is_some();
         let inbox = Arc::new(Inbox::keyed(delivery, class_of));
         let stats = Arc::new(StreamStats::default());
@@ -302,10 +287,11 @@ impl<M: Message> Subscriber<M> {
                             }
                         };
                         s.received();
-                        let wire = sample.key_expr().as_str();
-                        let key = match ros2 {
-                            true => crate::ros2::names::key_of_data_key(wire).unwrap_or(wire),
-                            false => wire,
+                        let sample_key = sample.key_expr().as_str();
+                        let key = if ros2 {
+                            crate::ros2::names::key_of_data_key(sample_key).unwrap_or(sample_key)
+                        } else {
+                            sample_key
                         };
                         let item = Received {
                             msg,

@@ -24,11 +24,16 @@ pub fn topic_name(key: &str) -> String {
 /// subscription to every source of a command).
 pub fn data_key(domain: u32, key: &str, type_name: &str) -> Result<String, TypeHashError> {
     let hash = crate::msg::ros2_type_hash(type_name)?;
-    Ok(format!(
+    Ok(data_key_with_hash(domain, key, type_name, &hash))
+}
+
+/// [`data_key`] with the type's hash already known.
+pub fn data_key_with_hash(domain: u32, key: &str, type_name: &str, hash: &str) -> String {
+    format!(
         "{domain}/{}/{}/{hash}",
         key.trim_matches('/'),
         dds_type_name(type_name)
-    ))
+    )
 }
 
 /// Our key back from a data key expression: without the domain in front and the type and hash behind.

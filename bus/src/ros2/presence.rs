@@ -7,9 +7,10 @@ use zenoh::liveliness::LivelinessToken;
 use zenoh::Wait;
 
 use super::graph::{gid_of, EntityKind, NodeInfo, QosProfile};
-use super::names::{data_key, dds_type_name, topic_name};
+use super::names::{data_key_with_hash, dds_type_name, topic_name};
 use super::Ros2;
 use crate::error::BusError;
+use crate::pubsub::meta::new_source_id;
 
 pub struct GraphNode {
     ros2: Ros2,
@@ -67,20 +68,16 @@ impl GraphNode {
         })
     }
 
-    /// Where samples of `type_name` on our `key` travel.
-    pub fn data_key(&self, key: &str, type_name: &str) -> Result<String, BusError> {
-        data_key(self.ros2.domain, key, type_name).map_err(|e| BusError::Ros2(e.to_string()))
-    }
-
-    /// Declares an endpoint on `key` in the graph. A key with wildcards (a subscription to every source of
-    /// a command) is no ROS 2 topic: it gets a GID but no token.
-    pub fn endpoint(
+    /// Declares an endpoint on `key` in the graph and says where its samples of `type_name` travel (the
+    /// data key). A key with wildcards (a subscription to every source of a command) is no ROS 2 topic: it
+    /// gets a GID but no token.
+    fn endpoint(
         &self,
         kind: EntityKind,
         key: &str,
         type_name: &str,
         qos: &QosProfile,
-    ) -> Result<Endpoint, BusError> {
+    ) -> Result<(String, Endpoint), BusError> {
         let hash =
             crate::msg::ros2_type_hash(type_name).map_err(|e| BusError::Ros2(e.to_string()))?;
         let id = self.next_entity.fetch_add(1, Ordering::Relaxed);
@@ -93,11 +90,31 @@ impl GraphNode {
             qos,
         );
         let wildcard = key.split('/').any(|element| element.contains('*'));
-        Ok(Endpoint {
+        let endpoint = Endpoint {
             gid: gid_of(&token),
             _token: (!wildcard)
                 .then(|| declare_token(&self.session, &token))
                 .transpose()?,
-        })
+        };
+        Ok((
+            data_key_with_hash(self.ros2.domain, key, type_name, &hash),
+            endpoint,
+        ))
+    }
+}
+
+/// Where a publisher or subscription of `type_name` on our `key` travels and the GID its samples carry: in
+/// ROS 2 mode (`graph`) the data key and a graph endpoint (`qos` says what ROS 2 tools read of it), else our
+/// key and a random GID.
+pub fn wire(
+    graph: Option<&GraphNode>,
+    kind: EntityKind,
+    key: &str,
+    type_name: &str,
+    qos: impl FnOnce() -> QosProfile,
+) -> Result<(String, Endpoint), BusError> {
+    match graph {
+        None => Ok((key.to_string(), Endpoint::unlisted(new_source_id()))),
+        Some(g) => g.endpoint(kind, key, type_name, &qos()),
     }
 }
