@@ -153,9 +153,15 @@ enum Command {
         dtype: String,
         #[arg(long, default_value = "cpu")]
         device: String,
-        /// Largest gap between the camera stamps and the states paired with them (s).
-        #[arg(long, default_value_t = 0.1)]
+        /// Largest gap between the camera stamps and the states paired with them, and the longest wait for
+        /// a late camera (s).
+        #[arg(long, default_value_t = 0.1, value_parser = safety::limit_arg::positive_finite)]
         max_skew_s: f64,
+        /// Largest gap between the images of one frame (s): independent cameras never share a stamp, so
+        /// their images within this of each other are one frame, stamped with the newest. Default: half a
+        /// policy period.
+        #[arg(long, default_value_t = 0.5 * bus::layout::POLICY_DT, value_parser = safety::limit_arg::positive_finite)]
+        max_camera_skew_s: f64,
         /// Answer `sim serve --clock sim --lockstep policy,...` tick by tick: simulated time waits for
         /// inference, so results do not depend on how fast this machine is.
         #[arg(long)]
@@ -292,6 +298,7 @@ fn main() -> Result<()> {
             dtype,
             device,
             max_skew_s,
+            max_camera_skew_s,
             lockstep,
             n_action_steps,
             inject_delay_ms,
@@ -306,6 +313,7 @@ fn main() -> Result<()> {
                 initial,
                 seed,
                 max_skew_s,
+                max_camera_skew_s,
                 lockstep,
                 n_action_steps,
                 inject_delay: std::time::Duration::from_millis(inject_delay_ms),

@@ -31,6 +31,9 @@ use crate::lead::ChunkLead;
 use crate::planner::ChunkPlanner;
 use crate::sampler::{flag_value, InitialNoise, SamplerKind};
 
+mod pairing;
+use pairing::{FramePairing, Pairing};
+
 /// How far ahead of this machine's clock a camera frame may be stamped (s).
 pub use bus::time::MAX_AHEAD_S;
 
@@ -44,8 +47,11 @@ pub struct ServeOptions {
     pub seed: u64,
     /// Policy period (s), written into every chunk.
     pub dt: f64,
-    /// Largest gap between a frame's camera stamps and the states it is paired with.
+    /// Largest gap between a frame's camera stamps and the states it is paired with, and the longest wait
+    /// for a late camera's image.
     pub max_skew_s: f64,
+    /// Largest gap between the images of one frame (independent cameras never share a stamp).
+    pub max_camera_skew_s: f64,
     /// Answer the simulator's ticks (`run_lockstep`) rather than polling on the wall clock.
     pub lockstep: bool,
     /// Frames between chunks (the execution horizon); None: the checkpoint's deployment horizon, else its
@@ -64,6 +70,7 @@ impl Default for ServeOptions {
             seed: 0,
             dt: bus::layout::POLICY_DT,
             max_skew_s: 0.1,
+            max_camera_skew_s: 0.5 * bus::layout::POLICY_DT,
             lockstep: false,
             n_action_steps: None,
             inject_delay: Duration::ZERO,
@@ -99,7 +106,8 @@ pub struct PolicyServer {
     info: bus::service::Service<Status, Status>,
     lockstep: Option<Lockstep>,
     _alive: bus::liveliness::AliveToken,
-    last_stamp: Option<Time>,
+    /// Which camera images make the next frame.
+    pairing: FramePairing,
     chunks_published: u64,
     /// Stamp of the frame the last chunk came from (wall clock: when the next is due).
     last_chunk_stamp: Option<Time>,
@@ -160,7 +168,7 @@ impl PolicyServer {
             // Subscribed to the ticks before going alive: the simulator waits for us from then on.
             lockstep: options.lockstep.then(|| Lockstep::new(&node)).transpose()?,
             _alive: node.declare_alive()?,
-            last_stamp: None,
+            pairing: FramePairing::new(options.dt, options.max_camera_skew_s, options.max_skew_s),
             chunks_published: 0,
             last_chunk_stamp: None,
             lead: ChunkLead::default(),
@@ -201,46 +209,53 @@ impl PolicyServer {
         self.planner.frames_encoded()
     }
 
-    /// The newest complete frame: every camera at one stamp, newer than the last frame, with base and arm
-    /// states no further than `max_skew_s` from it.
+    /// The newest complete frame: images of every camera within `max_camera_skew_s` of each other, stamped
+    /// with the newest (`pairing`), with base and arm states no further than `max_skew_s` from it.
     fn frame(&mut self) -> Frame {
         let latest: Vec<Option<Image>> = self.images.iter_mut().map(|s| s.get().cloned()).collect();
         let Some(images) = latest.into_iter().collect::<Option<Vec<Image>>>() else {
             return Frame::Waiting;
         };
-        let stamp = images[0].header.stamp;
-        if self.last_stamp.is_some_and(|l| stamp <= l) {
+        let stamps: Vec<Time> = images.iter().map(|i| i.header.stamp).collect();
+        let (Some(&newest), Some(&oldest)) = (stamps.iter().max(), stamps.iter().min()) else {
             return Frame::Waiting;
-        }
-        let n = self.planner.image_size();
-        // A frame stamped ahead of this clock (a wrong clock, a forged frame) would hold back every real
-        // frame after it as older: refused, and the real ones go on.
-        let ahead = stamp.seconds_since(self.node.clock().now());
+        };
+        let now = self.node.clock().now();
+        // An image stamped ahead of this clock (a wrong clock, a forged frame) would hold back every real
+        // frame after it as older: refused before it can be paired, and the real ones go on.
+        let ahead = newest.seconds_since(now);
         if ahead > MAX_AHEAD_S {
             return Frame::Refused(
                 "future_stamp",
                 format!("camera frame stamped {ahead:.3} s ahead of this clock"),
             );
         }
-        if self.episode_start.is_none_or(|start| stamp <= start) {
+        // Every image of the frame must be of the episode the policy is in charge of.
+        if self.episode_start.is_none_or(|start| oldest <= start) {
             return Frame::Waiting;
         }
-        // The cameras publish one after the other: a frame whose other images are older is still coming,
-        // until the lag is more than a camera period could explain.
-        let newest = images.iter().map(|i| i.header.stamp).max().unwrap_or(stamp);
-        let oldest = images.iter().map(|i| i.header.stamp).min().unwrap_or(stamp);
-        if oldest < newest
-            && self.node.clock().now().seconds_since(newest) < self.options.max_skew_s
-        {
-            return Frame::Waiting;
-        }
-        for (cam, img) in self.cameras.iter().zip(&images) {
-            if img.header.stamp != stamp {
+        let stamp = match self.pairing.pair(&stamps, now) {
+            Pairing::Frame(stamp) => stamp,
+            Pairing::Waiting => return Frame::Waiting,
+            Pairing::Skewed { spread_s } => {
+                let at: Vec<String> = self
+                    .cameras
+                    .iter()
+                    .zip(&stamps)
+                    .map(|(cam, t)| format!("{cam} at {t:?}"))
+                    .collect();
                 return Frame::Refused(
                     "camera_skew",
-                    format!("{cam} camera at {:?}, first at {stamp:?}", img.header.stamp),
+                    format!(
+                        "camera images {spread_s:.3} s apart (more than {:.3} s): {}",
+                        self.options.max_camera_skew_s,
+                        at.join(", ")
+                    ),
                 );
             }
+        };
+        let n = self.planner.image_size();
+        for (cam, img) in self.cameras.iter().zip(&images) {
             if img.encoding != encodings::RGB8
                 || img.width as usize != n
                 || img.height as usize != n
@@ -295,7 +310,6 @@ impl PolicyServer {
                 state,
             } => (stamp, complete_at, images, state),
         };
-        self.last_stamp = Some(stamp);
         let stamp_s = stamp.as_nanos() as f64 * 1e-9;
         if let Err(e) = self
             .planner

@@ -41,15 +41,21 @@ impl Robot {
 
     /// One observation at `t`; `size` pixels square.
     fn observe(&self, t: Time, size: u32, state_skew_s: f64) {
+        self.observe_apart(t, 0.0, size, state_skew_s);
+    }
+
+    /// One observation at `t`, the second camera's image `camera_gap_s` later (cameras on their own clocks).
+    fn observe_apart(&self, t: Time, camera_gap_s: f64, size: u32, state_skew_s: f64) {
+        let later = |s: f64| Time::from_secs_f64(t.as_nanos() as f64 * 1e-9 + s);
         let mut base = BaseState::default();
-        base.header.stamp = Time::from_secs_f64(t.as_nanos() as f64 * 1e-9 + state_skew_s);
+        base.header.stamp = later(state_skew_s);
         base.pose = [0.1, 0.0, 0.0];
         let mut arm = ArmState::default();
         arm.header.stamp = base.header.stamp;
         arm.tool_pose.orientation.w = 1.0;
         self.base.publish_stamped(&base).unwrap();
         self.arm.publish_stamped(&arm).unwrap();
-        for p in &self.cameras {
+        for (p, gap) in self.cameras.iter().zip([0.0, camera_gap_s]) {
             let mut img = Image {
                 height: size,
                 width: size,
@@ -58,7 +64,7 @@ impl Robot {
                 data: vec![100; (size * size * 3) as usize],
                 ..Default::default()
             };
-            img.header.stamp = t;
+            img.header.stamp = later(gap);
             p.publish_stamped(&img).unwrap();
         }
     }
@@ -211,4 +217,30 @@ fn the_server_publishes_stamped_chunks_answers_info_and_reports_bad_inputs() {
         },
         "a real frame after the future one",
     );
+
+    // Independent cameras: images 30 ms apart are one frame; images 0.3 s apart are reported and not used.
+    let encoded = server.frames_encoded();
+    wait_for(
+        || {
+            robot.observe_apart(t(6), 0.03, 84, 0.0);
+            std::thread::sleep(Duration::from_millis(20));
+            server.poll().unwrap();
+            (server.frames_encoded() == encoded + 1).then_some(())
+        },
+        "a frame of images 30 ms apart",
+    );
+    let skew = wait_for(
+        || {
+            robot.observe_apart(t(8), 0.3, 84, 0.0);
+            std::thread::sleep(Duration::from_millis(20));
+            server.poll().unwrap();
+            status
+                .drain()
+                .into_iter()
+                .find(|s| s.msg.code == "camera_skew")
+        },
+        "the camera skew report",
+    );
+    assert!(skew.msg.message.contains("0.300 s apart"), "{:?}", skew.msg);
+    assert_eq!(server.frames_encoded(), encoded + 1);
 }

@@ -89,6 +89,7 @@ enum Command {
         /// Longest wait for a lock-stepped client per tick (ms) before going on without it.
         #[arg(long, default_value_t = 1000)]
         lockstep_timeout_ms: u64,
+        /// Camera frames a second (0: none, where `camera run` gives the images).
         #[arg(long, default_value_t = 10.0)]
         camera_hz: f64,
         /// Camera image size, WIDTHxHEIGHT.

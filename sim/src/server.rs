@@ -228,10 +228,11 @@ impl SimServer {
             clock.set(Time::from_nanos((self.elapsed_s * 1e9).round() as i64));
         }
         self.publish_state()?;
+        // No cameras at a rate of 0: `camera run` is the robot's cameras (drivers in the simulator's place).
         let every = (1.0 / (self.config.camera_hz.max(0.1) * dt))
             .round()
             .max(1.0) as u64;
-        if self.tick % every == 0 {
+        if self.config.camera_hz > 0.0 && self.tick % every == 0 {
             self.publish_images()?;
         }
         if let Timing::Simulated {
