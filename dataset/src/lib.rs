@@ -4,11 +4,13 @@
 //!
 //! - [`layout`]: paths, feature names and `meta/info.json`;
 //! - [`writer`]: appends whole episodes atomically (a crash never corrupts earlier ones);
+//! - [`commit`]: the append's commit point, `meta/` swapped whole, and what a crash leaves cleared;
 //! - [`reader`]: opens a dataset, reconciles a partly written last episode away, loads episodes;
 //! - [`stats`]: `meta/stats.json`, merged episode by episode;
 //! - [`windows`]: the training windows (observation pairs and 16-action chunks);
 //! - [`image`]: the cameras' 8-bit RGB images and their PNG encoding.
 
+pub mod commit;
 mod files;
 pub mod image;
 pub mod layout;

@@ -1,10 +1,11 @@
 //! Appending episodes to a dataset. Each episode becomes its own data file, written whole (temporary file +
-//! rename); the metadata follows, `meta/info.json` last: its totals are the commit point the reader trusts.
+//! rename); the metadata follows, the whole of `meta/` swapped in at once (`commit`): the commit point.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 
+use crate::commit;
 use crate::files::write_atomic;
 use crate::image::{decode_png, encode_png, RgbImage};
 use crate::layout::{self, image_features, Info};
@@ -68,10 +69,18 @@ pub struct DatasetWriter {
 
 impl DatasetWriter {
     /// Opens the dataset at `root` for appending, or creates it (recording at `fps`, images of `image_size`).
+    /// What an append cut short left (see `commit`) is cleared first.
     pub fn create_or_append(root: &Path, fps: f64, image_size: (u32, u32)) -> Result<Self> {
+        commit::finish_swap(root)?;
         if layout::info_path(root).exists() {
             let dataset = Dataset::open(root)?;
             let info = dataset.info().clone();
+            commit::clear_leftovers(root, info.total_episodes, |path| {
+                dataset
+                    .episodes()
+                    .iter()
+                    .any(|e| layout::data_file(root, e.data_chunk_index, e.data_file_index) == path)
+            })?;
             if (info.fps - fps).abs() > 1e-9 || info.image_size()? != image_size {
                 bail!(
                     "{} records at {} fps with {:?} images, not {fps} fps with {image_size:?}",
@@ -80,9 +89,9 @@ impl DatasetWriter {
                     info.image_size()?
                 );
             }
-            // stats.json is written just before the commit point (info.json): after a crash between the
-            // two it also counts the episode that never committed. It is only trusted when it covers
-            // exactly the committed frames, else made again from them.
+            // stats.json commits with info.json (`commit`), but a dataset written otherwise (by LeRobot,
+            // or by this writer before the two were one commit) may disagree: it is only trusted when it
+            // covers exactly the committed frames, else made again from them.
             let written = std::fs::read(layout::stats_path(root))
                 .ok()
                 .and_then(|bytes| serde_json::from_slice(&bytes).ok())
@@ -101,6 +110,7 @@ impl DatasetWriter {
             });
         }
         std::fs::create_dir_all(root).with_context(|| format!("creating {}", root.display()))?;
+        commit::clear_leftovers(root, 0, |_| false)?;
         Ok(Self {
             root: root.to_path_buf(),
             info: Info::new(fps, image_size.0, image_size.1),
@@ -121,11 +131,12 @@ impl DatasetWriter {
         }
         let (w, h) = self.info.image_size()?;
         let index = self.info.total_episodes;
-        let task_index = match self.tasks.iter().position(|t| *t == episode.task) {
+        let mut tasks = self.tasks.clone();
+        let task_index = match tasks.iter().position(|t| *t == episode.task) {
             Some(i) => i,
             None => {
-                self.tasks.push(episode.task.clone());
-                self.tasks.len() - 1
+                tasks.push(episode.task.clone());
+                tasks.len() - 1
             }
         };
         let first = self.info.total_frames as i64;
@@ -181,7 +192,8 @@ impl DatasetWriter {
 
         let (chunk, file) = layout::data_location(index);
         let len = episode.frames.len() as i64;
-        self.episodes.push(EpisodeRow {
+        let mut episodes = self.episodes.clone();
+        episodes.push(EpisodeRow {
             episode_index: index as i64,
             task: episode.task.clone(),
             length: len,
@@ -190,30 +202,31 @@ impl DatasetWriter {
             dataset_from_index: first,
             dataset_to_index: first + len,
         });
-        self.stats.merge(&stats);
-        write_atomic(
-            &layout::stats_path(&self.root),
-            &serde_json::to_vec_pretty(&self.stats.to_json())?,
-        )?;
-        tables::write_parquet(
-            &layout::tasks_path(&self.root),
-            &tasks::tasks_batch(&self.tasks)?,
-        )?;
-        tables::write_parquet(
-            &layout::episodes_path(&self.root),
-            &tables::episodes_batch(&self.episodes)?,
-        )?;
-        self.info.total_episodes = index + 1;
-        self.info.total_frames = (first + len) as usize;
-        self.info.total_tasks = self.tasks.len();
-        self.info
-            .splits
+        let mut all_stats = self.stats.clone();
+        all_stats.merge(&stats);
+        let mut info = self.info.clone();
+        info.total_episodes = index + 1;
+        info.total_frames = (first + len) as usize;
+        info.total_tasks = tasks.len();
+        info.splits
             .insert("train".into(), format!("0:{}", index + 1));
-        // The commit point: readers trust these totals.
+        // The new meta/ whole, then one swap: the commit point (`commit`).
+        let staging = commit::stage(&self.root)?;
         write_atomic(
-            &layout::info_path(&self.root),
-            &serde_json::to_vec_pretty(&self.info)?,
+            &layout::stats_path(&staging),
+            &serde_json::to_vec_pretty(&all_stats.to_json())?,
         )?;
+        tables::write_parquet(&layout::tasks_path(&staging), &tasks::tasks_batch(&tasks)?)?;
+        tables::write_parquet(
+            &layout::episodes_path(&staging),
+            &tables::episodes_batch(&episodes)?,
+        )?;
+        write_atomic(
+            &layout::info_path(&staging),
+            &serde_json::to_vec_pretty(&info)?,
+        )?;
+        commit::commit(&self.root)?;
+        (self.episodes, self.stats, self.info, self.tasks) = (episodes, all_stats, info, tasks);
         Ok(index)
     }
 }

@@ -70,6 +70,68 @@ pub fn with_pyarrow(root: &Path, python: &Path) -> Result<serde_json::Value> {
     Ok(report)
 }
 
+/// The pyarrow check as one long-lived process, for many datasets in a row (a Python start and pyarrow's
+/// import cost more than a check).
+pub struct PyarrowChecker {
+    child: std::process::Child,
+    to: std::process::ChildStdin,
+    from: std::io::BufReader<std::process::ChildStdout>,
+}
+
+impl PyarrowChecker {
+    pub fn start(python: &Path) -> Result<Self> {
+        use std::process::Stdio;
+        let mut child = Command::new(python)
+            .arg("-c")
+            .arg(PYARROW_CHECK)
+            .arg("--stdin")
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .with_context(|| format!("running {}", python.display()))?;
+        let to = child.stdin.take().context("the checker's stdin")?;
+        let from = std::io::BufReader::new(child.stdout.take().context("the checker's stdout")?);
+        Ok(Self { child, to, from })
+    }
+
+    /// Checks one dataset; its JSON report on success.
+    pub fn check(&mut self, root: &Path) -> Result<serde_json::Value> {
+        use std::io::{BufRead, Write};
+        writeln!(self.to, "{}", root.display()).context("the pyarrow checker has gone")?;
+        self.to.flush()?;
+        let mut report = None;
+        loop {
+            let mut line = String::new();
+            if self.from.read_line(&mut line)? == 0 {
+                bail!(
+                    "the pyarrow checker ended while checking {}",
+                    root.display()
+                );
+            }
+            match line.trim_end() {
+                "END" => break,
+                text => {
+                    report = serde_json::from_str::<serde_json::Value>(text)
+                        .ok()
+                        .or(report)
+                }
+            }
+        }
+        let report = report.context("the pyarrow check printed no report")?;
+        if report["ok"] != true {
+            bail!("pyarrow check of {} failed: {report}", root.display());
+        }
+        Ok(report)
+    }
+}
+
+impl Drop for PyarrowChecker {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
 /// The rerun CLI of the same version as our SDK (PyPI `rerun-sdk`, installed beside the checker Python).
 pub fn default_rerun() -> PathBuf {
     let python = default_python();

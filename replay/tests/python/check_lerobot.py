@@ -1,6 +1,7 @@
 """Independent check of a dataset against the LeRobot v3 layout, with pyarrow only.
 
 Usage: check_lerobot.py DATASET
+       check_lerobot.py --stdin   (one dataset path a line; after each, its JSON line and then END)
 Prints one JSON line with what it found; exits non-zero with the reason on the first violation.
 """
 import io
@@ -111,10 +112,26 @@ def main(root):
                 fail(f"stats.json: {name}.{key} missing")
         if len(stats[name]["mean"]) != expected[name][1][0]:
             fail(f"stats.json: {name} mean length")
+    if stats["observation.state"]["count"] != [info["total_frames"]]:
+        fail(f"stats.json counts {stats['observation.state']['count']} frames, info.json {info['total_frames']}")
     if len(stats["observation.images.base"]["mean"]) != 3:
         fail("stats.json: image stats are not per channel")
     print(json.dumps({"ok": True, "episodes": len(episodes), "frames": frames, "tasks": tasks.num_rows}))
 
 
+def each_from_stdin():
+    for line in sys.stdin:
+        try:
+            main(line.rstrip("\n"))
+        except SystemExit:
+            pass
+        except Exception as e:  # a file that does not parse is a failed check, not the end of the checker
+            print(json.dumps({"ok": False, "reason": f"{type(e).__name__}: {e}"}))
+        print("END", flush=True)
+
+
 if __name__ == "__main__":
-    main(sys.argv[1])
+    if sys.argv[1] == "--stdin":
+        each_from_stdin()
+    else:
+        main(sys.argv[1])

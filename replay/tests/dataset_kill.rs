@@ -1,0 +1,219 @@
+//! SIGKILL at 200 random instants of a process that does nothing but append episodes to a dataset (this
+//! test binary again, running `child_appends_until_killed`). After every kill, before anything repairs it,
+//! the dataset must open in our reader and in pyarrow (the LeRobot layout check), hold exactly the episodes
+//! committed so far with their contents, and carry the stats.json that uninterrupted appends of those
+//! episodes write (to float rounding). Once the writer has opened it again, nothing an interrupted append left
+//! (staging directory, temporary files, an uncommitted data file) remains.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use dataset::{Dataset, DatasetWriter, Episode, Frame, RgbImage};
+
+/// Where the child appends; set only for the child.
+const CHILD_DIR: &str = "DATASET_KILL_CHILD_DIR";
+const KILLS: usize = 200;
+const FPS: f64 = 10.0;
+const SIZE: (u32, u32) = (16, 12);
+
+/// Episode `index`'s contents: every value depends on the index, so a mix-up shows.
+fn episode(index: usize) -> Episode {
+    let k = index as u32;
+    let image = |f: usize, cam: u32| RgbImage {
+        width: SIZE.0,
+        height: SIZE.1,
+        rgb: (0..SIZE.0 * SIZE.1 * 3)
+            .map(|i| ((i * 7 + f as u32 * 13 + k * 31 + cam * 101) % 256) as u8)
+            .collect(),
+    };
+    Episode {
+        task: ["pick", "place", "lift"][index % 3].into(),
+        frames: (0..3 + index % 6)
+            .map(|f| Frame {
+                state: (0..11)
+                    .map(|i| k as f32 + f as f32 * 0.1 + i as f32 * 0.01)
+                    .collect(),
+                action: (0..13).map(|i| -(k as f32) - i as f32 * 0.01).collect(),
+                images: [image(f, 0), image(f, 1)],
+            })
+            .collect(),
+    }
+}
+
+#[test]
+#[ignore = "the child process of the kill test, which runs it"]
+fn child_appends_until_killed() {
+    let Some(dir) = std::env::var_os(CHILD_DIR) else {
+        eprintln!("run by every_kill_inside_an_append_leaves_a_dataset_that_opens");
+        return;
+    };
+    let mut writer = DatasetWriter::create_or_append(Path::new(&dir), FPS, SIZE).unwrap();
+    loop {
+        let next = writer.info().total_episodes;
+        writer.append(&episode(next)).unwrap();
+    }
+}
+
+/// A small seeded generator for the kill instants (xorshift64*).
+struct Instants(u64);
+
+impl Instants {
+    fn next_ms(&mut self, below: u64) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) % below
+    }
+}
+
+/// Every path under `root`.
+fn walk(root: &Path) -> Vec<PathBuf> {
+    let mut paths = Vec::new();
+    let mut dirs = vec![root.to_path_buf()];
+    while let Some(dir) = dirs.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                dirs.push(path.clone());
+            }
+            paths.push(path);
+        }
+    }
+    paths
+}
+
+/// What an interrupted append left: staging and temporary files, and data files no committed row names.
+fn leftovers(root: &Path) -> Vec<PathBuf> {
+    let referenced: Vec<PathBuf> = Dataset::open(root)
+        .map(|d| {
+            d.episodes()
+                .iter()
+                .map(|e| dataset::layout::data_file(root, e.data_chunk_index, e.data_file_index))
+                .collect()
+        })
+        .unwrap_or_default();
+    walk(root)
+        .into_iter()
+        .filter(|p| {
+            dataset::commit::is_leftover(root, p)
+                || (p.starts_with(root.join("data")) && p.is_file() && !referenced.contains(p))
+        })
+        .collect()
+}
+
+/// Whether two stats.json agree: the same features, counts, minima and maxima, and means and deviations
+/// equal to float rounding (a writer reopened takes up its sums from the JSON's means and deviations).
+fn stats_differ(a: &serde_json::Value, b: &serde_json::Value) -> Option<String> {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            ((x - y).abs() > 1e-9 * x.abs().max(y.abs()).max(1.0))
+                .then(|| format!("{x} against {y}"))
+        }
+        (Value::Array(x), Value::Array(y)) if x.len() == y.len() => {
+            x.iter().zip(y).find_map(|(x, y)| stats_differ(x, y))
+        }
+        (Value::Object(x), Value::Object(y)) if x.len() == y.len() => {
+            x.iter().find_map(|(k, v)| match y.get(k) {
+                Some(w) => stats_differ(v, w).map(|d| format!("{k}: {d}")),
+                None => Some(format!("{k} only on one side")),
+            })
+        }
+        _ => (a != b).then(|| format!("{a} against {b}")),
+    }
+}
+
+fn stats_json(root: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(root.join("meta/stats.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn every_kill_inside_an_append_leaves_a_dataset_that_opens() {
+    let scratch = tempfile::tempdir().unwrap();
+    let root = scratch.path().join("killed");
+    // The same episodes appended without interruption, as far as the killed dataset has committed.
+    let clean_root = scratch.path().join("clean");
+    let mut clean = DatasetWriter::create_or_append(&clean_root, FPS, SIZE).unwrap();
+    let mut pyarrow =
+        replay::verify::PyarrowChecker::start(&replay::verify::default_python()).unwrap();
+    let mut instants = Instants(0x5EED_0FC0_FFEE);
+    let (mut committed, mut traces) = (0, 0);
+    for kill in 0..KILLS {
+        let mut child = Command::new(std::env::current_exe().unwrap())
+            .args([
+                "--ignored",
+                "--exact",
+                "child_appends_until_killed",
+                "--nocapture",
+            ])
+            .env(CHILD_DIR, &root)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(5 + instants.next_ms(40)));
+        child.kill().unwrap(); // SIGKILL
+        let status = child.wait().unwrap();
+        assert!(
+            status.code().is_none(),
+            "kill {kill}: the child ended by itself: {status}"
+        );
+        if !root.join("meta/info.json").exists() {
+            continue; // killed before its first commit
+        }
+        if !leftovers(&root).is_empty() {
+            traces += 1;
+        }
+        let dataset = Dataset::open(&root)
+            .unwrap_or_else(|e| panic!("kill {kill}: our reader refuses the dataset: {e:#}"));
+        let now = dataset.episodes().len();
+        assert!(
+            now >= committed,
+            "kill {kill}: episodes went from {committed} to {now}"
+        );
+        for i in committed..now {
+            clean.append(&episode(i)).unwrap();
+            let frames = dataset.load_episode(i).unwrap();
+            let expected = episode(i);
+            assert_eq!(
+                frames.len(),
+                expected.frames.len(),
+                "kill {kill}: episode {i}"
+            );
+            assert_eq!(
+                frames[0].state, expected.frames[0].state,
+                "kill {kill}: episode {i}"
+            );
+        }
+        committed = now;
+        pyarrow
+            .check(&root)
+            .unwrap_or_else(|e| panic!("kill {kill}: {e:#}"));
+        if let Some(d) = stats_differ(&stats_json(&root), &stats_json(&clean_root)) {
+            panic!(
+                "kill {kill}: stats.json is not that of the {committed} committed episodes: {d}"
+            );
+        }
+    }
+    eprintln!(
+        "{KILLS} kills: {committed} episodes committed, {traces} kills left an append's traces behind"
+    );
+    assert!(committed >= 20, "only {committed} episodes in {KILLS} runs");
+    // Were the kills inside appends? Those that left traces certainly were.
+    assert!(
+        traces >= KILLS / 5,
+        "only {traces} of {KILLS} kills caught an append midway"
+    );
+    // The writer opening it clears every trace, and the next append goes on from the committed episodes.
+    let mut writer = DatasetWriter::create_or_append(&root, FPS, SIZE).unwrap();
+    assert_eq!(leftovers(&root), Vec::<PathBuf>::new());
+    assert_eq!(writer.append(&episode(committed)).unwrap(), committed);
+    clean.append(&episode(committed)).unwrap();
+    assert_eq!(
+        stats_differ(&stats_json(&root), &stats_json(&clean_root)),
+        None
+    );
+    pyarrow.check(&root).unwrap();
+}
