@@ -436,3 +436,37 @@ fn the_committed_student_succeeds_alike_with_every_weight_precision_offered() {
         assert_eq!(outcome(dtype), full, "{dtype} weights change the outcome");
     }
 }
+
+#[test]
+fn an_evaluation_with_a_wall_time_limit_stops_starting_scenes_and_reports_those_run() {
+    // How `scripts/soak.sh` keeps one stack running for hours: more scenes than fit, and a time limit.
+    let ckpt = Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/lite-cp-lift-cube");
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("limited");
+    let args = [
+        "eval",
+        "--ckpt",
+        ckpt.to_str().unwrap(),
+        "--sampler",
+        "cp1",
+        "--task",
+        "lift_cube",
+        "--episodes",
+        "100000",
+        "--seed",
+        "7",
+        "--max-wall-s",
+        "4",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let (ok, summary) = Proc::stack(&args).finish(Duration::from_secs(300));
+    assert!(ok, "{summary}");
+    let episodes = summary["episodes"].as_u64().unwrap();
+    assert!((1..100_000).contains(&episodes), "{episodes} scenes in 4 s");
+    assert_eq!(
+        summary["results"].as_array().unwrap().len() as u64,
+        episodes
+    );
+    assert!(summary["seconds"].as_f64().unwrap() < 120.0, "{summary}");
+}

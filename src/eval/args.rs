@@ -63,6 +63,10 @@ pub struct EvalArgs {
     pub blend_rows: usize,
     #[command(flatten)]
     pub security: crate::launch_security::LaunchSecurityArgs,
+    /// Start no scene after this many seconds of wall time; the summary covers the scenes run (a soak runs
+    /// one long-lived stack this way, `scripts/soak.sh`).
+    #[arg(long, value_parser = safety::limit_arg::positive_finite)]
+    pub max_wall_s: Option<f64>,
 }
 
 /// The clock an evaluation runs on.
@@ -120,6 +124,7 @@ impl EvalArgs {
             hosts: Default::default(),
             blend_rows: 0,
             security: Default::default(),
+            max_wall_s: None,
         }
     }
 }

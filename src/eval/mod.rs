@@ -56,6 +56,12 @@ pub fn run(args: &EvalArgs, bar: &indicatif::ProgressBar) -> Result<EvalSummary>
         Box::new(crate::distributed::Session::start(args, &ckpt)?)
     };
     for k in 0..args.scenes.episodes {
+        if args
+            .max_wall_s
+            .is_some_and(|limit| start.elapsed().as_secs_f64() > limit)
+        {
+            break;
+        }
         let result = rollouts.episode(args, args.scenes.seed + k)?;
         note(&mut results, result);
     }

@@ -1,0 +1,81 @@
+#!/usr/bin/env bash
+# Soak (issue 27): one long-lived lock-stepped evaluation of the committed student over the distributed stack
+# (`stack eval --max-wall-s`, every episode recorded to .rrd by the recorder), beside a loop of scripted-expert
+# collections appending to one dataset. Every 30 s it samples the resident memory of each process of the
+# stack; each finished recording's size and finishing time are noted (and the file removed, but for the first
+# few, so a long soak does not fill the disk). At the end: scripts/soak_report.py prints the table (RSS growth per process, .rrd
+# bytes per step, wall time per simulated control period first against last tenth, the dataset verified by
+# our reader and pyarrow) and writes OUT/report.md and OUT/report.json.
+#
+# usage: scripts/soak.sh HOURS [OUT]     (HOURS may be fractional; OUT defaults to /var/tmp/tidybot-soak;
+#                                         BIN=dir for binaries copied from target/debug, so rebuilds during
+#                                         a soak of hours change nothing)
+set -euo pipefail
+source "$(dirname "$0")/env.sh"
+cd "$REPO_ROOT"
+hours="${1:?usage: scripts/soak.sh HOURS [OUT]}"
+out="${2:-/var/tmp/tidybot-soak}"
+seconds=$(python3 -c "import sys; h = float(sys.argv[1]); assert h > 0; print(int(h * 3600))" "$hours")
+bin="$(stack_binaries)"
+rm -rf "$out"
+mkdir -p "$out/eval" "$out/kept"
+echo "soak for ${seconds} s into $out (binaries: $bin)"
+
+# The stack: lock-stepped, so a loaded machine changes how long it takes, not what it does.
+"$bin/stack" eval --ckpt checkpoints/lite-cp-lift-cube --sampler cp1 --n-action-steps 14 \
+  --task lift_cube --episodes 100000000 --seed 3000000 --out "$out/eval" --max-wall-s "$seconds" \
+  >"$out/eval.json" 2>"$out/eval.log" &
+eval_pid=$!
+
+# Demonstrations appended to one dataset, a fresh collecting process every minute.
+(
+  round=0
+  while kill -0 "$eval_pid" 2>/dev/null; do
+    "$bin/teleop" collect --expert --episodes 2 --task lift_cube --seed $((4000000 + 2 * round)) \
+      --out "$out/data" >>"$out/collect.log" 2>&1 || echo "collect round $round failed" >>"$out/collect.log"
+    round=$((round + 1))
+    sleep 60
+  done
+) &
+collect_pid=$!
+
+stop() {
+  kill "$eval_pid" "$collect_pid" 2>/dev/null || true
+}
+trap stop EXIT
+
+echo "t_s,pid,process,rss_kb" >"$out/rss.csv"
+echo "file,bytes,finished_s" >"$out/rrd.csv"
+start=$(date +%s)
+kept=0
+while kill -0 "$eval_pid" 2>/dev/null; do
+  now=$(($(date +%s) - start))
+  for pid in "$eval_pid" $(pgrep -P "$eval_pid" || true); do
+    rss=$(awk '/^VmRSS/ {print $2}' "/proc/$pid/status" 2>/dev/null || true)
+    name=$(cat "/proc/$pid/comm" 2>/dev/null || true)
+    [ -n "$rss" ] && echo "$now,$pid,$name,$rss" >>"$out/rss.csv"
+  done
+  # Recordings untouched for 10 s are finished: noted, then removed (the first five kept).
+  while IFS= read -r -d '' rrd; do
+    finished=$(python3 -c "import sys; print(round(float(sys.argv[1]) - $start, 3))" "$(stat -c %.3Y "$rrd")")
+    echo "$(basename "$rrd"),$(stat -c %s "$rrd"),$finished" >>"$out/rrd.csv"
+    if [ "$kept" -lt 5 ]; then
+      mv "$rrd" "$out/kept/"
+      kept=$((kept + 1))
+    else
+      rm -f "$rrd"
+    fi
+  done < <(find "$out/eval" -maxdepth 1 -name '*.rrd' -not -newermt "@$(($(date +%s) - 10))" -print0 | sort -z)
+  sleep 30
+done
+wait "$eval_pid" || { echo "stack eval failed, see $out/eval.log" >&2; exit 1; }
+kill "$collect_pid" 2>/dev/null || true
+wait "$collect_pid" 2>/dev/null || true
+trap - EXIT
+for rrd in "$out"/eval/*.rrd; do
+  [ -e "$rrd" ] || continue
+  finished=$(python3 -c "import sys; print(round(float(sys.argv[1]) - $start, 3))" "$(stat -c %.3Y "$rrd")")
+  echo "$(basename "$rrd"),$(stat -c %s "$rrd"),$finished" >>"$out/rrd.csv"
+done
+"$bin/replay" verify "$out/data" >"$out/verify.json" 2>"$out/verify.log" || echo '{"ok": false}' >"$out/verify.json"
+python3 scripts/soak_report.py "$out"

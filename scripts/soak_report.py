@@ -1,0 +1,147 @@
+"""The soak's figures from what scripts/soak.sh wrote into OUT (standard library only).
+
+usage: python3 scripts/soak_report.py OUT
+
+- RSS per process of the stack: at the end of the warm-up (the first tenth of the run) and at the end, and
+  the growth in MB per hour, a least-squares slope over the samples after the warm-up.
+- .rrd bytes per recorded step: each recording's size over its episode's steps (stack eval's summary), the
+  first tenth of the episodes against the last, and the slope of bytes per step against episode length
+  (zero when a file grows linearly with its episode).
+- Wall time per simulated control period: the run is lock-stepped, so this is throughput; the first tenth of
+  the run against the last tenth (a stack that slows as it runs shows here).
+- The dataset the collections appended to: `replay verify`'s result (our reader and pyarrow).
+Writes OUT/report.json and OUT/report.md and prints the markdown.
+"""
+import csv
+import json
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+CONTROL_PERIOD_S = 0.01  # the daemons' and simulator's tick
+POLICY_PERIOD_S = 0.1  # one recorded step
+
+
+def slope(points):
+    """Least-squares slope of (x, y) points; 0 for fewer than two distinct x."""
+    n = len(points)
+    if n < 2:
+        return 0.0
+    mx = sum(x for x, _ in points) / n
+    my = sum(y for _, y in points) / n
+    sxx = sum((x - mx) ** 2 for x, _ in points)
+    if sxx == 0:
+        return 0.0
+    return sum((x - mx) * (y - my) for x, y in points) / sxx
+
+
+def mean(values):
+    return sum(values) / len(values) if values else float("nan")
+
+
+def rss_table(out, duration_s):
+    by_process = defaultdict(list)
+    with open(out / "rss.csv") as f:
+        for row in csv.DictReader(f):
+            by_process[(row["process"], row["pid"])].append((float(row["t_s"]), float(row["rss_kb"]) / 1024))
+    warm = duration_s / 10
+    rows = []
+    for (name, pid), samples in sorted(by_process.items()):
+        after = [(t, mb) for t, mb in samples if t >= warm]
+        if len(after) < 2:
+            continue
+        rows.append({
+            "process": name,
+            "pid": int(pid),
+            "rss_after_warmup_mb": round(after[0][1], 1),
+            "rss_end_mb": round(after[-1][1], 1),
+            "growth_mb_per_h": round(slope(after) * 3600, 2),
+            "samples": len(after),
+        })
+    return rows
+
+
+def recordings(out, summary):
+    steps = {Path(r["recording"]).name: r["steps"] for r in summary["results"] if r.get("recording")}
+    rows = []
+    with open(out / "rrd.csv") as f:
+        for row in csv.DictReader(f):
+            n = steps.get(row["file"])
+            if n:
+                rows.append({"file": row["file"], "bytes": int(row["bytes"]), "steps": n,
+                             "finished_s": float(row["finished_s"])})
+    rows.sort(key=lambda r: r["file"])
+    return rows
+
+
+def main(out):
+    out = Path(out)
+    summary = json.loads((out / "eval.json").read_text().strip().splitlines()[-1])
+    duration_s = summary["seconds"]
+    rss = rss_table(out, duration_s)
+    recs = recordings(out, summary)
+    tenth = max(1, len(recs) // 10)
+    per_step = [r["bytes"] / r["steps"] for r in recs]
+    # Throughput: wall time per simulated control period, from when each recording was finished (its mtime).
+    first = [r for r in recs if r["finished_s"] <= duration_s / 10]
+    last = [r for r in recs if r["finished_s"] >= duration_s * 9 / 10]
+
+    def wall_per_period(rs):
+        if len(rs) < 2:
+            return float("nan")
+        span = max(r["finished_s"] for r in rs) - min(r["finished_s"] for r in rs)
+        periods = sum(r["steps"] for r in rs[1:]) * POLICY_PERIOD_S / CONTROL_PERIOD_S
+        return span / periods if periods else float("nan")
+
+    early, late = wall_per_period(first), wall_per_period(last)
+    verify_text = (out / "verify.json").read_text().strip() if (out / "verify.json").exists() else ""
+    verify = json.loads(verify_text.splitlines()[-1]) if verify_text else {"ok": False}
+    report = {
+        "hours": round(duration_s / 3600, 3),
+        "episodes": summary["episodes"],
+        "successes": summary["successes"],
+        "rss": rss,
+        "rrd": {
+            "recordings": len(recs),
+            "bytes_per_step_first_tenth": round(mean(per_step[:tenth]), 1),
+            "bytes_per_step_last_tenth": round(mean(per_step[-tenth:]), 1),
+            "bytes_per_step_slope_per_step": round(slope([(r["steps"], b) for r, b in zip(recs, per_step)]), 3),
+        },
+        "wall_ms_per_control_period": {
+            "first_tenth": round(early * 1e3, 4),
+            "last_tenth": round(late * 1e3, 4),
+            "drift_percent": round((late - early) / early * 100, 2) if early == early and early else None,
+        },
+        "dataset": verify,
+    }
+    (out / "report.json").write_text(json.dumps(report, indent=2))
+    lines = [
+        f"Soak of {report['hours']} h: {summary['episodes']} lock-stepped episodes "
+        f"({summary['successes']} succeeded), {len(recs)} recordings measured.",
+        "",
+        "| process | RSS after warm-up (MB) | RSS at the end (MB) | growth (MB/h) |",
+        "|---|---:|---:|---:|",
+    ]
+    lines += [f"| {r['process']} | {r['rss_after_warmup_mb']} | {r['rss_end_mb']} | {r['growth_mb_per_h']} |"
+              for r in rss]
+    rrd = report["rrd"]
+    wall = report["wall_ms_per_control_period"]
+    pyarrow = verify.get("pyarrow", {})
+    lines += [
+        "",
+        f"- .rrd bytes per step: {rrd['bytes_per_step_first_tenth']} (first tenth of the episodes), "
+        f"{rrd['bytes_per_step_last_tenth']} (last tenth); slope against episode length "
+        f"{rrd['bytes_per_step_slope_per_step']} bytes per step per step.",
+        f"- Wall time per simulated control period: {wall['first_tenth']} ms (first tenth of the run), "
+        f"{wall['last_tenth']} ms (last tenth): drift {wall['drift_percent']} %.",
+        f"- Dataset: {verify.get('episodes', '?')} episodes, {verify.get('frames', '?')} frames read by our "
+        f"reader; pyarrow: {'ok' if pyarrow.get('ok') else 'FAILED'}.",
+    ]
+    text = "\n".join(lines) + "\n"
+    (out / "report.md").write_text(text)
+    print(text, end="")
+    return 0 if pyarrow.get("ok") else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1]))
