@@ -44,7 +44,7 @@ impl<D: ArmDriver> ArmDaemon<D> {
             // The newest few of each source: a flood from one cannot starve the controller in charge.
             commands: node.subscriber(&keys.arm_cmd_any(), Delivery::NewestPerKey(8))?,
             deferred: DeferredCommands::new(config.lockstep),
-            state: node.publisher(&keys.arm_state(), Qos::STREAM)?,
+            state: node.publisher(&keys.arm_state(), Qos::state_stream(config.lockstep))?,
             controller: ArmController::new(config),
             stop_meter: StopMeter::default(),
             _alive: node.declare_alive()?,

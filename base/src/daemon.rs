@@ -43,7 +43,7 @@ impl<D: BaseDriver> BaseDaemon<D> {
             // The newest few of each source: a flood from one cannot starve the controller in charge.
             commands: node.subscriber(&keys.base_cmd_any(), Delivery::NewestPerKey(8))?,
             deferred: DeferredCommands::new(config.lockstep),
-            state: node.publisher(&keys.base_state(), Qos::STREAM)?,
+            state: node.publisher(&keys.base_state(), Qos::state_stream(config.lockstep))?,
             feedback_timeout: Duration::from_millis(200),
             controller: BaseController::new(config),
             _alive: node.declare_alive()?,

@@ -147,18 +147,22 @@ impl SimServer {
         let keys = node.keys().clone();
         let hw = |part: &str, topic: &str| keys.hw(part, topic);
         // A lock-stepped client counts every frame, so frames must not be dropped under load.
-        let image_qos = match &config.timing {
-            Timing::Simulated { lockstep, .. } if !lockstep.is_empty() => Qos::SENSOR_RELIABLE,
-            _ => Qos::SENSOR,
+        let lockstepped = matches!(
+            &config.timing,
+            Timing::Simulated { lockstep, .. } if !lockstep.is_empty()
+        );
+        let image_qos = match lockstepped {
+            true => Qos::SENSOR_RELIABLE,
+            false => Qos::SENSOR,
         };
         let server = Self {
             base_cmd: node.subscriber(&hw("base", "cmd")?, Delivery::Fifo(64))?,
             arm_cmd: node.subscriber(&hw("arm", "cmd")?, Delivery::Fifo(64))?,
             base_state: node
-                .publisher::<BaseState>(&hw("base", "state")?, Qos::STREAM)?
+                .publisher::<BaseState>(&hw("base", "state")?, Qos::state_stream(lockstepped))?
                 .with_frame_id("odom"),
             arm_state: node
-                .publisher::<ArmState>(&hw("arm", "state")?, Qos::STREAM)?
+                .publisher::<ArmState>(&hw("arm", "state")?, Qos::state_stream(lockstepped))?
                 .with_frame_id("base_link"),
             images: [
                 node.publisher::<ImageMsg>(&keys.camera_image(Camera::Base), image_qos)?

@@ -59,6 +59,25 @@ impl Qos {
         priority: Priority::DataHigh,
         express: false,
     };
+    /// A control loop's state stream on the wall clock: as `STREAM`, but dropped under congestion. A
+    /// subscriber that stops reading (a stopped viewer on the router) backs up Zenoh's queues; with `Block`
+    /// the loop's next publication would wait for it, and the loop with it. The next period's state
+    /// supersedes a dropped one.
+    pub const STATE: Qos = Qos {
+        congestion: CongestionControl::Drop,
+        priority: Priority::DataHigh,
+        express: false,
+    };
+
+    /// The QoS of a control loop's state stream: every sample when lock-stepped (the nodes stepping with it
+    /// wait for each tick's state), else droppable (`STATE`), so the loop never waits on a subscriber.
+    pub const fn state_stream(lockstep: bool) -> Qos {
+        if lockstep {
+            Qos::STREAM
+        } else {
+            Qos::STATE
+        }
+    }
     /// Camera images: droppable under congestion, lowest of the three.
     pub const SENSOR: Qos = Qos {
         congestion: CongestionControl::Drop,
