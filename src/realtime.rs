@@ -89,7 +89,8 @@ impl Session {
     pub fn start(args: &EvalArgs, ckpt: &Checkpoint) -> Result<Self> {
         let logs = args.out.join("logs");
         let (mut processes, session) = crate::distributed::start(args, &ckpt.meta.config, &logs)?;
-        let node = Node::open_when_up(EVAL_NODE, &session, START_LIMIT)
+        let node = processes
+            .join_when_up(EVAL_NODE, &session, START_LIMIT)
             .context("connecting to the simulator's router")?;
         let keys = node.keys().clone();
         let alive = node.watch_alive()?;

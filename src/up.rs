@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
-use bus::{Node, SessionConfig};
+use bus::SessionConfig;
 use clap::{Args, ValueEnum};
 use policy::checkpoint::Checkpoint;
 use policy::config::PolicyConfig;
@@ -130,7 +130,8 @@ pub fn run(args: &UpArgs) -> Result<()> {
     let port = plan.port;
     let mut running = Running::launch(plan, &args.logs)?;
     let watcher_config = security(args).apply(SessionConfig::client_of(port));
-    let watcher = Node::open_when_up("viewer", &watcher_config, START_LIMIT)
+    let watcher = running
+        .join_when_up("viewer", &watcher_config, START_LIMIT)
         .context("joining the session's router")?;
     let alive = watcher.watch_alive()?;
     running.wait_until_up(&alive, START_LIMIT)?;

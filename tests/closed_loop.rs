@@ -470,3 +470,30 @@ fn an_evaluation_with_a_wall_time_limit_stops_starting_scenes_and_reports_those_
     );
     assert!(summary["seconds"].as_f64().unwrap() < 120.0, "{summary}");
 }
+
+#[test]
+fn the_lock_stepped_evaluation_runs_with_every_process_in_ros_2_mode() {
+    // TIDYBOT_ROS2 as a user sets it (`1`): every process the launcher starts reads it (it used to be
+    // refused as "not true or false" by each of them, and the launcher waited for a router that had exited).
+    let ckpt = Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/lite-cp-lift-cube");
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("ros2");
+    let child = common::command(Path::new(env!("CARGO_BIN_EXE_stack")))
+        .env("TIDYBOT_ROS2", "1")
+        .args(["eval", "--ckpt", ckpt.to_str().unwrap(), "--sampler", "cp1"])
+        .args([
+            "--n-action-steps",
+            "14",
+            "--task",
+            "lift_cube",
+            "--episodes",
+            "1",
+        ])
+        .args(["--seed", "7", "--out", out.to_str().unwrap()])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (ok, summary) = Proc::from(child).finish(Duration::from_secs(300));
+    assert!(ok, "{summary}");
+    assert_eq!(summary["successes"], 1, "{summary}");
+}

@@ -115,3 +115,34 @@ fn a_plan_that_names_another_program_is_refused() {
     );
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
+
+#[test]
+fn a_router_that_fails_at_start_ends_the_session_at_once_naming_it() {
+    // A plan whose router cannot start (a flag its version does not know): before, the launcher waited
+    // its whole start limit for a router that would never listen.
+    let port = bus::session::free_loopback_port().unwrap();
+    let mut plan = common::robot_plan(port, &[]);
+    assert_eq!(plan["nodes"][0]["name"], "sim", "{plan}");
+    plan["nodes"][0]["args"]
+        .as_array_mut()
+        .unwrap()
+        .push("--no-such-flag".into());
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("plan.json");
+    std::fs::write(&file, plan.to_string()).unwrap();
+    let started = Instant::now();
+    let output = common::command(&common::binary("stack"))
+        .args(["up", "--plan", file.to_str().unwrap(), "--logs"])
+        .arg(dir.path().join("logs"))
+        .output()
+        .unwrap();
+    assert!(!output.status.success());
+    assert!(
+        started.elapsed() < Duration::from_secs(15),
+        "{:?}",
+        started.elapsed()
+    );
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("sim exited"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}

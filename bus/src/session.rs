@@ -61,14 +61,14 @@ pub struct SessionConfig {
     /// Plain TCP without authentication: any process that reaches the bus can drive the robot. Refused
     /// for an endpoint off loopback. Wins over `--pki` (and `TIDYBOT_PKI`): a launcher that says
     /// `--insecure` to its children must not be contradicted by their environment.
-    #[arg(long, env = "TIDYBOT_INSECURE")]
+    #[arg(long, env = "TIDYBOT_INSECURE", value_parser = clap::builder::FalseyValueParser::new())]
     pub insecure: bool,
     /// The identity to authenticate as, issued in `--pki` (default: the node's own name).
     #[arg(long, value_name = "NAME")]
     pub identity: Option<String>,
     /// Speak rmw_zenoh's format: topics on ROS 2 key expressions, in ROS 2's graph (`ros2 topic list`),
     /// so ROS 2 nodes on `rmw_zenoh_cpp` and ours read each other. Every process of a robot must agree.
-    #[arg(long, env = "TIDYBOT_ROS2")]
+    #[arg(long, env = "TIDYBOT_ROS2", value_parser = clap::builder::FalseyValueParser::new())]
     pub ros2: bool,
     /// The ROS 2 domain with `--ros2`.
     #[arg(
@@ -104,7 +104,8 @@ impl Default for SessionConfig {
     }
 }
 
-/// As clap reads a boolean flag's environment variable: anything but an empty value, 0, false, no, off.
+/// As the flags read their environment variables (clap's `FalseyValueParser`): anything but an empty value,
+/// 0, false, no, off, n, f.
 fn truthy(value: &str) -> bool {
     !matches!(
         value.to_ascii_lowercase().as_str(),

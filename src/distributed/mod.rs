@@ -17,7 +17,7 @@ use bus::liveliness::AliveWatch;
 use bus::lockstep::{ticks_per_period, Lockstep, Newest};
 use bus::msg::sensor_msgs::Image;
 use bus::msg::tidybot_msgs::{ActionChunk, ArmState, BaseState, SimEpisode, SimTick, Status};
-use bus::{Camera, Delivery, Node, SessionConfig, Subscriber};
+use bus::{Camera, Delivery, Node, Subscriber};
 use executor::Counters;
 use policy::checkpoint::Checkpoint;
 use sim::digest::EpisodeDigest;
@@ -61,9 +61,7 @@ enum Ending {
 }
 
 impl Operator {
-    fn open(session: &SessionConfig, task: &str) -> Result<Self> {
-        let node = Node::open_when_up(EVAL_NODE, session, START_LIMIT)
-            .context("connecting to the simulator's router")?;
+    fn open(node: Node, task: &str) -> Result<Self> {
         // Episode events on simulated time, so the recorder knows which frames an END closes.
         let clock = bus::sim_clock::SimClock::follow(&node)?;
         let node = node.with_clock(clock);
@@ -221,7 +219,10 @@ impl Session {
     pub fn start(args: &EvalArgs, ckpt: &Checkpoint) -> Result<Self> {
         let logs = args.out.join("logs");
         let (mut processes, session) = start(args, &ckpt.meta.config, &logs)?;
-        let mut operator = Operator::open(&session, &args.scenes.task.to_string())?;
+        let node = processes
+            .join_when_up(EVAL_NODE, &session, START_LIMIT)
+            .context("connecting to the simulator's router")?;
+        let mut operator = Operator::open(node, &args.scenes.task.to_string())?;
         operator.wait_for_nodes(&mut processes, START_LIMIT)?;
         let ticks_per_period = ticks_per_period(POLICY_DT, operator.held.dt);
         tracing::info!("distributed stack up on {}", processes.hub());

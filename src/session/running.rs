@@ -6,6 +6,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use bus::liveliness::AliveWatch;
+use bus::{Node, SessionConfig};
 
 use super::child::ChildProcess;
 use super::plan::{NodeSpec, SessionPlan};
@@ -36,14 +37,13 @@ impl Running {
             .with_context(|| format!("writing {}", record.display()))?;
         let mut nodes = Vec::with_capacity(plan.nodes.len());
         for spec in &plan.nodes {
-            nodes.push(Started {
-                child: spawn(spec, &logs.join(format!("{}.log", spec.name)))?,
-                starts: 1,
-            });
+            let log = logs.join(format!("{}.log", spec.name));
+            let mut child = spawn(spec, &log)?;
             if spec.router {
                 // Clients cannot open a session before their router listens.
-                wait_for_listener(plan.port, START_LIMIT)?;
+                wait_for_listener(plan.port, &mut child, &spec.name, &log, START_LIMIT)?;
             }
+            nodes.push(Started { child, starts: 1 });
         }
         Ok(Self {
             plan,
@@ -93,6 +93,29 @@ impl Running {
 
     /// Waits until every node that announces itself is alive on `alive` (an error naming those that are
     /// not after `limit`, or the first process that exits meanwhile).
+    /// Opens node `name` on `session` once the session's router accepts it. A process of the session that
+    /// exits meanwhile (a router that failed at start) is an error at once, naming its log, rather than a
+    /// wait of `limit` for a router that will never come.
+    pub fn join_when_up(
+        &mut self,
+        name: &str,
+        session: &SessionConfig,
+        limit: Duration,
+    ) -> Result<Node> {
+        let deadline = Instant::now() + limit;
+        loop {
+            self.check()?;
+            match Node::open(name, session) {
+                Ok(node) => return Ok(node),
+                Err(err) if Instant::now() > deadline => {
+                    return Err(err)
+                        .with_context(|| format!("joining the session's router within {limit:?}"))
+                }
+                Err(_) => std::thread::sleep(Duration::from_millis(100)),
+            }
+        }
+    }
+
     pub fn wait_until_up(&mut self, alive: &AliveWatch, limit: Duration) -> Result<()> {
         let deadline = Instant::now() + limit;
         loop {
@@ -150,11 +173,25 @@ fn spawn(spec: &NodeSpec, log: &Path) -> Result<ChildProcess> {
         .with_context(|| format!("starting node {}", spec.name))
 }
 
-/// Waits until something accepts TCP connections on loopback `port`.
-fn wait_for_listener(port: u16, limit: Duration) -> Result<()> {
+/// Waits until something accepts TCP connections on loopback `port`, or the router `name` that should has
+/// exited.
+fn wait_for_listener(
+    port: u16,
+    router: &mut ChildProcess,
+    name: &str,
+    log: &Path,
+    limit: Duration,
+) -> Result<()> {
     let deadline = Instant::now() + limit;
     let address = std::net::SocketAddr::from(([127, 0, 0, 1], port));
     while std::net::TcpStream::connect_timeout(&address, Duration::from_millis(200)).is_err() {
+        // A router that failed at start (a bad flag, a port taken) is said at once, not waited for.
+        if let Some(status) = router.exited() {
+            bail!(
+                "{name} exited ({status}) before listening on port {port}; its log is {}",
+                log.display()
+            );
+        }
         if Instant::now() > deadline {
             bail!("the router did not listen on port {port} within {limit:?}");
         }
