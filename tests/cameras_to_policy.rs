@@ -16,21 +16,7 @@ use common::{binary, Proc};
 fn the_policy_server_acts_on_the_frames_of_camera_run() {
     let port = bus::session::free_loopback_port().unwrap();
     let hub = loopback_endpoint(port);
-    let _sim = Proc::spawn(
-        &binary("sim"),
-        &[
-            "serve",
-            "--mode",
-            "router",
-            "--listen",
-            &hub,
-            "--task",
-            "lift_cube",
-        ]
-        .into_iter()
-        .chain(["--camera-hz", "0", "--max-wall-s", "90"])
-        .collect::<Vec<_>>(),
-    );
+    let _sim = common::sim_router(&hub, &["--camera-hz", "0", "--max-wall-s", "90"]);
     let operator = common::client_when_up("operator", port, Duration::from_secs(30));
     let client = ["--mode", "client", "--connect", hub.as_str()];
     let mut processes = Vec::new();

@@ -440,26 +440,10 @@ fn the_committed_student_succeeds_alike_with_every_weight_precision_offered() {
 #[test]
 fn an_evaluation_with_a_wall_time_limit_stops_starting_scenes_and_reports_those_run() {
     // How `scripts/soak.sh` keeps one stack running for hours: more scenes than fit, and a time limit.
-    let ckpt = Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/lite-cp-lift-cube");
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("limited");
-    let args = [
-        "eval",
-        "--ckpt",
-        ckpt.to_str().unwrap(),
-        "--sampler",
-        "cp1",
-        "--task",
-        "lift_cube",
-        "--episodes",
-        "100000",
-        "--seed",
-        "7",
-        "--max-wall-s",
-        "4",
-        "--out",
-        out.to_str().unwrap(),
-    ];
+    let args = common::committed_eval_args(&out, "100000", &["--seed", "7", "--max-wall-s", "4"]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let (ok, summary) = Proc::stack(&args).finish(Duration::from_secs(300));
     assert!(ok, "{summary}");
     let episodes = summary["episodes"].as_u64().unwrap();
@@ -475,21 +459,15 @@ fn an_evaluation_with_a_wall_time_limit_stops_starting_scenes_and_reports_those_
 fn the_lock_stepped_evaluation_runs_with_every_process_in_ros_2_mode() {
     // TIDYBOT_ROS2 as a user sets it (`1`): every process the launcher starts reads it (it used to be
     // refused as "not true or false" by each of them, and the launcher waited for a router that had exited).
-    let ckpt = Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/lite-cp-lift-cube");
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("ros2");
     let child = common::command(Path::new(env!("CARGO_BIN_EXE_stack")))
         .env("TIDYBOT_ROS2", "1")
-        .args(["eval", "--ckpt", ckpt.to_str().unwrap(), "--sampler", "cp1"])
-        .args([
-            "--n-action-steps",
-            "14",
-            "--task",
-            "lift_cube",
-            "--episodes",
+        .args(common::committed_eval_args(
+            &out,
             "1",
-        ])
-        .args(["--seed", "7", "--out", out.to_str().unwrap()])
+            &["--n-action-steps", "14", "--seed", "7"],
+        ))
         .stdout(std::process::Stdio::piped())
         .spawn()
         .unwrap();

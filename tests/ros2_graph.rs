@@ -26,21 +26,7 @@ fn a_ros_2_node_finds_reads_and_drives_the_robot_through_rmw_zenoh_s_format() {
     let port = bus::session::free_loopback_port().unwrap();
     let hub = loopback_endpoint(port);
     let secure = ["--ros2", "--pki", dir.as_str()];
-    let sim_args = [
-        &[
-            "serve",
-            "--mode",
-            "router",
-            "--listen",
-            &hub,
-            "--task",
-            "lift_cube",
-        ][..],
-        &["--max-wall-s", "90"],
-        &secure,
-    ]
-    .concat();
-    let _sim = Proc::spawn(&binary("sim"), &sim_args);
+    let _sim = common::sim_router(&hub, &[&["--max-wall-s", "90"][..], &secure].concat());
     let teleop = bus::Node::open_when_up(
         "teleop",
         &pki.session(bus::SessionConfig {

@@ -227,9 +227,23 @@ pub fn children(pid: u32) -> Vec<(u32, String)> {
         .collect()
 }
 
-/// Starts `stack eval` on the committed checkpoint (CP-1, `lift_cube`, then `extra`) and waits until its
-/// first rollout runs.
-pub fn eval_rolling(out: &std::path::Path, episodes: &str, extra: &[&str]) -> Proc {
+/// `sim serve` as the robot's router on `hub` (lift_cube, wall clock), then `extra`.
+pub fn sim_router(hub: &str, extra: &[&str]) -> Proc {
+    let args = [
+        "serve",
+        "--mode",
+        "router",
+        "--listen",
+        hub,
+        "--task",
+        "lift_cube",
+    ];
+    Proc::spawn(&binary("sim"), &[&args[..], extra].concat())
+}
+
+/// `stack eval`'s arguments for the committed checkpoint: CP-1 on `episodes` `lift_cube` scenes into `out`,
+/// then `extra`.
+pub fn committed_eval_args(out: &std::path::Path, episodes: &str, extra: &[&str]) -> Vec<String> {
     let ckpt =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/lite-cp-lift-cube");
     let args = [
@@ -245,7 +259,14 @@ pub fn eval_rolling(out: &std::path::Path, episodes: &str, extra: &[&str]) -> Pr
         "--out",
         out.to_str().unwrap(),
     ];
-    let mut eval = Proc::stack(&[&args[..], extra].concat());
+    args.iter().chain(extra).map(|a| a.to_string()).collect()
+}
+
+/// Starts `stack eval` on the committed checkpoint (CP-1, `lift_cube`, then `extra`) and waits until its
+/// first rollout runs.
+pub fn eval_rolling(out: &std::path::Path, episodes: &str, extra: &[&str]) -> Proc {
+    let args = committed_eval_args(out, episodes, extra);
+    let mut eval = Proc::stack(&args.iter().map(String::as_str).collect::<Vec<_>>());
     // The first episode's recording is open once its rollout runs.
     let deadline = std::time::Instant::now() + Duration::from_secs(180);
     let rolling = || {
