@@ -4,10 +4,11 @@
 //! in one atomic rename (Linux `renameat2(RENAME_EXCHANGE)`); the old one, now in the staging directory, is
 //! removed after. A crash at any instant leaves `meta/` entirely old or entirely new.
 //!
-//! What a crash can leave beside it, and [`recover`] (run by the writer on opening) removes: the staging
-//! directory, temporary files of an interrupted atomic write, and the data file of the episode that never
-//! committed. Where the exchange is not available (not Linux, or a filesystem without it) the swap is two
-//! renames, old `meta/` aside first; a crash between them leaves no `meta/`, and `recover` finishes it.
+//! What a crash can leave beside it, and [`clear_leftovers`] (run by the writer on opening) removes: the
+//! staging directory, temporary files of an interrupted atomic write, and the data file of the episode that
+//! never committed. Where the exchange is not available (not Linux, or a filesystem without it) the swap is
+//! two renames, old `meta/` aside first; a crash between them leaves no `meta/`, and [`finish_swap`]
+//! completes it on the next open.
 
 use std::path::{Path, PathBuf};
 
