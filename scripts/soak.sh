@@ -47,6 +47,10 @@ trap stop EXIT
 echo "t_s,pid,process,rss_kb" >"$out/rss.csv"
 echo "file,bytes,finished_s" >"$out/rrd.csv"
 start=$(date +%s)
+# One line of rrd.csv: the file, its size and when it was finished (its mtime, s after the start).
+note_recording() {
+  stat -c '%n %s %.3Y' "$1" | awk -v start="$start" '{n = split($1, p, "/"); printf "%s,%s,%.3f\n", p[n], $2, $3 - start}' >>"$out/rrd.csv"
+}
 kept=0
 while kill -0 "$eval_pid" 2>/dev/null; do
   now=$(($(date +%s) - start))
@@ -57,8 +61,7 @@ while kill -0 "$eval_pid" 2>/dev/null; do
   done
   # Recordings untouched for 10 s are finished: noted, then removed (the first five kept).
   while IFS= read -r -d '' rrd; do
-    finished=$(python3 -c "import sys; print(round(float(sys.argv[1]) - $start, 3))" "$(stat -c %.3Y "$rrd")")
-    echo "$(basename "$rrd"),$(stat -c %s "$rrd"),$finished" >>"$out/rrd.csv"
+    note_recording "$rrd"
     if [ "$kept" -lt 5 ]; then
       mv "$rrd" "$out/kept/"
       kept=$((kept + 1))
@@ -74,8 +77,7 @@ wait "$collect_pid" 2>/dev/null || true
 trap - EXIT
 for rrd in "$out"/eval/*.rrd; do
   [ -e "$rrd" ] || continue
-  finished=$(python3 -c "import sys; print(round(float(sys.argv[1]) - $start, 3))" "$(stat -c %.3Y "$rrd")")
-  echo "$(basename "$rrd"),$(stat -c %s "$rrd"),$finished" >>"$out/rrd.csv"
+  note_recording "$rrd"
 done
 "$bin/replay" verify "$out/data" >"$out/verify.json" 2>"$out/verify.log" || echo '{"ok": false}' >"$out/verify.json"
 python3 scripts/soak_report.py "$out"

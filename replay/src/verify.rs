@@ -50,28 +50,11 @@ pub fn default_python() -> PathBuf {
 
 /// Runs the independent pyarrow check; its JSON report on success.
 pub fn with_pyarrow(root: &Path, python: &Path) -> Result<serde_json::Value> {
-    let output = Command::new(python)
-        .arg("-c")
-        .arg(PYARROW_CHECK)
-        .arg(root)
-        .output()
-        .with_context(|| format!("running {}", python.display()))?;
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    let last = stdout.lines().last().unwrap_or_default();
-    let report: serde_json::Value = serde_json::from_str(last).with_context(|| {
-        format!(
-            "pyarrow check printed no report: {stdout}{}",
-            String::from_utf8_lossy(&output.stderr)
-        )
-    })?;
-    if !output.status.success() || report["ok"] != true {
-        bail!("pyarrow check failed: {report}");
-    }
-    Ok(report)
+    PyarrowChecker::start(python)?.check(root)
 }
 
-/// The pyarrow check as one long-lived process, for many datasets in a row (a Python start and pyarrow's
-/// import cost more than a check).
+/// The pyarrow check as one process that takes dataset after dataset (a Python start and pyarrow's import
+/// cost more than a check); its errors go to this process's stderr.
 pub struct PyarrowChecker {
     child: std::process::Child,
     to: std::process::ChildStdin,

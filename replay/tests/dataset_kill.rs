@@ -1,5 +1,5 @@
 //! SIGKILL at 200 random instants of a process that does nothing but append episodes to a dataset (this
-//! test binary again, running `child_appends_until_killed`). After every kill, before anything repairs it,
+//! test binary again, running this same test with the child's directory in its environment). After every kill, before anything repairs it,
 //! the dataset must open in our reader and in pyarrow (the LeRobot layout check), hold exactly the episodes
 //! committed so far with their contents, and carry the stats.json that uninterrupted appends of those
 //! episodes write (to float rounding). Once the writer has opened it again, nothing an interrupted append left
@@ -41,14 +41,9 @@ fn episode(index: usize) -> Episode {
     }
 }
 
-#[test]
-#[ignore = "the child process of the kill test, which runs it"]
-fn child_appends_until_killed() {
-    let Some(dir) = std::env::var_os(CHILD_DIR) else {
-        eprintln!("run by every_kill_inside_an_append_leaves_a_dataset_that_opens");
-        return;
-    };
-    let mut writer = DatasetWriter::create_or_append(Path::new(&dir), FPS, SIZE).unwrap();
+/// The child's part: appends episodes to `dir` until it is killed.
+fn append_until_killed(dir: &Path) -> ! {
+    let mut writer = DatasetWriter::create_or_append(dir, FPS, SIZE).unwrap();
     loop {
         let next = writer.info().total_episodes;
         writer.append(&episode(next)).unwrap();
@@ -131,6 +126,9 @@ fn stats_json(root: &Path) -> serde_json::Value {
 
 #[test]
 fn every_kill_inside_an_append_leaves_a_dataset_that_opens() {
+    if let Some(dir) = std::env::var_os(CHILD_DIR) {
+        append_until_killed(Path::new(&dir));
+    }
     let scratch = tempfile::tempdir().unwrap();
     let root = scratch.path().join("killed");
     // The same episodes appended without interruption, as far as the killed dataset has committed.
@@ -143,10 +141,8 @@ fn every_kill_inside_an_append_leaves_a_dataset_that_opens() {
     for kill in 0..KILLS {
         let mut child = Command::new(std::env::current_exe().unwrap())
             .args([
-                "--ignored",
                 "--exact",
-                "child_appends_until_killed",
-                "--nocapture",
+                "every_kill_inside_an_append_leaves_a_dataset_that_opens",
             ])
             .env(CHILD_DIR, &root)
             .stdout(Stdio::null())
