@@ -77,6 +77,8 @@ fn assert_recording(summary: &serde_json::Value, out: &Path) {
         "events",
         "world/scene/cube",
         "world/scene/bin",
+        "world/robot/odom/base_x_link",
+        "robot/joints/joint_1",
     ] {
         assert!(
             listing.contains(entity),

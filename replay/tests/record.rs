@@ -274,6 +274,10 @@ fn the_recorder_keeps_demonstrations_records_every_episode_and_survives_sigterm_
         "state/base_x",
         "action/base_x",
         "events",
+        // The robot, from the daemons' joint reports.
+        "world/robot/odom/base_x_link",
+        "gripper_base_link/fingers",
+        "robot/joints/joint_7",
     ] {
         assert!(listing.contains(entity), "{entity} missing:\n{listing}");
     }

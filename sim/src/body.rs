@@ -3,19 +3,37 @@
 
 use std::collections::HashMap;
 
-use urdf::{links, RobotModel, ARM_JOINTS, BASE_JOINTS};
+use urdf::{links, PosedRobot, RobotModel};
 
 use crate::math::{pose_from_na, Pose, Quat, Vec3};
 use crate::render::{palette, SolidBox};
 use crate::robot::{finger_gap, RobotState};
 
-/// A box fixed to a link.
+/// A box fixed to a link: the shapes the cameras draw the robot with, which a viewer can draw it with too.
 #[derive(Debug, Clone)]
-struct LinkBox {
-    link: String,
-    local: Pose,
-    half: Vec3,
-    colour: Vec3,
+pub struct LinkBox {
+    pub link: String,
+    /// The box's centre and orientation in the link's frame.
+    pub local: Pose,
+    pub half: Vec3,
+    /// Linear RGB in 0..1.
+    pub colour: Vec3,
+}
+
+/// The gripper base link the fingers hang from.
+pub const GRIPPER_BASE_LINK: &str = "gripper_base_link";
+
+/// The two finger boxes at gripper position `gripper` (0 open .. 1 closed), in the gripper base link's frame.
+pub fn finger_boxes(gripper: f64) -> [LinkBox; 2] {
+    let half_gap = 0.5 * finger_gap(gripper) as f32;
+    [-1.0f32, 1.0].map(|side| LinkBox {
+        link: GRIPPER_BASE_LINK.to_string(),
+        // Fingers close along the gripper base's x axis; inner faces are the pads.
+        // Knuckle (z 0.055) to fingertip (z 0.15).
+        local: Pose::from_translation(Vec3::new(side * (half_gap + 0.008), 0.0, 0.1025)),
+        half: Vec3::new(0.008, 0.011, 0.0475),
+        colour: palette::FINGERS,
+    })
 }
 
 /// World poses of the frames the simulator uses, for one robot state.
@@ -30,9 +48,7 @@ pub struct Frames {
 }
 
 pub struct RobotBody {
-    chain: k::Chain<f64>,
-    /// Position in the chain's joint vector of base x, y, theta and joints 1-7.
-    joint_slots: [usize; 10],
+    posed: PosedRobot,
     boxes: Vec<LinkBox>,
 }
 
@@ -50,24 +66,8 @@ const ARM_LINKS: [(&str, f32); 8] = [
 
 impl RobotBody {
     pub fn new(model: &RobotModel) -> Self {
-        let chain = model.full_chain();
-        let names: Vec<String> = chain.iter_joints().map(|j| j.name.clone()).collect();
-        let slot = |name: &str| {
-            names
-                .iter()
-                .position(|n| n == name)
-                .unwrap_or_else(|| panic!("the URDF has joint {name}"))
-        };
-        let joint_slots = std::array::from_fn(|i| {
-            if i < 3 {
-                slot(BASE_JOINTS[i])
-            } else {
-                slot(ARM_JOINTS[i - 3])
-            }
-        });
         Self {
-            chain,
-            joint_slots,
+            posed: PosedRobot::new(model),
             boxes: Self::link_boxes(model),
         }
     }
@@ -101,7 +101,7 @@ impl RobotBody {
             ),
             // The 2F-85 body up to the knuckles, narrow across the fingers' plane so the wrist camera sees past it.
             fixed(
-                "gripper_base_link",
+                GRIPPER_BASE_LINK,
                 [0.0, 0.0, 0.0365],
                 [0.042, 0.025, 0.0235],
                 palette::GRIPPER_PALM,
@@ -114,7 +114,7 @@ impl RobotBody {
             let Some(joint) = joints.iter().find(|j| {
                 j.parent.link == link
                     && !j.child.link.contains("camera")
-                    && j.child.link != "gripper_base_link"
+                    && j.child.link != GRIPPER_BASE_LINK
             }) else {
                 continue;
             };
@@ -134,24 +134,15 @@ impl RobotBody {
     }
 
     fn set_state(&self, state: &RobotState) {
-        let mut q = vec![0.0; self.chain.dof()];
-        for (i, &slot) in self.joint_slots.iter().enumerate() {
-            q[slot] = if i < 3 {
-                state.base_pose[i]
-            } else {
-                state.joints[i - 3]
-            };
-        }
-        self.chain.set_joint_positions_unchecked(&q);
-        self.chain.update_transforms();
+        self.posed.set(&state.base_pose, &state.joints);
     }
 
     fn link_pose(&self, link: &str) -> Pose {
-        let node = self
-            .chain
-            .find_link(link)
+        let world = self
+            .posed
+            .world(link)
             .unwrap_or_else(|| panic!("the URDF has link {link}"));
-        pose_from_na(&node.world_transform().expect("transforms are updated"))
+        pose_from_na(&world)
     }
 
     pub fn frames(&self, state: &RobotState) -> Frames {
@@ -159,10 +150,15 @@ impl RobotBody {
         Frames {
             arm_base: self.link_pose(links::ARM_BASE),
             tool: self.link_pose(links::TOOL),
-            gripper_base: self.link_pose("gripper_base_link"),
+            gripper_base: self.link_pose(GRIPPER_BASE_LINK),
             base_camera: self.link_pose(links::BASE_CAMERA),
             wrist_camera: self.link_pose(links::WRIST_CAMERA),
         }
+    }
+
+    /// The boxes fixed to links (all but the fingers, see [`finger_boxes`]).
+    pub fn fixed_boxes(&self) -> &[LinkBox] {
+        &self.boxes
     }
 
     /// The robot's boxes in the world for `state`, fingers included.
@@ -180,23 +176,17 @@ impl RobotBody {
                     pose: link_pose * b.local,
                     half: b.half,
                     colour: b.colour,
-                    casts_shadow: b.link == "gripper_base_link",
+                    casts_shadow: b.link == GRIPPER_BASE_LINK,
                 }
             })
             .collect();
-        let gripper = self.link_pose("gripper_base_link");
-        let half_gap = 0.5 * finger_gap(state.gripper) as f32;
-        for side in [-1.0f32, 1.0] {
-            // Fingers close along the gripper base's x axis; inner faces are the pads.
-            // Knuckle (z 0.055) to fingertip (z 0.15).
-            let local = Pose::from_translation(Vec3::new(side * (half_gap + 0.008), 0.0, 0.1025));
-            solids.push(SolidBox {
-                pose: gripper * local,
-                half: Vec3::new(0.008, 0.011, 0.0475),
-                colour: palette::FINGERS,
-                casts_shadow: false,
-            });
-        }
+        let gripper = self.link_pose(GRIPPER_BASE_LINK);
+        solids.extend(finger_boxes(state.gripper).map(|finger| SolidBox {
+            pose: gripper * finger.local,
+            half: finger.half,
+            colour: finger.colour,
+            casts_shadow: false,
+        }));
         solids
     }
 }

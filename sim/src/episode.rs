@@ -6,6 +6,7 @@ use std::collections::VecDeque;
 use crate::digest::EpisodeDigest;
 use crate::expert::Expert;
 use crate::render::Image;
+use crate::robot::RobotState;
 use crate::scene::Task;
 use crate::stack::{InProcessStack, TeleopCommand, TICKS_PER_STEP};
 use crate::task::EpisodeMetrics;
@@ -20,6 +21,8 @@ pub struct StepRecord<'a> {
     pub images: Option<&'a [Image; 2]>,
     pub state: [f32; STATE_DIM],
     pub action: TeleopCommand,
+    /// The simulated robot itself (joints, base pose, gripper), for recordings that draw it.
+    pub robot: &'a RobotState,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -162,6 +165,7 @@ pub fn run_episode(
             images: observation.images,
             state: observation.state,
             action,
+            robot: world.robot(),
         });
         in_flight.push_back((tick + options.command_delay_ticks, action));
         for _ in 0..TICKS_PER_STEP {

@@ -132,13 +132,15 @@ fn episode(
             let Some(images) = record.images else { return };
             let images = [rgb(&images[0]), rgb(&images[1])];
             // A failed write shows up at finish(); the rollout itself goes on.
-            let _ = recorder.borrow_mut().step(
+            let mut recorder = recorder.borrow_mut();
+            let _ = recorder.step(
                 record.step as i64,
                 record.time_s,
                 [&images[0], &images[1]],
                 &record.state,
                 &record.action.to_action(),
             );
+            let _ = recorder.robot(record.step as i64, record.time_s, &record.robot.into());
         },
     );
     if let Some(e) = failure {

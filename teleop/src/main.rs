@@ -211,13 +211,17 @@ fn collect(
                 }),
             };
             if recorded.is_ok() {
-                recorded = recording.step(
-                    record.step as i64,
-                    record.time_s,
-                    [&frame.images[0], &frame.images[1]],
-                    &frame.state,
-                    &frame.action,
-                );
+                recorded = recording
+                    .step(
+                        record.step as i64,
+                        record.time_s,
+                        [&frame.images[0], &frame.images[1]],
+                        &frame.state,
+                        &frame.action,
+                    )
+                    .and_then(|()| {
+                        recording.robot(record.step as i64, record.time_s, &record.robot.into())
+                    });
             }
             episode.frames.push(frame);
         });

@@ -8,9 +8,11 @@ pub mod kinematics;
 /// The URDF parser the model is read with (its types appear in [`RobotModel::urdf`]).
 pub use urdf_rs;
 mod model;
+mod posed;
 
 pub use kinematics::{ArmKinematics, Pose};
 pub use model::{links, ArmFrame, ModelError, RobotModel, ARM_JOINTS, BASE_JOINTS};
+pub use posed::{PosedRobot, TreeLink};
 
 /// The URDF text, embedded so every binary carries the same model.
 pub const TIDYBOT_URDF: &str = include_str!("../robots/tidybot_gen3_2f85.urdf");

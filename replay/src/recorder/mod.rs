@@ -32,6 +32,7 @@ use bus::msg::tidybot_msgs::{
 use bus::time::Time;
 use bus::{Camera, Delivery, Node, Publisher, Qos, Subscriber};
 
+use crate::rrd::robot::RobotConfiguration;
 use crate::rrd::EpisodeRecorder;
 use dataset::{DatasetWriter, Episode, Frame, RgbImage};
 use pairing::{answering_action, rgb_of, History};
@@ -359,6 +360,8 @@ impl Recorder {
         take.last_frame_s = at;
         take.recorder
             .step(take.step, at, [&images[0], &images[1]], &state32, &action)?;
+        take.recorder
+            .robot(take.step, at, &RobotConfiguration::from_states(base, arm))?;
         take.step += 1;
         if self.config.dataset.is_some() && !take.policy_in_charge {
             take.frames.push(Frame {

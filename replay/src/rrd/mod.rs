@@ -2,6 +2,11 @@
 //! base and tool paths in 3-D, episode events and, from the simulator, its scene, on two explicit timelines
 //! (`step` and `robot_time`). The file appears under its name only once complete (rerun writes its footer
 //! when the stream is dropped), so a killed process leaves no half-written recording behind a real name.
+//! Where the robot's joints are known, the robot itself is in it too ([`robot`]), and every recording opens
+//! with the layout of [`blueprint`].
+
+mod blueprint;
+pub mod robot;
 
 use std::path::{Path, PathBuf};
 
@@ -9,6 +14,7 @@ use anyhow::{Context, Result};
 use bus::layout::{ACTION_NAMES, STATE_NAMES};
 
 use dataset::RgbImage;
+use robot::{RobotConfiguration, RobotDrawing};
 
 /// Height of the arm's base_link above the floor on the mobile base (the URDF's arm mount).
 const ARM_MOUNT_Z: f32 = 0.335;
@@ -18,6 +24,8 @@ pub struct EpisodeRecorder {
     partial: PathBuf,
     base_path: Vec<[f32; 3]>,
     tool_path: Vec<[f32; 3]>,
+    /// Made, and its static part logged, at the first step that knows the joints.
+    robot: Option<RobotDrawing>,
 }
 
 /// The tool position in the world from an 11-D state (base pose in odom, tool position in base_link).
@@ -63,6 +71,7 @@ impl EpisodeRecorder {
         let partial = dir.join(format!(".{}.partial.rrd", file_name_part(recording_id)));
         let stream = rerun::RecordingStreamBuilder::new("tidybot")
             .recording_id(recording_id)
+            .with_blueprint(blueprint::episode_layout())
             .save(&partial)
             .with_context(|| format!("creating {}", partial.display()))?;
         // Only our explicit timelines: a wall-clock one would differ between identical runs.
@@ -72,6 +81,7 @@ impl EpisodeRecorder {
             partial,
             base_path: Vec::new(),
             tool_path: Vec::new(),
+            robot: None,
         })
     }
 
@@ -118,6 +128,21 @@ impl EpisodeRecorder {
             rec.log("world/tool", &rerun::Points3D::new([tool]))?;
         }
         Ok(())
+    }
+
+    /// Where the robot is at `step`: every link where the joints put it, fingers and joint positions.
+    pub fn robot(&mut self, step: i64, robot_time_s: f64, at: &RobotConfiguration) -> Result<()> {
+        self.at(step, robot_time_s);
+        let rec = self.stream.as_ref().expect("the stream lives until finish");
+        let drawing = match &self.robot {
+            Some(drawing) => drawing,
+            None => {
+                let drawing = RobotDrawing::new();
+                drawing.log_static(rec)?;
+                self.robot.insert(drawing)
+            }
+        };
+        drawing.log_step(rec, at)
     }
 
     /// A chunk the policy produced: its tool and base positions as predicted paths (the action's first six
