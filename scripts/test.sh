@@ -6,6 +6,7 @@ cd "$REPO_ROOT"
 scripts/setup-system.sh
 scripts/setup-python.sh
 scripts/setup-lerobot.sh >/dev/null   # the real lerobot package, in a venv outside the clone (tests/lerobot.rs)
+scripts/setup-venv.sh rerun-newest >/dev/null   # the newest rerun CLI, beside the pinned one (tests/rrd_robot.rs)
 cargo fmt --all --check
 cargo fmt --manifest-path fuzz/Cargo.toml --check   # the fuzz targets: their own workspace (fuzz/README.md)
 cargo clippy --workspace --all-targets --locked -- -D warnings

@@ -9,19 +9,9 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 
-/// The venv's python (made on first use; minutes the first time, nothing after).
+/// The lerobot venv's python.
 fn lerobot_python() -> String {
-    let setup = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/setup-lerobot.sh");
-    let out = Command::new(&setup)
-        .output()
-        .expect("setup-lerobot.sh runs");
-    assert!(
-        out.status.success(),
-        "setup-lerobot.sh: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let stdout = String::from_utf8(out.stdout).unwrap();
-    stdout.lines().last().unwrap().to_string()
+    common::venv_python("lerobot")
 }
 
 /// Runs `tests/python/SCRIPT ARGS...` with the lerobot venv's python; the JSON object it prints last.

@@ -2,7 +2,7 @@
 //! read back with rerun's own reader (rerun-sdk's dataframe API, `tests/python/rrd_robot.py`). It holds every
 //! URDF link as an entity and the URDF text; the tool pose composed from the recorded link transforms equals
 //! `arm fk` of the recorded joints (1e-6 m) at three steps, and composed from the root it lands on the tool
-//! point the recording draws.
+//! point the recording draws. The newest rerun CLI on PyPI verifies every kind of recording we write.
 
 mod common;
 
@@ -121,4 +121,32 @@ fn a_recording_holds_the_robot_and_its_transforms_compose_to_the_arm_fk() {
         base_moved |= off > 0.05;
     }
     assert!(base_moved, "the base never left the origin: {robot}");
+}
+
+#[test]
+fn every_kind_of_recording_verifies_with_the_newest_rerun_cli() {
+    let python = std::path::PathBuf::from(common::venv_python("rerun-newest"));
+    let newest = python.with_file_name("rerun");
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("demo");
+    common::collect_expert("lift_cube", 11, 1, &data);
+    let shown = tmp.path().join("shown.rrd");
+    let (ok, out) = Proc::spawn(
+        &binary("replay"),
+        &[
+            "show",
+            data.to_str().unwrap(),
+            "0",
+            "--out",
+            shown.to_str().unwrap(),
+        ],
+    )
+    .finish(Duration::from_secs(60));
+    assert!(ok, "{out}");
+    // A simulated episode (robot, scene, blueprint) and a dataset episode shown (no robot).
+    for rrd in [data.join("rrd/episode_000000.rrd"), shown] {
+        let listing = replay::verify::rrd_with_rerun_cli(&rrd, &newest)
+            .unwrap_or_else(|e| panic!("{}: {e:#}", rrd.display()));
+        assert!(listing.contains("camera/wrist"), "{listing}");
+    }
 }

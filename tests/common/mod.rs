@@ -346,3 +346,20 @@ impl Teleoperator {
         }
     }
 }
+
+/// The python of the venv `scripts/setup-venv.sh NAME` keeps outside the clone (made on first use: minutes
+/// the first time, nothing after).
+pub fn venv_python(name: &str) -> String {
+    let setup = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/setup-venv.sh");
+    let out = Command::new(&setup)
+        .arg(name)
+        .output()
+        .expect("setup-venv.sh runs");
+    assert!(
+        out.status.success(),
+        "setup-venv.sh {name}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    stdout.lines().last().unwrap().to_string()
+}
