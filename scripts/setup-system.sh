@@ -1,13 +1,16 @@
 #!/usr/bin/env bash
 # Debian packages the build and the tests need: Chromium for the teleop page's headless-browser test;
 # GStreamer for `camera run` (its development files to build it, the base and good plugins for test patterns,
-# JPEG and RTSP, and the RTSP server library with its Python binding, which the camera test serves from).
+# JPEG and RTSP, and the RTSP server library with its Python binding, which the camera test serves from);
+# the bad plugins for video features (av1dec through libaom, openh264, the AV1/H.264 parsers: `video/`);
+# FFmpeg's libraries, which torchcodec (LeRobot's video reader, tests/lerobot.rs) loads from the system.
 set -euo pipefail
 packages=(
   chromium
   pkg-config libgstreamer1.0-dev libgstreamer-plugins-base1.0-dev
   gstreamer1.0-plugins-base gstreamer1.0-plugins-good gstreamer1.0-rtsp
   gir1.2-gst-rtsp-server-1.0 python3-gi
+  gstreamer1.0-plugins-bad ffmpeg
 )
 missing=()
 for p in "${packages[@]}"; do

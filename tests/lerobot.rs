@@ -101,11 +101,25 @@ fn lerobot_reads_our_dataset_with_its_task_text_and_training_windows() {
     assert_eq!(window["action_is_pad"], serde_json::json!(vec![false; 16]));
 }
 
-#[test]
-fn a_dataset_lerobot_wrote_is_verified_read_alike_and_trained_on() {
+/// How far our image may be from what LeRobot decoded, in 8-bit levels: (mean over pixels, any pixel).
+/// PNG is lossless; a video is decoded by two decoders (ours GStreamer's, LeRobot's torchcodec on FFmpeg)
+/// whose YUV-to-RGB conversions round differently.
+fn image_tolerance(storage: &str) -> (f64, u8) {
+    match storage {
+        "image" => (0.0, 0),
+        _ => (2.0, 12),
+    }
+}
+
+/// LeRobot writes a dataset with its cameras as `storage` (image, av1 or h264); `replay verify` passes, our
+/// reader gives the values and images LeRobot reads back, and `policy train` trains on it.
+fn a_dataset_lerobot_wrote_is_read_alike(storage: &str) {
     let tmp = tempfile::tempdir().unwrap();
-    let data = tmp.path().join("written");
-    let theirs = lerobot("lerobot_writes.py", &[data.as_os_str()]);
+    let (data, decoded) = (tmp.path().join("written"), tmp.path().join("decoded"));
+    let theirs = lerobot(
+        "lerobot_writes.py",
+        &[data.as_os_str(), storage.as_ref(), decoded.as_os_str()],
+    );
 
     // `replay verify` (our reader and the pyarrow layout check) as a user runs it.
     let (ok, verified) = common::Proc::spawn(
@@ -123,6 +137,7 @@ fn a_dataset_lerobot_wrote_is_verified_read_alike_and_trained_on() {
         theirs["episodes"].as_u64().unwrap()
     );
     assert_eq!(ours.tasks(), ["lift the cube"]);
+    let (mean_limit, max_limit) = image_tolerance(storage);
     for (index, read) in theirs["read"].as_object().unwrap() {
         let episode = read["episode_index"].as_u64().unwrap() as usize;
         let frame = read["frame_index"].as_u64().unwrap() as usize;
@@ -137,18 +152,30 @@ fn a_dataset_lerobot_wrote_is_verified_read_alike_and_trained_on() {
                 .collect();
             assert_eq!(&got, values, "{name} at frame {index}");
         }
-        for (camera, png) in ["base_mean", "wrist_mean"].iter().zip(&stored.png) {
-            let image = dataset::image::decode_png(png).unwrap();
-            let mean =
-                image.rgb.iter().map(|&b| b as f64).sum::<f64>() / image.rgb.len() as f64 / 255.0;
-            let want = read[*camera].as_f64().unwrap();
-            // LeRobot's pixels are float32 x / 255 (a relative error of ~6e-8 each); one pixel off by one
-            // level would move the mean by 1 / (255 * 84 * 84 * 3) = 1.9e-7.
+        for (camera, image) in ["base", "wrist"].iter().zip(&stored.images) {
+            let ours = image.decode().unwrap().rgb;
+            let lerobot = std::fs::read(decoded.join(format!("{index}_{camera}.rgb"))).unwrap();
+            assert_eq!(ours.len(), lerobot.len(), "{camera} at {index}");
+            let diffs: Vec<u8> = ours
+                .iter()
+                .zip(&lerobot)
+                .map(|(a, b)| a.abs_diff(*b))
+                .collect();
+            let mean = diffs.iter().map(|&d| d as f64).sum::<f64>() / diffs.len() as f64;
+            let max = *diffs.iter().max().unwrap();
             assert!(
-                (mean - want).abs() < 1e-7,
-                "{camera} at {index}: {mean} against {want}"
+                mean <= mean_limit && max <= max_limit,
+                "{storage}: {camera} at {index} is {mean:.3} levels off on average, {max} at most"
             );
         }
+    }
+
+    if storage != "image" {
+        // Our episodes are PNG images: appending them to a video dataset is refused, not mixed in.
+        let refused = dataset::DatasetWriter::create_or_append(&data, 10.0, (84, 84))
+            .err()
+            .expect("an append to a video dataset is refused");
+        assert!(refused.to_string().contains("video"), "{refused}");
     }
 
     // And `policy train` learns from it for a few steps.
@@ -164,7 +191,22 @@ fn a_dataset_lerobot_wrote_is_verified_read_alike_and_trained_on() {
         .unwrap();
     assert!(
         status.success(),
-        "policy train on LeRobot's dataset: {status}"
+        "policy train on LeRobot's {storage} dataset: {status}"
     );
     assert!(run.join("model.safetensors").is_file());
+}
+
+#[test]
+fn a_dataset_lerobot_wrote_with_images_is_verified_read_alike_and_trained_on() {
+    a_dataset_lerobot_wrote_is_read_alike("image");
+}
+
+#[test]
+fn a_dataset_lerobot_wrote_with_av1_video_is_verified_read_alike_and_trained_on() {
+    a_dataset_lerobot_wrote_is_read_alike("av1");
+}
+
+#[test]
+fn a_dataset_lerobot_wrote_with_h264_video_is_verified_read_alike_and_trained_on() {
+    a_dataset_lerobot_wrote_is_read_alike("h264");
 }

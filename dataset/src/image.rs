@@ -10,6 +10,24 @@ pub struct RgbImage {
     pub rgb: Vec<u8>,
 }
 
+/// A camera image as a dataset holds it: PNG bytes in the data file (image features), or a frame decoded from
+/// the camera's video file (video features, which LeRobot writes by default).
+#[derive(Debug, Clone, PartialEq)]
+pub enum StoredImage {
+    Png(Vec<u8>),
+    Decoded(RgbImage),
+}
+
+impl StoredImage {
+    /// The image's pixels.
+    pub fn decode(&self) -> Result<RgbImage> {
+        match self {
+            StoredImage::Png(bytes) => decode_png(bytes),
+            StoredImage::Decoded(image) => Ok(image.clone()),
+        }
+    }
+}
+
 /// The largest image a dataset may hold (pixels): 4096 x 4096, past any robot camera's frame. A PNG header
 /// names its size before any pixel, so a corrupt or hostile file could otherwise ask for petabytes.
 pub const MAX_PIXELS: u64 = 4096 * 4096;

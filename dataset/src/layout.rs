@@ -62,6 +62,9 @@ pub struct Feature {
     pub dtype: String,
     pub shape: Vec<usize>,
     pub names: Option<serde_json::Value>,
+    /// What LeRobot notes of a video feature (codec, pixel format, fps); kept as written.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub info: Option<serde_json::Value>,
 }
 
 impl Info {
@@ -71,11 +74,13 @@ impl Info {
             dtype: "float32".into(),
             shape: vec![names.len()],
             names: Some(serde_json::json!(names)),
+            info: None,
         };
         let scalar = |dtype: &str| Feature {
             dtype: dtype.into(),
             shape: vec![1],
             names: None,
+            info: None,
         };
         let mut features = BTreeMap::new();
         features.insert(STATE.to_string(), vector(&bus::layout::STATE_NAMES));
@@ -87,6 +92,7 @@ impl Info {
                     dtype: "image".into(),
                     shape: vec![height as usize, width as usize, 3],
                     names: Some(serde_json::json!(["height", "width", "channels"])),
+                    info: None,
                 },
             );
         }

@@ -8,7 +8,8 @@
 //! - [`reader`]: opens a dataset, reconciles a partly written last episode away, loads episodes;
 //! - [`stats`]: `meta/stats.json`, merged episode by episode;
 //! - [`windows`]: the training windows (observation pairs and 16-action chunks);
-//! - [`image`]: the cameras' 8-bit RGB images and their PNG encoding.
+//! - [`image`]: the cameras' 8-bit RGB images and their PNG encoding;
+//! - [`videos`]: cameras stored as video (LeRobot's default), decoded per episode.
 
 pub mod commit;
 mod files;
@@ -18,9 +19,10 @@ pub mod reader;
 pub mod stats;
 mod tables;
 mod tasks;
+pub mod videos;
 pub mod windows;
 pub mod writer;
 
-pub use image::RgbImage;
+pub use image::{RgbImage, StoredImage};
 pub use reader::Dataset;
 pub use writer::{DatasetWriter, Episode, Frame};

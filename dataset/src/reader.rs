@@ -8,6 +8,7 @@ use anyhow::{bail, Context, Result};
 use crate::layout::{self, Info};
 use crate::tables::{self, EpisodeRow, StoredFrame};
 use crate::tasks;
+use crate::videos;
 
 pub struct Dataset {
     root: PathBuf,
@@ -115,12 +116,13 @@ impl Dataset {
                 .context("negative row offset")?,
             take: usize::try_from(row.length).context("negative episode length")?,
         };
-        let selected = tables::read_data_rows(&path, Some(rows));
-        let frames: Vec<StoredFrame> = match selected {
+        let in_table = videos::video_cameras(&self.info).map(|video| !video);
+        let selected = tables::read_data_rows(&path, Some(rows), in_table);
+        let mut frames: Vec<StoredFrame> = match selected {
             Ok(frames) if frames.iter().all(|f| f.episode_index == i as i64) => frames,
             // A file laid out otherwise (episodes interleaved, or rows the metadata does not account for):
             // read it whole and keep this episode's rows; the checks below still apply.
-            _ => tables::read_data(&path)?
+            _ => tables::read_data(&path, in_table)?
                 .into_iter()
                 .filter(|f| f.episode_index == i as i64)
                 .collect(),
@@ -141,6 +143,7 @@ impl Dataset {
                 bail!("{}: frame {k} has inconsistent indices", path.display());
             }
         }
+        videos::fill_images(&self.root, &self.info, row, &mut frames)?;
         Ok(frames)
     }
 }

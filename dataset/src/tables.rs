@@ -20,14 +20,17 @@ use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
 
 use crate::files::write_atomic;
+use crate::image::{RgbImage, StoredImage};
 use crate::layout::{image_features, ACTION, STATE};
+use crate::videos::{self, VideoSegment};
 
-/// One frame as stored: vectors, PNG bytes of both cameras, and its indices.
+/// One frame as stored: vectors, both cameras' images, and its indices.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StoredFrame {
     pub state: Vec<f32>,
     pub action: Vec<f32>,
-    pub png: [Vec<u8>; 2],
+    /// Base camera, wrist camera.
+    pub images: [StoredImage; 2],
     pub timestamp: f32,
     pub frame_index: i64,
     pub episode_index: i64,
@@ -45,6 +48,8 @@ pub struct EpisodeRow {
     pub data_file_index: i64,
     pub dataset_from_index: i64,
     pub dataset_to_index: i64,
+    /// Where each camera's frames are in its video file (video features only).
+    pub videos: [Option<VideoSegment>; 2],
 }
 
 fn vector_type(n: usize) -> DataType {
@@ -103,6 +108,19 @@ fn images(pngs: Vec<&[u8]>) -> Result<ArrayRef> {
     )?))
 }
 
+/// Camera `slot`'s PNG bytes of every frame (a frame decoded from a video has none to write).
+fn pngs(frames: &[StoredFrame], slot: usize) -> Result<Vec<&[u8]>> {
+    frames
+        .iter()
+        .map(|f| match &f.images[slot] {
+            StoredImage::Png(bytes) => Ok(bytes.as_slice()),
+            StoredImage::Decoded(_) => {
+                bail!("a frame decoded from a video cannot go into an image column")
+            }
+        })
+        .collect()
+}
+
 pub fn data_batch(
     frames: &[StoredFrame],
     state_dim: usize,
@@ -114,8 +132,8 @@ pub fn data_batch(
     };
     let columns: Vec<ArrayRef> = vec![
         vectors(frames.iter().map(|f| f.state.clone()), state_dim)?,
-        images(frames.iter().map(|f| f.png[0].as_slice()).collect())?,
-        images(frames.iter().map(|f| f.png[1].as_slice()).collect())?,
+        images(pngs(frames, 0)?)?,
+        images(pngs(frames, 1)?)?,
         vectors(frames.iter().map(|f| f.action.clone()), action_dim)?,
         Arc::new(Float32Array::from_iter_values(
             frames.iter().map(|f| f.timestamp),
@@ -183,7 +201,7 @@ fn read_parquet_rows(path: &Path, rows: Option<RowRange>) -> Result<Vec<RecordBa
         .collect()
 }
 
-fn column<'a>(batch: &'a RecordBatch, name: &str) -> Result<&'a ArrayRef> {
+pub(crate) fn column<'a>(batch: &'a RecordBatch, name: &str) -> Result<&'a ArrayRef> {
     batch
         .column_by_name(name)
         .with_context(|| format!("column `{name}` is missing"))
@@ -229,18 +247,45 @@ pub struct RowRange {
     pub take: usize,
 }
 
-pub fn read_data(path: &Path) -> Result<Vec<StoredFrame>> {
-    read_data_rows(path, None)
+/// Which cameras' images are in the data file (image features); the others are video features, whose
+/// frames the reader decodes from their own files (`videos`): their images are left empty here.
+pub type ImagesInTable = [bool; 2];
+
+pub fn read_data(path: &Path, in_table: ImagesInTable) -> Result<Vec<StoredFrame>> {
+    read_data_rows(path, None, in_table)
+}
+
+/// Camera `name`'s images of every row: PNG bytes from the table, or empty until decoded from a video.
+fn camera_images(batch: &RecordBatch, name: &str, in_table: bool) -> Result<Vec<StoredImage>> {
+    if !in_table {
+        let empty = RgbImage {
+            width: 0,
+            height: 0,
+            rgb: Vec::new(),
+        };
+        return Ok(vec![StoredImage::Decoded(empty); batch.num_rows()]);
+    }
+    Ok(image_column(batch, name)?
+        .into_iter()
+        .map(StoredImage::Png)
+        .collect())
 }
 
 /// The frames in `rows` of a data file (all of them with `None`).
-pub fn read_data_rows(path: &Path, rows: Option<RowRange>) -> Result<Vec<StoredFrame>> {
+pub fn read_data_rows(
+    path: &Path,
+    rows: Option<RowRange>,
+    in_table: ImagesInTable,
+) -> Result<Vec<StoredFrame>> {
     let mut frames = Vec::new();
     for batch in read_parquet_rows(path, rows)? {
         let state = vector_column(&batch, STATE)?;
         let action = vector_column(&batch, ACTION)?;
         let [base, wrist] = image_features();
-        let (base, wrist) = (image_column(&batch, &base)?, image_column(&batch, &wrist)?);
+        let (base, wrist) = (
+            camera_images(&batch, &base, in_table[0])?,
+            camera_images(&batch, &wrist, in_table[1])?,
+        );
         let timestamp = column(&batch, "timestamp")?
             .as_primitive_opt::<Float32Type>()
             .context("`timestamp` is not float32")?
@@ -274,7 +319,7 @@ pub fn read_data_rows(path: &Path, rows: Option<RowRange>) -> Result<Vec<StoredF
             frames.push(StoredFrame {
                 state,
                 action,
-                png: [base, wrist],
+                images: [base, wrist],
                 timestamp: timestamp[r],
                 frame_index: fi[r],
                 episode_index: ei[r],
@@ -314,6 +359,7 @@ pub fn episodes_batch(rows: &[EpisodeRow]) -> Result<RecordBatch> {
 pub fn read_episodes(path: &Path) -> Result<Vec<EpisodeRow>> {
     let mut rows = Vec::new();
     for batch in read_parquet(path)? {
+        let segments = videos::read_segments(&batch)?;
         let tasks = column(&batch, "tasks")?
             .as_list_opt::<i32>()
             .context("`tasks` is not a list")?;
@@ -340,6 +386,7 @@ pub fn read_episodes(path: &Path) -> Result<Vec<EpisodeRow>> {
                 data_file_index: file[r],
                 dataset_from_index: from[r],
                 dataset_to_index: to[r],
+                videos: segments[r].clone(),
             });
         }
     }

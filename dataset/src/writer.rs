@@ -7,12 +7,13 @@ use anyhow::{bail, Context, Result};
 
 use crate::commit;
 use crate::files::write_atomic;
-use crate::image::{decode_png, encode_png, RgbImage};
+use crate::image::{encode_png, RgbImage, StoredImage};
 use crate::layout::{self, image_features, Info};
 use crate::reader::Dataset;
 use crate::stats::Stats;
 use crate::tables::{self, EpisodeRow, StoredFrame};
 use crate::tasks;
+use crate::videos;
 
 /// One recorded step.
 #[derive(Debug, Clone, PartialEq)]
@@ -51,7 +52,7 @@ fn committed_stats(dataset: &Dataset) -> Result<Stats> {
     for i in 0..dataset.episodes().len() {
         let mut episode = Stats::default();
         for frame in dataset.load_episode(i)? {
-            let images = [decode_png(&frame.png[0])?, decode_png(&frame.png[1])?];
+            let images = [frame.images[0].decode()?, frame.images[1].decode()?];
             push_frame_stats(&mut episode, &frame, [&images[0].rgb, &images[1].rgb]);
         }
         stats.merge(&episode);
@@ -75,6 +76,13 @@ impl DatasetWriter {
         if layout::info_path(root).exists() {
             let dataset = Dataset::open(root)?;
             let info = dataset.info().clone();
+            if videos::video_cameras(&info).contains(&true) {
+                // Our episodes go in as PNG images: a dataset keeps one storage per camera.
+                bail!(
+                    "{} stores its cameras as video; this writer appends image episodes only",
+                    root.display()
+                );
+            }
             commit::clear_leftovers(root, info.total_episodes, |path| {
                 dataset
                     .episodes()
@@ -173,7 +181,10 @@ impl DatasetWriter {
             let stored_frame = StoredFrame {
                 state: frame.state.clone(),
                 action: frame.action.clone(),
-                png: [encode_png(&frame.images[0])?, encode_png(&frame.images[1])?],
+                images: [
+                    StoredImage::Png(encode_png(&frame.images[0])?),
+                    StoredImage::Png(encode_png(&frame.images[1])?),
+                ],
                 timestamp,
                 frame_index: k as i64,
                 episode_index: index as i64,
@@ -201,6 +212,7 @@ impl DatasetWriter {
             data_file_index: file as i64,
             dataset_from_index: first,
             dataset_to_index: first + len,
+            videos: [None, None],
         });
         let mut all_stats = self.stats.clone();
         all_stats.merge(&stats);

@@ -97,7 +97,10 @@ fn write_seeds(fixture: &Fixture) {
         .and_then(|d| d.load_episode(0))
         .expect("the fixture reads back");
     let mut seed = vec![fixture.files.len() as u8];
-    seed.extend(&frame[0].png[0]);
+    let dataset::StoredImage::Png(png) = &frame[0].images[0] else {
+        panic!("the fixture stores PNG images");
+    };
+    seed.extend(png);
     std::fs::write(dir.join("png"), seed).expect("a seed");
 }
 
@@ -106,8 +109,8 @@ fn open_and_read(root: &Path) -> anyhow::Result<()> {
     let dataset = Dataset::open(root)?;
     for i in 0..dataset.episodes().len() {
         for frame in dataset.load_episode(i)? {
-            for png in &frame.png {
-                decode_png(png)?;
+            for image in &frame.images {
+                image.decode()?;
             }
         }
     }

@@ -100,7 +100,8 @@ impl DemoData {
                 ep.states.extend_from_slice(&f.state);
                 ep.actions.extend_from_slice(&f.action);
                 for (slot, &cam) in cameras.iter().enumerate() {
-                    let img = dataset::image::decode_png(&f.png[cam])
+                    let img = f.images[cam]
+                        .decode()
                         .with_context(|| format!("episode {i} frame {k} camera {cam}"))?;
                     if img.rgb.len() != frame_bytes {
                         bail!(

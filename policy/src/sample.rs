@@ -55,7 +55,7 @@ pub fn sample_once(
                     .iter()
                     .map(|c| {
                         let slot = dataset::layout::camera_slot(c)?;
-                        let img = dataset::image::decode_png(&f.png[slot])?;
+                        let img = f.images[slot].decode()?;
                         image_input(&img.rgb, size, device)
                     })
                     .collect::<Result<Vec<_>>>()?;

@@ -12,7 +12,6 @@ use sim::stack::TeleopCommand;
 use sim::Task;
 
 use crate::rrd::EpisodeRecorder;
-use dataset::image::decode_png;
 use dataset::Dataset;
 
 /// The task an episode's instruction names.
@@ -32,7 +31,7 @@ pub fn show(dataset: &Path, index: usize, out: &Path) -> Result<PathBuf> {
     let mut recorder = EpisodeRecorder::create(dir, &format!("dataset-episode-{index}"))?;
     recorder.event(0, 0.0, &format!("episode {index}: {}", row.task))?;
     for (k, f) in frames.iter().enumerate() {
-        let images = [decode_png(&f.png[0])?, decode_png(&f.png[1])?];
+        let images = [f.images[0].decode()?, f.images[1].decode()?];
         recorder.step(
             k as i64,
             f.timestamp as f64,

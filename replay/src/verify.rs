@@ -6,7 +6,6 @@ use std::process::Command;
 
 use anyhow::{bail, Context, Result};
 
-use dataset::image::decode_png;
 use dataset::Dataset;
 
 const PYARROW_CHECK: &str = include_str!("../tests/python/check_lerobot.py");
@@ -18,8 +17,8 @@ pub fn with_our_reader(root: &Path) -> Result<(usize, usize)> {
     let mut frames = 0;
     for i in 0..dataset.episodes().len() {
         for f in dataset.load_episode(i)? {
-            for png in &f.png {
-                let image = decode_png(png)?;
+            for stored in &f.images {
+                let image = stored.decode()?;
                 if (image.width, image.height) != (w, h) {
                     bail!(
                         "episode {i}: a {}x{} image in a {w}x{h} dataset",

@@ -3,7 +3,6 @@
 
 use std::path::PathBuf;
 
-use dataset::image::decode_png;
 use dataset::windows::WindowSpec;
 use dataset::{Dataset, DatasetWriter, Episode, Frame, RgbImage};
 
@@ -69,7 +68,7 @@ fn episodes_round_trip_and_append_across_reopen() {
         for (stored, original) in frames.iter().zip(&e.frames) {
             assert_eq!(stored.state, original.state);
             assert_eq!(stored.action, original.action);
-            assert_eq!(decode_png(&stored.png[1]).unwrap(), original.images[1]);
+            assert_eq!(stored.images[1].decode().unwrap(), original.images[1]);
         }
         assert_eq!(frames[0].task_index, if e.task == "pick" { 0 } else { 1 });
     }

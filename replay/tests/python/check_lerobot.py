@@ -32,8 +32,8 @@ def main(root):
     expected = {
         "observation.state": ("float32", [11]),
         "action": ("float32", [13]),
-        "observation.images.base": ("image", None),
-        "observation.images.wrist": ("image", None),
+        "observation.images.base": (("image", "video"), None),
+        "observation.images.wrist": (("image", "video"), None),
         "timestamp": ("float32", [1]),
         "frame_index": ("int64", [1]),
         "episode_index": ("int64", [1]),
@@ -42,13 +42,20 @@ def main(root):
     }
     for name, (dtype, shape) in expected.items():
         f = features.get(name)
-        if f is None or f["dtype"] != dtype or (shape is not None and f["shape"] != shape):
+        dtypes = dtype if isinstance(dtype, tuple) else (dtype,)
+        if f is None or f["dtype"] not in dtypes or (shape is not None and f["shape"] != shape):
             fail(f"feature {name}: {f}")
     for name, n in [("observation.state", 11), ("action", 13)]:
         names = features[name].get("names")  # LeRobot's writer leaves them null when not given
         if names is not None and len(names) != n:
             fail(f"{name} names: {names}")
     height, width, channels = features["observation.images.base"]["shape"]
+    cameras = ["observation.images.base", "observation.images.wrist"]
+    # Cameras stored as video (LeRobot's default) are not in the data files but in mp4s of their own.
+    in_table = [c for c in cameras if features[c]["dtype"] == "image"]
+    in_video = [c for c in cameras if features[c]["dtype"] == "video"]
+    if in_video and "video_path" not in info:
+        fail("video features but no video_path")
 
     # LeRobot reads the task text from the pandas index of tasks.parquet (tasks.iloc[task_index].name).
     tasks = pq.read_table(root / "meta/tasks.parquet")
@@ -81,7 +88,19 @@ def main(root):
             t = schema.field(name).type
             if not (pa.types.is_fixed_size_list(t) or pa.types.is_list(t)) or t.value_type != pa.float32():
                 fail(f"{path}: {name} is {t}")
-        for name in ["observation.images.base", "observation.images.wrist"]:
+        for name in in_video:
+            prefix = f"videos/{name}/"
+            if any(prefix + k not in ep for k in ["chunk_index", "file_index", "from_timestamp", "to_timestamp"]):
+                fail(f"episode {i}: no video columns for {name}")
+            if not ep[prefix + "to_timestamp"] > ep[prefix + "from_timestamp"] >= 0:
+                fail(f"episode {i}: {name} from {ep[prefix + 'from_timestamp']} to {ep[prefix + 'to_timestamp']}")
+            video = root / info["video_path"].format(
+                video_key=name, chunk_index=ep[prefix + "chunk_index"], file_index=ep[prefix + "file_index"]
+            )
+            # An ISO base media file opens with an `ftyp` box.
+            if not video.is_file() or video.read_bytes()[4:8] != b"ftyp":
+                fail(f"episode {i}: {video} is not an mp4 file")
+        for name in in_table:
             t = schema.field(name).type
             if not pa.types.is_struct(t) or t.field("bytes").type != pa.binary():
                 fail(f"{path}: {name} is {t}")
@@ -95,13 +114,14 @@ def main(root):
             fail(f"{path}: global index")
         if any(len(s) != 11 for s in rows["observation.state"]) or any(len(a) != 13 for a in rows["action"]):
             fail(f"{path}: vector lengths")
-        png = rows["observation.images.base"][0]["bytes"]
-        if png[:8] != b"\x89PNG\r\n\x1a\n":
-            fail(f"{path}: image bytes are not PNG")
-        # PNG IHDR: width and height as big-endian u32 at bytes 16..24.
-        w, h = int.from_bytes(png[16:20], "big"), int.from_bytes(png[20:24], "big")
-        if (w, h) != (width, height):
-            fail(f"{path}: PNG is {w}x{h}, info.json says {width}x{height}")
+        for name in in_table:
+            png = rows[name][0]["bytes"]
+            if png[:8] != b"\x89PNG\r\n\x1a\n":
+                fail(f"{path}: image bytes are not PNG")
+            # PNG IHDR: width and height as big-endian u32 at bytes 16..24.
+            w, h = int.from_bytes(png[16:20], "big"), int.from_bytes(png[20:24], "big")
+            if (w, h) != (width, height):
+                fail(f"{path}: PNG is {w}x{h}, info.json says {width}x{height}")
         frames += n
     if frames != info["total_frames"]:
         fail(f"{frames} frames in the data, info.json says {info['total_frames']}")
