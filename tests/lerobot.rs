@@ -197,6 +197,62 @@ fn a_dataset_lerobot_wrote_is_read_alike(storage: &str) {
 }
 
 #[test]
+fn lerobots_dataset_tools_keep_our_statistics_when_deleting_an_episode() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (data, kept) = (tmp.path().join("demos"), tmp.path().join("kept"));
+    common::collect_expert("lift_cube", 1100, 3, &data);
+    let ours = dataset::Dataset::open(&data).unwrap();
+    let edited = lerobot(
+        "lerobot_deletes.py",
+        &[data.as_os_str(), kept.as_os_str(), "1".as_ref()],
+    );
+    let rows = ours.episodes();
+    let kept_frames = rows[0].length + rows[2].length;
+    assert_eq!(edited["episodes"], 2, "{edited}");
+    assert_eq!(edited["frames"], kept_frames);
+
+    // LeRobot aggregates the kept episodes' own statistics; ours merged from the same two agree.
+    let mut expected = dataset::stats::Stats::default();
+    for i in [0, 2] {
+        expected.merge(&dataset::stats::Stats::from_json(
+            rows[i].stats.as_ref().unwrap(),
+        ));
+    }
+    let expected = expected.to_json();
+    let stats = &edited["stats"];
+    for feature in ["observation.state", "action", "observation.images.wrist"] {
+        let (got, want) = (&stats[feature], &expected[feature]);
+        assert_eq!(got["count"], serde_json::json!(want.count), "{feature}");
+        for (name, want) in [("min", &want.min), ("max", &want.max), ("mean", &want.mean)] {
+            let flat = |v: &serde_json::Value| -> Vec<f64> {
+                v.to_string()
+                    .split(|c: char| "[], ".contains(c))
+                    .filter(|s| !s.is_empty())
+                    .map(|s| s.parse().unwrap())
+                    .collect()
+            };
+            let (g, w) = (flat(&got[name]), flat(want));
+            assert_eq!(g.len(), w.len(), "{feature} {name}");
+            for (a, b) in g.iter().zip(&w) {
+                assert!(
+                    (a - b).abs() < 1e-6,
+                    "{feature} {name}: {g:?} against {w:?}"
+                );
+            }
+        }
+    }
+
+    // And what LeRobot wrote is a dataset `replay verify` passes (its statistics included).
+    let (ok, verified) = common::Proc::spawn(
+        &common::binary("replay"),
+        &["verify", kept.to_str().unwrap()],
+    )
+    .finish(std::time::Duration::from_secs(120));
+    assert!(ok, "replay verify of LeRobot's edit: {verified}");
+    assert_eq!(verified["frames"], kept_frames);
+}
+
+#[test]
 fn a_dataset_lerobot_wrote_with_images_is_verified_read_alike_and_trained_on() {
     a_dataset_lerobot_wrote_is_read_alike("image");
 }

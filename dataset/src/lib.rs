@@ -6,12 +6,14 @@
 //! - [`writer`]: appends whole episodes atomically (a crash never corrupts earlier ones);
 //! - [`commit`]: the append's commit point, `meta/` swapped whole, and what a crash leaves cleared;
 //! - [`reader`]: opens a dataset, reconciles a partly written last episode away, loads episodes;
-//! - [`stats`]: `meta/stats.json`, merged episode by episode;
+//! - [`stats`]: `meta/stats.json`, merged episode by episode; [`episode_stats`]: each episode's own, in
+//!   `meta/episodes` as LeRobot keeps them;
 //! - [`windows`]: the training windows (observation pairs and 16-action chunks);
 //! - [`image`]: the cameras' 8-bit RGB images and their PNG encoding;
 //! - [`videos`]: cameras stored as video (LeRobot's default), decoded per episode.
 
 pub mod commit;
+pub mod episode_stats;
 mod files;
 pub mod image;
 pub mod layout;

@@ -19,6 +19,7 @@ use parquet::arrow::ArrowWriter;
 use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
 
+use crate::episode_stats::{self, EpisodeStats};
 use crate::files::write_atomic;
 use crate::image::{RgbImage, StoredImage};
 use crate::layout::{image_features, ACTION, STATE};
@@ -50,6 +51,8 @@ pub struct EpisodeRow {
     pub dataset_to_index: i64,
     /// Where each camera's frames are in its video file (video features only).
     pub videos: [Option<VideoSegment>; 2],
+    /// The episode's own statistics (`stats/...` columns; absent in datasets written before them).
+    pub stats: Option<EpisodeStats>,
 }
 
 fn vector_type(n: usize) -> DataType {
@@ -342,7 +345,7 @@ pub fn episodes_batch(rows: &[EpisodeRow]) -> Result<RecordBatch> {
     };
     let zeros = || -> ArrayRef { Arc::new(Int64Array::from(vec![0i64; rows.len()])) };
     let tasks: ArrayRef = Arc::new(tasks.finish());
-    let columns: Vec<(&str, ArrayRef)> = vec![
+    let mut columns: Vec<(String, ArrayRef)> = vec![
         ("episode_index", ints(|r| r.episode_index)),
         ("tasks", tasks),
         ("length", ints(|r| r.length)),
@@ -352,7 +355,11 @@ pub fn episodes_batch(rows: &[EpisodeRow]) -> Result<RecordBatch> {
         ("dataset_to_index", ints(|r| r.dataset_to_index)),
         ("meta/episodes/chunk_index", zeros()),
         ("meta/episodes/file_index", zeros()),
-    ];
+    ]
+    .into_iter()
+    .map(|(name, column)| (name.to_string(), column))
+    .collect();
+    columns.extend(episode_stats::columns(rows)?);
     Ok(RecordBatch::try_from_iter(columns)?)
 }
 
@@ -360,6 +367,7 @@ pub fn read_episodes(path: &Path) -> Result<Vec<EpisodeRow>> {
     let mut rows = Vec::new();
     for batch in read_parquet(path)? {
         let segments = videos::read_segments(&batch)?;
+        let stats = episode_stats::read(&batch)?;
         let tasks = column(&batch, "tasks")?
             .as_list_opt::<i32>()
             .context("`tasks` is not a list")?;
@@ -387,6 +395,7 @@ pub fn read_episodes(path: &Path) -> Result<Vec<EpisodeRow>> {
                 dataset_from_index: from[r],
                 dataset_to_index: to[r],
                 videos: segments[r].clone(),
+                stats: stats[r].clone(),
             });
         }
     }

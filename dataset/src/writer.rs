@@ -45,19 +45,31 @@ fn push_frame_stats(stats: &mut Stats, frame: &StoredFrame, images: [&[u8]; 2]) 
     stats.push("task_index", &[frame.task_index as f64], false);
 }
 
-/// The statistics of the committed episodes, from their frames, merged episode by episode as `append`
-/// merges them (so they equal what an uninterrupted run of appends wrote).
-fn committed_stats(dataset: &Dataset) -> Result<Stats> {
+/// Committed episode `i`'s statistics, from its frames.
+fn episode_stats_from_frames(dataset: &Dataset, i: usize) -> Result<Stats> {
     let mut stats = Stats::default();
-    for i in 0..dataset.episodes().len() {
-        let mut episode = Stats::default();
-        for frame in dataset.load_episode(i)? {
-            let images = [frame.images[0].decode()?, frame.images[1].decode()?];
-            push_frame_stats(&mut episode, &frame, [&images[0].rgb, &images[1].rgb]);
-        }
-        stats.merge(&episode);
+    for frame in dataset.load_episode(i)? {
+        let images = [frame.images[0].decode()?, frame.images[1].decode()?];
+        push_frame_stats(&mut stats, &frame, [&images[0].rgb, &images[1].rgb]);
     }
     Ok(stats)
+}
+
+/// The committed episodes' rows, each with its statistics (made from its frames where `meta/episodes` has
+/// none, as in datasets written before they were kept), and, with `restat`, the dataset's statistics made
+/// from the frames and merged episode by episode as `append` merges them (so they equal, bit for bit, what
+/// an uninterrupted run of appends wrote).
+fn committed_rows(dataset: &Dataset, restat: bool) -> Result<(Vec<EpisodeRow>, Stats)> {
+    let mut rows = dataset.episodes().to_vec();
+    let mut stats = Stats::default();
+    for (i, row) in rows.iter_mut().enumerate() {
+        if row.stats.is_none() || restat {
+            let episode = episode_stats_from_frames(dataset, i)?;
+            row.stats.get_or_insert_with(|| episode.to_json());
+            stats.merge(&episode);
+        }
+    }
+    Ok((rows, stats))
 }
 
 pub struct DatasetWriter {
@@ -104,14 +116,12 @@ impl DatasetWriter {
                 .ok()
                 .and_then(|bytes| serde_json::from_slice(&bytes).ok())
                 .map(|json| Stats::from_json(&json));
-            let stats = match written {
-                Some(s) if s.frames() == Some(info.total_frames as u64) => s,
-                _ if info.total_frames == 0 => Stats::default(),
-                _ => committed_stats(&dataset)?,
-            };
+            let trusted = written.filter(|s| s.frames() == Some(info.total_frames as u64));
+            let (episodes, made) = committed_rows(&dataset, trusted.is_none())?;
+            let stats = trusted.unwrap_or(made);
             return Ok(Self {
                 root: root.to_path_buf(),
-                episodes: dataset.episodes().to_vec(),
+                episodes,
                 tasks: dataset.tasks().to_vec(),
                 info,
                 stats,
@@ -213,6 +223,7 @@ impl DatasetWriter {
             dataset_from_index: first,
             dataset_to_index: first + len,
             videos: [None, None],
+            stats: Some(stats.to_json()),
         });
         let mut all_stats = self.stats.clone();
         all_stats.merge(&stats);

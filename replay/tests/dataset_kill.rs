@@ -149,7 +149,9 @@ fn every_kill_inside_an_append_leaves_a_dataset_that_opens() {
             .stderr(Stdio::null())
             .spawn()
             .unwrap();
-        std::thread::sleep(Duration::from_millis(5 + instants.next_ms(40)));
+        // Start-up, the open and one or more appends of about 15 ms each (meta/episodes with its ~50
+        // statistics columns is most of one): kills fall before, inside and between appends.
+        std::thread::sleep(Duration::from_millis(5 + instants.next_ms(80)));
         child.kill().unwrap(); // SIGKILL
         let status = child.wait().unwrap();
         assert!(
