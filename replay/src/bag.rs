@@ -33,14 +33,14 @@ pub struct BagSummary {
 }
 
 /// An MCAP file being written: one schema per type, one channel per topic.
-struct BagWriter {
+pub(crate) struct BagWriter {
     mcap: mcap::Writer<BufWriter<File>>,
     schemas: BTreeMap<&'static str, u16>,
     channels: BTreeMap<String, (u16, u32)>,
 }
 
 impl BagWriter {
-    fn create(path: &Path) -> Result<Self> {
+    pub(crate) fn create(path: &Path) -> Result<Self> {
         let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
         // Uncompressed chunks: every reader opens them without a codec.
         let mcap = mcap::WriteOptions::new()
@@ -54,7 +54,13 @@ impl BagWriter {
         })
     }
 
-    fn write<M: Message>(&mut self, key: &str, msg: &M, received: bus::Time) -> Result<()> {
+    /// `msg` on topic `/key`, logged at `received`.
+    pub(crate) fn write<M: Message>(
+        &mut self,
+        key: &str,
+        msg: &M,
+        received: bus::Time,
+    ) -> Result<()> {
         let schema = match self.schemas.get(M::TYPE_NAME) {
             Some(&id) => id,
             None => {
@@ -90,6 +96,22 @@ impl BagWriter {
         self.mcap
             .write_to_known_channel(&header, &bus::cdr::encode(msg)?)?;
         Ok(())
+    }
+}
+
+impl BagWriter {
+    /// Completes the file (its summary and footer); what it holds, per topic.
+    pub(crate) fn finish(mut self) -> Result<BagSummary> {
+        self.mcap.finish()?;
+        let topics: BTreeMap<String, u64> = self
+            .channels
+            .iter()
+            .map(|(topic, (_, last))| (topic.clone(), u64::from(*last) + 1))
+            .collect();
+        Ok(BagSummary {
+            messages: topics.values().sum(),
+            topics,
+        })
     }
 }
 
@@ -140,14 +162,5 @@ pub fn record(
         }
         std::thread::sleep(Duration::from_millis(10));
     }
-    bag.mcap.finish()?;
-    let topics: BTreeMap<String, u64> = bag
-        .channels
-        .iter()
-        .map(|(topic, (_, last))| (topic.clone(), u64::from(*last) + 1))
-        .collect();
-    Ok(BagSummary {
-        messages: topics.values().sum(),
-        topics,
-    })
+    bag.finish()
 }

@@ -7,10 +7,12 @@
 //! - [`drive`]: a recorded episode played to the robot over the bus (`replay run --bus`);
 //! - [`verify`]: our reader over every episode, and an independent pyarrow check of the layout;
 //! - [`bag`]: the robot's topics as a ROS 2 bag in MCAP (`replay bag`);
+//! - [`export`]: a dataset's episode as a ROS 2 bag in MCAP, after the fact (`replay export`);
 //! - [`figure`]: figures (points, bars) as rerun recordings, for `stack compare`'s plots.
 
 pub mod bag;
 pub mod drive;
+pub mod export;
 pub mod figure;
 pub mod recorder;
 pub mod review;

@@ -75,6 +75,15 @@ enum Command {
         #[arg(long)]
         sim_scene: bool,
     },
+    /// Episode EPISODE of a dataset as a ROS 2 bag in MCAP (cameras as sensor_msgs/Image, observed and
+    /// commanded poses as geometry_msgs/PoseStamped, the gripper as sensor_msgs/JointState); prints per-topic
+    /// counts as JSON.
+    Export {
+        dataset: PathBuf,
+        episode: usize,
+        #[arg(long)]
+        mcap: PathBuf,
+    },
     /// The robot's topics (cameras, states, commands, chunks, episode events, e-stops) as a ROS 2 bag in
     /// MCAP for Foxglove or `ros2 bag`, until SIGINT/SIGTERM or --seconds; prints per-topic counts as JSON.
     Bag {
@@ -158,6 +167,14 @@ fn main() -> Result<()> {
                     "demonstrations": recorded.iter().filter(|r| r.dataset_episode.is_some()).count(),
                     "frames_dropped": recorder.frames_dropped})
             );
+        }
+        Command::Export {
+            dataset,
+            episode,
+            mcap,
+        } => {
+            let summary = replay::export::export_mcap(&dataset, episode, &mcap)?;
+            println!("{}", serde_json::to_string(&summary)?);
         }
         Command::Bag {
             session,
