@@ -14,7 +14,9 @@ use arrow_array::{
     StringArray, StructArray,
 };
 use arrow_schema::{DataType, Field, Fields, Schema};
-use parquet::arrow::arrow_reader::{ParquetRecordBatchReaderBuilder, RowSelection, RowSelector};
+use parquet::arrow::arrow_reader::{
+    ArrowReaderOptions, ParquetRecordBatchReaderBuilder, RowSelection, RowSelector,
+};
 use parquet::arrow::ArrowWriter;
 use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
@@ -176,7 +178,11 @@ pub(crate) fn read_parquet(path: &Path) -> Result<Vec<RecordBatch>> {
 /// decoding what it can avoid, so one episode of a file holding many costs about that episode.
 fn read_parquet_rows(path: &Path, rows: Option<RowRange>) -> Result<Vec<RecordBatch>> {
     let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
-    let mut builder = ParquetRecordBatchReaderBuilder::try_new(file)
+    // The arrow schema a writer embeds (`ARROW:schema`, an IPC flatbuffer) is not decoded: a corrupt one
+    // panics inside arrow-ipc (found by fuzzing), and the parquet schema says all this reader needs (a
+    // fixed-size list then reads as a list, which `vector_column` takes too).
+    let options = ArrowReaderOptions::new().with_skip_arrow_metadata(true);
+    let mut builder = ParquetRecordBatchReaderBuilder::try_new_with_options(file, options)
         .with_context(|| format!("{} is not a readable parquet file", path.display()))?;
     if let Some(RowRange { skip, take }) = rows {
         let in_file = builder.metadata().file_metadata().num_rows().max(0) as usize;
@@ -217,19 +223,42 @@ pub(crate) fn int_column(batch: &RecordBatch, name: &str) -> Result<Vec<i64>> {
     Ok(array.values().to_vec())
 }
 
+/// A column of float32 vectors of one length: a fixed-size list, or a list whose rows all have that length
+/// (what a fixed-size list column reads as without the writer's arrow schema).
 fn vector_column(batch: &RecordBatch, name: &str) -> Result<Vec<Vec<f32>>> {
-    let list = column(batch, name)?
-        .as_fixed_size_list_opt()
-        .with_context(|| format!("column `{name}` is not a fixed-size list"))?;
-    let values = list
-        .values()
-        .as_primitive_opt::<Float32Type>()
-        .with_context(|| format!("column `{name}` does not hold float32"))?;
-    let n = list.value_length() as usize;
-    if n == 0 {
-        bail!("column `{name}` has rows of zero values");
+    let c = column(batch, name)?;
+    let floats = |values: &ArrayRef| -> Result<Vec<f32>> {
+        Ok(values
+            .as_primitive_opt::<Float32Type>()
+            .with_context(|| format!("column `{name}` does not hold float32"))?
+            .values()
+            .to_vec())
+    };
+    if let Some(list) = c.as_fixed_size_list_opt() {
+        let n = list.value_length() as usize;
+        if n == 0 {
+            bail!("column `{name}` has rows of zero values");
+        }
+        return Ok(floats(list.values())?.chunks(n).map(|c| c.to_vec()).collect());
     }
-    Ok(values.values().chunks(n).map(|c| c.to_vec()).collect())
+    let list = c
+        .as_list_opt::<i32>()
+        .with_context(|| format!("column `{name}` is not a list of vectors"))?;
+    let rows: Vec<Vec<f32>> = (0..list.len())
+        .map(|r| {
+            if list.is_null(r) {
+                bail!("column `{name}`: row {r} is null");
+            }
+            floats(&list.value(r))
+        })
+        .collect::<Result<_>>()?;
+    match rows.first().map(Vec::len) {
+        Some(0) => bail!("column `{name}` has rows of zero values"),
+        Some(n) if rows.iter().any(|r| r.len() != n) => {
+            bail!("column `{name}` has rows of different lengths")
+        }
+        _ => Ok(rows),
+    }
 }
 
 fn image_column(batch: &RecordBatch, name: &str) -> Result<Vec<Vec<u8>>> {
