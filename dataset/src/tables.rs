@@ -239,7 +239,10 @@ fn vector_column(batch: &RecordBatch, name: &str) -> Result<Vec<Vec<f32>>> {
         if n == 0 {
             bail!("column `{name}` has rows of zero values");
         }
-        return Ok(floats(list.values())?.chunks(n).map(|c| c.to_vec()).collect());
+        return Ok(floats(list.values())?
+            .chunks(n)
+            .map(|c| c.to_vec())
+            .collect());
     }
     let list = c
         .as_list_opt::<i32>()

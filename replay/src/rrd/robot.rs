@@ -92,6 +92,19 @@ impl RobotDrawing {
         &self.paths[i]
     }
 
+    /// Each link's entity path, whether its joint moves, and its pose in its parent link with the base at
+    /// `base_pose` and the arm at `arm`.
+    fn posed_links(&self, base_pose: &[f64; 3], arm: &[f64; 7]) -> Vec<(bool, &str, urdf::Pose)> {
+        self.posed.set(base_pose, arm);
+        self.posed
+            .links()
+            .iter()
+            .zip(&self.paths)
+            .zip(self.posed.local_poses())
+            .map(|((link, path), pose)| (link.moves, path.as_str(), pose))
+            .collect()
+    }
+
     /// What never changes: the URDF text, the fixed joints' transforms and each link's boxes.
     pub fn log_static(&self, rec: &rerun::RecordingStream) -> Result<()> {
         rec.log_static(
@@ -99,16 +112,9 @@ impl RobotDrawing {
             &rerun::TextDocument::new(urdf::TIDYBOT_URDF),
         )?;
         // Any configuration gives the fixed joints' poses.
-        self.posed.set(&[0.0; 3], &[0.0; 7]);
-        for ((link, path), pose) in self
-            .posed
-            .links()
-            .iter()
-            .zip(&self.paths)
-            .zip(self.posed.local_poses())
-        {
-            if !link.moves {
-                rec.log_static(path.as_str(), &transform(&pose))?;
+        for (moves, path, pose) in self.posed_links(&[0.0; 3], &[0.0; 7]) {
+            if !moves {
+                rec.log_static(path, &transform(&pose))?;
             }
         }
         let links: BTreeSet<&str> = self.fixed_boxes.iter().map(|b| b.link.as_str()).collect();
@@ -121,16 +127,9 @@ impl RobotDrawing {
 
     /// One step: the moving joints' transforms, the fingers and the joint positions, at the stream's time.
     pub fn log_step(&self, rec: &rerun::RecordingStream, at: &RobotConfiguration) -> Result<()> {
-        self.posed.set(&at.base_pose, &at.arm);
-        for ((link, path), pose) in self
-            .posed
-            .links()
-            .iter()
-            .zip(&self.paths)
-            .zip(self.posed.local_poses())
-        {
-            if link.moves {
-                rec.log(path.as_str(), &transform(&pose))?;
+        for (moves, path, pose) in self.posed_links(&at.base_pose, &at.arm) {
+            if moves {
+                rec.log(path, &transform(&pose))?;
             }
         }
         let fingers = finger_boxes(at.gripper);
