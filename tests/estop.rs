@@ -3,7 +3,8 @@
 //! teleoperator's commands then move nothing (joints within 1e-6 rad, the gripper within 1e-6 of its travel,
 //! the base still); an arm daemon killed with SIGKILL and started again comes up latched, because the base
 //! daemon still holds the e-stop and answers it; `stack estop --reset` frees both, and still nothing moves
-//! until an operator STARTs an episode.
+//! until an operator STARTs an episode. With `--estop-file` the latch outlives a restart of every holder
+//! at once (no peer left to ask).
 
 mod common;
 
@@ -169,5 +170,111 @@ fn the_e_stop_holds_through_a_daemon_restart_and_only_an_operator_frees_it() {
         joints < 1e-6 && speed < 1e-6,
         "reset without a START, yet the arm moved {joints} rad, the base at {speed} m/s"
     );
+    drop(arm);
+}
+
+/// The arm's mode once it reports `want`, or its last mode after `limit`.
+fn arm_mode_within(teleop: &Node, want: Option<u8>, limit: Duration) -> u8 {
+    let states = teleop
+        .subscriber::<ArmState>(&teleop.keys().arm_state(), Delivery::Latest(1))
+        .unwrap();
+    let end = Instant::now() + limit;
+    let mut mode = u8::MAX;
+    while Instant::now() < end && Some(mode) != want {
+        if let Some(r) = states.recv_timeout(Duration::from_millis(200)) {
+            mode = r.msg.mode;
+        }
+    }
+    mode
+}
+
+/// The arm's mode once it reports ESTOP (or its last after 10 s).
+fn arm_latches(teleop: &Node) -> u8 {
+    arm_mode_within(teleop, Some(ArmState::MODE_ESTOP), Duration::from_secs(10))
+}
+
+/// The arm's mode 1.5 s from now, long after a latch it comes up with or a reset it hears would show.
+fn arm_mode_settled(teleop: &Node) -> u8 {
+    arm_mode_within(teleop, None, Duration::from_millis(1500))
+}
+
+#[test]
+fn with_a_record_on_disk_the_e_stop_outlives_a_restart_of_every_holder() {
+    let port = bus::session::free_loopback_port().unwrap();
+    let hub = loopback_endpoint(port);
+    let plan = common::robot_plan(port, &["--controller", "teleop", "--max-wall-s", "120"]);
+    let _sim = common::start_node(&plan, "sim");
+    let teleop = client_when_up("teleop", port, Duration::from_secs(60));
+    let watch = teleop.watch_alive().unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let record = tmp.path().join("state/estop-arm.json");
+    let record_arg = record.to_str().unwrap();
+    // The arm daemon is the e-stop's only holder here: when it is down, nobody remembers the e-stop.
+    let start_arm = |with_record: bool| {
+        let extra: &[&str] = if with_record {
+            &["--estop-file", record_arg]
+        } else {
+            &[]
+        };
+        let arm = common::start_node_with(&plan, "arm", extra);
+        assert!(
+            watch.wait_for("arm", true, Duration::from_secs(60)),
+            "the arm never came up"
+        );
+        arm
+    };
+    let stop_arm = |arm: Proc| {
+        drop(arm); // SIGKILL
+        assert!(
+            watch.wait_for("arm", false, Duration::from_secs(30)),
+            "the arm did not die"
+        );
+    };
+
+    let arm = start_arm(true);
+    let engaged = estop(&hub, &["--reason", "power cut drill"]);
+    assert_eq!(engaged["engaged"], true, "{engaged}");
+    assert_eq!(arm_latches(&teleop), ArmState::MODE_ESTOP);
+    let written: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&record).unwrap()).unwrap();
+    assert_eq!(written["engaged"], true, "{written}");
+    assert_eq!(written["reason"], "power cut drill", "{written}");
+    stop_arm(arm);
+
+    // Without its record a daemon that starts alone has nobody to ask: it comes up free. That is what the
+    // record is for.
+    let arm = start_arm(false);
+    let mode = arm_mode_settled(&teleop);
+    assert_ne!(
+        mode,
+        ArmState::MODE_ESTOP,
+        "latched with no record and no peer?"
+    );
+    stop_arm(arm);
+
+    // With it, it comes up latched, and stays so until an operator resets it.
+    let arm = start_arm(true);
+    let (joints, gripper, _, mode) = motion_while_driving(&teleop, 1.0);
+    assert_eq!(
+        mode,
+        ArmState::MODE_ESTOP,
+        "the record did not latch the restarted arm"
+    );
+    assert!(
+        joints < 1e-6 && gripper < 1e-6,
+        "latched, yet it moved {joints} rad, {gripper}"
+    );
+    let reset = estop(&hub, &["--reset"]);
+    assert_eq!(reset["engaged"], false, "{reset}");
+    // (It stays stopped until a START, as after any reset: the record is what changed.)
+    let written: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&record).unwrap()).unwrap();
+    assert_eq!(written["engaged"], false, "{written}");
+    stop_arm(arm);
+
+    // The reset is on disk too: the next start is free.
+    let arm = start_arm(true);
+    let mode = arm_mode_settled(&teleop);
+    assert_ne!(mode, ArmState::MODE_ESTOP, "a reset record latched the arm");
     drop(arm);
 }

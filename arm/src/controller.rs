@@ -28,6 +28,9 @@ pub struct ArmConfig {
     /// Lock-stepped with the simulator: a command takes effect at the first driver report stamped after it
     /// (`bus::lockstep::DeferredCommands`).
     pub lockstep: bool,
+    /// Where the e-stop latch is also kept on disk (`--estop-file`), so it outlives a restart of every
+    /// process at once.
+    pub estop_file: Option<std::path::PathBuf>,
 }
 
 impl Default for ArmConfig {
@@ -40,6 +43,7 @@ impl Default for ArmConfig {
             max_joint_step_rad: 1.6,
             command_timeout_s: safety::COMMAND_TIMEOUT_S,
             lockstep: false,
+            estop_file: None,
         }
     }
 }

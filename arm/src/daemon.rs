@@ -40,7 +40,13 @@ impl<D: ArmDriver> ArmDaemon<D> {
     ) -> Result<Self, BusError> {
         let keys = node.keys().clone();
         Ok(Self {
-            guard: Guard::new(&node, controller, config.command_timeout_s, config.lockstep)?,
+            guard: Guard::new(
+                &node,
+                controller,
+                config.command_timeout_s,
+                config.lockstep,
+                config.estop_file.clone().map(safety::EStopRecord::new),
+            )?,
             // The newest few of each source: a flood from one cannot starve the controller in charge.
             commands: node.subscriber(&keys.arm_cmd_any(), Delivery::NewestPerKey(8))?,
             deferred: DeferredCommands::new(config.lockstep),

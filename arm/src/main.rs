@@ -38,6 +38,10 @@ struct RunArgs {
     /// driver report stamped after it, so results do not depend on message timing.
     #[arg(long)]
     lockstep: bool,
+    /// Keep the e-stop latch in this file too, so it outlives a restart of every process of the robot at
+    /// once (read at start, written at each engage and reset; unreadable counts as engaged).
+    #[arg(long, value_name = "FILE")]
+    estop_file: Option<std::path::PathBuf>,
     /// What drives the joints: the simulator (`sim serve`), or ros2_control on a real Gen3
     /// (ros2_kortex in the namespace `/<robot>/hw/arm`; needs `--ros2`).
     #[arg(long, value_enum, default_value = "sim")]
@@ -123,6 +127,7 @@ fn main() -> Result<()> {
                 max_tool_step_m,
                 dt,
                 lockstep,
+                estop_file,
                 driver,
                 arm_controller,
                 gripper_controller,
@@ -139,6 +144,7 @@ fn main() -> Result<()> {
                 max_tool_step_m,
                 dt,
                 lockstep,
+                estop_file,
                 ..Default::default()
             };
             let stop = std::sync::atomic::AtomicBool::new(false);

@@ -22,6 +22,9 @@ pub struct BaseConfig {
     /// Lock-stepped with the simulator: a command takes effect at the first driver report stamped after it
     /// (`bus::lockstep::DeferredCommands`).
     pub lockstep: bool,
+    /// Where the e-stop latch is also kept on disk (`--estop-file`), so it outlives a restart of every
+    /// process at once.
+    pub estop_file: Option<std::path::PathBuf>,
 }
 
 impl Default for BaseConfig {
@@ -36,6 +39,7 @@ impl Default for BaseConfig {
             max_step_m: 3.0,
             command_timeout_s: safety::COMMAND_TIMEOUT_S,
             lockstep: false,
+            estop_file: None,
         }
     }
 }

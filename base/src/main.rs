@@ -38,6 +38,10 @@ enum Command {
         /// driver report stamped after it, so results do not depend on message timing.
         #[arg(long)]
         lockstep: bool,
+        /// Keep the e-stop latch in this file too, so it outlives a restart of every process of the robot at
+        /// once (read at start, written at each engage and reset; unreadable counts as engaged).
+        #[arg(long, value_name = "FILE")]
+        estop_file: Option<std::path::PathBuf>,
     },
 }
 
@@ -51,6 +55,7 @@ fn main() -> Result<()> {
             max_step_m,
             dt,
             lockstep,
+            estop_file,
         } => {
             anyhow::ensure!(dt > 0.0 && dt <= 0.1, "--dt must be in (0, 0.1] s");
             let node = bus::Node::open(NODE_NAME, &session)?;
@@ -60,6 +65,7 @@ fn main() -> Result<()> {
                 max_step_m,
                 dt,
                 lockstep,
+                estop_file,
                 ..BaseConfig::default()
             };
             let mut daemon = BaseDaemon::new(node, driver, config, &controller)?;

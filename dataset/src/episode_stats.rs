@@ -11,7 +11,6 @@ use arrow_array::{ArrayRef, RecordBatch};
 use arrow_schema::{DataType, Field, Schema};
 
 use crate::stats::FeatureStats;
-use crate::tables::EpisodeRow;
 
 /// One episode's statistics, feature by feature (what stats.json holds for the whole dataset).
 pub type EpisodeStats = BTreeMap<String, FeatureStats>;
@@ -24,12 +23,8 @@ fn list_of(inner: DataType) -> DataType {
 }
 
 /// The columns of every row's statistics (none unless every row has them: a parquet file has one schema).
-pub fn columns(rows: &[EpisodeRow]) -> Result<Vec<(String, ArrayRef)>> {
-    let Some(all) = rows
-        .iter()
-        .map(|r| r.stats.as_ref())
-        .collect::<Option<Vec<_>>>()
-    else {
+pub fn columns(rows: &[Option<&EpisodeStats>]) -> Result<Vec<(String, ArrayRef)>> {
+    let Some(all) = rows.iter().copied().collect::<Option<Vec<_>>>() else {
         return Ok(Vec::new());
     };
     let Some(first) = all.first() else {

@@ -12,6 +12,7 @@
 //! - [`image`]: the cameras' 8-bit RGB images and their PNG encoding;
 //! - [`videos`]: cameras stored as video (LeRobot's default), decoded per episode.
 
+mod columns;
 pub mod commit;
 pub mod episode_stats;
 mod files;

@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 
-use crate::layout::{self, Info};
+use crate::image::{RgbImage, StoredImage};
+use crate::layout::{self, image_features, Info};
 use crate::tables::{self, EpisodeRow, StoredFrame};
 use crate::tasks;
 use crate::videos;
@@ -143,7 +144,69 @@ impl Dataset {
                 bail!("{}: frame {k} has inconsistent indices", path.display());
             }
         }
-        videos::fill_images(&self.root, &self.info, row, &mut frames)?;
+        fill_video_images(&self.root, &self.info, row, &mut frames)?;
         Ok(frames)
     }
+}
+
+/// Fills `frames` (one episode, `row`) with the images of each video camera, decoded from its file at each
+/// frame's timestamp.
+fn fill_video_images(
+    root: &Path,
+    info: &Info,
+    row: &EpisodeRow,
+    frames: &mut [StoredFrame],
+) -> Result<()> {
+    let (width, height) = info.image_size()?;
+    for (slot, is_video) in videos::video_cameras(info).into_iter().enumerate() {
+        if !is_video {
+            continue;
+        }
+        let key = &image_features()[slot];
+        let segment = row.videos[slot].as_ref().with_context(|| {
+            format!(
+                "episode {}: meta/episodes has no video columns for {key}",
+                row.episode_index
+            )
+        })?;
+        let path = videos::video_file(root, info, key, segment)?;
+        let decoded = video::decode_segment(
+            &path,
+            segment.from_timestamp,
+            segment.to_timestamp + videos::TIMESTAMP_TOLERANCE_S,
+        )?;
+        let mut next = 0;
+        for frame in frames.iter_mut() {
+            let at = segment.from_timestamp + frame.timestamp as f64;
+            // Frames come in presentation order, as the episode's timestamps do.
+            while next < decoded.len() && decoded[next].pts_s < at - videos::TIMESTAMP_TOLERANCE_S {
+                next += 1;
+            }
+            let Some(shown) = decoded
+                .get(next)
+                .filter(|d| (d.pts_s - at).abs() <= videos::TIMESTAMP_TOLERANCE_S)
+            else {
+                bail!(
+                    "{}: no frame at {at:.4} s (episode {} frame {})",
+                    path.display(),
+                    row.episode_index,
+                    frame.frame_index
+                );
+            };
+            if (shown.width, shown.height) != (width, height) {
+                bail!(
+                    "{}: frames of {}x{}, info.json says {width}x{height}",
+                    path.display(),
+                    shown.width,
+                    shown.height
+                );
+            }
+            frame.images[slot] = StoredImage::Decoded(RgbImage {
+                width,
+                height,
+                rgb: shown.rgb.clone(),
+            });
+        }
+    }
+    Ok(())
 }

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use anyhow::{bail, Context, Result};
 use arrow_array::builder::{ListBuilder, StringBuilder};
 use arrow_array::cast::AsArray;
-use arrow_array::types::{Float32Type, Int64Type};
+use arrow_array::types::Float32Type;
 use arrow_array::{
     Array, ArrayRef, BinaryArray, FixedSizeListArray, Float32Array, Int64Array, RecordBatch,
     StringArray, StructArray,
@@ -21,6 +21,7 @@ use parquet::arrow::ArrowWriter;
 use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
 
+use crate::columns::{column, int_column};
 use crate::episode_stats::{self, EpisodeStats};
 use crate::files::write_atomic;
 use crate::image::{RgbImage, StoredImage};
@@ -210,19 +211,6 @@ fn read_parquet_rows(path: &Path, rows: Option<RowRange>) -> Result<Vec<RecordBa
         .collect()
 }
 
-pub(crate) fn column<'a>(batch: &'a RecordBatch, name: &str) -> Result<&'a ArrayRef> {
-    batch
-        .column_by_name(name)
-        .with_context(|| format!("column `{name}` is missing"))
-}
-
-pub(crate) fn int_column(batch: &RecordBatch, name: &str) -> Result<Vec<i64>> {
-    let array = column(batch, name)?
-        .as_primitive_opt::<Int64Type>()
-        .with_context(|| format!("column `{name}` is not int64"))?;
-    Ok(array.values().to_vec())
-}
-
 /// A column of float32 vectors of one length: a fixed-size list, or a list whose rows all have that length
 /// (what a fixed-size list column reads as without the writer's arrow schema).
 fn vector_column(batch: &RecordBatch, name: &str) -> Result<Vec<Vec<f32>>> {
@@ -391,7 +379,8 @@ pub fn episodes_batch(rows: &[EpisodeRow]) -> Result<RecordBatch> {
     .into_iter()
     .map(|(name, column)| (name.to_string(), column))
     .collect();
-    columns.extend(episode_stats::columns(rows)?);
+    let stats: Vec<Option<&EpisodeStats>> = rows.iter().map(|r| r.stats.as_ref()).collect();
+    columns.extend(episode_stats::columns(&stats)?);
     Ok(RecordBatch::try_from_iter(columns)?)
 }
 

@@ -16,7 +16,8 @@ use arrow_array::{
 };
 use arrow_schema::{DataType, Field, Schema};
 
-use crate::tables::{int_column, read_parquet};
+use crate::columns::int_column;
+use crate::tables::read_parquet;
 
 /// The column pandas stores an unnamed index in.
 const INDEX_COLUMN: &str = "__index_level_0__";

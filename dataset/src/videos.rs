@@ -10,9 +10,8 @@ use arrow_array::cast::AsArray;
 use arrow_array::types::{Float32Type, Float64Type};
 use arrow_array::RecordBatch;
 
-use crate::image::{RgbImage, StoredImage};
+use crate::columns::{column, int_column};
 use crate::layout::{image_features, Info};
-use crate::tables::{column, int_column, EpisodeRow, StoredFrame};
 
 /// How far a decoded frame's presentation time may be from the frame's timestamp (seconds): LeRobot's own
 /// reader allows 1e-4; mp4 timescales round stamps by a little more.
@@ -88,68 +87,6 @@ pub fn video_file(root: &Path, info: &Info, key: &str, segment: &VideoSegment) -
         bail!("video_path `{template}` is not a template this reader fills");
     }
     Ok(root.join(relative))
-}
-
-/// Fills `frames` (one episode, `row`) with the images of each video camera, decoded from its file at each
-/// frame's timestamp.
-pub fn fill_images(
-    root: &Path,
-    info: &Info,
-    row: &EpisodeRow,
-    frames: &mut [StoredFrame],
-) -> Result<()> {
-    let (width, height) = info.image_size()?;
-    for (slot, is_video) in video_cameras(info).into_iter().enumerate() {
-        if !is_video {
-            continue;
-        }
-        let key = &image_features()[slot];
-        let segment = row.videos[slot].as_ref().with_context(|| {
-            format!(
-                "episode {}: meta/episodes has no video columns for {key}",
-                row.episode_index
-            )
-        })?;
-        let path = video_file(root, info, key, segment)?;
-        let decoded = video::decode_segment(
-            &path,
-            segment.from_timestamp,
-            segment.to_timestamp + TIMESTAMP_TOLERANCE_S,
-        )?;
-        let mut next = 0;
-        for frame in frames.iter_mut() {
-            let at = segment.from_timestamp + frame.timestamp as f64;
-            // Frames come in presentation order, as the episode's timestamps do.
-            while next < decoded.len() && decoded[next].pts_s < at - TIMESTAMP_TOLERANCE_S {
-                next += 1;
-            }
-            let Some(shown) = decoded
-                .get(next)
-                .filter(|d| (d.pts_s - at).abs() <= TIMESTAMP_TOLERANCE_S)
-            else {
-                bail!(
-                    "{}: no frame at {at:.4} s (episode {} frame {})",
-                    path.display(),
-                    row.episode_index,
-                    frame.frame_index
-                );
-            };
-            if (shown.width, shown.height) != (width, height) {
-                bail!(
-                    "{}: frames of {}x{}, info.json says {width}x{height}",
-                    path.display(),
-                    shown.width,
-                    shown.height
-                );
-            }
-            frame.images[slot] = StoredImage::Decoded(RgbImage {
-                width,
-                height,
-                rgb: shown.rgb.clone(),
-            });
-        }
-    }
-    Ok(())
 }
 
 #[cfg(test)]

@@ -4,6 +4,8 @@ use bus::msg::tidybot_msgs::EStop;
 use bus::service::Service;
 use bus::{BusError, Delivery, Node, Publisher, Qos, Subscriber};
 
+use crate::estop_record::EStopRecord;
+
 /// How long a node that starts waits for the other holders to say whether the e-stop is engaged.
 pub const ASK_PEERS: Duration = Duration::from_millis(400);
 
@@ -14,16 +16,19 @@ pub const ASK_PEERS: Duration = Duration::from_millis(400);
 /// The latch outlives a restart: every holder (both daemons, the operator station) answers on
 /// `<robot>/estop/state/<node>` whether it holds the e-stop engaged, and a holder that starts asks them all
 /// first and comes up engaged where any of them is (a daemon killed and restarted while the e-stop is
-/// engaged stays stopped until an operator resets it).
+/// engaged stays stopped until an operator resets it). With a record on disk ([`EStopRecord`]) it also
+/// outlives a restart of every holder at once: the record is read at start and written at every change.
 pub struct EStopLatch {
     estop: Subscriber<EStop>,
     reset: Subscriber<EStop>,
     state: Service<EStop, EStop>,
     engaged: Option<EStop>,
+    record: Option<EStopRecord>,
 }
 
 impl EStopLatch {
-    pub fn new(node: &Node) -> Result<Self, BusError> {
+    /// `record`: where the latch is also kept on disk (None: in the holders' memory only).
+    pub fn new(node: &Node, record: Option<EStopRecord>) -> Result<Self, BusError> {
         let keys = node.keys();
         // Anyone may publish on the engage key, so a flood there (of resets, which it ignores) must never
         // push out or crowd out a real engage: the newest few of each kind are kept apart.
@@ -37,7 +42,7 @@ impl EStopLatch {
             })?;
         let reset = node.subscriber(&keys.estop_reset(), Delivery::Latest(4))?;
         // Asked before this node answers itself: only the others know what happened before it started.
-        let engaged = engaged_elsewhere(node)?;
+        let engaged = engaged_elsewhere(node)?.or_else(|| record.as_ref()?.load());
         if let Some(e) = &engaged {
             tracing::warn!(
                 source = %e.source,
@@ -45,17 +50,31 @@ impl EStopLatch {
                 "the e-stop was engaged before this start: stopped until an operator resets it"
             );
         }
-        Ok(Self {
+        let latch = Self {
             estop,
             reset,
             state: node.service(&keys.estop_state(node.name())?)?,
             engaged,
-        })
+            record,
+        };
+        latch.write_record();
+        Ok(latch)
+    }
+
+    /// Keeps the record (if any) in step with the latch. A record that cannot be written is reported; the
+    /// latch in memory still holds, and the next change tries again.
+    fn write_record(&self) {
+        if let Some(record) = &self.record {
+            if let Err(e) = record.store(self.engaged.as_ref()) {
+                tracing::error!(path = %record.path().display(), "cannot write the e-stop record: {e}");
+            }
+        }
     }
 
     /// Applies pending e-stop messages and answers who asks; true while engaged. An engage wins over a reset
     /// that came in the same poll (the safe side when the order between two keys is unknown).
     pub fn poll(&mut self) -> bool {
+        let was_engaged = self.engaged.is_some();
         let resets: Vec<EStop> = self
             .reset
             .drain()
@@ -76,6 +95,9 @@ impl EStopLatch {
             } else if self.engaged.is_some() {
                 tracing::warn!(source = %m.msg.source, "e-stop reset on the engage key ignored: reset on estop/reset");
             }
+        }
+        if self.engaged.is_some() != was_engaged {
+            self.write_record();
         }
         self.answer();
         self.engaged.is_some()

@@ -4,7 +4,7 @@
 use bus::msg::tidybot_msgs::EpisodeEvent;
 use bus::{BusError, Node, Received, Time};
 
-use crate::{Authority, EStopLatch, StatusReporter, Watchdog};
+use crate::{Authority, EStopLatch, EStopRecord, StatusReporter, Watchdog};
 
 /// Why the robot must stop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -40,15 +40,17 @@ pub struct Guard {
 impl Guard {
     /// `controller`: who is in control until an episode event hands control over. `lockstep`: the
     /// watchdog runs on the driver's (simulated) stamps, else on this process's own monotonic clock.
+    /// `estop_record`: where the e-stop latch is also kept on disk.
     pub fn new(
         node: &Node,
         controller: &str,
         command_timeout_s: f64,
         lockstep: bool,
+        estop_record: Option<EStopRecord>,
     ) -> Result<Self, BusError> {
         Ok(Self {
             authority: Authority::new(node, controller)?,
-            estop: EStopLatch::new(node)?,
+            estop: EStopLatch::new(node, estop_record)?,
             awaiting_start: false,
             watchdog: if lockstep {
                 Watchdog::on_stamps(command_timeout_s)

@@ -2,7 +2,8 @@
 //!
 //! - [`Authority`]: who is in control (from `<robot>/episode/event`), whether they are alive, and how many
 //!   commands from anyone else were ignored;
-//! - [`EStopLatch`]: `<robot>/estop`, latched until an explicit reset on `<robot>/estop/reset`;
+//! - [`EStopLatch`]: `<robot>/estop`, latched until an explicit reset on `<robot>/estop/reset`, optionally
+//!   kept on disk too ([`EStopRecord`]);
 //! - [`Watchdog`]: how long since the last accepted command;
 //! - [`StatusReporter`]: why something was refused, on `<robot>/status/<node>`, rate-limited per reason;
 //! - [`Guard`]: all of them, as the two questions a daemon asks each step (admit this command? stop now?).
@@ -11,6 +12,7 @@
 
 mod authority;
 mod estop;
+mod estop_record;
 mod guard;
 pub mod limit_arg;
 mod status;
@@ -18,6 +20,7 @@ mod watchdog;
 
 pub use authority::Authority;
 pub use estop::{holders as estop_holders, EStopLatch, EStopSwitch};
+pub use estop_record::EStopRecord;
 pub use guard::{Guard, Stop};
 pub use status::StatusReporter;
 pub use watchdog::Watchdog;

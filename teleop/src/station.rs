@@ -79,7 +79,7 @@ impl Station {
             arm_cmd: node.publisher(&keys.arm_cmd_from(CONTROLLER)?, Qos::COMMAND)?,
             _alive: node.declare_alive()?,
             base_state: Newest::new(node.subscriber(&keys.base_state(), Delivery::Latest(1))?),
-            estop: safety::EStopLatch::new(&node)?,
+            estop: safety::EStopLatch::new(&node, None)?,
             estop_switch: safety::EStopSwitch::new(&node)?,
             arm_state: Newest::new(node.subscriber(&keys.arm_state(), Delivery::Latest(1))?),
             episodes: EpisodeOperator::new(node, task, first_seed)?,

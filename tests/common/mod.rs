@@ -175,16 +175,22 @@ pub fn robot_plan(port: u16, extra: &[&str]) -> serde_json::Value {
 
 /// Node `name` of `plan` started as `stack up` starts it (its binary, its arguments).
 pub fn start_node(plan: &serde_json::Value, name: &str) -> Proc {
+    start_node_with(plan, name, &[])
+}
+
+/// [`start_node`] with `extra` arguments after the plan's.
+pub fn start_node_with(plan: &serde_json::Value, name: &str, extra: &[&str]) -> Proc {
     let node = plan["nodes"]
         .as_array()
         .and_then(|nodes| nodes.iter().find(|n| n["name"] == name))
         .unwrap_or_else(|| panic!("the plan has no node {name}: {plan}"));
-    let args: Vec<&str> = node["args"]
+    let mut args: Vec<&str> = node["args"]
         .as_array()
         .unwrap()
         .iter()
         .map(|a| a.as_str().unwrap())
         .collect();
+    args.extend(extra);
     Proc::spawn(&binary(node["binary"].as_str().unwrap()), &args)
 }
 

@@ -1,0 +1,19 @@
+//! Reading named columns of an arrow record batch, with errors that name the column.
+
+use anyhow::{Context, Result};
+use arrow_array::cast::AsArray;
+use arrow_array::types::Int64Type;
+use arrow_array::{ArrayRef, RecordBatch};
+
+pub(crate) fn column<'a>(batch: &'a RecordBatch, name: &str) -> Result<&'a ArrayRef> {
+    batch
+        .column_by_name(name)
+        .with_context(|| format!("column `{name}` is missing"))
+}
+
+pub(crate) fn int_column(batch: &RecordBatch, name: &str) -> Result<Vec<i64>> {
+    let array = column(batch, name)?
+        .as_primitive_opt::<Int64Type>()
+        .with_context(|| format!("column `{name}` is not int64"))?;
+    Ok(array.values().to_vec())
+}

@@ -1,0 +1,103 @@
+//! The e-stop's latch on disk (`--estop-file`): a whole-robot restart (power cut, every daemon and the
+//! operator station gone at once) leaves no peer to ask, so a daemon given a record reads it when it starts
+//! and writes every engage and reset to it before acting on them.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use bus::msg::tidybot_msgs::EStop;
+
+/// One daemon's record of the e-stop: a small JSON file, `{"engaged": false}` or the engaging message.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct EStopRecord {
+    path: PathBuf,
+}
+
+impl EStopRecord {
+    pub fn new(path: impl Into<PathBuf>) -> Self {
+        Self { path: path.into() }
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// What the record says: the engaging message while engaged, None when reset or never written. A record
+    /// that cannot be read or parsed counts as engaged (the safe side): an operator's reset rewrites it.
+    pub fn load(&self) -> Option<EStop> {
+        let bytes = match std::fs::read(&self.path) {
+            Ok(bytes) => bytes,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return None,
+            Err(e) => return Some(unreadable(&self.path, &e.to_string())),
+        };
+        match serde_json::from_slice::<EStop>(&bytes) {
+            Ok(state) => state.engaged.then_some(state),
+            Err(e) => Some(unreadable(&self.path, &e.to_string())),
+        }
+    }
+
+    /// Writes `engaged` (None: reset) whole or not at all: a temporary file beside the record, synced, then
+    /// renamed over it, and the directory synced, so a crash leaves the old record or the new one.
+    pub fn store(&self, engaged: Option<&EStop>) -> std::io::Result<()> {
+        let state = engaged.cloned().unwrap_or_default();
+        let bytes = serde_json::to_vec_pretty(&state).map_err(std::io::Error::other)?;
+        let dir = match self.path.parent() {
+            Some(dir) if !dir.as_os_str().is_empty() => dir,
+            _ => Path::new("."),
+        };
+        std::fs::create_dir_all(dir)?;
+        let name = self.path.file_name().unwrap_or_default().to_string_lossy();
+        let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+        let mut file = std::fs::File::create(&tmp)?;
+        file.write_all(&bytes)?;
+        file.sync_all()?;
+        std::fs::rename(&tmp, &self.path)?;
+        if let Ok(d) = std::fs::File::open(dir) {
+            let _ = d.sync_all();
+        }
+        Ok(())
+    }
+}
+
+fn unreadable(path: &Path, why: &str) -> EStop {
+    EStop {
+        engaged: true,
+        source: "estop-file".into(),
+        reason: format!(
+            "{} unreadable ({why}): latched until an operator resets",
+            path.display()
+        ),
+        ..Default::default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_record_keeps_an_engage_until_a_reset_and_a_broken_one_latches() {
+        let dir = tempfile::tempdir().unwrap();
+        let record = EStopRecord::new(dir.path().join("state/estop-arm.json"));
+        assert_eq!(record.load(), None, "no record: not engaged");
+        let engage = EStop {
+            engaged: true,
+            source: "teleop".into(),
+            reason: "hand in the way".into(),
+            ..Default::default()
+        };
+        record.store(Some(&engage)).unwrap();
+        assert_eq!(record.load(), Some(engage));
+        record.store(None).unwrap();
+        assert_eq!(record.load(), None);
+        std::fs::write(record.path(), b"{\"engaged\": tru").unwrap();
+        let broken = record.load().expect("a broken record latches");
+        assert!(broken.reason.contains("unreadable"), "{broken:?}");
+        // No temporary file is left beside it.
+        let names: Vec<_> = std::fs::read_dir(dir.path().join("state"))
+            .unwrap()
+            .flatten()
+            .collect();
+        assert_eq!(names.len(), 1, "{names:?}");
+    }
+}
