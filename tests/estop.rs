@@ -198,6 +198,21 @@ fn arm_mode_settled(teleop: &Node) -> u8 {
     arm_mode_within(teleop, None, Duration::from_millis(1500))
 }
 
+/// The record once it says `engaged` (it is written in the background, moments after the latch changes).
+fn record_once(record: &std::path::Path, engaged: bool) -> serde_json::Value {
+    let end = Instant::now() + Duration::from_secs(5);
+    loop {
+        let written: serde_json::Value = std::fs::read(record)
+            .ok()
+            .and_then(|bytes| serde_json::from_slice(&bytes).ok())
+            .unwrap_or_default();
+        if written["engaged"] == engaged || Instant::now() > end {
+            return written;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 #[test]
 fn with_a_record_on_disk_the_e_stop_outlives_a_restart_of_every_holder() {
     let port = bus::session::free_loopback_port().unwrap();
@@ -235,8 +250,7 @@ fn with_a_record_on_disk_the_e_stop_outlives_a_restart_of_every_holder() {
     let engaged = estop(&hub, &["--reason", "power cut drill"]);
     assert_eq!(engaged["engaged"], true, "{engaged}");
     assert_eq!(arm_latches(&teleop), ArmState::MODE_ESTOP);
-    let written: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(&record).unwrap()).unwrap();
+    let written = record_once(&record, true);
     assert_eq!(written["engaged"], true, "{written}");
     assert_eq!(written["reason"], "power cut drill", "{written}");
     stop_arm(arm);
@@ -267,8 +281,7 @@ fn with_a_record_on_disk_the_e_stop_outlives_a_restart_of_every_holder() {
     let reset = estop(&hub, &["--reset"]);
     assert_eq!(reset["engaged"], false, "{reset}");
     // (It stays stopped until a START, as after any reset: the record is what changed.)
-    let written: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(&record).unwrap()).unwrap();
+    let written = record_once(&record, false);
     assert_eq!(written["engaged"], false, "{written}");
     stop_arm(arm);
 

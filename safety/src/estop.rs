@@ -4,7 +4,7 @@ use bus::msg::tidybot_msgs::EStop;
 use bus::service::Service;
 use bus::{BusError, Delivery, Node, Publisher, Qos, Subscriber};
 
-use crate::estop_record::EStopRecord;
+use crate::estop_record::{EStopRecord, RecordWriter};
 
 /// How long a node that starts waits for the other holders to say whether the e-stop is engaged.
 pub const ASK_PEERS: Duration = Duration::from_millis(400);
@@ -23,7 +23,7 @@ pub struct EStopLatch {
     reset: Subscriber<EStop>,
     state: Service<EStop, EStop>,
     engaged: Option<EStop>,
-    record: Option<EStopRecord>,
+    record: Option<RecordWriter>,
 }
 
 impl EStopLatch {
@@ -55,19 +55,17 @@ impl EStopLatch {
             reset,
             state: node.service(&keys.estop_state(node.name())?)?,
             engaged,
-            record,
+            record: record.map(RecordWriter::spawn),
         };
         latch.write_record();
         Ok(latch)
     }
 
-    /// Keeps the record (if any) in step with the latch. A record that cannot be written is reported; the
-    /// latch in memory still holds, and the next change tries again.
+    /// Keeps the record (if any) in step with the latch, in the background (see [`RecordWriter`]). A
+    /// record that cannot be written is reported; the latch in memory still holds.
     fn write_record(&self) {
         if let Some(record) = &self.record {
-            if let Err(e) = record.store(self.engaged.as_ref()) {
-                tracing::error!(path = %record.path().display(), "cannot write the e-stop record: {e}");
-            }
+            record.write(self.engaged.as_ref());
         }
     }
 

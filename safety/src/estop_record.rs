@@ -1,9 +1,11 @@
 //! The e-stop's latch on disk (`--estop-file`): a whole-robot restart (power cut, every daemon and the
 //! operator station gone at once) leaves no peer to ask, so a daemon given a record reads it when it starts
-//! and writes every engage and reset to it before acting on them.
+//! and writes every engage and reset to it. The writes happen on a thread of their own
+//! ([`RecordWriter`]): a control loop that brakes for an e-stop must not first wait for a disk.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::mpsc;
 
 use bus::msg::tidybot_msgs::EStop;
 
@@ -56,6 +58,37 @@ impl EStopRecord {
             let _ = d.sync_all();
         }
         Ok(())
+    }
+}
+
+/// Writes a record's new states in the background, the newest first when several are waiting.
+pub struct RecordWriter {
+    states: mpsc::Sender<Option<EStop>>,
+}
+
+impl RecordWriter {
+    pub fn spawn(record: EStopRecord) -> Self {
+        let (states, pending) = mpsc::channel::<Option<EStop>>();
+        std::thread::Builder::new()
+            .name("estop-record".into())
+            .spawn(move || {
+                while let Ok(mut state) = pending.recv() {
+                    while let Ok(newer) = pending.try_recv() {
+                        state = newer;
+                    }
+                    if let Err(e) = record.store(state.as_ref()) {
+                        tracing::error!(path = %record.path().display(), "cannot write the e-stop record: {e}");
+                    }
+                }
+            })
+            .expect("a thread for the e-stop record");
+        Self { states }
+    }
+
+    /// Queues `engaged` (None: reset) to be written.
+    pub fn write(&self, engaged: Option<&EStop>) {
+        // The thread lives as long as this sender; a send cannot fail before it is dropped.
+        let _ = self.states.send(engaged.cloned());
     }
 }
 
