@@ -229,7 +229,8 @@ fn a_flood_from_another_source_does_not_starve_the_controller_in_charge() {
     // How long since the daemon last applied one of the teleoperator's commands (sent every 50 ms), from
     // half a second in to the stream's end (after it, the age grows as it should): with every one applied,
     // under 50 ms plus a control period or two (here about 0.04 s at a 22 kHz flood; with the oldest-first
-    // inbox of before, 0.33 s).
+    // inbox of before, 0.33 s). The bound sits between the two: on two cores also running the flooder, the
+    // router and the simulator, a CI run has read 0.14 and 0.16 s with every command still applied.
     let mut ages: Vec<f64> = states
         .drain()
         .into_iter()
@@ -239,7 +240,7 @@ fn a_flood_from_another_source_does_not_starve_the_controller_in_charge() {
     ages.sort_by(f64::total_cmp);
     let p95 = ages[ages.len() * 95 / 100];
     assert!(
-        p95 < 0.1,
+        p95 < 0.2,
         "under a flood of {rate:.0} commands/s the teleoperator's commands are applied late or not at \
          all: 95th percentile of the command age {p95:.3} s over {} states",
         ages.len()
