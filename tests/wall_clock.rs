@@ -43,8 +43,8 @@ fn eval_on_the_wall_clock(out: &Path, extra: &[&str]) -> serde_json::Value {
         "--out",
         out.to_str().unwrap(),
     ];
-    let (ok, summary) = Proc::stack(&[&args[..], extra].concat()).finish(Duration::from_secs(300));
-    assert!(ok, "stack eval --clock real failed: {summary}");
+    let summary = Proc::stack(&[&args[..], extra].concat())
+        .finish_or_show_logs(Duration::from_secs(300), &out.join("logs"));
     assert_eq!(summary["clock"], "real", "{summary}");
     summary
 }

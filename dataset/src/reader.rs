@@ -174,6 +174,7 @@ fn fill_video_images(
             &path,
             segment.from_timestamp,
             segment.to_timestamp + videos::TIMESTAMP_TOLERANCE_S,
+            (width, height),
         )?;
         let mut next = 0;
         for frame in frames.iter_mut() {
@@ -193,14 +194,6 @@ fn fill_video_images(
                     frame.frame_index
                 );
             };
-            if (shown.width, shown.height) != (width, height) {
-                bail!(
-                    "{}: frames of {}x{}, info.json says {width}x{height}",
-                    path.display(),
-                    shown.width,
-                    shown.height
-                );
-            }
             frame.images[slot] = StoredImage::Decoded(RgbImage {
                 width,
                 height,

@@ -90,6 +90,31 @@ impl Proc {
         wait_for_exit(&mut self.0, limit, "process")
     }
 
+    /// [`Proc::finish`] of a launcher whose processes log into `logs`: a failure's message carries the end
+    /// of every log there (the directory is a temporary one, gone once the test has failed).
+    pub fn finish_or_show_logs(self, limit: Duration, logs: &std::path::Path) -> serde_json::Value {
+        let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.finish(limit)));
+        match outcome {
+            Ok((true, json)) => json,
+            failed => {
+                let mut tails = String::new();
+                for entry in std::fs::read_dir(logs).into_iter().flatten().flatten() {
+                    let text = std::fs::read_to_string(entry.path()).unwrap_or_default();
+                    let start = text.len().saturating_sub(3000);
+                    let start = (start..text.len())
+                        .find(|&i| text.is_char_boundary(i))
+                        .unwrap_or(0);
+                    tails += &format!("\n== {} ==\n{}", entry.path().display(), &text[start..]);
+                }
+                let what = match failed {
+                    Ok((_, json)) => json.to_string(),
+                    Err(_) => "no JSON summary".to_string(),
+                };
+                panic!("failed: {what}{tails}");
+            }
+        }
+    }
+
     /// Waits (bounded) for exit and parses the last stdout line as JSON.
     pub fn finish(mut self, limit: Duration) -> (bool, serde_json::Value) {
         let status = self.wait(limit);

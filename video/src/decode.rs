@@ -33,8 +33,14 @@ const SINK: &str = "frames";
 /// Longer than any decoder takes for one frame of a camera-sized video: no frame this long is a stall.
 const FRAME_TIMEOUT: Duration = Duration::from_secs(10);
 
-/// The frames of `path` shown from `from_s` up to, not including, `to_s`.
-pub fn decode_segment(path: &Path, from_s: f64, to_s: f64) -> Result<Vec<VideoFrame>, VideoError> {
+/// The frames of `path` shown from `from_s` up to, not including, `to_s`, each `size` (width, height): a
+/// frame of another size is an error at once, before a file claiming huge frames can fill the memory.
+pub fn decode_segment(
+    path: &Path,
+    from_s: f64,
+    to_s: f64,
+    size: (u32, u32),
+) -> Result<Vec<VideoFrame>, VideoError> {
     let failed = |reason: String| VideoError::File {
         path: path.display().to_string(),
         reason,
@@ -98,7 +104,7 @@ pub fn decode_segment(path: &Path, from_s: f64, to_s: f64) -> Result<Vec<VideoFr
                 bus_error(&pipeline).unwrap_or("no frame within 10 s".into()),
             ));
         };
-        let frame = rgb_frame(&sample).map_err(failed)?;
+        let frame = rgb_frame(&sample, size).map_err(failed)?;
         if frame.pts_s >= to {
             break;
         }
@@ -119,13 +125,19 @@ impl Drop for Running {
     }
 }
 
-fn rgb_frame(sample: &gst::Sample) -> Result<VideoFrame, String> {
+fn rgb_frame(sample: &gst::Sample, size: (u32, u32)) -> Result<VideoFrame, String> {
     let caps = sample.caps().ok_or("a frame without caps")?;
     let s = caps.structure(0).ok_or("a frame without caps")?;
     let (width, height) = (
         s.get::<i32>("width").map_err(|e| e.to_string())? as u32,
         s.get::<i32>("height").map_err(|e| e.to_string())? as u32,
     );
+    if (width, height) != size {
+        return Err(format!(
+            "frames of {width}x{height}, expected {}x{}",
+            size.0, size.1
+        ));
+    }
     let buffer = sample.buffer().ok_or("a sample without a buffer")?;
     let pts = buffer.pts().ok_or("a frame without a presentation time")?;
     let stream_time = sample
@@ -198,6 +210,8 @@ mod tests {
         pipeline.set_state(gst::State::Null).unwrap();
     }
 
+    const SIZE: (u32, u32) = (84, 84);
+
     #[test]
     fn a_stretch_of_an_av1_or_h264_file_decodes_to_its_frames() {
         let dir = tempfile::tempdir().unwrap();
@@ -207,9 +221,9 @@ mod tests {
         ] {
             let path = dir.path().join(name);
             encode_test_video(&path, encoder);
-            let all = decode_segment(&path, 0.0, 3.0).unwrap();
+            let all = decode_segment(&path, 0.0, 3.0, SIZE).unwrap();
             assert_eq!(all.len(), 30, "{name}");
-            let middle = decode_segment(&path, 1.0, 2.0).unwrap();
+            let middle = decode_segment(&path, 1.0, 2.0, SIZE).unwrap();
             let stamps: Vec<f64> = middle.iter().map(|f| f.pts_s).collect();
             assert_eq!(middle.len(), 10, "{name}: {stamps:?}");
             for (k, frame) in middle.iter().enumerate() {
@@ -224,19 +238,24 @@ mod tests {
                 // The seek lands on the frame itself, not the keyframe before it.
                 assert_eq!(frame.rgb, all[10 + k].rgb, "{name}: frame {k}");
             }
+            let wrong = decode_segment(&path, 0.0, 3.0, (640, 480)).unwrap_err();
+            assert!(
+                wrong.to_string().contains("84x84, expected 640x480"),
+                "{wrong}"
+            );
         }
     }
 
     #[test]
     fn a_missing_or_broken_file_is_a_clear_error() {
         let dir = tempfile::tempdir().unwrap();
-        let missing = decode_segment(&dir.path().join("none.mp4"), 0.0, 1.0).unwrap_err();
+        let missing = decode_segment(&dir.path().join("none.mp4"), 0.0, 1.0, SIZE).unwrap_err();
         assert!(missing.to_string().contains("no such file"), "{missing}");
         let junk = dir.path().join("junk.mp4");
         std::fs::write(&junk, b"not a video at all").unwrap();
-        let broken = decode_segment(&junk, 0.0, 1.0).unwrap_err();
+        let broken = decode_segment(&junk, 0.0, 1.0, SIZE).unwrap_err();
         assert!(broken.to_string().contains("junk.mp4"), "{broken}");
-        let backwards = decode_segment(&junk, 2.0, 1.0).unwrap_err();
+        let backwards = decode_segment(&junk, 2.0, 1.0, SIZE).unwrap_err();
         assert!(backwards.to_string().contains("no stretch"), "{backwards}");
     }
 }
