@@ -20,6 +20,7 @@ pub mod clock;
 pub mod delay_proxy;
 pub mod episode;
 mod error;
+pub mod files;
 pub mod keys;
 pub mod layout;
 pub mod liveliness;

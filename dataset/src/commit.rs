@@ -102,7 +102,7 @@ pub(crate) fn clear_leftovers(
     Ok(())
 }
 
-/// A temporary file of `files::write_atomic` (`.<name>.tmp-<pid>`).
+/// A temporary file of `bus::files::write_atomic` (`.<name>.tmp-<pid>`).
 fn is_temporary(path: &Path) -> bool {
     path.file_name()
         .map(|n| n.to_string_lossy().into_owned())

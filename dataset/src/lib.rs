@@ -15,7 +15,6 @@
 mod columns;
 pub mod commit;
 pub mod episode_stats;
-mod files;
 pub mod image;
 pub mod layout;
 pub mod reader;

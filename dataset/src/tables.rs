@@ -23,7 +23,6 @@ use parquet::file::properties::WriterProperties;
 
 use crate::columns::{column, int_column};
 use crate::episode_stats::{self, EpisodeStats};
-use crate::files::write_atomic;
 use crate::image::{RgbImage, StoredImage};
 use crate::layout::{image_features, ACTION, STATE};
 use crate::videos::{self, VideoSegment};
@@ -167,7 +166,7 @@ pub fn write_parquet(path: &Path, batch: &RecordBatch) -> Result<()> {
     let mut writer = ArrowWriter::try_new(Vec::new(), batch.schema(), Some(props))?;
     writer.write(batch)?;
     let bytes = writer.into_inner()?;
-    write_atomic(path, &bytes)
+    Ok(bus::files::write_atomic(path, &bytes)?)
 }
 
 /// Every row of a parquet file as record batches.

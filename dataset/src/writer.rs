@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 
 use crate::commit;
-use crate::files::write_atomic;
 use crate::image::{encode_png, RgbImage, StoredImage};
 use crate::layout::{self, image_features, Info};
 use crate::reader::Dataset;
@@ -14,6 +13,7 @@ use crate::stats::Stats;
 use crate::tables::{self, EpisodeRow, StoredFrame};
 use crate::tasks;
 use crate::videos;
+use bus::files::write_atomic;
 
 /// One recorded step.
 #[derive(Debug, Clone, PartialEq)]

@@ -3,7 +3,6 @@
 //! and writes every engage and reset to it. The writes happen on a thread of their own
 //! ([`RecordWriter`]): a control loop that brakes for an e-stop must not first wait for a disk.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 
@@ -38,26 +37,12 @@ impl EStopRecord {
         }
     }
 
-    /// Writes `engaged` (None: reset) whole or not at all: a temporary file beside the record, synced, then
-    /// renamed over it, and the directory synced, so a crash leaves the old record or the new one.
+    /// Writes `engaged` (None: reset) whole or not at all (`bus::files::write_atomic`), so a crash leaves the
+    /// old record or the new one.
     pub fn store(&self, engaged: Option<&EStop>) -> std::io::Result<()> {
         let state = engaged.cloned().unwrap_or_default();
         let bytes = serde_json::to_vec_pretty(&state).map_err(std::io::Error::other)?;
-        let dir = match self.path.parent() {
-            Some(dir) if !dir.as_os_str().is_empty() => dir,
-            _ => Path::new("."),
-        };
-        std::fs::create_dir_all(dir)?;
-        let name = self.path.file_name().unwrap_or_default().to_string_lossy();
-        let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-        let mut file = std::fs::File::create(&tmp)?;
-        file.write_all(&bytes)?;
-        file.sync_all()?;
-        std::fs::rename(&tmp, &self.path)?;
-        if let Ok(d) = std::fs::File::open(dir) {
-            let _ = d.sync_all();
-        }
-        Ok(())
+        bus::files::write_atomic(&self.path, &bytes)
     }
 }
 
