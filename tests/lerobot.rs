@@ -224,13 +224,7 @@ fn lerobots_dataset_tools_keep_our_statistics_when_deleting_an_episode() {
         let (got, want) = (&stats[feature], &expected[feature]);
         assert_eq!(got["count"], serde_json::json!(want.count), "{feature}");
         for (name, want) in [("min", &want.min), ("max", &want.max), ("mean", &want.mean)] {
-            let flat = |v: &serde_json::Value| -> Vec<f64> {
-                v.to_string()
-                    .split(|c: char| "[], ".contains(c))
-                    .filter(|s| !s.is_empty())
-                    .map(|s| s.parse().unwrap())
-                    .collect()
-            };
+            let flat = dataset::stats::flat_values;
             let (g, w) = (flat(&got[name]), flat(want));
             assert_eq!(g.len(), w.len(), "{feature} {name}");
             for (a, b) in g.iter().zip(&w) {

@@ -37,6 +37,14 @@ fn arm_fk(joints: &[f64]) -> serde_json::Value {
     pose
 }
 
+fn distance(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
 fn vector(v: &serde_json::Value) -> Vec<f64> {
     v.as_array()
         .unwrap()
@@ -80,12 +88,10 @@ fn a_recording_holds_the_robot_and_its_transforms_compose_to_the_arm_fk() {
         let at = &robot["steps"][step];
         let fk = arm_fk(&vector(&at["joints"]));
         let (recorded, expected) = (&at["pose"], &fk);
-        let dp: f64 = vector(&recorded["position"])
-            .iter()
-            .zip(vector(&expected["position"]))
-            .map(|(a, b)| (a - b).powi(2))
-            .sum::<f64>()
-            .sqrt();
+        let dp = distance(
+            &vector(&recorded["position"]),
+            &vector(&expected["position"]),
+        );
         assert!(dp < 1e-6, "step {step}: {recorded} vs arm fk {expected}");
         // Same rotation: |<q1, q2>| = 1 (either sign is the same rotation).
         let dot: f64 = vector(&recorded["quaternion"])
@@ -99,12 +105,7 @@ fn a_recording_holds_the_robot_and_its_transforms_compose_to_the_arm_fk() {
         );
         // From odom through the base joints the tool is where the recording's tool point is (f32 in both).
         let (world, point) = (vector(&at["in_world"]), vector(&at["world_tool"]));
-        let d: f64 = world
-            .iter()
-            .zip(&point)
-            .map(|(a, b)| (a - b).powi(2))
-            .sum::<f64>()
-            .sqrt();
+        let d = distance(&world, &point);
         assert!(
             d < 1e-5,
             "step {step}: tool at {world:?}, drawn at {point:?}"
@@ -112,13 +113,7 @@ fn a_recording_holds_the_robot_and_its_transforms_compose_to_the_arm_fk() {
         // Where the tool would be had the base stayed at the origin: the base joints are in the composition.
         let mut unmoved = vector(&recorded["position"]);
         unmoved[2] += 0.335;
-        let off: f64 = world
-            .iter()
-            .zip(&unmoved)
-            .map(|(a, b)| (a - b).powi(2))
-            .sum::<f64>()
-            .sqrt();
-        base_moved |= off > 0.05;
+        base_moved |= distance(&world, &unmoved) > 0.05;
     }
     assert!(base_moved, "the base never left the origin: {robot}");
 }

@@ -77,6 +77,19 @@ pub struct FeatureStats {
     pub count: Vec<u64>,
 }
 
+/// A statistic's values in order, however nested (images' are shaped [3, 1, 1]); a non-number is NaN.
+pub fn flat_values(v: &serde_json::Value) -> Vec<f64> {
+    fn walk(v: &serde_json::Value, out: &mut Vec<f64>) {
+        match v {
+            serde_json::Value::Array(a) => a.iter().for_each(|x| walk(x, out)),
+            other => out.push(other.as_f64().unwrap_or(f64::NAN)),
+        }
+    }
+    let mut out = Vec::new();
+    walk(v, &mut out);
+    out
+}
+
 /// Running statistics of every feature.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Stats {
@@ -152,30 +165,19 @@ impl Stats {
 
     /// Rebuilds the running sums from a stats.json (so the next episode merges into them).
     pub fn from_json(json: &BTreeMap<String, FeatureStats>) -> Self {
-        let flat = |v: &serde_json::Value| -> Vec<f64> {
-            let mut out = Vec::new();
-            fn walk(v: &serde_json::Value, out: &mut Vec<f64>) {
-                match v {
-                    serde_json::Value::Array(a) => a.iter().for_each(|x| walk(x, out)),
-                    other => out.push(other.as_f64().unwrap_or(f64::NAN)),
-                }
-            }
-            walk(v, &mut out);
-            out
-        };
         let features = json
             .iter()
             .map(|(name, s)| {
                 let image = matches!(&s.mean, serde_json::Value::Array(a) if a.first().is_some_and(|x| x.is_array()));
                 let count = s.count.first().copied().unwrap_or(0);
                 let n = count as f64;
-                let (mean, std) = (flat(&s.mean), flat(&s.std));
+                let (mean, std) = (flat_values(&s.mean), flat_values(&s.std));
                 let running = Running {
                     count,
                     sum: mean.iter().map(|m| m * n).collect(),
                     sum_sq: mean.iter().zip(&std).map(|(m, s)| (s * s + m * m) * n).collect(),
-                    min: flat(&s.min),
-                    max: flat(&s.max),
+                    min: flat_values(&s.min),
+                    max: flat_values(&s.max),
                 };
                 (name.clone(), (running, image))
             })

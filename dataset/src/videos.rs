@@ -6,11 +6,9 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use arrow_array::cast::AsArray;
-use arrow_array::types::{Float32Type, Float64Type};
 use arrow_array::RecordBatch;
 
-use crate::columns::{column, int_column};
+use crate::columns::{float_column, int_column};
 use crate::layout::{image_features, Info};
 
 /// How far a decoded frame's presentation time may be from the frame's timestamp (seconds): LeRobot's own
@@ -24,17 +22,6 @@ pub struct VideoSegment {
     pub file_index: i64,
     pub from_timestamp: f64,
     pub to_timestamp: f64,
-}
-
-fn float_column(batch: &RecordBatch, name: &str) -> Result<Vec<f64>> {
-    let c = column(batch, name)?;
-    if let Some(a) = c.as_primitive_opt::<Float64Type>() {
-        return Ok(a.values().to_vec());
-    }
-    if let Some(a) = c.as_primitive_opt::<Float32Type>() {
-        return Ok(a.values().iter().map(|v| *v as f64).collect());
-    }
-    bail!("column `{name}` is not float")
 }
 
 /// Each row's video segments, for the cameras `meta/episodes` has video columns for.
