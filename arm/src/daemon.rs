@@ -45,7 +45,7 @@ impl<D: ArmDriver> ArmDaemon<D> {
                 controller,
                 config.command_timeout_s,
                 config.lockstep,
-                config.estop_file.clone().map(safety::EStopRecord::new),
+                config.estop_file.as_deref(),
             )?,
             // The newest few of each source: a flood from one cannot starve the controller in charge.
             commands: node.subscriber(&keys.arm_cmd_any(), Delivery::NewestPerKey(8))?,

@@ -12,14 +12,11 @@ use bus::msg::geometry_msgs::{Pose, PoseStamped};
 use bus::msg::sensor_msgs::{Image, JointState};
 use bus::msg::tidybot_msgs::EpisodeEvent;
 use bus::msg::Header;
-use bus::Time;
+use bus::{Camera, Keys, Time};
 use dataset::Dataset;
+use urdf::links;
 
 use crate::bag::{BagSummary, BagWriter};
-
-/// Topics of an exported episode, under the robot's name as the live bag has them.
-pub const BASE_IMAGE: &str = "tidybot/camera/base/image";
-pub const WRIST_IMAGE: &str = "tidybot/camera/wrist/image";
 
 /// A planar pose (x, y, yaw) in odom as a pose message.
 fn planar(x: f64, y: f64, yaw: f64) -> Pose {
@@ -44,8 +41,11 @@ fn gripper(stamp: Time, value: f64) -> JointState {
     }
 }
 
-/// Writes episode `index` of `dataset` to `out`.
+/// Writes episode `index` of `dataset` to `out`, its topics under the default robot's name as the live bag
+/// has them (a dataset does not say which robot recorded it).
 pub fn export_mcap(dataset: &Path, index: usize, out: &Path) -> Result<BagSummary> {
+    let keys = Keys::default();
+    let topic = |part: &str, name: &str| keys.topic(part, name);
     let d = Dataset::open(dataset)?;
     let frames = d.load_episode(index)?;
     let row = &d.episodes()[index];
@@ -57,7 +57,7 @@ pub fn export_mcap(dataset: &Path, index: usize, out: &Path) -> Result<BagSummar
         task: row.task.clone(),
         ..Default::default()
     };
-    bag.write("tidybot/episode/event", &start, Time::from_nanos(0))?;
+    bag.write(&keys.episode_event(), &start, Time::from_nanos(0))?;
     for (k, f) in frames.iter().enumerate() {
         let (s, a) = (&f.state, &f.action);
         if s.len() != bus::layout::STATE_DIM || a.len() != bus::layout::ACTION_DIM {
@@ -66,14 +66,11 @@ pub fn export_mcap(dataset: &Path, index: usize, out: &Path) -> Result<BagSummar
         let t = Time::from_secs_f64(f.timestamp as f64);
         let s: Vec<f64> = s.iter().map(|&v| v as f64).collect();
         let a: Vec<f64> = a.iter().map(|&v| v as f64).collect();
-        for (key, (image, frame)) in [BASE_IMAGE, WRIST_IMAGE].iter().zip(
-            f.images
-                .iter()
-                .zip(["base_camera_link", "wrist_camera_link"]),
-        ) {
+        let camera_frames = [links::BASE_CAMERA, links::WRIST_CAMERA];
+        for ((camera, frame), image) in Camera::ALL.into_iter().zip(camera_frames).zip(&f.images) {
             let rgb = image.decode()?;
             let msg = Image::rgb8(Header::new(t, frame), rgb.width, rgb.height, rgb.rgb);
-            bag.write(key, &msg, t)?;
+            bag.write(&keys.camera_image(camera), &msg, t)?;
         }
         let observed_tool = Pose::new([s[3], s[4], s[5]], [s[6], s[7], s[8], s[9]]);
         let r6: [f64; 6] = std::array::from_fn(|i| a[6 + i]);
@@ -83,19 +80,20 @@ pub fn export_mcap(dataset: &Path, index: usize, out: &Path) -> Result<BagSummar
         );
         let poses = [
             (
-                "tidybot/observation/base_pose",
-                "odom",
+                "observation",
+                "base_pose",
+                links::ODOM,
                 planar(s[0], s[1], s[2]),
             ),
-            ("tidybot/observation/tool_pose", "base_link", observed_tool),
-            ("tidybot/action/base_pose", "odom", planar(a[0], a[1], a[2])),
-            ("tidybot/action/tool_pose", "base_link", commanded_tool),
+            ("observation", "tool_pose", links::ARM_BASE, observed_tool),
+            ("action", "base_pose", links::ODOM, planar(a[0], a[1], a[2])),
+            ("action", "tool_pose", links::ARM_BASE, commanded_tool),
         ];
-        for (key, frame, p) in poses {
-            bag.write(key, &pose(t, frame, p), t)?;
+        for (part, name, frame, p) in poses {
+            bag.write(&topic(part, name)?, &pose(t, frame, p), t)?;
         }
-        bag.write("tidybot/observation/gripper", &gripper(t, s[10]), t)?;
-        bag.write("tidybot/action/gripper", &gripper(t, a[12]), t)?;
+        bag.write(&topic("observation", "gripper")?, &gripper(t, s[10]), t)?;
+        bag.write(&topic("action", "gripper")?, &gripper(t, a[12]), t)?;
     }
     bag.finish()
 }

@@ -1,6 +1,8 @@
 //! The safety decisions a daemon makes every control step, in one place so both daemons make them the same
 //! way: is this command from the controller, and must the robot stop now (and why).
 
+use std::path::Path;
+
 use bus::msg::tidybot_msgs::EpisodeEvent;
 use bus::{BusError, Node, Received, Time};
 
@@ -40,17 +42,17 @@ pub struct Guard {
 impl Guard {
     /// `controller`: who is in control until an episode event hands control over. `lockstep`: the
     /// watchdog runs on the driver's (simulated) stamps, else on this process's own monotonic clock.
-    /// `estop_record`: where the e-stop latch is also kept on disk.
+    /// `estop_file`: where the e-stop latch is also kept on disk.
     pub fn new(
         node: &Node,
         controller: &str,
         command_timeout_s: f64,
         lockstep: bool,
-        estop_record: Option<EStopRecord>,
+        estop_file: Option<&Path>,
     ) -> Result<Self, BusError> {
         Ok(Self {
             authority: Authority::new(node, controller)?,
-            estop: EStopLatch::new(node, estop_record)?,
+            estop: EStopLatch::new(node, estop_file.map(EStopRecord::new))?,
             awaiting_start: false,
             watchdog: if lockstep {
                 Watchdog::on_stamps(command_timeout_s)
