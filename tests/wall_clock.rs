@@ -214,7 +214,7 @@ fn a_comparison_across_the_delayed_link_runs_every_method_there_and_says_so() {
     let (out, report) = (tmp.path().join("compare"), tmp.path().join("report.md"));
     let student = Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/lite-cp-lift-cube");
     // Only CP-1 (the committed student): the baselines' checkpoints are not committed.
-    let status = Proc::stack(&[
+    Proc::stack(&[
         "compare",
         "--ddpm",
         "unused",
@@ -240,11 +240,7 @@ fn a_comparison_across_the_delayed_link_runs_every_method_there_and_says_so() {
         "--report",
         report.to_str().unwrap(),
     ])
-    .wait(Duration::from_secs(300));
-    assert!(
-        status.success(),
-        "stack compare --split-hosts failed ({status})"
-    );
+    .succeed_or_show_logs(Duration::from_secs(300), &out.join("cp1/logs"));
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("cp1.json")).unwrap()).unwrap();
     assert_eq!(summary["link"]["delay_ms"], 20.0, "{summary}");

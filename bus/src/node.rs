@@ -69,7 +69,8 @@ impl Node {
     }
 
     /// As [`Node::open`], retried for up to `limit` while it fails: a client whose router is a process
-    /// just started cannot open its session until the router listens.
+    /// just started cannot open its session until the router listens (each try waits for it for what is
+    /// left of `limit`, rather than the config's connect timeout).
     pub fn open_when_up(
         name: &str,
         config: &SessionConfig,
@@ -77,7 +78,12 @@ impl Node {
     ) -> Result<Self, BusError> {
         let deadline = std::time::Instant::now() + limit;
         loop {
-            match Self::open(name, config) {
+            let left = deadline.saturating_duration_since(std::time::Instant::now());
+            let config = SessionConfig {
+                connect_timeout_ms: left.as_millis() as u64,
+                ..config.clone()
+            };
+            match Self::open(name, &config) {
                 Ok(node) => return Ok(node),
                 Err(_) if std::time::Instant::now() < deadline => {
                     std::thread::sleep(std::time::Duration::from_millis(100))

@@ -47,6 +47,11 @@ pub struct SessionConfig {
     /// Endpoint of a peer or router to connect to, repeatable.
     #[arg(long = "connect", value_name = "ENDPOINT")]
     pub connect: Vec<String>,
+    /// How long a client keeps trying to reach its router when it opens (ms), before it gives up with an
+    /// error: a laptop's policy started while the robot's router (or the link to it) is still coming up
+    /// waits for it. 0: one try.
+    #[arg(long, value_name = "MS", default_value_t = DEFAULT_CONNECT_TIMEOUT_MS)]
+    pub connect_timeout_ms: u64,
     /// Allow UDP multicast scouting (off unless asked for, also when a config file turns it on).
     #[arg(long)]
     pub multicast_scouting: bool,
@@ -88,6 +93,7 @@ impl Default for SessionConfig {
             mode: None,
             listen: Vec::new(),
             connect: Vec::new(),
+            connect_timeout_ms: DEFAULT_CONNECT_TIMEOUT_MS,
             multicast_scouting: false,
             gossip: false,
             // As the `--pki` flag reads it: sessions a program opens itself (an operator, a test's
@@ -112,6 +118,9 @@ fn truthy(value: &str) -> bool {
         "" | "0" | "false" | "no" | "off" | "n" | "f"
     )
 }
+
+/// [`SessionConfig::connect_timeout_ms`] unless a flag says otherwise.
+pub const DEFAULT_CONNECT_TIMEOUT_MS: u64 = 10_000;
 
 /// The listen endpoint used when nothing else is said: loopback, a port the OS picks.
 pub const LOOPBACK_ANY_PORT: &str = "tcp/127.0.0.1:0";
@@ -235,6 +244,20 @@ impl SessionConfig {
         }
         if !self.connect.is_empty() {
             set(&mut config, "connect/endpoints", json_list(&self.connect))?;
+        }
+        if self.mode == Some(Mode::Client) {
+            // Zenoh's client tries once and fails; retried every 0.1 s (up to 1 s apart) until the timeout.
+            set(
+                &mut config,
+                "connect/timeout_ms",
+                self.connect_timeout_ms.to_string(),
+            )?;
+            set(
+                &mut config,
+                "connect/retry",
+                r#"{ period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2 }"#
+                    .to_string(),
+            )?;
         }
         let name = self.identity.as_deref().or(node);
         let endpoints = security::endpoints_of(&config);

@@ -205,6 +205,40 @@ fn clients_talk_through_a_router() {
 }
 
 #[test]
+fn a_client_started_before_its_router_waits_for_it_within_its_connect_timeout() {
+    // A laptop's policy started while the robot's router (or the link to it) is still coming up.
+    let port = bus::session::free_loopback_port().unwrap();
+    let client = bus::SessionConfig::client_of(port).insecure();
+    let opening = std::thread::spawn(move || bus::Node::open("laptop", &client));
+    std::thread::sleep(Duration::from_millis(700));
+    let _hub = bus::Node::open("hub", &bus::SessionConfig::router_on(port).insecure()).unwrap();
+    let laptop = opening
+        .join()
+        .unwrap()
+        .expect("the client connects once the router is up");
+    let _alive = laptop.declare_alive().unwrap();
+}
+
+#[test]
+fn a_client_whose_router_never_comes_gives_up_after_its_connect_timeout() {
+    let port = bus::session::free_loopback_port().unwrap();
+    let client = bus::SessionConfig {
+        connect_timeout_ms: 500,
+        ..bus::SessionConfig::client_of(port).insecure()
+    };
+    let started = std::time::Instant::now();
+    let Err(err) = bus::Node::open("laptop", &client) else {
+        panic!("a client without a router opened")
+    };
+    let waited = started.elapsed();
+    assert!(
+        waited >= Duration::from_millis(450),
+        "gave up after {waited:?}: {err}"
+    );
+    assert!(waited < Duration::from_secs(5), "took {waited:?}");
+}
+
+#[test]
 fn shipped_zenoh_config_files_load_and_never_scout() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/zenoh");
     let mut n = 0;

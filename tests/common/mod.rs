@@ -96,23 +96,16 @@ impl Proc {
         let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.finish(limit)));
         match outcome {
             Ok((true, json)) => json,
-            failed => {
-                let mut tails = String::new();
-                for entry in std::fs::read_dir(logs).into_iter().flatten().flatten() {
-                    let text = std::fs::read_to_string(entry.path()).unwrap_or_default();
-                    let start = text.len().saturating_sub(3000);
-                    let start = (start..text.len())
-                        .find(|&i| text.is_char_boundary(i))
-                        .unwrap_or(0);
-                    tails += &format!("\n== {} ==\n{}", entry.path().display(), &text[start..]);
-                }
-                let what = match failed {
-                    Ok((_, json)) => json.to_string(),
-                    Err(_) => "no JSON summary".to_string(),
-                };
-                panic!("failed: {what}{tails}");
-            }
+            Ok((_, json)) => panic!("failed: {json}{}", log_tails(logs)),
+            Err(_) => panic!("failed: no JSON summary{}", log_tails(logs)),
         }
+    }
+
+    /// [`Proc::wait`] of a launcher whose processes log into `logs`, failing the test with the end of every
+    /// log there unless it exits successfully.
+    pub fn succeed_or_show_logs(&mut self, limit: Duration, logs: &std::path::Path) {
+        let status = self.wait(limit);
+        assert!(status.success(), "failed ({status}){}", log_tails(logs));
     }
 
     /// Waits (bounded) for exit and parses the last stdout line as JSON.
@@ -129,6 +122,20 @@ impl Proc {
         let json = serde_json::from_str(last).unwrap_or_else(|e| panic!("{e}: {out}"));
         (status.success(), json)
     }
+}
+
+/// The last 3000 bytes of every log file in `logs`, each under its path.
+fn log_tails(logs: &std::path::Path) -> String {
+    let mut tails = String::new();
+    for entry in std::fs::read_dir(logs).into_iter().flatten().flatten() {
+        let text = std::fs::read_to_string(entry.path()).unwrap_or_default();
+        let start = text.len().saturating_sub(3000);
+        let start = (start..text.len())
+            .find(|&i| text.is_char_boundary(i))
+            .unwrap_or(0);
+        tails += &format!("\n== {} ==\n{}", entry.path().display(), &text[start..]);
+    }
+    tails
 }
 
 /// Waits for `child` (`what`, for the failure message) to exit, failing the test after `limit`.
