@@ -99,7 +99,11 @@ impl<D: ArmDriver> ArmDaemon<D> {
         }
         self.controller.observe(&feedback);
         let due = self.deferred.due(self.commands.drain(), now);
-        for received in self.guard.newest_per_source(now, due) {
+        let commands = &self.commands;
+        for received in self
+            .guard
+            .newest_per_source(now, due, || commands.dropped_per_key())
+        {
             let cmd = received.msg;
             if !self
                 .guard

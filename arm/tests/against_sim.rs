@@ -250,8 +250,16 @@ fn a_flood_from_another_source_does_not_starve_the_controller_in_charge() {
         error < 0.005,
         "under a flood of {rate:.0} commands/s the tool is {error} m from the teleoperator's target"
     );
+    let statuses = s.statuses();
     assert!(
-        s.codes().iter().any(|c| c == "not_controller"),
+        statuses.iter().any(|s| s.code == "not_controller"),
         "the flood reached the daemon"
     );
+    // The rate limit's counters say whose flood it was: the spoofer's, not the teleoperator's (one command
+    // per 50 ms, less than one per control period; two may share a period when the loop runs late).
+    let per_source = common::superseded_per_source(&statuses);
+    let spoofed = per_source.get("policy").copied().unwrap_or(0);
+    assert!(spoofed > 100, "flood counted {spoofed}: {per_source:?}");
+    let teleop = per_source.get("teleop").copied().unwrap_or(0);
+    assert!(teleop * 20 < spoofed, "{per_source:?}");
 }

@@ -200,12 +200,21 @@ fn the_controller_flooding_its_own_key_is_taken_once_a_period_and_still_drives()
     let rate = sent as f64 / started.elapsed().as_secs_f64();
     assert!(rate > 1000.0, "a flood of only {rate:.0}/s");
     let error = distance(&s.latest().tool_pose, target);
-    let codes = s.codes();
+    let statuses = s.statuses();
+    let codes: Vec<&str> = statuses.iter().map(|s| s.code.as_str()).collect();
     assert!(
         error < 0.005,
         "{error} m from the target under its own flood of {rate:.0}/s: {codes:?}"
     );
-    assert!(codes.iter().any(|c| c == "superseded"), "{codes:?}");
+    // The rate limit's counter names the source: all but one of the 20 commands of each period were passed
+    // over, in the loop or dropped by the inbox on arrival (the status is sent at most once a second, so
+    // its count may miss the last second's).
+    let per_source = common::superseded_per_source(&statuses);
+    let from_teleop = per_source.get("teleop").copied().unwrap_or(0);
+    assert!(
+        from_teleop as f64 > 0.5 * sent as f64 && from_teleop < sent,
+        "{from_teleop} of {sent} commands counted as superseded: {per_source:?}"
+    );
 }
 
 #[test]

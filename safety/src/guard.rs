@@ -1,6 +1,7 @@
 //! The safety decisions a daemon makes every control step, in one place so both daemons make them the same
 //! way: is this command from the controller, and must the robot stop now (and why).
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use bus::msg::tidybot_msgs::EpisodeEvent;
@@ -30,6 +31,10 @@ impl Stop {
     }
 }
 
+/// Keys counted one by one in [`Guard::newest_per_source`]'s counters; the rest under [`OTHER_KEYS`].
+const MAX_COUNTED_KEYS: usize = 32;
+const OTHER_KEYS: &str = "(others)";
+
 pub struct Guard {
     authority: Authority,
     estop: EStopLatch,
@@ -37,6 +42,9 @@ pub struct Guard {
     awaiting_start: bool,
     watchdog: Watchdog,
     status: StatusReporter,
+    /// Commands passed over by [`Guard::newest_per_source`], per key (one source per key, its last
+    /// element): the rate limit's counters, so a flood is seen for whose it is.
+    superseded: BTreeMap<String, u64>,
 }
 
 impl Guard {
@@ -60,6 +68,7 @@ impl Guard {
                 Watchdog::new(command_timeout_s)
             },
             status: StatusReporter::new(node, 1.0)?,
+            superseded: BTreeMap::new(),
         })
     }
 
@@ -119,19 +128,34 @@ impl Guard {
         false
     }
 
-    /// Of the commands due in one control period, each source's newest (in arrival order): an older one from
-    /// the same source would be replaced by it within the period anyway, so checking it (IK for the arm)
-    /// is work a flood from the controller itself could bury the loop in. How many were passed over is
-    /// said on status (`superseded`) with the count.
+    /// Of the commands due in one control period, each source's newest (in arrival order): each source is
+    /// rate-limited to one command per control period. An older one from the same source would be replaced
+    /// by it within the period anyway, so checking it (IK for the arm) is work a flood could bury the loop
+    /// in. How many were passed over is said on status (`superseded`; its `count` is of the periods that
+    /// passed some over), per source (`from/<source>`: commands since the daemon started, those passed
+    /// over here and those the subscriber dropped on arrival, `dropped_on_arrival` by key).
     pub fn newest_per_source<M>(
         &mut self,
         now: Time,
         commands: Vec<Received<M>>,
+        dropped_on_arrival: impl FnOnce() -> BTreeMap<String, u64>,
     ) -> Vec<Received<M>> {
         let total = commands.len();
         let mut newest: Vec<Received<M>> = Vec::with_capacity(total);
         for received in commands {
-            newest.retain(|kept| kept.key != received.key);
+            if let Some(i) = newest.iter().position(|kept| kept.key == received.key) {
+                let passed_over = newest.remove(i);
+                // Without access control (`--insecure`) any key is possible: the table is bounded and the
+                // keys past it are counted together.
+                let key = if self.superseded.contains_key(&passed_over.key)
+                    || self.superseded.len() < MAX_COUNTED_KEYS
+                {
+                    passed_over.key
+                } else {
+                    OTHER_KEYS.to_string()
+                };
+                *self.superseded.entry(key).or_default() += 1;
+            }
             newest.push(received);
         }
         let superseded = total - newest.len();
@@ -139,7 +163,27 @@ impl Guard {
             let message = format!(
                 "{superseded} commands superseded within one control period: only each source's newest is taken"
             );
-            self.status.warn(now, "superseded", &message);
+            let mut per_source = BTreeMap::<&str, u64>::new();
+            let dropped = dropped_on_arrival();
+            for (key, n) in self.superseded.iter().chain(&dropped) {
+                *per_source
+                    .entry(bus::Keys::command_source(key).unwrap_or(key))
+                    .or_default() += n;
+            }
+            let values = per_source
+                .into_iter()
+                .map(|(source, n)| bus::msg::diagnostic_msgs::KeyValue {
+                    key: format!("from/{source}"),
+                    value: n.to_string(),
+                })
+                .collect();
+            self.status.report_values(
+                now,
+                bus::msg::tidybot_msgs::Status::WARN,
+                "superseded",
+                &message,
+                values,
+            );
         }
         newest
     }

@@ -194,13 +194,36 @@ impl Setup {
     }
 
     pub fn codes(&self) -> Vec<String> {
-        self.status
-            .drain()
-            .into_iter()
-            .map(|r| r.msg.code)
-            .collect()
+        self.statuses().into_iter().map(|s| s.code).collect()
+    }
+
+    /// Every status report the daemon made since the last look.
+    pub fn statuses(&self) -> Vec<Status> {
+        self.status.drain().into_iter().map(|r| r.msg).collect()
     }
 }
+
+/// The daemon's per-source counts of superseded commands in the newest `superseded` report of `statuses`.
+pub fn superseded_per_source(statuses: &[Status]) -> std::collections::BTreeMap<String, u64> {
+    statuses
+        .iter()
+        .rev()
+        .find(|s| s.code == "superseded")
+        .map(|s| {
+            s.values
+                .iter()
+                .filter_map(|kv| {
+                    Some((
+                        kv.key.strip_prefix("from/")?.to_string(),
+                        kv.value.parse().ok()?,
+                    ))
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+impl Setup {}
 
 /// The arm's state once the watchdog held it short of `target`, asserting it did and said so.
 pub fn held_short_of(s: &Setup, target: [f64; 3]) -> ArmState {

@@ -1,6 +1,6 @@
 //! The queue between Zenoh's receive thread and the node: bounded, never blocks the receive thread.
 
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, VecDeque};
 use std::sync::{Condvar, Mutex};
 use std::time::{Duration, Instant};
 
@@ -43,7 +43,13 @@ pub(crate) struct Inbox<T> {
     delivery: Delivery,
     /// The key of an item, for [`Delivery::NewestPerKey`].
     key_of: fn(&T) -> &str,
+    /// With [`Delivery::NewestPerKey`], how many samples of each key were dropped (at most [`MAX_KEYS`]
+    /// keys by name, the rest under [`OTHER_KEYS`]): whose flood it was.
+    drops_per_key: Mutex<BTreeMap<String, u64>>,
 }
+
+/// Where drops of keys past the first [`MAX_KEYS`] are counted.
+pub const OTHER_KEYS: &str = "(others)";
 
 impl<T> Inbox<T> {
     /// An inbox whose items have no key ([`Delivery::NewestPerKey`] then keeps the newest overall).
@@ -58,6 +64,7 @@ impl<T> Inbox<T> {
             ready: Condvar::new(),
             delivery,
             key_of,
+            drops_per_key: Mutex::new(BTreeMap::new()),
         }
     }
 
@@ -69,7 +76,7 @@ impl<T> Inbox<T> {
     /// Queues `item`; returns true when an item was dropped to respect the capacity.
     pub fn push(&self, item: T) -> bool {
         let mut q = self.lock();
-        let mut dropped = false;
+        let mut dropped_key = None;
         if let Delivery::NewestPerKey(n) = self.delivery {
             let key = (self.key_of)(&item);
             let same: Vec<usize> = (0..q.len())
@@ -77,14 +84,21 @@ impl<T> Inbox<T> {
                 .collect();
             if same.len() >= n.max(1) {
                 q.remove(same[0]);
-                dropped = true;
+                dropped_key = Some(key.to_string());
             }
         }
+        let mut dropped = dropped_key.is_some();
         if q.len() >= self.delivery.capacity() {
             match self.delivery {
                 Delivery::Fifo(_) => return true,
-                Delivery::Latest(_) | Delivery::NewestPerKey(_) => {
+                Delivery::Latest(_) => {
                     q.pop_front();
+                    dropped = true;
+                }
+                Delivery::NewestPerKey(_) => {
+                    if let Some(oldest) = q.pop_front() {
+                        dropped_key = Some((self.key_of)(&oldest).to_string());
+                    }
                     dropped = true;
                 }
             }
@@ -92,7 +106,24 @@ impl<T> Inbox<T> {
         q.push_back(item);
         drop(q);
         self.ready.notify_one();
+        if let Some(key) = dropped_key {
+            let mut counts = self.drops_per_key.lock().unwrap_or_else(|p| p.into_inner());
+            let key = if counts.contains_key(&key) || counts.len() < MAX_KEYS {
+                key
+            } else {
+                OTHER_KEYS.to_string()
+            };
+            *counts.entry(key).or_default() += 1;
+        }
         dropped
+    }
+
+    /// How many samples of each key were dropped so far ([`Delivery::NewestPerKey`] only).
+    pub fn drops_per_key(&self) -> BTreeMap<String, u64> {
+        self.drops_per_key
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
     }
 
     pub fn try_recv(&self) -> Option<T> {
@@ -134,6 +165,11 @@ mod tests {
         }
         inbox.push(("cmd/teleop".into(), 2));
         assert_eq!(dropped, 9_998, "the flood drops only its own older samples");
+        assert_eq!(
+            inbox.drops_per_key(),
+            BTreeMap::from([("cmd/intruder".to_string(), 9_998)]),
+            "counted as the flood's"
+        );
         let got = inbox.drain();
         let teleop: Vec<u32> = got
             .iter()

@@ -371,6 +371,12 @@ impl<M: Message> Subscriber<M> {
     pub fn stats(&self) -> StatsSnapshot {
         self.stats.snapshot()
     }
+
+    /// With [`Delivery::NewestPerKey`], how many samples of each key this subscriber dropped so far (one
+    /// source per key: whose flood it was). Empty with the other deliveries.
+    pub fn dropped_per_key(&self) -> std::collections::BTreeMap<String, u64> {
+        self.inbox.drops_per_key()
+    }
 }
 
 /// A typed CDR payload of a different type on our key is an error, not a guess. Payloads without a schema
