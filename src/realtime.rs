@@ -23,7 +23,8 @@ use policy::checkpoint::Checkpoint;
 use sim::digest::EpisodeDigest;
 
 use crate::distributed::{
-    executor_counters, newest, recording_of, robot_holding, verdict, LOST_WATCH_S,
+    executor_counters, lost_motion_node, motion_node_names, newest, recording_of, robot_holding,
+    verdict, LOST_WATCH_S,
 };
 use crate::eval::rollouts::{Measured, Rollouts};
 use crate::eval::{episode_path, EpisodeResult, EvalArgs, WallClockTiming};
@@ -194,9 +195,13 @@ impl Rollouts for Session {
             if let (Some(b), Some(a)) = (self.base.get().cloned(), self.arm.get().cloned()) {
                 digest.add_values(&bus::layout::observation_state(&b, &a));
             }
-            if !self.alive.is_alive(policy::serve::NODE_NAME) {
+            // The simulator (the robot and its router), a daemon or the recorder gone ends the evaluation,
+            // naming it; the policy server or the executor gone fails this episode only.
+            self.processes.check_all_but(&motion_node_names())?;
+            if let Some(node) = lost_motion_node(&self.alive) {
                 std::thread::sleep(Duration::from_secs_f64(LOST_WATCH_S));
-                lost = Some(robot_holding(&mut self.base, &mut self.arm));
+                self.processes.check_all_but(&motion_node_names())?;
+                lost = Some((node, robot_holding(&mut self.base, &mut self.arm)));
                 break self.judge().ok();
             }
             let judged = self.judge()?;
@@ -204,7 +209,7 @@ impl Rollouts for Session {
                 break Some(judged);
             }
         };
-        let failure = lost.map(|_| "the policy server died mid-rollout".to_string());
+        let failure = lost.map(|(node, _)| node.failure());
         let success = failure.is_none() && judged.as_ref().is_some_and(|j| j.success);
         let elapsed_s = judged
             .as_ref()
@@ -217,12 +222,12 @@ impl Rollouts for Session {
             .end(success, &verdict)
             .map_err(|e| anyhow::anyhow!("ending the episode: {e}"))?;
         let recording = recording_of(&self.recorded, self.episodes.control().index())?;
-        if failure.is_some() {
-            self.processes.restart(policy::serve::NODE_NAME)?;
+        if let Some((node, _)) = lost {
+            self.processes.restart(node.name)?;
             anyhow::ensure!(
-                self.alive
-                    .wait_for(policy::serve::NODE_NAME, true, START_LIMIT),
-                "the policy server did not come back within {START_LIMIT:?}"
+                self.alive.wait_for(node.name, true, START_LIMIT),
+                "{} did not come back within {START_LIMIT:?}",
+                node.what
             );
         }
         Ok(EpisodeResult {
@@ -236,7 +241,7 @@ impl Rollouts for Session {
             digest: digest.hex(),
             recording,
             failure,
-            robot_held: lost,
+            robot_held: lost.map(|(_, held)| held),
         })
     }
 

@@ -301,6 +301,34 @@ fn killing_the_policy_server_stops_the_robot_and_fails_only_that_episode() {
 }
 
 #[test]
+fn killing_the_executor_stops_the_robot_and_fails_only_that_episode() {
+    // The process that plays the chunks dies mid-motion: the daemons' watchdog holds the robot, the episode
+    // fails naming it, and it is started again for the next episode, which runs.
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("eval");
+    let eval = common::eval_rolling(&out, "2", &[]);
+    let summary = common::kill_mid_rollout(eval, "executor", "the executor");
+    let second = &summary["results"][1];
+    assert!(second["failure"].is_null(), "{second}");
+    assert!(second["steps"].as_u64().unwrap() > 0, "{second}");
+    assert!(
+        out.join("logs/executor.1.log").is_file(),
+        "the executor was restarted"
+    );
+}
+
+#[test]
+fn killing_the_simulator_ends_the_evaluation_at_once_naming_it() {
+    // The robot and its router gone: nothing can go on, and the operator is told which process it was
+    // (not, a minute later, that the recorder did not report).
+    let tmp = tempfile::tempdir().unwrap();
+    let (out, stderr) = (tmp.path().join("eval"), tmp.path().join("stderr"));
+    let file = std::fs::File::create(&stderr).unwrap();
+    let eval = common::eval_rolling_to(&out, "3", &[], file.into());
+    common::kill_the_simulator_mid_rollout(eval, &stderr, Duration::from_secs(10));
+}
+
+#[test]
 fn killing_the_evaluation_stops_every_process_it_started() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("eval");

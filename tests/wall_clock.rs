@@ -2,8 +2,8 @@
 //! real`): nothing lock-stepped, inference taking the time it takes, the executor playing rows on their due
 //! times. A server slowed on purpose (`--inject-delay-ms`) exercises the executor's latency handling: under
 //! one period of delay nothing underruns; at three periods the rows computed for instants already gone are
-//! skipped as stale and no row is played after the next one was due; a killed server leaves the daemons
-//! holding the robot.
+//! skipped as stale and no row is played after the next one was due; a killed server or executor leaves the
+//! daemons holding the robot.
 //!
 //! One session at a time (`ONE_AT_A_TIME`): each is seven processes acting on the wall clock, and two on
 //! this 2-core machine would measure each other.
@@ -129,6 +129,26 @@ fn killing_the_policy_server_on_the_wall_clock_leaves_the_robot_held() {
     let out = tmp.path().join("eval");
     let eval = common::eval_rolling(&out, "1", &["--clock", "real", "--n-action-steps", "14"]);
     common::kill_the_policy_server_mid_rollout(eval);
+}
+
+#[test]
+fn killing_the_executor_on_the_wall_clock_leaves_the_robot_held() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("eval");
+    let eval = common::eval_rolling(&out, "1", &["--clock", "real", "--n-action-steps", "14"]);
+    common::kill_mid_rollout(eval, "executor", "the executor");
+}
+
+#[test]
+fn killing_the_simulator_on_the_wall_clock_ends_the_evaluation_at_once_naming_it() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let tmp = tempfile::tempdir().unwrap();
+    let (out, stderr) = (tmp.path().join("eval"), tmp.path().join("stderr"));
+    let file = std::fs::File::create(&stderr).unwrap();
+    let extra = ["--clock", "real", "--n-action-steps", "14"];
+    let eval = common::eval_rolling_to(&out, "3", &extra, file.into());
+    common::kill_the_simulator_mid_rollout(eval, &stderr, Duration::from_secs(10));
 }
 
 /// Whether this machine lets the test make network namespaces (root and iproute2).

@@ -30,7 +30,10 @@ mod observe;
 mod processes;
 
 use crate::session::{Running, EVAL_NODE, START_LIMIT};
-pub(crate) use observe::{executor_counters, newest, recording_of, robot_holding, verdict};
+pub(crate) use observe::{
+    executor_counters, lost_motion_node, motion_node_names, newest, recording_of, robot_holding,
+    verdict, MotionNode,
+};
 pub(crate) use processes::{start, LOST_WATCH_S};
 
 /// Longest wall-clock wait for the next tick before the simulator counts as gone (longer than the
@@ -57,7 +60,7 @@ struct Operator {
 /// Why an episode ended early.
 enum Ending {
     Judged(SimEpisode),
-    PolicyLost { robot_held: bool },
+    Lost { node: MotionNode, robot_held: bool },
 }
 
 impl Operator {
@@ -93,11 +96,20 @@ impl Operator {
     /// Answers the held tick and holds the next one.
     fn advance(&mut self) -> Result<&SimTick> {
         self.lockstep.ack(&self.held)?;
-        self.held = self
-            .lockstep
-            .next_tick(TICK_LIMIT)
-            .context("the simulator stopped ticking")?;
-        Ok(&self.held)
+        // In slices, so that a simulator that is gone is said at once rather than after the whole limit.
+        let deadline = std::time::Instant::now() + TICK_LIMIT;
+        loop {
+            if let Some(tick) = self.lockstep.next_tick(Duration::from_millis(200)) {
+                self.held = tick;
+                return Ok(&self.held);
+            }
+            if !self.alive.is_alive("sim") {
+                bail!("the simulator (the robot's router) is gone");
+            }
+            if std::time::Instant::now() > deadline {
+                bail!("the simulator stopped ticking for {TICK_LIMIT:?}");
+            }
+        }
     }
 
     /// Keeps answering ticks until every node is alive (the robot idles meanwhile), then holds the next
@@ -274,13 +286,17 @@ impl Rollouts for Session {
             let step = tick.tick / self.ticks_per_period;
             let latencies = rollout.frame(op, step, tick.header.stamp);
             self.latencies_ms.extend(latencies.iter().map(|s| s * 1e3));
-            if !op.alive.is_alive(policy::serve::NODE_NAME) {
+            // As on the wall clock (`realtime`): only the motion processes may be lost mid-episode.
+            self.processes.check_all_but(&motion_node_names())?;
+            if let Some(node) = lost_motion_node(&op.alive) {
                 // Watch the robot stop, answering ticks meanwhile.
                 let watch_ticks = (LOST_WATCH_S / tick.dt).round() as u64;
                 for _ in 0..watch_ticks {
                     op.advance()?;
                 }
-                break Ending::PolicyLost {
+                self.processes.check_all_but(&motion_node_names())?;
+                break Ending::Lost {
+                    node,
                     robot_held: op.robot_holding(),
                 };
             }
@@ -290,28 +306,28 @@ impl Rollouts for Session {
             }
         };
         // `judged` carries the judge's counts, also when the policy was lost (the simulator still answers).
-        let (success, elapsed_s, failure, robot_held, judged) = match ending {
+        let (success, elapsed_s, lost, robot_held, judged) = match ending {
             Ending::Judged(j) => (j.success, j.elapsed_s, None, None, Some(j)),
-            Ending::PolicyLost { robot_held } => {
+            Ending::Lost { node, robot_held } => {
                 let elapsed = op.held.header.stamp.as_secs_f64() - start_s;
-                let reason = "the policy server died mid-rollout".to_string();
                 (
                     false,
                     elapsed,
-                    Some(reason),
+                    Some(node),
                     Some(robot_held),
                     op.judge().ok(),
                 )
             }
         };
+        let failure = lost.map(MotionNode::failure);
         let (grasps, max_cube_lift_m) = judged.map_or((0, 0.0), |j| (j.grasps, j.max_cube_lift_m));
         let verdict = verdict(failure.as_deref(), success);
         op.episodes
             .end(success, &verdict)
             .map_err(|e| anyhow::anyhow!("ending the episode: {e}"))?;
         let recording = recording_of(&op.recorded, op.episodes.control().index())?;
-        if failure.is_some() {
-            self.processes.restart(policy::serve::NODE_NAME)?;
+        if let Some(node) = lost {
+            self.processes.restart(node.name)?;
             self.operator
                 .wait_for_nodes(&mut self.processes, START_LIMIT)?;
         }

@@ -1,11 +1,12 @@
 //! What the operator reads off the bus about a session, shared by the lock-stepped and the wall-clock
-//! sessions: the verdict of an episode, the executor's counters, whether the robot holds still, the recorder's
+//! sessions: the verdict of an episode, which lost process fails it, the executor's counters, whether the robot holds still, the recorder's
 //! recording of an episode.
 
 use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{bail, Result};
+use bus::liveliness::AliveWatch;
 use bus::lockstep::Newest;
 use bus::msg::tidybot_msgs::{ArmState, BaseState, Status};
 use bus::{Delivery, Node, Subscriber};
@@ -13,6 +14,44 @@ use executor::Counters;
 
 /// How long the recorder may take to write an episode's recording after its END.
 const RECORDING_LIMIT: Duration = Duration::from_secs(60);
+
+/// A process whose loss stops the robot mid-episode (the daemons hold it within their watchdog) and fails
+/// that episode only; it is started again for the next one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct MotionNode {
+    pub name: &'static str,
+    /// As a failure names it.
+    pub what: &'static str,
+}
+
+/// The processes that compute the robot's actions and play them.
+const MOTION_NODES: [MotionNode; 2] = [
+    MotionNode {
+        name: policy::serve::NODE_NAME,
+        what: "the policy server",
+    },
+    MotionNode {
+        name: executor::node::NODE_NAME,
+        what: "the executor",
+    },
+];
+
+/// The names of the motion processes: the session goes on without them (see [`lost_motion_node`]).
+pub(crate) fn motion_node_names() -> [&'static str; 2] {
+    MOTION_NODES.map(|n| n.name)
+}
+
+/// The first of the motion processes that is no longer alive.
+pub(crate) fn lost_motion_node(alive: &AliveWatch) -> Option<MotionNode> {
+    MOTION_NODES.into_iter().find(|n| !alive.is_alive(n.name))
+}
+
+impl MotionNode {
+    /// The episode's failure.
+    pub fn failure(self) -> String {
+        format!("{} died mid-rollout", self.what)
+    }
+}
 
 /// The END's detail: `success`, `failure`, or `failure: <why the episode could not run to its end>`.
 pub(crate) fn verdict(failure: Option<&str>, success: bool) -> String {

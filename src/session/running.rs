@@ -63,7 +63,12 @@ impl Running {
 
     /// An error naming the first process that has exited (they all run for the whole session).
     pub fn check(&mut self) -> Result<()> {
-        match self.exited() {
+        self.check_all_but(&[])
+    }
+
+    /// As [`Running::check`], except for the processes named in `tolerated` (whose loss the caller handles).
+    pub fn check_all_but(&mut self, tolerated: &[&str]) -> Result<()> {
+        match self.exited_all_but(tolerated) {
             Some((name, status)) => bail!(
                 "{name} exited ({status}); its log is in {}",
                 self.logs.display()
@@ -74,10 +79,15 @@ impl Running {
 
     /// The first process that has exited, with how it ended.
     pub fn exited(&mut self) -> Option<(String, std::process::ExitStatus)> {
+        self.exited_all_but(&[])
+    }
+
+    fn exited_all_but(&mut self, tolerated: &[&str]) -> Option<(String, std::process::ExitStatus)> {
         self.plan
             .nodes
             .iter()
             .zip(&mut self.nodes)
+            .filter(|(spec, _)| !tolerated.contains(&spec.name.as_str()))
             .find_map(|(spec, n)| n.child.exited().map(|s| (spec.name.clone(), s)))
     }
 
@@ -103,9 +113,14 @@ impl Running {
         limit: Duration,
     ) -> Result<Node> {
         let deadline = Instant::now() + limit;
+        // Short tries, so that a process that exits meanwhile is seen at once.
+        let session = SessionConfig {
+            connect_timeout_ms: 500,
+            ..session.clone()
+        };
         loop {
             self.check()?;
-            match Node::open(name, session) {
+            match Node::open(name, &session) {
                 Ok(node) => return Ok(node),
                 Err(err) if Instant::now() > deadline => {
                     return Err(err)

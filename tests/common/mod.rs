@@ -303,8 +303,25 @@ pub fn committed_eval_args(out: &std::path::Path, episodes: &str, extra: &[&str]
 /// Starts `stack eval` on the committed checkpoint (CP-1, `lift_cube`, then `extra`) and waits until its
 /// first rollout runs.
 pub fn eval_rolling(out: &std::path::Path, episodes: &str, extra: &[&str]) -> Proc {
+    eval_rolling_to(out, episodes, extra, Stdio::inherit())
+}
+
+/// [`eval_rolling`] with the evaluation's standard error going to `stderr`.
+pub fn eval_rolling_to(
+    out: &std::path::Path,
+    episodes: &str,
+    extra: &[&str],
+    stderr: Stdio,
+) -> Proc {
     let args = committed_eval_args(out, episodes, extra);
-    let mut eval = Proc::stack(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let mut eval = Proc(
+        command(std::path::Path::new(env!("CARGO_BIN_EXE_stack")))
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(stderr)
+            .spawn()
+            .expect("stack starts"),
+    );
     // The first episode's recording is open once its rollout runs.
     let deadline = std::time::Instant::now() + Duration::from_secs(180);
     let rolling = || {
@@ -329,18 +346,54 @@ pub fn eval_rolling(out: &std::path::Path, episodes: &str, extra: &[&str]) -> Pr
     eval
 }
 
-/// Kills the policy server of a `stack eval` started by `eval_rolling`, a chunk or two into its first
-/// episode, and returns the evaluation's summary once it ends; asserts that the episode failed naming the
-/// server and that the daemons held the robot.
-pub fn kill_the_policy_server_mid_rollout(mut eval: Proc) -> serde_json::Value {
+/// Kills (SIGKILL) the simulator, the robot and its router, of a `stack eval` started by
+/// [`eval_rolling_to`] with its standard error in `stderr`, mid-rollout: asserts that the evaluation ends
+/// within `within` with an error that names the simulator, and that none of its processes is left.
+pub fn kill_the_simulator_mid_rollout(mut eval: Proc, stderr: &std::path::Path, within: Duration) {
+    let pid = eval.child().id();
+    std::thread::sleep(Duration::from_millis(300));
+    let processes: Vec<u32> = children(pid).into_iter().map(|(p, _)| p).collect();
+    let sims = children_named(pid, "sim");
+    assert_eq!(sims.len(), 1, "one simulator: {sims:?}");
+    let killed = Command::new("kill")
+        .args(["-KILL", &sims[0].to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let status = eval.wait(within);
+    let said = std::fs::read_to_string(stderr).unwrap();
+    assert!(!status.success(), "{said}");
+    assert!(
+        said.contains("sim exited") || said.contains("simulator (the robot's router) is gone"),
+        "the error names the simulator: {said}"
+    );
+    // The launcher's children die with it (PR_SET_PDEATHSIG) or were stopped by it.
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    while processes.iter().any(|&p| running(p)) {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "processes left running: {:?}",
+            processes
+                .iter()
+                .filter(|&&p| running(p))
+                .collect::<Vec<_>>()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Kills (SIGKILL) process `name` of a `stack eval` started by `eval_rolling` (`policy` or `executor`), a
+/// chunk or two into its first episode, and returns the evaluation's summary once it ends; asserts that the
+/// episode failed naming `what` died and that the daemons held the robot.
+pub fn kill_mid_rollout(mut eval: Proc, name: &str, what: &str) -> serde_json::Value {
     let pid = eval.child().id();
     // Soon after the episode opened: lock-stepped, a whole `lift_cube` rollout of the committed student now
     // takes well under 1.5 s of wall time, so a later kill can come after the episode succeeded.
     std::thread::sleep(Duration::from_millis(300));
-    let servers = children_named(pid, "policy");
-    assert_eq!(servers.len(), 1, "one policy server: {servers:?}");
+    let victims = children_named(pid, name);
+    assert_eq!(victims.len(), 1, "one {name}: {victims:?}");
     let killed = Command::new("kill")
-        .args(["-KILL", &servers[0].to_string()])
+        .args(["-KILL", &victims[0].to_string()])
         .status()
         .unwrap();
     assert!(killed.success());
@@ -348,8 +401,9 @@ pub fn kill_the_policy_server_mid_rollout(mut eval: Proc) -> serde_json::Value {
     assert!(ok, "{summary}");
     let first = &summary["results"][0];
     assert_eq!(first["success"], false, "{first}");
-    assert!(
-        first["failure"].as_str().unwrap().contains("policy server"),
+    assert_eq!(
+        first["failure"].as_str().unwrap(),
+        format!("{what} died mid-rollout"),
         "{first}"
     );
     assert_eq!(
@@ -357,6 +411,11 @@ pub fn kill_the_policy_server_mid_rollout(mut eval: Proc) -> serde_json::Value {
         "the daemons stopped the robot: {first}"
     );
     summary
+}
+
+/// [`kill_mid_rollout`] of the policy server.
+pub fn kill_the_policy_server_mid_rollout(eval: Proc) -> serde_json::Value {
+    kill_mid_rollout(eval, "policy", "the policy server")
 }
 
 /// A teleoperator's view of the robot: both daemons' states in (`delivery`), its commands out on its own keys.
