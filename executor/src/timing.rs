@@ -14,7 +14,7 @@ use crate::schedule::DueAction;
 /// Samples kept per series: hours of playing at 10 Hz before the oldest are forgotten.
 const WINDOW: usize = 100_000;
 
-#[derive(Debug, Default, Clone)]
+#[derive(Debug, Clone)]
 pub struct PlayTiming {
     obs_to_action_s: VecDeque<f64>,
     lateness_s: VecDeque<f64>,
@@ -24,6 +24,26 @@ pub struct PlayTiming {
     /// Per row played with three before it in its episode: |third difference| (mm) and the distance (rows)
     /// to the nearest chunk switch, as far as known so far (updated as later switches come).
     jerk: VecDeque<(f64, usize)>,
+}
+
+impl Default for PlayTiming {
+    fn default() -> Self {
+        Self {
+            obs_to_action_s: window(),
+            lateness_s: window(),
+            recent: VecDeque::with_capacity(4),
+            jerk: window(),
+        }
+    }
+}
+
+/// An empty series whose whole window is allocated and written now, so that the executor holds from its
+/// start the memory it will hold after hours (a soak sees no growth as the windows fill).
+fn window<T: Clone + Default>() -> VecDeque<T> {
+    let mut series = VecDeque::with_capacity(WINDOW);
+    series.resize(WINDOW, T::default());
+    series.clear();
+    series
 }
 
 /// A row this close (rows) to a chunk's first row is at a switch.
@@ -200,6 +220,19 @@ pub fn percentiles_from_status(
 mod tests {
     use super::*;
     use bus::time::Time;
+
+    #[test]
+    fn a_series_holds_its_whole_window_from_the_start_and_never_grows() {
+        let mut series: VecDeque<f64> = window();
+        let capacity = series.capacity();
+        assert!(series.is_empty() && capacity >= WINDOW);
+        for i in 0..WINDOW + 10 {
+            push(&mut series, i as f64);
+        }
+        assert_eq!(series.capacity(), capacity, "reallocated");
+        assert_eq!(series.len(), WINDOW);
+        assert_eq!(series.front(), Some(&10.0), "the oldest went first");
+    }
 
     fn row(due_s: f64, chunk_s: f64, first: bool) -> DueAction {
         DueAction {

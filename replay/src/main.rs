@@ -160,11 +160,11 @@ fn main() -> Result<()> {
                 sim_scene,
             };
             let mut recorder = replay::recorder::Recorder::new(node, config)?;
-            let recorded = recorder.run(&stop)?;
+            let summary = recorder.run(&stop)?;
             println!(
                 "{}",
-                serde_json::json!({"episodes": recorded.len(),
-                    "demonstrations": recorded.iter().filter(|r| r.dataset_episode.is_some()).count(),
+                serde_json::json!({"episodes": summary.episodes,
+                    "demonstrations": summary.demonstrations,
                     "frames_dropped": recorder.frames_dropped})
             );
         }

@@ -334,7 +334,8 @@ fn the_phone_page_drives_the_simulated_robot_in_a_real_browser() {
                  // The recorder wrote the teleoperated episode: the simulator judged it a failure (the self-test does
                  // not lift the cube), so it is a recording, not a demonstration.
     let recorded = recorder.join().unwrap();
-    let episode = recorded.first().expect("the episode was recorded");
+    assert_eq!(recorded.episodes, 1, "{recorded:?}");
+    let episode = recorded.last.as_ref().expect("the episode was recorded");
     assert!(
         episode.verdict.contains("judged it a failure"),
         "{episode:?}"

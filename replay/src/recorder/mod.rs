@@ -96,6 +96,23 @@ pub struct Recorded {
     pub verdict: String,
 }
 
+/// What a recorder did over its run: counts and the last episode (a run of hours keeps no list of them).
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct RunSummary {
+    pub episodes: u64,
+    /// Episodes kept in the dataset as demonstrations.
+    pub demonstrations: u64,
+    pub last: Option<Recorded>,
+}
+
+impl RunSummary {
+    fn add(&mut self, recorded: Recorded) {
+        self.episodes += 1;
+        self.demonstrations += u64::from(recorded.dataset_episode.is_some());
+        self.last = Some(recorded);
+    }
+}
+
 pub struct Recorder {
     config: RecorderConfig,
     events: Subscriber<EpisodeEvent>,
@@ -150,8 +167,8 @@ impl Recorder {
     }
 
     /// Records until `stop`; the episode in progress then is finished as interrupted.
-    pub fn run(&mut self, stop: &AtomicBool) -> Result<Vec<Recorded>> {
-        let mut recorded = Vec::new();
+    pub fn run(&mut self, stop: &AtomicBool) -> Result<RunSummary> {
+        let mut summary = RunSummary::default();
         while !stop.load(Ordering::Relaxed) {
             let tick = match &self.lockstep {
                 Some(lockstep) => lockstep.next_tick(Duration::from_millis(20)),
@@ -163,15 +180,17 @@ impl Recorder {
             if let Some(tick) = &tick {
                 self.newest_tick = Some(tick.header.stamp);
             }
-            recorded.extend(self.poll()?);
+            for recorded in self.poll()? {
+                summary.add(recorded);
+            }
             if let (Some(lockstep), Some(tick)) = (&self.lockstep, &tick) {
                 lockstep.ack(tick)?;
             }
         }
         if let Some(take) = self.take.take() {
-            recorded.push(self.finish(take, false, "interrupted: the recorder was stopped")?);
+            summary.add(self.finish(take, false, "interrupted: the recorder was stopped")?);
         }
-        Ok(recorded)
+        Ok(summary)
     }
 
     /// Takes in what arrived; returns the episodes finished meanwhile.
