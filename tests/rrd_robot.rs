@@ -143,5 +143,11 @@ fn every_kind_of_recording_verifies_with_the_newest_rerun_cli() {
         let listing = replay::verify::rrd_with_rerun_cli(&rrd, &newest)
             .unwrap_or_else(|e| panic!("{}: {e:#}", rrd.display()));
         assert!(listing.contains("camera/wrist"), "{listing}");
+        // The layout travels in every file, as a blueprint store of its own.
+        assert!(
+            listing.contains("Blueprint,") && listing.contains("ViewportBlueprint:root_container"),
+            "no blueprint in {}",
+            rrd.display()
+        );
     }
 }

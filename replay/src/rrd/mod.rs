@@ -69,11 +69,11 @@ impl EpisodeRecorder {
     pub fn create(dir: &Path, recording_id: &str) -> Result<Self> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         let partial = dir.join(format!(".{}.partial.rrd", file_name_part(recording_id)));
-        let stream = rerun::RecordingStreamBuilder::new("tidybot")
+        let stream = rerun::RecordingStreamBuilder::new(blueprint::APPLICATION_ID)
             .recording_id(recording_id)
-            .with_blueprint(blueprint::episode_layout())
             .save(&partial)
             .with_context(|| format!("creating {}", partial.display()))?;
+        blueprint::send_episode_layout(&stream)?;
         // Only our explicit timelines: a wall-clock one would differ between identical runs.
         stream.set_log_time_enabled(false);
         Ok(Self {
