@@ -18,41 +18,11 @@ const BASE_COMMAND_TIMEOUT_S: f64 = 0.25;
 /// The base's translational deceleration limit (m/s^2), `sim::robot`'s base limits.
 const BASE_DECELERATION: f64 = 0.5;
 
-/// The robot side with both daemons, and the teleoperator's and a viewer's sessions.
-struct Robot {
-    _sim: Proc,
-    base: Option<Proc>,
-    arm: Option<Proc>,
-    teleop: Node,
-    viewer: Node,
-    /// The daemons take commands only from a controller that is alive.
-    _alive: bus::liveliness::AliveToken,
-}
-
-fn robot() -> Robot {
-    let port = bus::session::free_loopback_port().unwrap();
-    let plan = common::robot_plan(port, &["--controller", "teleop", "--max-wall-s", "120"]);
-    let sim = common::start_node(&plan, "sim");
-    let teleop = client_when_up("teleop", port, Duration::from_secs(60));
-    let viewer = client_when_up("viewer", port, Duration::from_secs(60));
-    let base = common::start_node(&plan, "base");
-    let arm = common::start_node(&plan, "arm");
-    let alive = teleop.declare_alive().unwrap();
-    let watch = teleop.watch_alive().unwrap();
-    for node in ["sim", "base", "arm"] {
-        assert!(
-            watch.wait_for(node, true, Duration::from_secs(60)),
-            "{node} never came up"
-        );
-    }
-    Robot {
-        _sim: sim,
-        base: Some(base),
-        arm: Some(arm),
-        teleop,
-        viewer,
-        _alive: alive,
-    }
+/// The robot side with both daemons, and a viewer's session on it.
+fn robot() -> (common::RobotSide, Node) {
+    let robot = common::robot_side(&["base", "arm"]);
+    let viewer = client_when_up("viewer", robot.port, Duration::from_secs(60));
+    (robot, viewer)
 }
 
 /// The hardware's own state stream `part` (`base` or `arm`), as the simulator publishes it.
@@ -82,8 +52,8 @@ fn drive_until(publish: &mut dyn FnMut(), limit: Duration, mut done: impl FnMut(
 
 #[test]
 fn a_base_daemon_killed_at_speed_leaves_the_base_braking_to_a_stop() {
-    let mut robot = robot();
-    let states: Subscriber<BaseState> = hw_state(&robot.viewer, "base");
+    let (mut robot, viewer) = robot();
+    let states: Subscriber<BaseState> = hw_state(&viewer, "base");
     let teleop = common::Teleoperator::on(&robot.teleop, Delivery::Latest(1));
     let mut forward = || {
         teleop
@@ -104,7 +74,7 @@ fn a_base_daemon_killed_at_speed_leaves_the_base_braking_to_a_stop() {
         newest.as_ref().is_some_and(|s| s.velocity[0] > 0.45)
     });
     assert!(at_speed, "the base never reached speed: {newest:?}");
-    kill(robot.base.take().unwrap());
+    kill(robot.daemons.remove("base").unwrap());
     let killed = states.drain().pop().map_or(newest.unwrap(), |r| r.msg);
     // The teleoperator goes on commanding: nobody is there to pass it on.
     drive_until(&mut forward, Duration::from_millis(2000), || false);
@@ -132,8 +102,8 @@ fn a_base_daemon_killed_at_speed_leaves_the_base_braking_to_a_stop() {
 
 #[test]
 fn an_arm_daemon_killed_mid_move_leaves_the_arm_stopped_at_its_last_target() {
-    let mut robot = robot();
-    let states: Subscriber<ArmState> = hw_state(&robot.viewer, "arm");
+    let (mut robot, viewer) = robot();
+    let states: Subscriber<ArmState> = hw_state(&viewer, "arm");
     let teleop = common::Teleoperator::on(&robot.teleop, Delivery::Latest(1));
     let start = states
         .recv_timeout(Duration::from_secs(10))
@@ -161,7 +131,7 @@ fn an_arm_daemon_killed_mid_move_leaves_the_arm_stopped_at_its_last_target() {
         newest.velocity[0].abs() > 0.2 && (newest.position[0] - start.position[0]).abs() > 0.1
     });
     assert!(moving, "the arm never moved: {newest:?}");
-    kill(robot.arm.take().unwrap());
+    kill(robot.daemons.remove("arm").unwrap());
     let killed = states.drain().pop().map_or(newest, |r| r.msg);
     drive_until(&mut towards, Duration::from_millis(1500), || false);
     let last = states

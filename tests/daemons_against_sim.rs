@@ -9,34 +9,20 @@ use std::time::{Duration, Instant};
 use bus::msg::geometry_msgs::Pose;
 use bus::msg::tidybot_msgs::{ArmCommand, BaseCommand};
 use bus::Delivery;
-use common::client_when_up;
 
 /// The 2F-85 pointing at the floor (a pre-grasp orientation).
 const POINTING_DOWN: [f64; 4] = [1.0, 0.0, 0.0, 0.0];
 
 #[test]
 fn base_and_arm_daemons_drive_the_simulated_robot_across_processes() {
-    let port = bus::session::free_loopback_port().unwrap();
-    let plan = common::robot_plan(port, &["--controller", "teleop", "--max-wall-s", "90"]);
-    let _sim = common::start_node(&plan, "sim");
-    // The daemons start once the hub listens (a client cannot open a session without its router).
-    let teleop = client_when_up("teleop", port, Duration::from_secs(30));
-    let _base = common::start_node(&plan, "base");
-    let _arm = common::start_node(&plan, "arm");
-    let _alive = teleop.declare_alive().unwrap();
-    let watch = teleop.watch_alive().unwrap();
-    for node in ["sim", "base", "arm"] {
-        assert!(
-            watch.wait_for(node, true, Duration::from_secs(30)),
-            "{node} never came up"
-        );
-    }
+    let robot = common::robot_side(&["base", "arm"]);
+    let teleop = &robot.teleop;
     let common::Teleoperator {
         base_state,
         arm_state,
         base_cmd,
         arm_cmd,
-    } = common::Teleoperator::on(&teleop, Delivery::Latest(1));
+    } = common::Teleoperator::on(teleop, Delivery::Latest(1));
     let home = arm_state
         .recv_timeout(Duration::from_secs(10))
         .expect("arm state")

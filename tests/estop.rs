@@ -84,24 +84,14 @@ fn motion_while_driving(teleop: &Node, seconds: f64) -> (f64, f64, f64, u8) {
 
 #[test]
 fn the_e_stop_holds_through_a_daemon_restart_and_only_an_operator_frees_it() {
-    let port = bus::session::free_loopback_port().unwrap();
-    let hub = loopback_endpoint(port);
-    let plan = common::robot_plan(port, &["--controller", "teleop", "--max-wall-s", "120"]);
-    let _sim = common::start_node(&plan, "sim");
-    let teleop = client_when_up("teleop", port, Duration::from_secs(60));
-    let _base = common::start_node(&plan, "base");
-    let mut arm = Some(common::start_node(&plan, "arm"));
-    let _alive = teleop.declare_alive().unwrap();
+    let mut robot = common::robot_side(&["base", "arm"]);
+    let hub = loopback_endpoint(robot.port);
+    let (teleop, plan) = (&robot.teleop, &robot.plan);
+    let mut arm = robot.daemons.remove("arm");
     let watch = teleop.watch_alive().unwrap();
-    for node in ["sim", "base", "arm"] {
-        assert!(
-            watch.wait_for(node, true, Duration::from_secs(60)),
-            "{node} never came up"
-        );
-    }
 
     // The commands move the robot before the e-stop.
-    let (joints, gripper, speed, _) = motion_while_driving(&teleop, 1.0);
+    let (joints, gripper, speed, _) = motion_while_driving(teleop, 1.0);
     assert!(
         joints > 0.01 && speed > 0.05,
         "no motion to stop: {joints} rad, {speed} m/s"
@@ -116,7 +106,7 @@ fn the_e_stop_holds_through_a_daemon_restart_and_only_an_operator_frees_it() {
         "{engaged}"
     );
     std::thread::sleep(Duration::from_millis(800)); // the base brakes to a stop
-    let (joints, gripper, speed, mode) = motion_while_driving(&teleop, 1.0);
+    let (joints, gripper, speed, mode) = motion_while_driving(teleop, 1.0);
     assert!(
         joints < 1e-6 && gripper < 1e-6 && speed < 1e-6,
         "engaged, yet the arm moved {joints} rad, the gripper {gripper}, the base at {speed} m/s"
@@ -129,12 +119,12 @@ fn the_e_stop_holds_through_a_daemon_restart_and_only_an_operator_frees_it() {
         watch.wait_for("arm", false, Duration::from_secs(30)),
         "the arm daemon did not die"
     );
-    arm = Some(common::start_node(&plan, "arm"));
+    arm = Some(common::start_node(plan, "arm"));
     assert!(
         watch.wait_for("arm", true, Duration::from_secs(60)),
         "the arm daemon did not restart"
     );
-    let (joints, gripper, _, mode) = motion_while_driving(&teleop, 1.0);
+    let (joints, gripper, _, mode) = motion_while_driving(teleop, 1.0);
     assert!(
         joints < 1e-6 && gripper < 1e-6,
         "restarted, the arm moved {joints} rad, its gripper {gripper}"
@@ -158,14 +148,14 @@ fn the_e_stop_holds_through_a_daemon_restart_and_only_an_operator_frees_it() {
     ]);
     let refused = viewer.wait(Duration::from_secs(60));
     assert!(!refused.success(), "a viewer's reset was confirmed");
-    let (joints, _, _, mode) = motion_while_driving(&teleop, 0.5);
+    let (joints, _, _, mode) = motion_while_driving(teleop, 0.5);
     assert!(
         joints < 1e-6 && mode == ArmState::MODE_ESTOP,
         "a viewer's reset freed the arm"
     );
     let reset = estop(&hub, &["--reset"]);
     assert_eq!(reset["engaged"], false, "{reset}");
-    let (joints, _, speed, _) = motion_while_driving(&teleop, 1.0);
+    let (joints, _, speed, _) = motion_while_driving(teleop, 1.0);
     assert!(
         joints < 1e-6 && speed < 1e-6,
         "reset without a START, yet the arm moved {joints} rad, the base at {speed} m/s"

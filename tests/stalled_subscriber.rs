@@ -135,16 +135,9 @@ fn largest_gap(arrivals: &[Instant]) -> f64 {
 
 #[test]
 fn a_subscriber_that_stops_reading_stalls_neither_the_arm_nor_the_other_subscribers() {
-    let port = bus::session::free_loopback_port().unwrap();
-    let plan = common::robot_plan(port, &["--controller", "teleop", "--max-wall-s", "120"]);
-    let _sim = common::start_node(&plan, "sim");
+    let robot = common::robot_side(&["arm"]);
+    let port = robot.port;
     let viewer = client_when_up("viewer", port, Duration::from_secs(60));
-    let _arm = common::start_node(&plan, "arm");
-    let watch = viewer.watch_alive().unwrap();
-    assert!(
-        watch.wait_for("arm", true, Duration::from_secs(60)),
-        "arm never came up"
-    );
     let keys = viewer.keys().clone();
     let healthy = viewer
         .subscriber::<ArmState>(&keys.arm_state(), Delivery::Fifo(100_000))

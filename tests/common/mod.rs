@@ -205,6 +205,45 @@ pub fn robot_plan(port: u16, extra: &[&str]) -> serde_json::Value {
     serde_json::from_slice(&output.stdout).expect("a plan in JSON")
 }
 
+/// The robot side as the README starts it (`stack up robot`'s plan, teleop in control): `sim serve` as the
+/// router, then `daemons` (of `base`, `arm`) as its clients, with the teleoperator's session alive on it
+/// (the daemons take commands only from a controller that is alive) once every process is up.
+pub struct RobotSide {
+    pub port: u16,
+    pub plan: serde_json::Value,
+    pub sim: Proc,
+    /// The daemons by name, taken out to kill or restart one.
+    pub daemons: std::collections::BTreeMap<String, Proc>,
+    pub teleop: bus::Node,
+    pub alive: bus::liveliness::AliveToken,
+}
+
+pub fn robot_side(daemons: &[&str]) -> RobotSide {
+    let limit = Duration::from_secs(60);
+    let port = bus::session::free_loopback_port().unwrap();
+    let plan = robot_plan(port, &["--controller", "teleop", "--max-wall-s", "120"]);
+    let sim = start_node(&plan, "sim");
+    // The daemons start once the hub listens (a client cannot open a session without its router).
+    let teleop = client_when_up("teleop", port, limit);
+    let daemons: std::collections::BTreeMap<String, Proc> = daemons
+        .iter()
+        .map(|&name| (name.to_string(), start_node(&plan, name)))
+        .collect();
+    let alive = teleop.declare_alive().unwrap();
+    let watch = teleop.watch_alive().unwrap();
+    for node in std::iter::once("sim").chain(daemons.keys().map(String::as_str)) {
+        assert!(watch.wait_for(node, true, limit), "{node} never came up");
+    }
+    RobotSide {
+        port,
+        plan,
+        sim,
+        daemons,
+        teleop,
+        alive,
+    }
+}
+
 /// Node `name` of `plan` started as `stack up` starts it (its binary, its arguments).
 pub fn start_node(plan: &serde_json::Value, name: &str) -> Proc {
     start_node_with(plan, name, &[])
