@@ -283,38 +283,33 @@ fn assert_judged(summary: &serde_json::Value) {
     }
 }
 
-#[test]
-fn killing_the_policy_server_stops_the_robot_and_fails_only_that_episode() {
+/// Two episodes, process `name` (`what` in the failure) killed in the first: only that episode fails, the
+/// process is started again and the second runs, with chunks.
+fn killing_fails_only_that_episode(name: &str, what: &str) {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("eval");
     let eval = common::eval_rolling(&out, "2", &[]);
-    let summary = common::kill_the_policy_server_mid_rollout(eval);
+    let summary = common::kill_mid_rollout(eval, name, what);
     let first = &summary["results"][0];
     assert!(Path::new(first["recording"].as_str().unwrap()).is_file());
     let second = &summary["results"][1];
     assert!(second["failure"].is_null(), "{second}");
     assert!(second["chunks"].as_u64().unwrap() > 0, "{second}");
     assert!(
-        out.join("logs/policy.1.log").is_file(),
-        "the server was restarted"
+        out.join(format!("logs/{name}.1.log")).is_file(),
+        "{what} was restarted"
     );
 }
 
 #[test]
+fn killing_the_policy_server_stops_the_robot_and_fails_only_that_episode() {
+    killing_fails_only_that_episode("policy", "the policy server");
+}
+
+#[test]
 fn killing_the_executor_stops_the_robot_and_fails_only_that_episode() {
-    // The process that plays the chunks dies mid-motion: the daemons' watchdog holds the robot, the episode
-    // fails naming it, and it is started again for the next episode, which runs.
-    let tmp = tempfile::tempdir().unwrap();
-    let out = tmp.path().join("eval");
-    let eval = common::eval_rolling(&out, "2", &[]);
-    let summary = common::kill_mid_rollout(eval, "executor", "the executor");
-    let second = &summary["results"][1];
-    assert!(second["failure"].is_null(), "{second}");
-    assert!(second["steps"].as_u64().unwrap() > 0, "{second}");
-    assert!(
-        out.join("logs/executor.1.log").is_file(),
-        "the executor was restarted"
-    );
+    // The process that plays the chunks dies mid-motion: the daemons' watchdog holds the robot.
+    killing_fails_only_that_episode("executor", "the executor");
 }
 
 #[test]

@@ -122,22 +122,23 @@ fn a_server_three_periods_late_has_its_stale_rows_skipped_never_played_late() {
     assert_percentile(&summary, "obs_to_action_ms", "p50", 300.0..500.0);
 }
 
-#[test]
-fn killing_the_policy_server_on_the_wall_clock_leaves_the_robot_held() {
+/// One wall-clock episode with process `name` (`what` in the failure) killed in it.
+fn killing_on_the_wall_clock(name: &str, what: &str) {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("eval");
     let eval = common::eval_rolling(&out, "1", &["--clock", "real", "--n-action-steps", "14"]);
-    common::kill_the_policy_server_mid_rollout(eval);
+    common::kill_mid_rollout(eval, name, what);
+}
+
+#[test]
+fn killing_the_policy_server_on_the_wall_clock_leaves_the_robot_held() {
+    killing_on_the_wall_clock("policy", "the policy server");
 }
 
 #[test]
 fn killing_the_executor_on_the_wall_clock_leaves_the_robot_held() {
-    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let tmp = tempfile::tempdir().unwrap();
-    let out = tmp.path().join("eval");
-    let eval = common::eval_rolling(&out, "1", &["--clock", "real", "--n-action-steps", "14"]);
-    common::kill_mid_rollout(eval, "executor", "the executor");
+    killing_on_the_wall_clock("executor", "the executor");
 }
 
 #[test]

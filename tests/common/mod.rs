@@ -452,11 +452,6 @@ pub fn kill_mid_rollout(mut eval: Proc, name: &str, what: &str) -> serde_json::V
     summary
 }
 
-/// [`kill_mid_rollout`] of the policy server.
-pub fn kill_the_policy_server_mid_rollout(eval: Proc) -> serde_json::Value {
-    kill_mid_rollout(eval, "policy", "the policy server")
-}
-
 /// A teleoperator's view of the robot: both daemons' states in (`delivery`), its commands out on its own keys.
 pub struct Teleoperator {
     pub base_state: bus::Subscriber<bus::msg::tidybot_msgs::BaseState>,
