@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Soak (issue 27): one long-lived lock-stepped evaluation of the committed student over the distributed stack
 # (`stack eval --max-wall-s`, every episode recorded to .rrd by the recorder), beside a loop of scripted-expert
-# collections appending to one dataset. Every 30 s it samples the resident memory of each process of the
-# stack; each finished recording's size and finishing time are noted (and the file removed, but for the first
+# collections appending to one dataset. Every 30 s it samples the resident memory and the thread count of
+# each process of the stack; each finished recording's size and finishing time are noted (and the file removed, but for the first
 # few, so a long soak does not fill the disk). At the end: scripts/soak_report.py prints the table (RSS growth per process, .rrd
 # bytes per step, wall time per simulated control period first against last tenth, the dataset verified by
 # our reader and pyarrow) and writes OUT/report.md and OUT/report.json.
@@ -44,7 +44,7 @@ stop() {
 }
 trap stop EXIT
 
-echo "t_s,pid,process,rss_kb" >"$out/rss.csv"
+echo "t_s,pid,process,rss_kb,threads" >"$out/rss.csv"
 echo "file,bytes,finished_s" >"$out/rrd.csv"
 start=$(date +%s)
 # One line of rrd.csv: the file, its size and when it was finished (its mtime, s after the start).
@@ -56,8 +56,9 @@ while kill -0 "$eval_pid" 2>/dev/null; do
   now=$(($(date +%s) - start))
   for pid in "$eval_pid" $(pgrep -P "$eval_pid" || true); do
     rss=$(awk '/^VmRSS/ {print $2}' "/proc/$pid/status" 2>/dev/null || true)
+    threads=$(awk '/^Threads/ {print $2}' "/proc/$pid/status" 2>/dev/null || true)
     name=$(cat "/proc/$pid/comm" 2>/dev/null || true)
-    [ -n "$rss" ] && echo "$now,$pid,$name,$rss" >>"$out/rss.csv"
+    [ -n "$rss" ] && echo "$now,$pid,$name,$rss,$threads" >>"$out/rss.csv"
   done
   # Recordings untouched for 10 s are finished: noted, then removed (the first five kept).
   while IFS= read -r -d '' rrd; do

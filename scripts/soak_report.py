@@ -3,7 +3,8 @@
 usage: python3 scripts/soak_report.py OUT
 
 - RSS per process of the stack: at the end of the warm-up (the first tenth of the run) and at the end, and
-  the growth in MB per hour, a least-squares slope over the samples after the warm-up.
+  the growth in MB per hour, a least-squares slope over the samples after the warm-up; each process's thread
+  count at the same two points.
 - .rrd bytes per recorded step: each recording's size over its episode's steps (stack eval's summary), the
   first tenth of the episodes against the last, and the slope of bytes per step against episode length
   (zero when a file grows linearly with its episode).
@@ -41,9 +42,13 @@ def mean(values):
 
 def rss_table(out, duration_s):
     by_process = defaultdict(list)
+    threads = defaultdict(list)
     with open(out / "rss.csv") as f:
         for row in csv.DictReader(f):
-            by_process[(row["process"], row["pid"])].append((float(row["t_s"]), float(row["rss_kb"]) / 1024))
+            key = (row["process"], row["pid"])
+            by_process[key].append((float(row["t_s"]), float(row["rss_kb"]) / 1024))
+            if row.get("threads"):
+                threads[key].append((float(row["t_s"]), int(row["threads"])))
     warm = duration_s / 10
     rows = []
     for (name, pid), samples in sorted(by_process.items()):
@@ -58,6 +63,11 @@ def rss_table(out, duration_s):
             "growth_mb_per_h": round(slope(after) * 3600, 2),
             "samples": len(after),
         })
+        # Threads (sampled since the soak counted them): a leaked thread per episode shows here first.
+        counted = [(t, n) for t, n in threads[(name, pid)] if t >= warm]
+        if counted:
+            rows[-1]["threads_after_warmup"] = counted[0][1]
+            rows[-1]["threads_end"] = counted[-1][1]
     return rows
 
 
@@ -119,10 +129,11 @@ def main(out):
         f"Soak of {report['hours']} h: {summary['episodes']} lock-stepped episodes "
         f"({summary['successes']} succeeded), {len(recs)} recordings measured.",
         "",
-        "| process | RSS after warm-up (MB) | RSS at the end (MB) | growth (MB/h) |",
-        "|---|---:|---:|---:|",
+        "| process | RSS after warm-up (MB) | RSS at the end (MB) | growth (MB/h) | threads after warm-up / at the end |",
+        "|---|---:|---:|---:|---:|",
     ]
-    lines += [f"| {r['process']} | {r['rss_after_warmup_mb']} | {r['rss_end_mb']} | {r['growth_mb_per_h']} |"
+    lines += [f"| {r['process']} | {r['rss_after_warmup_mb']} | {r['rss_end_mb']} | {r['growth_mb_per_h']} | "
+              f"{r.get('threads_after_warmup', '?')} / {r.get('threads_end', '?')} |"
               for r in rss]
     rrd = report["rrd"]
     wall = report["wall_ms_per_control_period"]
