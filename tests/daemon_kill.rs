@@ -81,7 +81,8 @@ fn a_base_daemon_killed_at_speed_leaves_the_base_braking_to_a_stop() {
     let after: Vec<Received<BaseState>> = states.drain();
     let last = &after.last().expect("the hardware still reports").msg;
     let v = killed.velocity[0];
-    let bound = v * BASE_COMMAND_TIMEOUT_S + v * v / (2.0 * BASE_DECELERATION) + 0.02;
+    // The command times out on the simulator's tick (10 ms), then it brakes.
+    let bound = v * (BASE_COMMAND_TIMEOUT_S + 0.01) + v * v / (2.0 * BASE_DECELERATION) + 0.02;
     let travelled = last.pose[0] - killed.pose[0];
     eprintln!("base killed at {v:.3} m/s: travelled {travelled:.3} m (bound {bound:.3} m)");
     assert!(
@@ -134,23 +135,30 @@ fn an_arm_daemon_killed_mid_move_leaves_the_arm_stopped_at_its_last_target() {
     kill(robot.daemons.remove("arm").unwrap());
     let killed = states.drain().pop().map_or(newest, |r| r.msg);
     drive_until(&mut towards, Duration::from_millis(1500), || false);
-    let last = states
-        .drain()
-        .pop()
-        .expect("the hardware still reports")
-        .msg;
+    let after: Vec<ArmState> = states.drain().into_iter().map(|r| r.msg).collect();
+    let last = after.last().expect("the hardware still reports").clone();
     for i in 0..7 {
         let v = killed.velocity[i];
-        // The last target the daemon sent is at most one control period ahead on its trajectory; from there
-        // the joint brakes within its acceleration limit (plus the servo's few milliradians).
+        // The last target the daemon sent is at most one control period ahead on its trajectory; the servo
+        // brakes within the joint's acceleration limit, overshooting it by the braking distance, and comes
+        // back to it (plus a few milliradians).
         let bound = v.abs() * 0.05 + v * v / (2.0 * arm::joints::ACCELERATION_LIMITS[i]) + 0.01;
-        let travelled = (last.position[i] - killed.position[i]).abs();
+        let excursion = after
+            .iter()
+            .map(|s| (s.position[i] - killed.position[i]).abs())
+            .fold(0.0, f64::max);
+        let rest = (last.position[i] - killed.position[i]).abs();
         eprintln!(
-            "joint {i} killed at {v:.3} rad/s: travelled {travelled:.4} rad (bound {bound:.4})"
+            "joint {i} killed at {v:.3} rad/s: went {excursion:.4} rad at most (bound {bound:.4}), came to \
+             rest {rest:.4} rad from there"
         );
         assert!(
-            travelled <= bound,
-            "joint {i} travelled {travelled:.4} rad after the kill at {v:.3} rad/s (bound {bound:.4})"
+            excursion <= bound,
+            "joint {i} went {excursion:.4} rad after the kill at {v:.3} rad/s (bound {bound:.4})"
+        );
+        assert!(
+            rest <= v.abs() * 0.05 + 0.01,
+            "joint {i} came to rest {rest:.4} rad away, not at the last target"
         );
     }
     assert!(
