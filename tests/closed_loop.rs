@@ -320,7 +320,7 @@ fn killing_the_simulator_ends_the_evaluation_at_once_naming_it() {
     let (out, stderr) = (tmp.path().join("eval"), tmp.path().join("stderr"));
     let file = std::fs::File::create(&stderr).unwrap();
     let eval = common::eval_rolling_to(&out, "3", &[], file.into());
-    common::kill_the_simulator_mid_rollout(eval, &stderr, Duration::from_secs(10));
+    common::kill_the_simulator_mid_rollout(eval, &out, &stderr, Duration::from_secs(10));
 }
 
 #[test]

@@ -149,7 +149,7 @@ fn killing_the_simulator_on_the_wall_clock_ends_the_evaluation_at_once_naming_it
     let file = std::fs::File::create(&stderr).unwrap();
     let extra = ["--clock", "real", "--n-action-steps", "14"];
     let eval = common::eval_rolling_to(&out, "3", &extra, file.into());
-    common::kill_the_simulator_mid_rollout(eval, &stderr, Duration::from_secs(10));
+    common::kill_the_simulator_mid_rollout(eval, &out, &stderr, Duration::from_secs(10));
 }
 
 /// Whether this machine lets the test make network namespaces (root and iproute2).

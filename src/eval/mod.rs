@@ -1,5 +1,7 @@
 //! `stack eval`: success rate and latency of a checkpoint with one sampler over a seed sequence, each
-//! rollout recorded to rerun. The last output line is one JSON object (`EvalSummary`).
+//! rollout recorded to rerun. The last output line is one JSON object (`EvalSummary`); each episode's result
+//! is also appended to `OUT/episodes.jsonl` as it finishes, so an evaluation that ends early (a process
+//! lost, a signal, a power cut) keeps what it measured.
 
 mod args;
 mod in_process;
@@ -42,11 +44,14 @@ pub fn run(args: &EvalArgs, bar: &indicatif::ProgressBar) -> Result<EvalSummary>
         .with_context(|| format!("creating {}", args.out.display()))?;
     bar.set_length(args.scenes.episodes);
     let mut results = Vec::new();
-    let note = |results: &mut Vec<EpisodeResult>, result: EpisodeResult| {
+    let mut journal = EpisodeJournal::create(&args.out)?;
+    let mut note = |results: &mut Vec<EpisodeResult>, result: EpisodeResult| -> Result<()> {
+        journal.append(&result)?;
         bar.inc(1);
         results.push(result);
         let ok = results.iter().filter(|r| r.success).count();
         bar.set_message(format!("{ok}/{} succeeded", results.len()));
+        Ok(())
     };
     let mut rollouts: Box<dyn Rollouts> = if args.in_process {
         Box::new(InProcess::new(args, &ckpt, dtype, &device)?)
@@ -62,8 +67,18 @@ pub fn run(args: &EvalArgs, bar: &indicatif::ProgressBar) -> Result<EvalSummary>
         {
             break;
         }
-        let result = rollouts.episode(args, args.scenes.seed + k)?;
-        note(&mut results, result);
+        let result = rollouts
+            .episode(args, args.scenes.seed + k)
+            .with_context(|| {
+                format!(
+                    "scene {} of {}; the {} finished before it are in {}",
+                    k + 1,
+                    args.scenes.episodes,
+                    results.len(),
+                    args.out.join(EPISODES_FILE).display()
+                )
+            })?;
+        note(&mut results, result)?;
     }
     let measured = rollouts.finish();
     let latencies = measured.latencies_ms;
@@ -89,4 +104,31 @@ pub fn run(args: &EvalArgs, bar: &indicatif::ProgressBar) -> Result<EvalSummary>
         results,
         seconds: start.elapsed().as_secs_f64(),
     })
+}
+
+/// Where each finished episode's result goes, one JSON line each.
+pub const EPISODES_FILE: &str = "episodes.jsonl";
+
+/// `OUT/episodes.jsonl`, started afresh by each evaluation into OUT (as its recordings are replaced), each
+/// line flushed as its episode finishes.
+struct EpisodeJournal {
+    path: std::path::PathBuf,
+    file: std::fs::File,
+}
+
+impl EpisodeJournal {
+    fn create(out: &std::path::Path) -> Result<Self> {
+        let path = out.join(EPISODES_FILE);
+        let file =
+            std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+        Ok(Self { path, file })
+    }
+
+    fn append(&mut self, result: &EpisodeResult) -> Result<()> {
+        use std::io::Write;
+        let line = serde_json::to_string(result)?;
+        writeln!(self.file, "{line}")
+            .and_then(|()| self.file.sync_data())
+            .with_context(|| format!("writing {}", self.path.display()))
+    }
 }

@@ -385,11 +385,35 @@ pub fn eval_rolling_to(
     eval
 }
 
-/// Kills (SIGKILL) the simulator, the robot and its router, of a `stack eval` started by
-/// [`eval_rolling_to`] with its standard error in `stderr`, mid-rollout: asserts that the evaluation ends
-/// within `within` with an error that names the simulator, and that none of its processes is left.
-pub fn kill_the_simulator_mid_rollout(mut eval: Proc, stderr: &std::path::Path, within: Duration) {
+/// Kills (SIGKILL) the simulator, the robot and its router, of a `stack eval` into `out` started by
+/// [`eval_rolling_to`] with its standard error in `stderr`, in its second episode: asserts that the
+/// evaluation ends within `within` with an error that names the simulator and where the finished episode's
+/// result is, that `out/episodes.jsonl` holds it, and that none of its processes is left.
+pub fn kill_the_simulator_mid_rollout(
+    mut eval: Proc,
+    out: &std::path::Path,
+    stderr: &std::path::Path,
+    within: Duration,
+) {
     let pid = eval.child().id();
+    let journal = out.join("episodes.jsonl");
+    let finished = || {
+        std::fs::read_to_string(&journal)
+            .map(|text| text.lines().count())
+            .unwrap_or(0)
+    };
+    let deadline = std::time::Instant::now() + Duration::from_secs(120);
+    while finished() < 1 {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the first episode never finished"
+        );
+        assert!(
+            eval.child().try_wait().unwrap().is_none(),
+            "eval ended early"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
     std::thread::sleep(Duration::from_millis(300));
     let processes: Vec<u32> = children(pid).into_iter().map(|(p, _)| p).collect();
     let sims = children_named(pid, "sim");
@@ -405,6 +429,20 @@ pub fn kill_the_simulator_mid_rollout(mut eval: Proc, stderr: &std::path::Path, 
     assert!(
         said.contains("sim exited") || said.contains("simulator (the robot's router) is gone"),
         "the error names the simulator: {said}"
+    );
+    assert!(
+        said.contains("the 1 finished before it are in"),
+        "the error says where the finished episode is: {said}"
+    );
+    let text = std::fs::read_to_string(&journal).unwrap();
+    let kept: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("a JSON line per episode"))
+        .collect();
+    assert_eq!(kept.len(), 1, "{text}");
+    assert!(
+        kept[0]["seed"].is_u64() && kept[0]["steps"].as_u64() > Some(0),
+        "{text}"
     );
     // The launcher's children die with it (PR_SET_PDEATHSIG) or were stopped by it.
     let deadline = std::time::Instant::now() + Duration::from_secs(10);
