@@ -2,8 +2,7 @@
 //! distilled here, then `stack eval` rolling the consistency policy out over the distributed stack (sim,
 //! base, arm, executor and policy server as processes on Zenoh, lock-stepped on simulated time) and in one
 //! process. Chunks arrive and play in order, every rollout is a recording the rerun CLI opens, and the same
-//! seeds give the same rollout. Killing the policy server mid-rollout stops the robot, fails that episode
-//! with the reason, and the next episode runs with a restarted server.
+//! seeds give the same rollout. (A process killed mid-rollout: tests/process_loss.rs.)
 
 mod common;
 
@@ -280,77 +279,6 @@ fn assert_judged(summary: &serde_json::Value) {
     );
     for r in results {
         assert!(r["max_cube_lift_m"].as_f64().unwrap() >= 0.0, "{r}");
-    }
-}
-
-/// Two episodes, process `name` (`what` in the failure) killed in the first: only that episode fails, the
-/// process is started again and the second runs, with chunks.
-fn killing_fails_only_that_episode(name: &str, what: &str) {
-    let tmp = tempfile::tempdir().unwrap();
-    let out = tmp.path().join("eval");
-    let eval = common::eval_rolling(&out, "2", &[]);
-    let summary = common::kill_mid_rollout(eval, name, what);
-    let first = &summary["results"][0];
-    assert!(Path::new(first["recording"].as_str().unwrap()).is_file());
-    let second = &summary["results"][1];
-    assert!(second["failure"].is_null(), "{second}");
-    assert!(second["chunks"].as_u64().unwrap() > 0, "{second}");
-    assert!(
-        out.join(format!("logs/{name}.1.log")).is_file(),
-        "{what} was restarted"
-    );
-}
-
-#[test]
-fn killing_the_policy_server_stops_the_robot_and_fails_only_that_episode() {
-    killing_fails_only_that_episode("policy", "the policy server");
-}
-
-#[test]
-fn killing_the_executor_stops_the_robot_and_fails_only_that_episode() {
-    // The process that plays the chunks dies mid-motion: the daemons' watchdog holds the robot.
-    killing_fails_only_that_episode("executor", "the executor");
-}
-
-#[test]
-fn killing_the_simulator_ends_the_evaluation_at_once_naming_it() {
-    // The robot and its router gone: nothing can go on, and the operator is told which process it was
-    // (not, a minute later, that the recorder did not report).
-    let tmp = tempfile::tempdir().unwrap();
-    let (out, stderr) = (tmp.path().join("eval"), tmp.path().join("stderr"));
-    let file = std::fs::File::create(&stderr).unwrap();
-    let eval = common::eval_rolling_to(&out, "3", &[], file.into());
-    common::kill_the_simulator_mid_rollout(eval, &out, &stderr, Duration::from_secs(10));
-}
-
-#[test]
-fn killing_the_evaluation_stops_every_process_it_started() {
-    let tmp = tempfile::tempdir().unwrap();
-    let out = tmp.path().join("eval");
-    let mut eval = common::eval_rolling(&out, "1", &[]);
-    let pid = eval.child().id();
-    let started = common::children(pid);
-    let names: Vec<&str> = started.iter().map(|(_, n)| n.as_str()).collect();
-    for name in ["sim", "base", "arm", "executor", "policy", "replay"] {
-        assert!(names.contains(&name), "no {name} among {names:?}");
-    }
-    // SIGKILL: the launcher runs no destructor, so only the parent-death signal can stop its children.
-    eval.child().kill().unwrap();
-    eval.child().wait().unwrap();
-    let deadline = std::time::Instant::now() + Duration::from_secs(20);
-    loop {
-        let left: Vec<&(u32, String)> = started
-            .iter()
-            .filter(|(p, _)| common::running(*p))
-            .collect();
-        if left.is_empty() {
-            break;
-        }
-        assert!(
-            std::time::Instant::now() < deadline,
-            "still running 20 s after the launcher was killed: {left:?}"
-        );
-        std::thread::sleep(Duration::from_millis(100));
     }
 }
 
