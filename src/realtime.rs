@@ -204,7 +204,15 @@ impl Rollouts for Session {
                 lost = Some((node, robot_holding(&mut self.base, &mut self.arm)));
                 break self.judge().ok();
             }
-            let judged = self.judge()?;
+            // The simulator may die between the check above and the judge's query: say so, not that it
+            // did not judge.
+            let judged = match self.judge() {
+                Ok(judged) => judged,
+                Err(err) => {
+                    self.processes.check_all_but(&motion_node_names())?;
+                    return Err(err);
+                }
+            };
             if judged.success || judged.timed_out {
                 break Some(judged);
             }

@@ -300,7 +300,14 @@ impl Rollouts for Session {
                     robot_held: op.robot_holding(),
                 };
             }
-            let judged = op.judge()?;
+            // As on the wall clock: a simulator that died since the check above is named, not its silence.
+            let judged = match op.judge() {
+                Ok(judged) => judged,
+                Err(err) => {
+                    self.processes.check_all_but(&motion_node_names())?;
+                    return Err(err);
+                }
+            };
             if judged.success || judged.timed_out {
                 break Ending::Judged(judged);
             }
