@@ -50,7 +50,6 @@ pub fn eval_rolling_to(
             .expect("stack starts"),
     );
     // The first episode's recording is open once its rollout runs.
-    let deadline = std::time::Instant::now() + Duration::from_secs(180);
     let rolling = || {
         std::fs::read_dir(out)
             .map(|d| {
@@ -59,18 +58,34 @@ pub fn eval_rolling_to(
             })
             .unwrap_or(false)
     };
-    while !rolling() {
+    wait_while_running(&mut eval, Duration::from_secs(180), "started", rolling);
+    eval
+}
+
+/// Waits until `done`, failing the test if `eval` ends first or `limit` passes ("the first episode never
+/// `what`").
+fn wait_while_running(eval: &mut Proc, limit: Duration, what: &str, done: impl Fn() -> bool) {
+    let deadline = std::time::Instant::now() + limit;
+    while !done() {
         assert!(
             std::time::Instant::now() < deadline,
-            "the first episode never started"
+            "the first episode never {what}"
         );
         assert!(
             eval.child().try_wait().unwrap().is_none(),
             "eval ended early"
         );
-        std::thread::sleep(Duration::from_millis(50));
+        std::thread::sleep(Duration::from_millis(20));
     }
-    eval
+}
+
+/// Sends SIGKILL to process `pid`.
+fn sigkill(pid: u32) {
+    let killed = Command::new("kill")
+        .args(["-KILL", &pid.to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success(), "kill -KILL {pid}");
 }
 
 /// Kills (SIGKILL) the simulator, the robot and its router, of a `stack eval` into `out` started by
@@ -90,27 +105,14 @@ pub fn kill_the_simulator_mid_rollout(
             .map(|text| text.lines().count())
             .unwrap_or(0)
     };
-    let deadline = std::time::Instant::now() + Duration::from_secs(120);
-    while finished() < 1 {
-        assert!(
-            std::time::Instant::now() < deadline,
-            "the first episode never finished"
-        );
-        assert!(
-            eval.child().try_wait().unwrap().is_none(),
-            "eval ended early"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_while_running(&mut eval, Duration::from_secs(120), "finished", || {
+        finished() >= 1
+    });
     std::thread::sleep(Duration::from_millis(300));
     let processes: Vec<u32> = children(pid).into_iter().map(|(p, _)| p).collect();
     let sims = children_named(pid, "sim");
     assert_eq!(sims.len(), 1, "one simulator: {sims:?}");
-    let killed = Command::new("kill")
-        .args(["-KILL", &sims[0].to_string()])
-        .status()
-        .unwrap();
-    assert!(killed.success());
+    sigkill(sims[0]);
     let status = eval.wait(within);
     let said = std::fs::read_to_string(stderr).unwrap();
     assert!(!status.success(), "{said}");
@@ -157,11 +159,7 @@ pub fn kill_mid_rollout(mut eval: Proc, name: &str, what: &str) -> serde_json::V
     std::thread::sleep(Duration::from_millis(300));
     let victims = children_named(pid, name);
     assert_eq!(victims.len(), 1, "one {name}: {victims:?}");
-    let killed = Command::new("kill")
-        .args(["-KILL", &victims[0].to_string()])
-        .status()
-        .unwrap();
-    assert!(killed.success());
+    sigkill(victims[0]);
     let (ok, summary) = eval.finish(Duration::from_secs(300));
     assert!(ok, "{summary}");
     let first = &summary["results"][0];
