@@ -206,13 +206,10 @@ impl Rollouts for Session {
             }
             // The simulator may die between the check above and the judge's query: say so, not that it
             // did not judge.
-            let judged = match self.judge() {
-                Ok(judged) => judged,
-                Err(err) => {
-                    self.processes.check_all_but(&motion_node_names())?;
-                    return Err(err);
-                }
-            };
+            let judged = self.judge();
+            let judged = self
+                .processes
+                .unless_one_exited(&motion_node_names(), judged)?;
             if judged.success || judged.timed_out {
                 break Some(judged);
             }

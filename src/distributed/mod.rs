@@ -301,13 +301,9 @@ impl Rollouts for Session {
                 };
             }
             // As on the wall clock: a simulator that died since the check above is named, not its silence.
-            let judged = match op.judge() {
-                Ok(judged) => judged,
-                Err(err) => {
-                    self.processes.check_all_but(&motion_node_names())?;
-                    return Err(err);
-                }
-            };
+            let judged = self
+                .processes
+                .unless_one_exited(&motion_node_names(), op.judge())?;
             if judged.success || judged.timed_out {
                 break Ending::Judged(judged);
             }

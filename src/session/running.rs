@@ -77,6 +77,15 @@ impl Running {
         }
     }
 
+    /// `result`, unless it failed and one of the processes not in `tolerated` has exited meanwhile: then
+    /// that (a query to a process that died fails for want of an answer, which is not the reason).
+    pub fn unless_one_exited<T>(&mut self, tolerated: &[&str], result: Result<T>) -> Result<T> {
+        if result.is_err() {
+            self.check_all_but(tolerated)?;
+        }
+        result
+    }
+
     /// The first process that has exited, with how it ended.
     pub fn exited(&mut self) -> Option<(String, std::process::ExitStatus)> {
         self.exited_all_but(&[])
