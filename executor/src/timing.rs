@@ -5,6 +5,7 @@
 //! of the tool positions of consecutive played rows, at chunk switches (within two rows of a chunk's first
 //! row) against within chunks, to see whether switching chunks jolts the arm.
 
+use std::cell::RefCell;
 use std::collections::VecDeque;
 
 use bus::percentiles::Percentiles;
@@ -24,6 +25,9 @@ pub struct PlayTiming {
     /// Per row played with three before it in its episode: |third difference| (mm) and the distance (rows)
     /// to the nearest chunk switch, as far as known so far (updated as later switches come).
     jerk: VecDeque<(f64, usize)>,
+    /// Where a series is copied and sorted for its percentiles: allocated once, so that a status costs no
+    /// allocation (the executor's resident size rose by a megabyte at each status in a soak).
+    scratch: RefCell<Vec<f64>>,
 }
 
 impl Default for PlayTiming {
@@ -33,6 +37,7 @@ impl Default for PlayTiming {
             lateness_s: window(),
             recent: VecDeque::with_capacity(4),
             jerk: window(),
+            scratch: RefCell::new(Vec::with_capacity(WINDOW)),
         }
     }
 }
@@ -89,7 +94,7 @@ impl PlayTiming {
         if self.recent.len() < 4 {
             return;
         }
-        let q: Vec<[f64; 3]> = self.recent.iter().map(|r| r.0).collect();
+        let q: [[f64; 3]; 4] = std::array::from_fn(|i| self.recent[i].0);
         let third: f64 = (0..3)
             .map(|i| (q[3][i] - 3.0 * q[2][i] + 3.0 * q[1][i] - q[0][i]).powi(2))
             .sum::<f64>()
@@ -109,30 +114,39 @@ impl PlayTiming {
     /// Mean |third difference| of the commanded tool path (mm per row^3) at chunk switches and within
     /// chunks, and the peak at switches; None until both have samples.
     pub fn jerk_mm(&self) -> Option<PathJerk> {
-        let (at, within): (Vec<_>, Vec<_>) = self.jerk.iter().partition(|(_, d)| *d <= SWITCH_ROWS);
-        let mean = |v: &[&(f64, usize)]| v.iter().map(|e| e.0).sum::<f64>() / v.len() as f64;
-        (!at.is_empty() && !within.is_empty()).then(|| PathJerk {
-            at_switches: mean(&at),
-            within_chunks: mean(&within),
-            peak_at_switches: at.iter().map(|e| e.0).fold(0.0, f64::max),
+        let (mut at, mut within) = ((0.0, 0usize), (0.0, 0usize));
+        let mut peak_at_switches: f64 = 0.0;
+        for &(jerk, rows_from_switch) in &self.jerk {
+            if rows_from_switch <= SWITCH_ROWS {
+                at = (at.0 + jerk, at.1 + 1);
+                peak_at_switches = peak_at_switches.max(jerk);
+            } else {
+                within = (within.0 + jerk, within.1 + 1);
+            }
+        }
+        (at.1 > 0 && within.1 > 0).then(|| PathJerk {
+            at_switches: at.0 / at.1 as f64,
+            within_chunks: within.0 / within.1 as f64,
+            peak_at_switches,
             rows: self.jerk.len(),
         })
     }
 
     /// Observation-to-action latency (ms) over the chunks played so far.
     pub fn obs_to_action_ms(&self) -> Option<Percentiles> {
-        Percentiles::of(
-            &self
-                .obs_to_action_s
-                .iter()
-                .map(|s| s * 1e3)
-                .collect::<Vec<_>>(),
-        )
+        self.percentiles_ms(&self.obs_to_action_s)
     }
 
     /// Lateness of the played rows behind their due times (ms).
     pub fn lateness_ms(&self) -> Option<Percentiles> {
-        Percentiles::of(&self.lateness_s.iter().map(|s| s * 1e3).collect::<Vec<_>>())
+        self.percentiles_ms(&self.lateness_s)
+    }
+
+    fn percentiles_ms(&self, series_s: &VecDeque<f64>) -> Option<Percentiles> {
+        let mut scratch = self.scratch.borrow_mut();
+        scratch.clear();
+        scratch.extend(series_s.iter().map(|s| s * 1e3));
+        Percentiles::of_sorting(&mut scratch)
     }
 
     /// The status entries (`<series>_<p50|p90|p99|max>_ms`, `<series>_n`); none for an empty series.

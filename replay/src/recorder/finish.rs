@@ -55,13 +55,15 @@ impl Recorder {
         }
     }
 
-    /// Completes the recording; a successful demonstration also goes into the dataset.
-    pub(super) fn finish(
-        &mut self,
-        mut take: Take,
-        success: bool,
-        verdict: &str,
-    ) -> Result<Recorded> {
+    /// Completes the recording; a successful demonstration also goes into the dataset. The episode's
+    /// memory goes back to the kernel afterwards (`memory`).
+    pub(super) fn finish(&mut self, take: Take, success: bool, verdict: &str) -> Result<Recorded> {
+        let recorded = self.write_out(take, success, verdict);
+        super::memory::release_freed_memory();
+        recorded
+    }
+
+    fn write_out(&mut self, mut take: Take, success: bool, verdict: &str) -> Result<Recorded> {
         if let Some((t, images)) = take.pending.take() {
             self.wait_for_states(t);
             self.write_frame(&mut take, t, images)?;

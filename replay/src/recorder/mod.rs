@@ -14,6 +14,7 @@
 //! in progress, marked interrupted, and keeps it out of the dataset.
 
 mod finish;
+mod memory;
 mod pairing;
 
 use std::collections::BTreeMap;
