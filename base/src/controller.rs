@@ -58,6 +58,10 @@ fn reject(code: &'static str, message: impl Into<String>) -> Rejection {
     }
 }
 
+/// How far (m/s, m/s, rad/s) the twist planned toward a pose may lead the measured one before the plan starts
+/// again from the measurement: several times what a base lagging by 0.1 s at full acceleration leads by.
+pub const PLAN_SLACK: [f64; 3] = [0.15, 0.15, 0.5];
+
 /// What the base is asked to do.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Goal {
@@ -217,12 +221,7 @@ impl BaseController {
             }
             (None, Goal::Velocity(body)) => {
                 self.mode = BaseState::MODE_VELOCITY;
-                let (s, c) = self.measured.position[2].sin_cos();
-                let odom = [
-                    c * body[0] - s * body[1],
-                    s * body[0] + c * body[1],
-                    body[2],
-                ];
+                let odom = self.odom_twist(&body);
                 self.otg.step_to_velocity(&odom)
             }
         };
@@ -242,18 +241,42 @@ impl BaseController {
         self.twist_for(&planned)
     }
 
-    /// One period toward a pose target: the braking-curve twist from the measured pose, changed from the
-    /// measured twist by at most one period's acceleration (what the base can follow). The trajectory
-    /// generator is kept on the measured state, so a stop or a velocity command goes on from here.
+    /// One period toward a pose target: the braking-curve velocity from the measured pose, changed by at most
+    /// one period's acceleration from the velocity planned last period. The plan, not the measurement, is the
+    /// start: a real base follows its commands with a lag (motor loops, CAN, the state stream: tens of ms),
+    /// and stepping from the measured twist caps its acceleration at a * dt / lag (0.07 m/s^2 for 0.5 at
+    /// 10 ms and 70 ms: on the Phoenix 6 driver's simulated base, pose targets were overshot by 0.3 m and
+    /// never settled). A plan that has parted from the measurement by more than [`PLAN_SLACK`] (the base
+    /// pushed or blocked) starts again from the measurement. The trajectory generator is kept on the
+    /// measured pose with the planned velocity, so a stop or a velocity command goes on from here.
     fn approach(&mut self, target: &[f64; 3]) -> [f64; 3] {
-        let limits = &self.config.limits;
-        let wanted = approach_twist(&self.measured.position, target, limits);
-        let now = self.body_twist(&self.measured.velocity);
-        self.otg.reset(self.measured);
-        std::array::from_fn(|i| {
+        let limits = self.config.limits;
+        // In odom, as tidybot2 plans its base (x, y, theta): a base turning while it drives keeps its course
+        // without accelerating, while the same twist in the base frame turns with it.
+        let wanted = self.odom_twist(&approach_twist(&self.measured.position, target, &limits));
+        let (planned, measured) = (self.otg.state().velocity, self.measured.velocity);
+        let parted = (0..3).any(|i| (planned[i] - measured[i]).abs() > PLAN_SLACK[i]);
+        let from = if parted { measured } else { planned };
+        let odom: [f64; 3] = std::array::from_fn(|i| {
             let dv = limits.acceleration[i] * self.config.dt;
-            now[i] + (wanted[i] - now[i]).clamp(-dv, dv)
-        })
+            from[i] + (wanted[i] - from[i]).clamp(-dv, dv)
+        });
+        self.otg.reset(MotionState {
+            position: self.measured.position,
+            velocity: odom,
+            acceleration: [0.0; 3],
+        });
+        self.body_twist(&odom)
+    }
+
+    /// A body-frame twist in odom at the measured heading.
+    fn odom_twist(&self, body: &[f64; 3]) -> [f64; 3] {
+        let (s, c) = self.measured.position[2].sin_cos();
+        [
+            c * body[0] - s * body[1],
+            s * body[0] + c * body[1],
+            body[2],
+        ]
     }
 
     /// The planned odom velocity in the base frame, within the velocity limits.
@@ -278,6 +301,74 @@ impl BaseController {
         match self.goal {
             Goal::Pose(t) => t,
             _ => self.measured.position,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bus::Time;
+
+    /// A base that follows its body-twist commands a period late and through a first-order lag of `lag_s`
+    /// (motor loops and CAN, as the Phoenix 6 driver's simulated base does), from rest at the origin; the
+    /// controller drives it to `goal`. Returns (seconds until at rest within 1 cm and 0.01 rad, the largest
+    /// overshoot past the goal along x).
+    fn settle_with_lag(goal: [f64; 3], lag_s: f64) -> (Option<f64>, f64) {
+        let config = BaseConfig::default();
+        let dt = config.dt;
+        let mut controller = BaseController::new(config);
+        let (mut pose, mut velocity, mut pending) = ([0.0; 3], [0.0f64; 3], [0.0; 3]);
+        let mut overshoot: f64 = 0.0;
+        let mut settled = None;
+        for step in 0..1000 {
+            controller.observe(&BaseFeedback {
+                stamp: Time::default(),
+                pose,
+                velocity,
+            });
+            if step == 0 {
+                controller.set_goal(Goal::Pose(goal));
+            }
+            let body = std::mem::replace(&mut pending, controller.step(None));
+            let (s, c) = pose[2].sin_cos();
+            let odom = [
+                c * body[0] - s * body[1],
+                s * body[0] + c * body[1],
+                body[2],
+            ];
+            for i in 0..3 {
+                velocity[i] += (odom[i] - velocity[i]) * (dt / lag_s).min(1.0);
+                pose[i] += velocity[i] * dt;
+            }
+            overshoot = overshoot.max(pose[0] - goal[0]);
+            let near = (0..3).all(|i| (pose[i] - goal[i]).abs() < 0.01);
+            let still = velocity.iter().all(|v| v.abs() < 0.01);
+            match (near && still, settled) {
+                (true, None) => settled = Some(step as f64 * dt),
+                (false, Some(_)) => settled = None,
+                _ => {}
+            }
+        }
+        (settled, overshoot)
+    }
+
+    #[test]
+    fn a_pose_is_reached_and_held_by_a_base_that_lags_its_commands() {
+        for lag_s in [0.01, 0.07, 0.12] {
+            let (settled, overshoot) = settle_with_lag([0.5, -0.3, 0.8], lag_s);
+            // From rest, 0.5 m at 0.5 m/s^2 takes 2 s at best. Stepping from the measured twist (before
+            // session 29) took 6.7 s with a 10 ms lag and never settled with 70 ms; turning in the base frame
+            // overshot by 5 cm.
+            let settled = settled.unwrap_or_else(|| panic!("never settled with a {lag_s} s lag"));
+            assert!(
+                settled < 3.5,
+                "settled after {settled} s with a {lag_s} s lag"
+            );
+            assert!(
+                overshoot < 0.04,
+                "overshot by {overshoot} m with a {lag_s} s lag"
+            );
         }
     }
 }

@@ -21,6 +21,7 @@ pub mod delay_proxy;
 pub mod episode;
 mod error;
 pub mod files;
+pub mod hub;
 pub mod keys;
 pub mod layout;
 pub mod liveliness;

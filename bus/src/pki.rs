@@ -53,8 +53,12 @@ pub enum Role {
 /// The identities of the stack's own processes as one machine runs them all (`stack pki init`, and the
 /// default PKI a process makes on first use): the robot's processes, the operators of `stack eval` and of a
 /// teleop station, the policy server, replay, a viewer (a laptop watching), and the bus tools.
-pub const LOCAL_IDENTITIES: [(&str, Role); 17] = [
+pub const LOCAL_IDENTITIES: [(&str, Role); 19] = [
+    // The robot's router on hardware (`bus router`): its own messages pass no access control of its own.
+    ("router", Role::Viewer),
     ("sim", Role::Driver),
+    // The base's Phoenix 6 driver (`base/phoenix6/`), in the simulator's place on a TidyBot++ base.
+    ("base_driver", Role::Driver),
     ("camera_base", Role::Driver),
     ("camera_wrist", Role::Driver),
     ("base", Role::Daemon),

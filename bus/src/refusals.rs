@@ -126,7 +126,7 @@ impl Refusals {
 }
 
 /// `name{labels} value [timestamp]` -> (name, labels, value); a sample without labels has none.
-fn split_sample(line: &str) -> Option<(&str, &str, &str)> {
+pub(crate) fn split_sample(line: &str) -> Option<(&str, &str, &str)> {
     let (name, rest) = match line.find('{') {
         Some(open) => {
             let close = line.rfind('}')?;
@@ -143,7 +143,7 @@ fn split_sample(line: &str) -> Option<(&str, &str, &str)> {
 }
 
 /// `a="x",b="y \"quoted\""` -> {a: x, b: y "quoted"}.
-fn parse_labels(labels: &str) -> BTreeMap<String, String> {
+pub(crate) fn parse_labels(labels: &str) -> BTreeMap<String, String> {
     let mut parsed = BTreeMap::new();
     let mut rest = labels;
     while let Some(eq) = rest.find("=\"") {
@@ -176,9 +176,18 @@ fn parse_labels(labels: &str) -> BTreeMap<String, String> {
 
 /// Asks the router's own admin space for its drop counts (including sessions that have ended).
 pub fn read(session: &zenoh::Session) -> Result<Refusals, BusError> {
+    Ok(Refusals::parse(&read_metrics(session, true)?))
+}
+
+/// The router's metrics (OpenMetrics text) from its own admin space, per transport; with `disconnected`,
+/// also those of sessions that have ended.
+pub(crate) fn read_metrics(
+    session: &zenoh::Session,
+    disconnected: bool,
+) -> Result<String, BusError> {
     let key = format!("@/{}/router/metrics", session.info().zid().wait());
     let selector = format!(
-        "{key}?compression=false;descriptors=false;disconnected=true;per_link=false;per_key=false"
+        "{key}?compression=false;descriptors=false;disconnected={disconnected};per_link=false;per_key=false"
     );
     let replies = session
         .get(selector)
@@ -200,7 +209,7 @@ pub fn read(session: &zenoh::Session) -> Result<Refusals, BusError> {
             key: key.clone(),
             reason: e.to_string(),
         })?;
-    Ok(Refusals::parse(&text))
+    Ok(text.into_owned())
 }
 
 /// A router's reporter: while held, publishes the refusals on `<robot>/status/<node>` whenever their

@@ -37,7 +37,14 @@ impl Default for PlayTiming {
             lateness_s: window(),
             recent: VecDeque::with_capacity(4),
             jerk: window(),
-            scratch: RefCell::new(Vec::with_capacity(WINDOW)),
+            scratch: RefCell::new({
+                // Written now, as the windows are: pages reserved but never touched (or zeroed by the
+                // kernel, as `vec![0.0; n]` is) would become resident only as the series fill.
+                let mut scratch = Vec::with_capacity(WINDOW);
+                scratch.resize(WINDOW, 0.0);
+                scratch.clear();
+                scratch
+            }),
         }
     }
 }

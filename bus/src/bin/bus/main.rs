@@ -1,9 +1,10 @@
 //! `bus`: tools for the bus itself, as separate processes: a sequenced sender and receiver (the
 //! cross-process soak test), an echo node and the round-trip latency benchmark it serves, and a delay proxy
-//! that makes a slow link where the kernel has no netem.
+//! that makes a slow link where the kernel has no netem; and the robot's router on hardware.
 
 mod bench;
 mod echo;
+mod router;
 mod soak;
 
 use anyhow::Result;
@@ -33,6 +34,9 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Relay TCP with a one-way delay and jitter each way (a slow link where the kernel has no netem).
     DelayProxy(bus::delay_proxy::DelayProxyArgs),
+    /// The robot's router on hardware (where no simulator is the hub): mutual TLS and the access control of
+    /// the robot's PKI; reports the connected identities on <robot>/status/router.
+    Router(router::RouterArgs),
 }
 
 fn main() -> Result<()> {
@@ -43,6 +47,7 @@ fn main() -> Result<()> {
         Command::Echo(a) => echo::echo(a),
         Command::Bench(a) => bench::run(a),
         Command::DelayProxy(a) => bus::delay_proxy::serve(&a),
+        Command::Router(a) => router::serve(a),
     }
 }
 
@@ -64,5 +69,14 @@ mod tests {
                 .map(|(_, r)| *r);
             assert_eq!(role, Some(Role::Viewer), "{name}");
         }
+    }
+
+    #[test]
+    fn the_router_has_an_identity_that_may_drive_nothing() {
+        let role = LOCAL_IDENTITIES
+            .iter()
+            .find(|(n, _)| *n == crate::router::ROUTER_NODE)
+            .map(|(_, r)| *r);
+        assert_eq!(role, Some(Role::Viewer));
     }
 }
