@@ -44,7 +44,9 @@ stop() {
 }
 trap stop EXIT
 
-echo "t_s,pid,process,rss_kb,threads" >"$out/rss.csv"
+# rss_anon_kb: anonymous memory alone (heap and mappings), where a leak shows; VmRSS also counts the
+# binaries' code pages, which become resident as code paths first run.
+echo "t_s,pid,process,rss_kb,threads,rss_anon_kb" >"$out/rss.csv"
 echo "file,bytes,finished_s" >"$out/rrd.csv"
 start=$(date +%s)
 # One line of rrd.csv: the file, its size and when it was finished (its mtime, s after the start).
@@ -57,8 +59,9 @@ while kill -0 "$eval_pid" 2>/dev/null; do
   for pid in "$eval_pid" $(pgrep -P "$eval_pid" || true); do
     rss=$(awk '/^VmRSS/ {print $2}' "/proc/$pid/status" 2>/dev/null || true)
     threads=$(awk '/^Threads/ {print $2}' "/proc/$pid/status" 2>/dev/null || true)
+    anon=$(awk '/^RssAnon/ {print $2}' "/proc/$pid/status" 2>/dev/null || true)
     name=$(cat "/proc/$pid/comm" 2>/dev/null || true)
-    [ -n "$rss" ] && echo "$now,$pid,$name,$rss,$threads" >>"$out/rss.csv"
+    [ -n "$rss" ] && echo "$now,$pid,$name,$rss,$threads,$anon" >>"$out/rss.csv"
   done
   # Recordings untouched for 10 s are finished: noted, then removed (the first five kept).
   while IFS= read -r -d '' rrd; do

@@ -3,8 +3,9 @@
 usage: python3 scripts/soak_report.py OUT
 
 - RSS per process of the stack: at the end of the warm-up (the first tenth of the run) and at the end, and
-  the growth in MB per hour, a least-squares slope over the samples after the warm-up; each process's thread
-  count at the same two points.
+  the growth in MB per hour, a least-squares slope over the samples after the warm-up; the same slope of its
+  anonymous memory alone (RssAnon, where a leak shows: VmRSS also counts the binary's code pages, which
+  become resident as code paths first run); each process's thread count at the same two points.
 - .rrd bytes per recorded step: each recording's size over its episode's steps (stack eval's summary), the
   first tenth of the episodes against the last, and the slope of bytes per step against episode length
   (zero when a file grows linearly with its episode).
@@ -43,12 +44,15 @@ def mean(values):
 def rss_table(out, duration_s):
     by_process = defaultdict(list)
     threads = defaultdict(list)
+    anon = defaultdict(list)
     with open(out / "rss.csv") as f:
         for row in csv.DictReader(f):
             key = (row["process"], row["pid"])
             by_process[key].append((float(row["t_s"]), float(row["rss_kb"]) / 1024))
             if row.get("threads"):
                 threads[key].append((float(row["t_s"]), int(row["threads"])))
+            if row.get("rss_anon_kb"):
+                anon[key].append((float(row["t_s"]), float(row["rss_anon_kb"]) / 1024))
     warm = duration_s / 10
     rows = []
     for (name, pid), samples in sorted(by_process.items()):
@@ -63,6 +67,9 @@ def rss_table(out, duration_s):
             "growth_mb_per_h": round(slope(after) * 3600, 2),
             "samples": len(after),
         })
+        anon_after = [(t, mb) for t, mb in anon[(name, pid)] if t >= warm]
+        if len(anon_after) >= 2:
+            rows[-1]["anon_growth_mb_per_h"] = round(slope(anon_after) * 3600, 2)
         # Threads (sampled since the soak counted them): a leaked thread per episode shows here first.
         counted = [(t, n) for t, n in threads[(name, pid)] if t >= warm]
         if counted:
@@ -129,10 +136,12 @@ def main(out):
         f"Soak of {report['hours']} h: {summary['episodes']} lock-stepped episodes "
         f"({summary['successes']} succeeded), {len(recs)} recordings measured.",
         "",
-        "| process | RSS after warm-up (MB) | RSS at the end (MB) | growth (MB/h) | threads after warm-up / at the end |",
-        "|---|---:|---:|---:|---:|",
+        "| process | RSS after warm-up (MB) | RSS at the end (MB) | growth (MB/h) | anonymous memory's growth (MB/h) "
+        "| threads after warm-up / at the end |",
+        "|---|---:|---:|---:|---:|---:|",
     ]
     lines += [f"| {r['process']} | {r['rss_after_warmup_mb']} | {r['rss_end_mb']} | {r['growth_mb_per_h']} | "
+              f"{r.get('anon_growth_mb_per_h', '?')} | "
               f"{r.get('threads_after_warmup', '?')} / {r.get('threads_end', '?')} |"
               for r in rss]
     rrd = report["rrd"]

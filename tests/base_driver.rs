@@ -313,4 +313,22 @@ fn in_ros_2_mode_the_driver_meets_the_daemon_on_rmw_zenoh_s_keys_and_graph() {
             && t.contains("%tidybot%hw%base%state/tidybot_msgs::msg::dds_::BaseState_/RIHS01_")),
         "no publisher token of the driver's state in {driver_tokens:?}"
     );
+    // Stopped as a user stops it, so it removes its simulated devices' directory.
+    let mut robot = robot;
+    unsafe { libc::kill(robot.driver.child().id() as i32, libc::SIGTERM) };
+    assert!(robot.driver.wait(Duration::from_secs(10)).success());
+}
+
+#[test]
+fn the_driver_s_control_loop_handles_lost_readings_and_bad_commands() {
+    // What Phoenix 6's simulation cannot produce (its devices report whatever they are fed), against
+    // stand-ins for the CAN devices: base/phoenix6/test_control_loop.py.
+    let out = std::process::Command::new(replay::verify::default_python())
+        .args(["-m", "unittest", "-v", "base/phoenix6/test_control_loop.py"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("python runs");
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{said}");
+    assert!(said.contains("Ran 2 tests"), "{said}");
 }

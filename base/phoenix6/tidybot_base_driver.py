@@ -20,12 +20,15 @@ Prints one JSON line when it stops (SIGINT, SIGTERM or --seconds): counts, and i
 """
 
 import argparse
+import atexit
 import json
 import math
 import os
 import pathlib
+import shutil
 import signal
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -47,7 +50,8 @@ def parse_args(argv):
     ap.add_argument("--robot", default="tidybot")
     ap.add_argument("--ros2", action="store_true", help="rmw_zenoh's keys and graph, as the stack's --ros2")
     ap.add_argument("--ros-domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "0")))
-    ap.add_argument("--canbus", default="", help="Phoenix 6 CAN bus name ('' is the default bus)")
+    ap.add_argument("--canbus", default="",
+                    help="Phoenix 6 CAN bus: a SocketCAN interface (can0), a CANivore's name, '' for the default")
     ap.add_argument("--control-hz", type=float, default=250.0)
     ap.add_argument("--state-hz", type=float, default=100.0, help="the base daemon's control rate")
     ap.add_argument("--watchdog-s", type=float, default=0.25)
@@ -74,6 +78,7 @@ class Casters:
         from phoenix6 import configs, controls, hardware
 
         self._phoenix6 = phoenix6
+        canbus = phoenix6.CANBus(canbus)
         self.steer_motors = [hardware.TalonFX(2 * k - 1, canbus) for k in range(1, casters.CASTERS + 1)]
         self.drive_motors = [hardware.TalonFX(2 * k, canbus) for k in range(1, casters.CASTERS + 1)]
         self.encoders = [hardware.CANcoder(k, canbus) for k in range(1, casters.CASTERS + 1)]
@@ -106,11 +111,14 @@ class Casters:
             raise RuntimeError(f"setting the status rates: {code}")
 
     def read(self):
-        """Steer angles, steer rates and wheel rates (rad, rad/s) of the four casters."""
-        self._phoenix6.BaseStatusSignal.refresh_all(self._signals)
+        """Steer angles, steer rates and wheel rates (rad, rad/s) of the four casters; None when Phoenix
+        says the readings did not arrive fresh (CAN down, a device unpowered) or one is not a number."""
+        code = self._phoenix6.BaseStatusSignal.refresh_all(self._signals)
         steer = TWO_PI * np.array([s.value for s in self._steer_angle])
         steer_motor = TWO_PI * np.array([s.value for s in self._steer_velocity])
         drive_motor = TWO_PI * np.array([s.value for s in self._drive_velocity])
+        if not code.is_ok() or not np.all(np.isfinite(np.concatenate([steer, steer_motor, drive_motor]))):
+            return None
         steer_rate, wheel_rate = casters.joints_of_motors(steer_motor, drive_motor)
         return steer, steer_rate, wheel_rate
 
@@ -167,6 +175,13 @@ def main(argv):
     args = parse_args(argv)
     # Phoenix reads its target when it loads.
     os.environ["CTR_TARGET"] = "Simulation" if args.sim else "Hardware"
+    if args.sim:
+        # Simulated devices persist their state in ./ctre_sim: each run starts from new devices in a
+        # directory of its own, removed at the end, not wherever the driver was started.
+        args.pki = args.pki.resolve()
+        sim_dir = tempfile.mkdtemp(prefix="tidybot-phoenix-sim-")
+        atexit.register(shutil.rmtree, sim_dir, True)
+        os.chdir(sim_dir)
     import phoenix6
     from phoenix6 import unmanaged
 
@@ -193,74 +208,111 @@ def main(argv):
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stopping.append(True))
 
-    command = CommandFilter(args.max_velocity, args.max_accel, args.watchdog_s, BaseCommand.MODE_VELOCITY)
-    pose = np.zeros(3)
-    counts = {"loops": 0, "states": 0, "overruns": 0, "caster_flips": 0}
-    max_period_s = 0.0
-    period, state_period = 1.0 / args.control_hz, 1.0 / args.state_hz
-    start = last = time.monotonic()
-    next_state = next_status = start
+    loop = ControlLoop(args, base, plant, commands, state_pub, status_pub, store, BaseState, BaseCommand)
+    period = 1.0 / args.control_hz
+    start = time.monotonic()
     while not stopping and not (args.seconds > 0 and time.monotonic() - start >= args.seconds):
         now = time.monotonic()
-        dt = now - last
-        last = now
-        if counts["loops"]:
-            max_period_s = max(max_period_s, dt)
-            counts["overruns"] += dt > 2.0 * period
-        if plant is not None:
-            plant.step(dt)
-        steer, steer_rate, wheel_rate = base.read()
-        read_ns = time.time_ns()
-        twist = casters.twist_of(steer, steer_rate, wheel_rate)
-        pose = casters.integrate_pose(pose, twist, dt)
-        wanted = command.update(commands.newest(), now, dt)
-        if np.max(np.abs(steer_rate)) > FLIP_RATE:
-            counts["caster_flips"] += 1
-            wanted = command.twist = twist.copy()  # no faster until the caster has come round
-        if command.engaged:
-            base.drive(steer, wanted)
-        else:
-            base.neutral()
-        if now >= next_state:
-            next_state += state_period
-            newest = commands.newest()
-            age = now - newest[1] if newest else 1e9
-            state_pub.put(BaseState(
-                header=bus_link.stamp(store, read_ns, "odom"),
-                pose=pose.astype(np.float64),
-                velocity=casters.world_velocity(pose, twist).astype(np.float64),
-                target=pose.astype(np.float64),
-                command_age_s=float(min(age, 1e9)),
-                mode=BaseState.MODE_VELOCITY if age <= args.watchdog_s else BaseState.MODE_IDLE,
-            ))
-            counts["states"] += 1
-        if now >= next_status:
-            next_status += STATUS_EVERY_S
-            status_pub.put(bus_link.status(store, args.identity, 0, "base_driver_counts", "counts since start",
-                                           summary_of(counts, command, commands, max_period_s, pose, plant)))
-        counts["loops"] += 1
+        loop.step(now)
         time.sleep(max(0.0, period - (time.monotonic() - now)))
     base.neutral()
     alive.undeclare()
     names.undeclare()
     session.close()
-    print(json.dumps(summary_of(counts, command, commands, max_period_s, pose, plant)), flush=True)
+    print(json.dumps(loop.summary()), flush=True)
     return 0
 
 
-def summary_of(counts, command, commands, max_period_s, pose, plant):
-    summary = dict(counts)
-    summary.update({
-        "commands": commands.received,
-        "malformed_commands": commands.malformed,
-        "refused_commands": command.refused,
-        "watchdog_stops": command.watchdog_stops,
-        "max_period_ms": round(1e3 * max_period_s, 3),
-        "odometry": [round(float(v), 5) for v in pose],
-    })
-    if plant is not None:
-        summary["true_pose"] = [round(float(v), 5) for v in plant.pose]
-    return summary
+class ControlLoop:
+    """One period at a time: read the casters, integrate odometry, drive the filtered command, report."""
+
+    def __init__(self, args, base, plant, commands, state_pub, status_pub, store, BaseState, BaseCommand):
+        self.args, self.base, self.plant, self.commands = args, base, plant, commands
+        self.state_pub, self.status_pub, self.store, self.BaseState = state_pub, status_pub, store, BaseState
+        self.command = CommandFilter(args.max_velocity, args.max_accel, args.watchdog_s, BaseCommand.MODE_VELOCITY)
+        self.pose = np.zeros(3)
+        self.counts = {"loops": 0, "states": 0, "overruns": 0, "caster_flips": 0, "bad_readings": 0,
+                       "readings_lost": 0}
+        self.max_period_s = 0.0
+        self.lost_since = None
+        self.last = self.next_state = self.next_status = time.monotonic()
+
+    def step(self, now: float):
+        dt, self.last = now - self.last, now
+        if self.counts["loops"]:
+            self.max_period_s = max(self.max_period_s, dt)
+            self.counts["overruns"] += dt > 2.0 / self.args.control_hz
+        self.counts["loops"] += 1
+        if self.plant is not None:
+            self.plant.step(dt)
+        readings = self.base.read()
+        read_ns = time.time_ns()
+        wanted = self.command.update(self.commands.newest(), now, dt)
+        if readings is None:
+            self._without_readings(now)
+        else:
+            self.lost_since = None
+            steer, steer_rate, wheel_rate = readings
+            twist = casters.twist_of(steer, steer_rate, wheel_rate)
+            self.pose = casters.integrate_pose(self.pose, twist, dt)
+            if np.max(np.abs(steer_rate)) > FLIP_RATE:
+                self.counts["caster_flips"] += 1
+                wanted = self.command.twist = twist.copy()  # no faster until the caster has come round
+            if self.command.engaged:
+                self.base.drive(steer, wanted)
+            else:
+                self.base.neutral()
+            if now >= self.next_state:
+                self.next_state = max(self.next_state + 1.0 / self.args.state_hz, now)
+                self._publish_state(now, read_ns, twist)
+        if now >= self.next_status:
+            self.next_status += STATUS_EVERY_S
+            self.status_pub.put(bus_link.status(self.store, self.args.identity, 0, "base_driver_counts",
+                                                "counts since start", self.summary()))
+
+    def _without_readings(self, now: float):
+        """Nothing to steer by or to report: no new setpoints; after a watchdog's time the motors go neutral
+        (said once per spell, as an error); the daemon sees the state stream stop."""
+        self.counts["bad_readings"] += 1
+        if self.lost_since is None:
+            self.lost_since, self.lost_reported = now, False
+        if now - self.lost_since > self.args.watchdog_s:
+            self.base.neutral()
+            if not self.lost_reported:
+                self.lost_reported = True
+                self.counts["readings_lost"] += 1
+                self.status_pub.put(bus_link.status(
+                    self.store, self.args.identity, 2, "readings_lost",
+                    "no fresh readings from the casters' devices: motors neutral",
+                    {"seconds": round(now - self.lost_since, 3)}))
+
+    def _publish_state(self, now: float, read_ns: int, twist: np.ndarray):
+        newest = self.commands.newest()
+        age = now - newest[1] if newest else 1e9
+        fresh = age <= self.args.watchdog_s
+        self.state_pub.put(self.BaseState(
+            header=bus_link.stamp(self.store, read_ns, "odom"),
+            pose=self.pose.astype(np.float64),
+            velocity=casters.world_velocity(self.pose, twist).astype(np.float64),
+            target=self.pose.astype(np.float64),
+            command_age_s=float(min(age, 1e9)),
+            mode=self.BaseState.MODE_VELOCITY if fresh else self.BaseState.MODE_IDLE,
+        ))
+        self.counts["states"] += 1
+
+    def summary(self):
+        summary = dict(self.counts)
+        summary.update({
+            "commands": self.commands.received,
+            "malformed_commands": self.commands.malformed,
+            "refused_commands": self.command.refused,
+            "watchdog_stops": self.command.watchdog_stops,
+            "max_period_ms": round(1e3 * self.max_period_s, 3),
+            "odometry": [round(float(v), 5) for v in self.pose],
+        })
+        if self.plant is not None:
+            summary["true_pose"] = [round(float(v), 5) for v in self.plant.pose]
+        return summary
 
 
 if __name__ == "__main__":

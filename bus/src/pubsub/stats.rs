@@ -37,7 +37,20 @@ pub(crate) struct StreamStats {
     unsequenced: AtomicU64,
     dropped: AtomicU64,
     bad_attachments: AtomicU64,
-    last_seq: Mutex<HashMap<[u8; 16], u64>>,
+    last_seq: Mutex<Sequences>,
+}
+
+/// How many publishers' sequences a subscriber follows at once. The publisher id is whatever a sample's
+/// attachment says, so a peer allowed to publish on the key could otherwise grow the table without end by
+/// sending each sample under a new id; past this many, the publisher heard from longest ago is forgotten
+/// (its next sample starts a new baseline).
+pub(crate) const MAX_PUBLISHERS: usize = 256;
+
+/// Per publisher id: the last sequence number and when (in samples received) it was last heard from.
+#[derive(Default)]
+struct Sequences {
+    last: HashMap<[u8; 16], (u64, u64)>,
+    heard: u64,
 }
 
 fn bump(counter: &AtomicU64, n: u64) {
@@ -64,17 +77,38 @@ impl StreamStats {
     /// Records sequence number `seq` from publisher `source`. The first sample seen from a publisher sets its
     /// baseline (a late joiner has lost nothing).
     pub fn sequence(&self, source: [u8; 16], seq: u64) {
-        let mut last = self.last_seq.lock().unwrap_or_else(|p| p.into_inner());
-        match last.get(&source).copied() {
+        let mut sequences = self.last_seq.lock().unwrap_or_else(|p| p.into_inner());
+        sequences.heard += 1;
+        let heard = sequences.heard;
+        match sequences.last.get(&source).copied() {
             None => {
-                last.insert(source, seq);
+                if sequences.last.len() >= MAX_PUBLISHERS {
+                    // A linear scan, only when a new id arrives at a full table: bounded work per sample.
+                    let oldest = sequences
+                        .last
+                        .iter()
+                        .min_by_key(|(_, (_, at))| *at)
+                        .map(|(id, _)| *id);
+                    if let Some(oldest) = oldest {
+                        sequences.last.remove(&oldest);
+                    }
+                }
+                sequences.last.insert(source, (seq, heard));
             }
-            Some(prev) if seq > prev => {
+            Some((prev, _)) if seq > prev => {
                 bump(&self.lost, seq - prev - 1);
-                last.insert(source, seq);
+                sequences.last.insert(source, (seq, heard));
             }
-            Some(_) => bump(&self.reordered, 1),
+            Some((prev, _)) => {
+                bump(&self.reordered, 1);
+                sequences.last.insert(source, (prev, heard));
+            }
         }
+    }
+
+    #[cfg(test)]
+    fn publishers_followed(&self) -> usize {
+        self.last_seq.lock().unwrap().last.len()
     }
 
     pub fn snapshot(&self) -> StatsSnapshot {
@@ -139,6 +173,25 @@ mod tests {
         let snap = s.snapshot();
         assert_eq!(snap.lost, 2, "7 and 8 were missing when 9 arrived");
         assert_eq!(snap.reordered, 1, "8 came after 9");
+    }
+
+    #[test]
+    fn a_stream_of_new_publisher_ids_cannot_grow_the_table_or_lose_a_steady_publisher() {
+        let s = StreamStats::default();
+        let steady = [0xaa; 16];
+        for i in 0..10_000u64 {
+            let mut forged = [0u8; 16];
+            forged[..8].copy_from_slice(&i.to_le_bytes());
+            s.sequence(forged, 1);
+            // The steady publisher skips one number in a thousand: those gaps must still be counted.
+            s.sequence(steady, i + i / 1000);
+        }
+        assert_eq!(s.publishers_followed(), MAX_PUBLISHERS);
+        assert_eq!(
+            s.snapshot().lost,
+            9,
+            "the steady publisher's gaps, nobody else's"
+        );
     }
 
     #[test]
