@@ -46,7 +46,8 @@ trap stop EXIT
 
 # rss_anon_kb: anonymous memory alone (heap and mappings), where a leak shows; VmRSS also counts the
 # binaries' code pages, which become resident as code paths first run.
-echo "t_s,pid,process,rss_kb,threads,rss_anon_kb" >"$out/rss.csv"
+# cpu_s: user + system CPU time so far (from /proc/PID/stat), so a process that slows as it runs shows.
+echo "t_s,pid,process,rss_kb,threads,rss_anon_kb,cpu_s" >"$out/rss.csv"
 echo "file,bytes,finished_s" >"$out/rrd.csv"
 start=$(date +%s)
 # One line of rrd.csv: the file, its size and when it was finished (its mtime, s after the start).
@@ -60,8 +61,10 @@ while kill -0 "$eval_pid" 2>/dev/null; do
     rss=$(awk '/^VmRSS/ {print $2}' "/proc/$pid/status" 2>/dev/null || true)
     threads=$(awk '/^Threads/ {print $2}' "/proc/$pid/status" 2>/dev/null || true)
     anon=$(awk '/^RssAnon/ {print $2}' "/proc/$pid/status" 2>/dev/null || true)
+    # Fields 14 and 15 of stat (after the parenthesised name, which may hold spaces), in clock ticks.
+    cpu=$(sed 's/^.*) //' "/proc/$pid/stat" 2>/dev/null | awk -v hz="$(getconf CLK_TCK)" '{printf "%.2f", ($12 + $13) / hz}' || true)
     name=$(cat "/proc/$pid/comm" 2>/dev/null || true)
-    [ -n "$rss" ] && echo "$now,$pid,$name,$rss,$threads,$anon" >>"$out/rss.csv"
+    [ -n "$rss" ] && echo "$now,$pid,$name,$rss,$threads,$anon,$cpu" >>"$out/rss.csv"
   done
   # Recordings untouched for 10 s are finished: noted, then removed (the first five kept).
   while IFS= read -r -d '' rrd; do

@@ -5,7 +5,8 @@ usage: python3 scripts/soak_report.py OUT
 - RSS per process of the stack: at the end of the warm-up (the first tenth of the run) and at the end, and
   the growth in MB per hour, a least-squares slope over the samples after the warm-up; the same slope of its
   anonymous memory alone (RssAnon, where a leak shows: VmRSS also counts the binary's code pages, which
-  become resident as code paths first run); each process's thread count at the same two points.
+  become resident as code paths first run); its CPU share in the first and the last tenth after the warm-up;
+  each process's thread count at the same two points.
 - .rrd bytes per recorded step: each recording's size over its episode's steps (stack eval's summary), the
   first tenth of the episodes against the last, and the slope of bytes per step against episode length
   (zero when a file grows linearly with its episode).
@@ -45,6 +46,7 @@ def rss_table(out, duration_s):
     by_process = defaultdict(list)
     threads = defaultdict(list)
     anon = defaultdict(list)
+    cpu = defaultdict(list)
     with open(out / "rss.csv") as f:
         for row in csv.DictReader(f):
             key = (row["process"], row["pid"])
@@ -53,6 +55,8 @@ def rss_table(out, duration_s):
                 threads[key].append((float(row["t_s"]), int(row["threads"])))
             if row.get("rss_anon_kb"):
                 anon[key].append((float(row["t_s"]), float(row["rss_anon_kb"]) / 1024))
+            if row.get("cpu_s"):
+                cpu[key].append((float(row["t_s"]), float(row["cpu_s"])))
     warm = duration_s / 10
     rows = []
     for (name, pid), samples in sorted(by_process.items()):
@@ -70,6 +74,20 @@ def rss_table(out, duration_s):
         anon_after = [(t, mb) for t, mb in anon[(name, pid)] if t >= warm]
         if len(anon_after) >= 2:
             rows[-1]["anon_growth_mb_per_h"] = round(slope(anon_after) * 3600, 2)
+        # CPU share (CPU seconds per wall second) in the first and the last tenth after the warm-up: the
+        # process whose share rises while the stack slows is the one doing more per period.
+        used = [(t, c) for t, c in cpu[(name, pid)] if t >= warm]
+        if len(used) >= 4:
+            span = (used[-1][0] - used[0][0]) / 10
+
+            def share(window):
+                return (window[-1][1] - window[0][1]) / (window[-1][0] - window[0][0]) * 100
+
+            first = [u for u in used if u[0] <= used[0][0] + span]
+            last = [u for u in used if u[0] >= used[-1][0] - span]
+            if len(first) >= 2 and len(last) >= 2:
+                rows[-1]["cpu_percent_first_tenth"] = round(share(first), 1)
+                rows[-1]["cpu_percent_last_tenth"] = round(share(last), 1)
         # Threads (sampled since the soak counted them): a leaked thread per episode shows here first.
         counted = [(t, n) for t, n in threads[(name, pid)] if t >= warm]
         if counted:
@@ -137,11 +155,12 @@ def main(out):
         f"({summary['successes']} succeeded), {len(recs)} recordings measured.",
         "",
         "| process | RSS after warm-up (MB) | RSS at the end (MB) | growth (MB/h) | anonymous memory's growth (MB/h) "
-        "| threads after warm-up / at the end |",
-        "|---|---:|---:|---:|---:|---:|",
+        "| CPU % first / last tenth | threads after warm-up / at the end |",
+        "|---|---:|---:|---:|---:|---:|---:|",
     ]
     lines += [f"| {r['process']} | {r['rss_after_warmup_mb']} | {r['rss_end_mb']} | {r['growth_mb_per_h']} | "
               f"{r.get('anon_growth_mb_per_h', '?')} | "
+              f"{r.get('cpu_percent_first_tenth', '?')} / {r.get('cpu_percent_last_tenth', '?')} | "
               f"{r.get('threads_after_warmup', '?')} / {r.get('threads_end', '?')} |"
               for r in rss]
     rrd = report["rrd"]
