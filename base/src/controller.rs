@@ -58,8 +58,9 @@ fn reject(code: &'static str, message: impl Into<String>) -> Rejection {
     }
 }
 
-/// How far (m/s, m/s, rad/s) the twist planned toward a pose may lead the measured one before the plan starts
-/// again from the measurement: several times what a base lagging by 0.1 s at full acceleration leads by.
+/// How far (m/s, m/s, rad/s, in the base frame) the twist commanded last may lead the measured one before the
+/// plan starts again from the measurement: several times what a base lagging by 0.1 s at full acceleration
+/// leads by.
 pub const PLAN_SLACK: [f64; 3] = [0.15, 0.15, 0.5];
 
 /// What the base is asked to do.
@@ -82,6 +83,8 @@ pub struct BaseController {
     measured: MotionState<3>,
     /// Whether the trajectory starts from a measured state yet.
     anchored: bool,
+    /// The body twist commanded last period: where the next toward a pose starts (`approach`).
+    last_twist: [f64; 3],
     mode: u8,
 }
 
@@ -94,6 +97,7 @@ impl BaseController {
             origin: None,
             measured: MotionState::at_rest([0.0; 3]),
             anchored: false,
+            last_twist: [0.0; 3],
             mode: BaseState::MODE_IDLE,
         }
     }
@@ -197,6 +201,12 @@ impl BaseController {
     /// One control period. `stop` names why the base must brake (e-stop, watchdog, controller gone), if it
     /// must. Returns the body-frame twist for the driver.
     pub fn step(&mut self, stop: Option<u8>) -> [f64; 3] {
+        let twist = self.plan(stop);
+        self.last_twist = twist;
+        twist
+    }
+
+    fn plan(&mut self, stop: Option<u8>) -> [f64; 3] {
         // Re-anchor the trajectory on the measured state when they part (pushed, blocked, after an e-stop).
         let drift = (0..2)
             .map(|i| (self.otg.state().position[i] - self.measured.position[i]).powi(2))
@@ -241,32 +251,32 @@ impl BaseController {
         self.twist_for(&planned)
     }
 
-    /// One period toward a pose target: the braking-curve velocity from the measured pose, changed by at most
-    /// one period's acceleration from the velocity planned last period. The plan, not the measurement, is the
-    /// start: a real base follows its commands with a lag (motor loops, CAN, the state stream: tens of ms),
+    /// One period toward a pose target: the braking-curve twist from the measured pose, changed by at most
+    /// one period's acceleration from the twist commanded last period. The command, not the measurement, is
+    /// the start: a real base follows its commands with a lag (motor loops, CAN, the state stream: tens of ms),
     /// and stepping from the measured twist caps its acceleration at a * dt / lag (0.07 m/s^2 for 0.5 at
     /// 10 ms and 70 ms: on the Phoenix 6 driver's simulated base, pose targets were overshot by 0.3 m and
-    /// never settled). A plan that has parted from the measurement by more than [`PLAN_SLACK`] (the base
+    /// never settled). A command that has parted from the measurement by more than [`PLAN_SLACK`] (the base
     /// pushed or blocked) starts again from the measurement. The trajectory generator is kept on the
-    /// measured pose with the planned velocity, so a stop or a velocity command goes on from here.
+    /// measured pose with the commanded velocity, so a stop or a velocity command goes on from here.
     fn approach(&mut self, target: &[f64; 3]) -> [f64; 3] {
         let limits = self.config.limits;
-        // In odom, as tidybot2 plans its base (x, y, theta): a base turning while it drives keeps its course
-        // without accelerating, while the same twist in the base frame turns with it.
-        let wanted = self.odom_twist(&approach_twist(&self.measured.position, target, &limits));
-        let (planned, measured) = (self.otg.state().velocity, self.measured.velocity);
+        let wanted = approach_twist(&self.measured.position, target, &limits);
+        let (planned, measured) = (self.last_twist, self.body_twist(&self.measured.velocity));
         let parted = (0..3).any(|i| (planned[i] - measured[i]).abs() > PLAN_SLACK[i]);
         let from = if parted { measured } else { planned };
-        let odom: [f64; 3] = std::array::from_fn(|i| {
+        // Clamped in the base frame, as the simulator's base (which recorded the demonstrations) limits its
+        // own acceleration: the daemon reproduces its path (sim/tests/daemon_tracking.rs).
+        let twist: [f64; 3] = std::array::from_fn(|i| {
             let dv = limits.acceleration[i] * self.config.dt;
             from[i] + (wanted[i] - from[i]).clamp(-dv, dv)
         });
         self.otg.reset(MotionState {
             position: self.measured.position,
-            velocity: odom,
+            velocity: self.odom_twist(&twist),
             acceleration: [0.0; 3],
         });
-        self.body_twist(&odom)
+        twist
     }
 
     /// A body-frame twist in odom at the measured heading.
@@ -356,10 +366,9 @@ mod tests {
     #[test]
     fn a_pose_is_reached_and_held_by_a_base_that_lags_its_commands() {
         for lag_s in [0.01, 0.07, 0.12] {
-            let (settled, overshoot) = settle_with_lag([0.5, -0.3, 0.8], lag_s);
             // From rest, 0.5 m at 0.5 m/s^2 takes 2 s at best. Stepping from the measured twist (before
-            // session 29) took 6.7 s with a 10 ms lag and never settled with 70 ms; turning in the base frame
-            // overshot by 5 cm.
+            // session 29) took 6.7 s with a 10 ms lag and never settled with 70 ms.
+            let (settled, overshoot) = settle_with_lag([0.5, -0.3, 0.0], lag_s);
             let settled = settled.unwrap_or_else(|| panic!("never settled with a {lag_s} s lag"));
             assert!(
                 settled < 3.5,
@@ -368,6 +377,18 @@ mod tests {
             assert!(
                 overshoot < 0.04,
                 "overshot by {overshoot} m with a {lag_s} s lag"
+            );
+            // Turning on the way: the twist is limited in the base frame (as the simulator's base is), which
+            // turns with the base, so the course bends and overshoots more, but it still settles.
+            let (settled, overshoot) = settle_with_lag([0.5, -0.3, 0.8], lag_s);
+            let settled = settled.unwrap_or_else(|| panic!("never settled turning, {lag_s} s lag"));
+            assert!(
+                settled < 4.5,
+                "settled after {settled} s turning, {lag_s} s lag"
+            );
+            assert!(
+                overshoot < 0.12,
+                "overshot by {overshoot} m turning, {lag_s} s lag"
             );
         }
     }
