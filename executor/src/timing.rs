@@ -27,7 +27,7 @@ pub struct PlayTiming {
     jerk: VecDeque<(f64, usize)>,
     /// Where a series is copied and sorted for its percentiles: allocated once, so that a status costs no
     /// allocation (the executor's resident size rose by a megabyte at each status in a soak).
-    scratch: RefCell<Vec<f64>>,
+    scratch: RefCell<VecDeque<f64>>,
 }
 
 impl Default for PlayTiming {
@@ -37,14 +37,7 @@ impl Default for PlayTiming {
             lateness_s: window(),
             recent: VecDeque::with_capacity(4),
             jerk: window(),
-            scratch: RefCell::new({
-                // Written now, as the windows are: pages reserved but never touched (or zeroed by the
-                // kernel, as `vec![0.0; n]` is) would become resident only as the series fill.
-                let mut scratch = Vec::with_capacity(WINDOW);
-                scratch.resize(WINDOW, 0.0);
-                scratch.clear();
-                scratch
-            }),
+            scratch: RefCell::new(window()),
         }
     }
 }
@@ -153,7 +146,7 @@ impl PlayTiming {
         let mut scratch = self.scratch.borrow_mut();
         scratch.clear();
         scratch.extend(series_s.iter().map(|s| s * 1e3));
-        Percentiles::of_sorting(&mut scratch)
+        Percentiles::of_sorting(scratch.make_contiguous())
     }
 
     /// The status entries (`<series>_<p50|p90|p99|max>_ms`, `<series>_n`); none for an empty series.
