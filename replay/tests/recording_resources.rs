@@ -1,12 +1,46 @@
 //! A recorder runs for hours, one `.rrd` per episode: making and finishing a recording must give back
 //! everything it took. rerun 0.36 leaked a thread and about 150 KB with every blueprint it made (an
 //! in-memory recording kept alive by its own sink); a recorder had 781 threads after 15 minutes of soak.
-//! Here, in a process of its own: 60 recordings after the first 10 leave the thread count as it was and the
-//! resident memory within a few megabytes.
+//! Its per-thread clock kept the time of every recording a thread had logged to (640 bytes each). Here, in
+//! a process of its own: 60 recordings after the first 10 leave the thread count as it was, the heap (as
+//! counted by this test's allocator) within 200 bytes per recording and the resident memory within a few
+//! megabytes.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicI64, Ordering};
 
 use dataset::RgbImage;
 use replay::rrd::robot::RobotConfiguration;
 use replay::rrd::EpisodeRecorder;
+
+/// Heap bytes in use, counted by the allocator below: a leak of a kilobyte per recording shows here where
+/// the resident memory (pages, arenas) cannot tell it.
+static LIVE_HEAP_BYTES: AtomicI64 = AtomicI64::new(0);
+
+struct CountingAllocator;
+
+// SAFETY: every call is passed to the system allocator unchanged; only the byte count is kept beside it.
+unsafe impl GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        LIVE_HEAP_BYTES.fetch_add(layout.size() as i64, Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        LIVE_HEAP_BYTES.fetch_add(layout.size() as i64, Ordering::Relaxed);
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        LIVE_HEAP_BYTES.fetch_sub(layout.size() as i64, Ordering::Relaxed);
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        LIVE_HEAP_BYTES.fetch_add(new_size as i64 - layout.size() as i64, Ordering::Relaxed);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 /// This process's (threads, resident kB) from /proc.
 fn threads_and_rss() -> (usize, u64) {
@@ -30,8 +64,18 @@ fn record_episodes(dir: &std::path::Path, range: std::ops::Range<u32>) {
     };
     for episode in range {
         let mut recorder = EpisodeRecorder::create(dir, &format!("episode{episode}")).unwrap();
+        // Every kind of row the recorder writes: the scene, events, the policy's chunks and the steps.
+        recorder
+            .scene(&sim::SceneSpec::generate(
+                sim::Task::LiftCube,
+                episode.into(),
+            ))
+            .unwrap();
+        recorder.event(0, 0.0, "start").unwrap();
         for step in 0..20 {
             let t = step as f64 * 0.1;
+            let chunk = vec![vec![0.25_f32; 13]; 16];
+            recorder.chunk(step, t, &chunk, 0.004).unwrap();
             recorder
                 .step(step, t, [&image, &image], &[0.5; 11], &[0.5; 11])
                 .unwrap();
@@ -53,8 +97,12 @@ fn recordings_made_one_after_another_give_back_their_threads_and_memory() {
     let dir = tempfile::tempdir().unwrap();
     record_episodes(dir.path(), 0..10);
     let (threads, rss_kb) = threads_and_rss();
+    let heap = LIVE_HEAP_BYTES.load(Ordering::Relaxed);
     record_episodes(dir.path(), 10..70);
     let (threads_after, rss_after_kb) = threads_and_rss();
+    let heap_after = LIVE_HEAP_BYTES.load(Ordering::Relaxed);
+    let heap_per_recording = (heap_after - heap) as f64 / 60.0;
+    eprintln!("heap in use: {heap} bytes after 10 recordings, {heap_after} after 70: {heap_per_recording:.0} bytes per recording");
     eprintln!(
         "after 10 recordings: {threads} threads, {rss_kb} kB; after 70: {threads_after} threads, \
          {rss_after_kb} kB"
@@ -62,6 +110,11 @@ fn recordings_made_one_after_another_give_back_their_threads_and_memory() {
     assert!(
         threads_after <= threads + 1,
         "threads went from {threads} to {threads_after} over 60 recordings"
+    );
+    // The SDK's per-thread clock kept about 640 bytes for each recording ever logged to (`rrd::timed`).
+    assert!(
+        heap_per_recording < 200.0,
+        "{heap_per_recording:.0} bytes of heap kept per recording"
     );
     assert!(
         rss_after_kb < rss_kb + 5_000,

@@ -7,6 +7,7 @@
 
 mod blueprint;
 pub mod robot;
+pub mod timed;
 
 use std::path::{Path, PathBuf};
 
@@ -15,6 +16,7 @@ use bus::layout::{ACTION_NAMES, STATE_NAMES};
 
 use dataset::RgbImage;
 use robot::{RobotConfiguration, RobotDrawing};
+use timed::At;
 
 /// Height of the arm's base_link above the floor on the mobile base (the URDF's arm mount).
 const ARM_MOUNT_Z: f32 = 0.335;
@@ -89,9 +91,8 @@ impl EpisodeRecorder {
         self.stream.as_ref().expect("the stream lives until finish")
     }
 
-    fn at(&self, step: i64, robot_time_s: f64) {
-        self.stream().set_time_sequence("step", step);
-        self.stream().set_duration_secs("robot_time", robot_time_s);
+    fn at(&self, step: i64, robot_time_s: f64) -> At<'_> {
+        At::new(self.stream(), step, robot_time_s)
     }
 
     /// One step: both camera images, the state and action, where base and tool are now. The paths they
@@ -105,44 +106,39 @@ impl EpisodeRecorder {
         state: &[f32],
         action: &[f32],
     ) -> Result<()> {
-        self.at(step, robot_time_s);
-        let rec = self.stream();
+        let at = self.at(step, robot_time_s);
         for (name, image) in ["camera/base", "camera/wrist"].iter().zip(images) {
-            rec.log(
+            at.log(
                 *name,
                 &rerun::Image::from_rgb24(image.rgb.clone(), [image.width, image.height]),
-            )?;
+            );
         }
         for (name, v) in STATE_NAMES.iter().zip(state) {
-            rec.log(format!("state/{name}"), &rerun::Scalars::single(*v as f64))?;
+            at.log(format!("state/{name}"), &rerun::Scalars::single(*v as f64));
         }
         for (name, v) in ACTION_NAMES.iter().zip(action) {
-            rec.log(format!("action/{name}"), &rerun::Scalars::single(*v as f64))?;
+            at.log(format!("action/{name}"), &rerun::Scalars::single(*v as f64));
         }
         if state.len() >= 6 {
             let (base, tool) = ([state[0], state[1], 0.0], tool_in_world(state));
+            at.log("world/base", &rerun::Points3D::new([base]));
+            at.log("world/tool", &rerun::Points3D::new([tool]));
             self.base_path.push(base);
             self.tool_path.push(tool);
-            let rec = self.stream();
-            rec.log("world/base", &rerun::Points3D::new([base]))?;
-            rec.log("world/tool", &rerun::Points3D::new([tool]))?;
         }
         Ok(())
     }
 
     /// Where the robot is at `step`: every link where the joints put it, fingers and joint positions.
     pub fn robot(&mut self, step: i64, robot_time_s: f64, at: &RobotConfiguration) -> Result<()> {
-        self.at(step, robot_time_s);
-        let rec = self.stream.as_ref().expect("the stream lives until finish");
-        let drawing = match &self.robot {
-            Some(drawing) => drawing,
-            None => {
-                let drawing = RobotDrawing::new();
-                drawing.log_static(rec)?;
-                self.robot.insert(drawing)
-            }
-        };
-        drawing.log_step(rec, at)
+        if self.robot.is_none() {
+            let drawing = RobotDrawing::new();
+            drawing.log_static(self.stream())?;
+            self.robot = Some(drawing);
+        }
+        let drawing = self.robot.as_ref().expect("made above");
+        drawing.log_step(&self.at(step, robot_time_s), at);
+        Ok(())
     }
 
     /// A chunk the policy produced: its tool and base positions as predicted paths (the action's first six
@@ -154,23 +150,22 @@ impl EpisodeRecorder {
         actions: &[Vec<f32>],
         latency_s: f64,
     ) -> Result<()> {
-        self.at(step, robot_time_s);
         let rows = actions.iter().filter(|a| a.len() >= 6);
         let tool: Vec<[f32; 3]> = rows.clone().map(|a| tool_in_world(a)).collect();
         let base: Vec<[f32; 3]> = rows.map(|a| [a[0], a[1], 0.0]).collect();
-        let rec = self.stream();
-        rec.log(
+        let at = self.at(step, robot_time_s);
+        at.log(
             "world/predicted/tool_path",
             &rerun::LineStrips3D::new([tool]),
-        )?;
-        rec.log(
+        );
+        at.log(
             "world/predicted/base_path",
             &rerun::LineStrips3D::new([base]),
-        )?;
-        rec.log(
+        );
+        at.log(
             "policy/latency_ms",
             &rerun::Scalars::single(latency_s * 1e3),
-        )?;
+        );
         Ok(())
     }
 
@@ -228,9 +223,8 @@ impl EpisodeRecorder {
 
     /// An episode event (start, end, success, ...).
     pub fn event(&mut self, step: i64, robot_time_s: f64, text: &str) -> Result<()> {
-        self.at(step, robot_time_s);
-        self.stream()
-            .log("events", &rerun::TextLog::new(text.to_string()))?;
+        self.at(step, robot_time_s)
+            .log("events", &rerun::TextLog::new(text.to_string()));
         Ok(())
     }
 

@@ -14,6 +14,8 @@ use anyhow::Result;
 use sim::body::{finger_boxes, LinkBox, RobotBody, GRIPPER_BASE_LINK};
 use urdf::{PosedRobot, RobotModel, ARM_JOINTS};
 
+use super::timed::At;
+
 /// Where every link's entity lives: `world/robot/odom/base_x_link/...`.
 pub const ROBOT_ROOT: &str = "world/robot";
 /// The URDF text, as the robot description the recording was made with.
@@ -125,22 +127,21 @@ impl RobotDrawing {
         Ok(())
     }
 
-    /// One step: the moving joints' transforms, the fingers and the joint positions, at the stream's time.
-    pub fn log_step(&self, rec: &rerun::RecordingStream, at: &RobotConfiguration) -> Result<()> {
-        for (moves, path, pose) in self.posed_links(&at.base_pose, &at.arm) {
+    /// One step: the moving joints' transforms, the fingers and the joint positions, logged at `now`.
+    pub fn log_step(&self, now: &At, robot: &RobotConfiguration) {
+        for (moves, path, pose) in self.posed_links(&robot.base_pose, &robot.arm) {
             if moves {
-                rec.log(path, &transform(&pose))?;
+                now.log(path, &transform(&pose));
             }
         }
-        let fingers = finger_boxes(at.gripper);
-        rec.log(
+        let fingers = finger_boxes(robot.gripper);
+        now.log(
             format!("{}/fingers", self.path_of(GRIPPER_BASE_LINK)),
             &solid_boxes(&fingers.iter().collect::<Vec<_>>()),
-        )?;
-        for (name, q) in ARM_JOINTS.iter().zip(at.arm) {
-            rec.log(format!("{JOINTS_ROOT}/{name}"), &rerun::Scalars::single(q))?;
+        );
+        for (name, q) in ARM_JOINTS.iter().zip(robot.arm) {
+            now.log(format!("{JOINTS_ROOT}/{name}"), &rerun::Scalars::single(q));
         }
-        Ok(())
     }
 }
 
