@@ -14,17 +14,11 @@ pub struct Percentiles {
 impl Percentiles {
     /// Nearest-rank percentiles of `samples` (any unit); `None` when empty.
     pub fn of(samples: &[f64]) -> Option<Self> {
-        Self::of_sorting(&mut samples.to_vec())
-    }
-
-    /// As `of`, sorting `samples` in place: for a caller that reuses one buffer rather than allocating a
-    /// copy each time (a long-running daemon's status).
-    pub fn of_sorting(samples: &mut [f64]) -> Option<Self> {
         if samples.is_empty() {
             return None;
         }
-        samples.sort_by(f64::total_cmp);
-        let sorted = samples;
+        let mut sorted = samples.to_vec();
+        sorted.sort_by(f64::total_cmp);
         let rank = |p: f64| {
             let i = ((p / 100.0) * sorted.len() as f64).ceil() as usize;
             sorted[i.clamp(1, sorted.len()) - 1]

@@ -5,39 +5,47 @@
 //! of the tool positions of consecutive played rows, at chunk switches (within two rows of a chunk's first
 //! row) against within chunks, to see whether switching chunks jolts the arm.
 
-use std::cell::RefCell;
 use std::collections::VecDeque;
 
 use bus::percentiles::Percentiles;
 
 use crate::schedule::DueAction;
+use ranked::{quantize, RankedWindow, Tally};
+
+mod ranked;
 
 /// Samples kept per series: hours of playing at 10 Hz before the oldest are forgotten.
 const WINDOW: usize = 100_000;
+/// Times are kept in whole microseconds: the status prints milliseconds to three decimals.
+const TIME_UNIT_S: f64 = 1e-6;
+/// Jerks in millionths of a millimetre (the status prints four decimals).
+const JERK_UNIT_MM: f64 = 1e-6;
 
 #[derive(Debug, Clone)]
 pub struct PlayTiming {
-    obs_to_action_s: VecDeque<f64>,
-    lateness_s: VecDeque<f64>,
+    obs_to_action: RankedWindow,
+    lateness: RankedWindow,
     /// Tool positions of the last rows played in this episode (the newest last), and whether each was a
     /// chunk's first.
     recent: VecDeque<([f64; 3], bool)>,
-    /// Per row played with three before it in its episode: |third difference| (mm) and the distance (rows)
-    /// to the nearest chunk switch, as far as known so far (updated as later switches come).
-    jerk: VecDeque<(f64, usize)>,
-    /// Where a series is copied and sorted for its percentiles: allocated once, so that a status costs no
-    /// allocation (the executor's resident size rose by a megabyte at each status in a soak).
-    scratch: RefCell<VecDeque<f64>>,
+    /// Per row played with three before it in its episode: |third difference| (quantised) and the distance
+    /// (rows) to the nearest chunk switch, as far as known so far (updated as later switches come).
+    jerk: VecDeque<(i64, usize)>,
+    /// The jerks of `jerk` at switches and within chunks: a status reads their means and peak without a
+    /// pass over the window.
+    jerk_at_switches: Tally,
+    jerk_within_chunks: Tally,
 }
 
 impl Default for PlayTiming {
     fn default() -> Self {
         Self {
-            obs_to_action_s: window(),
-            lateness_s: window(),
+            obs_to_action: RankedWindow::new(window(), WINDOW),
+            lateness: RankedWindow::new(window(), WINDOW),
             recent: VecDeque::with_capacity(4),
             jerk: window(),
-            scratch: RefCell::new(window()),
+            jerk_at_switches: Tally::default(),
+            jerk_within_chunks: Tally::default(),
         }
     }
 }
@@ -54,13 +62,6 @@ fn window<T: Clone + Default>() -> VecDeque<T> {
 /// A row this close (rows) to a chunk's first row is at a switch.
 const SWITCH_ROWS: usize = 2;
 
-fn push(series: &mut VecDeque<f64>, value: f64) {
-    if series.len() == WINDOW {
-        series.pop_front();
-    }
-    series.push_back(value);
-}
-
 impl PlayTiming {
     /// A new episode: the tool path starts again.
     pub fn restart_path(&mut self) {
@@ -70,12 +71,18 @@ impl PlayTiming {
     /// Notes one row played at `played_s` (seconds on the robot clock).
     pub fn played(&mut self, due: &DueAction, played_s: f64) {
         self.note_path(&due.action, due.first_of_chunk);
-        push(&mut self.lateness_s, played_s - due.due.as_secs_f64());
+        let late_s = played_s - due.due.as_secs_f64();
+        self.lateness.push(quantize(late_s, TIME_UNIT_S));
         if due.first_of_chunk {
-            push(
-                &mut self.obs_to_action_s,
-                played_s - due.chunk_stamp.as_secs_f64(),
-            );
+            let latency_s = played_s - due.chunk_stamp.as_secs_f64();
+            self.obs_to_action.push(quantize(latency_s, TIME_UNIT_S));
+        }
+    }
+
+    fn tally_of(&mut self, rows_from_switch: usize) -> &mut Tally {
+        match rows_from_switch <= SWITCH_ROWS {
+            true => &mut self.jerk_at_switches,
+            false => &mut self.jerk_within_chunks,
         }
     }
 
@@ -88,7 +95,12 @@ impl PlayTiming {
         if switch {
             // The rows just before a switch are at it too.
             for (back, entry) in self.jerk.iter_mut().rev().take(SWITCH_ROWS).enumerate() {
-                entry.1 = entry.1.min(back + 1);
+                let rows_from_switch = entry.1.min(back + 1);
+                if entry.1 > SWITCH_ROWS && rows_from_switch <= SWITCH_ROWS {
+                    self.jerk_within_chunks.remove(entry.0);
+                    self.jerk_at_switches.insert(entry.0);
+                }
+                entry.1 = rows_from_switch;
             }
         }
         if self.recent.len() < 4 {
@@ -106,47 +118,35 @@ impl PlayTiming {
             .position(|r| r.1)
             .unwrap_or(usize::MAX);
         if self.jerk.len() == WINDOW {
-            self.jerk.pop_front();
+            if let Some((oldest, rows_from_switch)) = self.jerk.pop_front() {
+                self.tally_of(rows_from_switch).remove(oldest);
+            }
         }
-        self.jerk.push_back((third * 1e3, since_switch));
+        let jerk = quantize(third * 1e3, JERK_UNIT_MM);
+        self.jerk.push_back((jerk, since_switch));
+        self.tally_of(since_switch).insert(jerk);
     }
 
     /// Mean |third difference| of the commanded tool path (mm per row^3) at chunk switches and within
     /// chunks, and the peak at switches; None until both have samples.
     pub fn jerk_mm(&self) -> Option<PathJerk> {
-        let (mut at, mut within) = ((0.0, 0usize), (0.0, 0usize));
-        let mut peak_at_switches: f64 = 0.0;
-        for &(jerk, rows_from_switch) in &self.jerk {
-            if rows_from_switch <= SWITCH_ROWS {
-                at = (at.0 + jerk, at.1 + 1);
-                peak_at_switches = peak_at_switches.max(jerk);
-            } else {
-                within = (within.0 + jerk, within.1 + 1);
-            }
-        }
-        (at.1 > 0 && within.1 > 0).then(|| PathJerk {
-            at_switches: at.0 / at.1 as f64,
-            within_chunks: within.0 / within.1 as f64,
-            peak_at_switches,
+        let (at, within) = (&self.jerk_at_switches, &self.jerk_within_chunks);
+        Some(PathJerk {
+            at_switches: at.mean()? * JERK_UNIT_MM,
+            within_chunks: within.mean()? * JERK_UNIT_MM,
+            peak_at_switches: at.max()? as f64 * JERK_UNIT_MM,
             rows: self.jerk.len(),
         })
     }
 
     /// Observation-to-action latency (ms) over the chunks played so far.
     pub fn obs_to_action_ms(&self) -> Option<Percentiles> {
-        self.percentiles_ms(&self.obs_to_action_s)
+        self.obs_to_action.tally().percentiles(TIME_UNIT_S * 1e3)
     }
 
     /// Lateness of the played rows behind their due times (ms).
     pub fn lateness_ms(&self) -> Option<Percentiles> {
-        self.percentiles_ms(&self.lateness_s)
-    }
-
-    fn percentiles_ms(&self, series_s: &VecDeque<f64>) -> Option<Percentiles> {
-        let mut scratch = self.scratch.borrow_mut();
-        scratch.clear();
-        scratch.extend(series_s.iter().map(|s| s * 1e3));
-        Percentiles::of_sorting(scratch.make_contiguous())
+        self.lateness.tally().percentiles(TIME_UNIT_S * 1e3)
     }
 
     /// The status entries (`<series>_<p50|p90|p99|max>_ms`, `<series>_n`); none for an empty series.
@@ -237,15 +237,17 @@ mod tests {
 
     #[test]
     fn a_series_holds_its_whole_window_from_the_start_and_never_grows() {
-        let mut series: VecDeque<f64> = window();
+        let mut series = RankedWindow::new(window(), WINDOW);
         let capacity = series.capacity();
-        assert!(series.is_empty() && capacity >= WINDOW);
-        for i in 0..WINDOW + 10 {
-            push(&mut series, i as f64);
+        assert!(series.tally().is_empty() && capacity >= WINDOW);
+        for i in 0..WINDOW as i64 + 10 {
+            series.push(i % 1000);
         }
         assert_eq!(series.capacity(), capacity, "reallocated");
-        assert_eq!(series.len(), WINDOW);
-        assert_eq!(series.front(), Some(&10.0), "the oldest went first");
+        assert_eq!(series.tally().len(), WINDOW);
+        // The oldest went first: 0..=9 once fewer than the other values.
+        let p = series.tally().percentiles(1.0).unwrap();
+        assert_eq!((p.n, p.max), (WINDOW, 999.0));
     }
 
     fn row(due_s: f64, chunk_s: f64, first: bool) -> DueAction {
@@ -309,5 +311,49 @@ mod tests {
             .map(|(key, value)| bus::msg::diagnostic_msgs::KeyValue { key, value })
             .collect();
         assert_eq!(PathJerk::from_status(&values).unwrap().rows, j.rows);
+    }
+
+    #[test]
+    fn the_jerk_tallies_are_those_of_a_pass_over_the_rows() {
+        let mut t = PlayTiming::default();
+        // A wandering path, chunks of 1 to 7 rows.
+        let mut next_switch = 0;
+        for k in 0..500u32 {
+            let mut r = row(0.0, 0.0, k == next_switch);
+            if r.first_of_chunk {
+                next_switch += 1 + (k * 7919) % 7;
+            }
+            let x = f64::from((k * 104_729) % 1000) * 1e-5;
+            r.action = bus::layout::ActionTargets {
+                base: [0.0; 3],
+                tool_position: [x, 0.5 * x, 0.0],
+                tool_quaternion: [0.0, 0.0, 0.0, 1.0],
+                gripper: 0.0,
+            }
+            .to_action();
+            t.played(&r, 0.0);
+        }
+        let at: Vec<i64> = t
+            .jerk
+            .iter()
+            .filter(|e| e.1 <= SWITCH_ROWS)
+            .map(|e| e.0)
+            .collect();
+        let within: Vec<i64> = t
+            .jerk
+            .iter()
+            .filter(|e| e.1 > SWITCH_ROWS)
+            .map(|e| e.0)
+            .collect();
+        let mean = |v: &[i64]| v.iter().sum::<i64>() as f64 / v.len() as f64 * JERK_UNIT_MM;
+        let j = t.jerk_mm().unwrap();
+        assert!(!at.is_empty() && !within.is_empty());
+        assert_eq!(j.at_switches, mean(&at));
+        assert_eq!(j.within_chunks, mean(&within));
+        assert_eq!(
+            j.peak_at_switches,
+            *at.iter().max().unwrap() as f64 * JERK_UNIT_MM
+        );
+        assert_eq!(j.rows, at.len() + within.len());
     }
 }
