@@ -10,8 +10,10 @@ use std::collections::VecDeque;
 use bus::percentiles::Percentiles;
 
 use crate::schedule::DueAction;
-use ranked::{quantize, RankedWindow, Tally};
+use jerk::JerkWindow;
+use ranked::{quantize, RankedWindow};
 
+mod jerk;
 mod ranked;
 
 /// Samples kept per series: hours of playing at 10 Hz before the oldest are forgotten.
@@ -28,39 +30,30 @@ pub struct PlayTiming {
     /// Tool positions of the last rows played in this episode (the newest last), and whether each was a
     /// chunk's first.
     recent: VecDeque<([f64; 3], bool)>,
-    /// Per row played with three before it in its episode: |third difference| (quantised) and the distance
-    /// (rows) to the nearest chunk switch, as far as known so far (updated as later switches come).
-    jerk: VecDeque<(i64, usize)>,
-    /// The jerks of `jerk` at switches and within chunks: a status reads their means and peak without a
-    /// pass over the window.
-    jerk_at_switches: Tally,
-    jerk_within_chunks: Tally,
+    /// Per row played with three before it in its episode: |third difference| (quantised), at chunk
+    /// switches or within chunks.
+    jerk: JerkWindow,
 }
 
 impl Default for PlayTiming {
     fn default() -> Self {
         Self {
-            obs_to_action: RankedWindow::new(window(), WINDOW),
-            lateness: RankedWindow::new(window(), WINDOW),
+            obs_to_action: RankedWindow::new(WINDOW),
+            lateness: RankedWindow::new(WINDOW),
             recent: VecDeque::with_capacity(4),
-            jerk: window(),
-            jerk_at_switches: Tally::default(),
-            jerk_within_chunks: Tally::default(),
+            jerk: JerkWindow::new(WINDOW),
         }
     }
 }
 
-/// An empty series whose whole window is allocated and written now, so that the executor holds from its
+/// An empty deque whose whole capacity is allocated and written now, so that the executor holds from its
 /// start the memory it will hold after hours (a soak sees no growth as the windows fill).
-fn window<T: Clone + Default>() -> VecDeque<T> {
-    let mut series = VecDeque::with_capacity(WINDOW);
-    series.resize(WINDOW, T::default());
+fn preallocated<T: Clone + Default>(capacity: usize) -> VecDeque<T> {
+    let mut series = VecDeque::with_capacity(capacity);
+    series.resize(capacity, T::default());
     series.clear();
     series
 }
-
-/// A row this close (rows) to a chunk's first row is at a switch.
-const SWITCH_ROWS: usize = 2;
 
 impl PlayTiming {
     /// A new episode: the tool path starts again.
@@ -79,13 +72,6 @@ impl PlayTiming {
         }
     }
 
-    fn tally_of(&mut self, rows_from_switch: usize) -> &mut Tally {
-        match rows_from_switch <= SWITCH_ROWS {
-            true => &mut self.jerk_at_switches,
-            false => &mut self.jerk_within_chunks,
-        }
-    }
-
     fn note_path(&mut self, action: &[f32; bus::layout::ACTION_DIM], switch: bool) {
         let p = bus::layout::ActionTargets::from_action(action).tool_position;
         if self.recent.len() == 4 {
@@ -93,15 +79,7 @@ impl PlayTiming {
         }
         self.recent.push_back((p, switch));
         if switch {
-            // The rows just before a switch are at it too.
-            for (back, entry) in self.jerk.iter_mut().rev().take(SWITCH_ROWS).enumerate() {
-                let rows_from_switch = entry.1.min(back + 1);
-                if entry.1 > SWITCH_ROWS && rows_from_switch <= SWITCH_ROWS {
-                    self.jerk_within_chunks.remove(entry.0);
-                    self.jerk_at_switches.insert(entry.0);
-                }
-                entry.1 = rows_from_switch;
-            }
+            self.jerk.switch();
         }
         if self.recent.len() < 4 {
             return;
@@ -117,24 +95,18 @@ impl PlayTiming {
             .rev()
             .position(|r| r.1)
             .unwrap_or(usize::MAX);
-        if self.jerk.len() == WINDOW {
-            if let Some((oldest, rows_from_switch)) = self.jerk.pop_front() {
-                self.tally_of(rows_from_switch).remove(oldest);
-            }
-        }
-        let jerk = quantize(third * 1e3, JERK_UNIT_MM);
-        self.jerk.push_back((jerk, since_switch));
-        self.tally_of(since_switch).insert(jerk);
+        self.jerk
+            .push(quantize(third * 1e3, JERK_UNIT_MM), since_switch);
     }
 
     /// Mean |third difference| of the commanded tool path (mm per row^3) at chunk switches and within
     /// chunks, and the peak at switches; None until both have samples.
     pub fn jerk_mm(&self) -> Option<PathJerk> {
-        let (at, within) = (&self.jerk_at_switches, &self.jerk_within_chunks);
+        let (at_switches, within_chunks, peak) = self.jerk.summary()?;
         Some(PathJerk {
-            at_switches: at.mean()? * JERK_UNIT_MM,
-            within_chunks: within.mean()? * JERK_UNIT_MM,
-            peak_at_switches: at.max()? as f64 * JERK_UNIT_MM,
+            at_switches: at_switches * JERK_UNIT_MM,
+            within_chunks: within_chunks * JERK_UNIT_MM,
+            peak_at_switches: peak as f64 * JERK_UNIT_MM,
             rows: self.jerk.len(),
         })
     }
@@ -237,7 +209,7 @@ mod tests {
 
     #[test]
     fn a_series_holds_its_whole_window_from_the_start_and_never_grows() {
-        let mut series = RankedWindow::new(window(), WINDOW);
+        let mut series = RankedWindow::new(WINDOW);
         let capacity = series.capacity();
         assert!(series.tally().is_empty() && capacity >= WINDOW);
         for i in 0..WINDOW as i64 + 10 {
@@ -311,49 +283,5 @@ mod tests {
             .map(|(key, value)| bus::msg::diagnostic_msgs::KeyValue { key, value })
             .collect();
         assert_eq!(PathJerk::from_status(&values).unwrap().rows, j.rows);
-    }
-
-    #[test]
-    fn the_jerk_tallies_are_those_of_a_pass_over_the_rows() {
-        let mut t = PlayTiming::default();
-        // A wandering path, chunks of 1 to 7 rows.
-        let mut next_switch = 0;
-        for k in 0..500u32 {
-            let mut r = row(0.0, 0.0, k == next_switch);
-            if r.first_of_chunk {
-                next_switch += 1 + (k * 7919) % 7;
-            }
-            let x = f64::from((k * 104_729) % 1000) * 1e-5;
-            r.action = bus::layout::ActionTargets {
-                base: [0.0; 3],
-                tool_position: [x, 0.5 * x, 0.0],
-                tool_quaternion: [0.0, 0.0, 0.0, 1.0],
-                gripper: 0.0,
-            }
-            .to_action();
-            t.played(&r, 0.0);
-        }
-        let at: Vec<i64> = t
-            .jerk
-            .iter()
-            .filter(|e| e.1 <= SWITCH_ROWS)
-            .map(|e| e.0)
-            .collect();
-        let within: Vec<i64> = t
-            .jerk
-            .iter()
-            .filter(|e| e.1 > SWITCH_ROWS)
-            .map(|e| e.0)
-            .collect();
-        let mean = |v: &[i64]| v.iter().sum::<i64>() as f64 / v.len() as f64 * JERK_UNIT_MM;
-        let j = t.jerk_mm().unwrap();
-        assert!(!at.is_empty() && !within.is_empty());
-        assert_eq!(j.at_switches, mean(&at));
-        assert_eq!(j.within_chunks, mean(&within));
-        assert_eq!(
-            j.peak_at_switches,
-            *at.iter().max().unwrap() as f64 * JERK_UNIT_MM
-        );
-        assert_eq!(j.rows, at.len() + within.len());
     }
 }

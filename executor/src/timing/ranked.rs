@@ -1,34 +1,34 @@
 //! Exact nearest-rank percentiles over a sliding window, at a cost that does not grow with the window.
 //!
 //! The executor reports its timing every period. Sorting the whole window for it (100 000 rows after a few
-//! hours) made each period cost more as the window filled: in a soak the executor's CPU per episode rose
-//! 60 % in ten minutes, and, lock-stepped, the whole stack slowed with it. Here samples are quantised to a
-//! fixed unit (as fine as the status prints them) and counted per value in order, so adding or forgetting one
-//! is O(log distinct values) and the percentiles are one walk over the distinct values (a handful when
-//! lock-stepped, where times are whole ticks).
+//! hours) made each period cost more as the window filled: in a soak the executor's CPU per episode rose from
+//! 138 to 361 ms in 18 minutes, and, lock-stepped, the whole stack slowed with it. Here samples are quantised
+//! to a fixed unit (as fine as the status prints them) and counted per value in order, so adding or
+//! forgetting one is O(log distinct values) and the percentiles are one walk over the distinct values (a
+//! handful when lock-stepped, where times are whole ticks).
 
 use std::collections::{BTreeMap, VecDeque};
 
 use bus::percentiles::Percentiles;
+
+use super::preallocated;
 
 /// `value` in whole `unit`s (rounded; what no clock gives, NaN or beyond i64, saturates).
 pub fn quantize(value: f64, unit: f64) -> i64 {
     (value / unit).round() as i64
 }
 
-/// A multiset of quantised samples: counts per value, in order, with their sum.
+/// A multiset of quantised samples: counts per value, in order.
 #[derive(Debug, Clone, Default)]
 pub struct Tally {
     counts: BTreeMap<i64, u32>,
     len: usize,
-    sum: i128,
 }
 
 impl Tally {
     pub fn insert(&mut self, value: i64) {
         *self.counts.entry(value).or_default() += 1;
         self.len += 1;
-        self.sum += i128::from(value);
     }
 
     /// Forgets one sample of `value`; one that is not there changes nothing.
@@ -42,7 +42,6 @@ impl Tally {
             self.counts.remove(&value);
         }
         self.len -= 1;
-        self.sum -= i128::from(value);
     }
 
     #[cfg(test)]
@@ -57,11 +56,6 @@ impl Tally {
 
     pub fn max(&self) -> Option<i64> {
         self.counts.last_key_value().map(|(v, _)| *v)
-    }
-
-    /// The mean, in the samples' unit.
-    pub fn mean(&self) -> Option<f64> {
-        (self.len > 0).then(|| self.sum as f64 / self.len as f64)
     }
 
     /// Nearest-rank percentiles (as `Percentiles::of` ranks them), scaled by `unit`.
@@ -104,12 +98,12 @@ pub struct RankedWindow {
 }
 
 impl RankedWindow {
-    /// `order` is where arrival order is kept: given with its whole capacity allocated, so a full window
-    /// costs no more memory than an empty one.
-    pub fn new(order: VecDeque<i64>, capacity: usize) -> Self {
+    /// The arrival order gets its whole capacity now: a full window holds no more memory for it than an
+    /// empty one.
+    pub fn new(capacity: usize) -> Self {
         assert!(capacity > 0, "a window holds at least one sample");
         Self {
-            order,
+            order: preallocated(capacity),
             capacity,
             tally: Tally::default(),
         }
@@ -147,14 +141,12 @@ mod tests {
             samples in proptest::collection::vec(-50i64..50, 1..300),
             capacity in 1usize..64,
         ) {
-            let mut window = RankedWindow::new(VecDeque::new(), capacity);
+            let mut window = RankedWindow::new(capacity);
             for (k, &s) in samples.iter().enumerate() {
                 window.push(s);
                 let from = (k + 1).saturating_sub(capacity);
                 let kept: Vec<f64> = samples[from..=k].iter().map(|&v| v as f64 * 0.5).collect();
                 prop_assert_eq!(window.tally().percentiles(0.5), Percentiles::of(&kept));
-                let sum: i64 = samples[from..=k].iter().sum();
-                prop_assert_eq!(window.tally().mean(), Some(sum as f64 / kept.len() as f64));
             }
         }
     }
