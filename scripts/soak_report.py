@@ -5,8 +5,10 @@ usage: python3 scripts/soak_report.py OUT
 - RSS per process of the stack: at the end of the warm-up (the first tenth of the run) and at the end, and
   the growth in MB per hour, a least-squares slope over the samples after the warm-up; the same slope of its
   anonymous memory alone (RssAnon, where a leak shows: VmRSS also counts the binary's code pages, which
-  become resident as code paths first run); its CPU share in the first and the last tenth after the warm-up;
-  each process's thread count at the same two points.
+  become resident as code paths first run); its CPU time per simulated second in the first and the last
+  tenth after the warm-up (the work it does per unit of simulated time, whatever else loads the machine: a
+  process whose cost per period grows as the run goes on shows here); each process's thread count at the
+  same two points.
 - .rrd bytes per recorded step: each recording's size over its episode's steps (stack eval's summary), the
   first tenth of the episodes against the last, and the slope of bytes per step against episode length
   (zero when a file grows linearly with its episode).
@@ -42,7 +44,12 @@ def mean(values):
     return sum(values) / len(values) if values else float("nan")
 
 
-def rss_table(out, duration_s):
+def simulated_s(recs, start_s, end_s):
+    """Simulated seconds of the episodes whose recordings were finished between two instants of the run."""
+    return sum(r["steps"] for r in recs if start_s < r["finished_s"] <= end_s) * POLICY_PERIOD_S
+
+
+def rss_table(out, duration_s, recs):
     by_process = defaultdict(list)
     threads = defaultdict(list)
     anon = defaultdict(list)
@@ -74,20 +81,17 @@ def rss_table(out, duration_s):
         anon_after = [(t, mb) for t, mb in anon[(name, pid)] if t >= warm]
         if len(anon_after) >= 2:
             rows[-1]["anon_growth_mb_per_h"] = round(slope(anon_after) * 3600, 2)
-        # CPU share (CPU seconds per wall second) in the first and the last tenth after the warm-up: the
-        # process whose share rises while the stack slows is the one doing more per period.
+        # CPU seconds per simulated second in the first and the last tenth after the warm-up.
         used = [(t, c) for t, c in cpu[(name, pid)] if t >= warm]
         if len(used) >= 4:
             span = (used[-1][0] - used[0][0]) / 10
-
-            def share(window):
-                return (window[-1][1] - window[0][1]) / (window[-1][0] - window[0][0]) * 100
-
             first = [u for u in used if u[0] <= used[0][0] + span]
             last = [u for u in used if u[0] >= used[-1][0] - span]
-            if len(first) >= 2 and len(last) >= 2:
-                rows[-1]["cpu_percent_first_tenth"] = round(share(first), 1)
-                rows[-1]["cpu_percent_last_tenth"] = round(share(last), 1)
+            for label, window in (("first", first), ("last", last)):
+                simulated = simulated_s(recs, window[0][0], window[-1][0]) if len(window) >= 2 else 0
+                if simulated > 0:
+                    cpu_ms = (window[-1][1] - window[0][1]) * 1e3
+                    rows[-1][f"cpu_ms_per_simulated_s_{label}_tenth"] = round(cpu_ms / simulated, 1)
         # Threads (sampled since the soak counted them): a leaked thread per episode shows here first.
         counted = [(t, n) for t, n in threads[(name, pid)] if t >= warm]
         if counted:
@@ -113,8 +117,8 @@ def main(out):
     out = Path(out)
     summary = json.loads((out / "eval.json").read_text().strip().splitlines()[-1])
     duration_s = summary["seconds"]
-    rss = rss_table(out, duration_s)
     recs = recordings(out, summary)
+    rss = rss_table(out, duration_s, recs)
     tenth = max(1, len(recs) // 10)
     per_step = [r["bytes"] / r["steps"] for r in recs]
     # Throughput: wall time per simulated control period, from when each recording was finished (its mtime).
@@ -155,12 +159,13 @@ def main(out):
         f"({summary['successes']} succeeded), {len(recs)} recordings measured.",
         "",
         "| process | RSS after warm-up (MB) | RSS at the end (MB) | growth (MB/h) | anonymous memory's growth (MB/h) "
-        "| CPU % first / last tenth | threads after warm-up / at the end |",
+        "| CPU ms per simulated s, first / last tenth | threads after warm-up / at the end |",
         "|---|---:|---:|---:|---:|---:|---:|",
     ]
     lines += [f"| {r['process']} | {r['rss_after_warmup_mb']} | {r['rss_end_mb']} | {r['growth_mb_per_h']} | "
               f"{r.get('anon_growth_mb_per_h', '?')} | "
-              f"{r.get('cpu_percent_first_tenth', '?')} / {r.get('cpu_percent_last_tenth', '?')} | "
+              f"{r.get('cpu_ms_per_simulated_s_first_tenth', '?')} / "
+              f"{r.get('cpu_ms_per_simulated_s_last_tenth', '?')} | "
               f"{r.get('threads_after_warmup', '?')} / {r.get('threads_end', '?')} |"
               for r in rss]
     rrd = report["rrd"]

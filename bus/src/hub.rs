@@ -1,16 +1,18 @@
 //! Who is on the robot's bus, as its router sees it: every session connected to it, by the identity its
 //! certificate names. Read from the router's own admin-space metrics, as [`crate::refusals`] reads what it
 //! refused: each per-transport series there carries the peer's zid, the common name of the certificate it
-//! authenticated with and whether it has disconnected. `bus router` reports this on its status, so an
-//! operator sees which drivers and daemons are up (and whether a stranger is) without a shell on the robot.
+//! authenticated with and whether it has disconnected. A router's report (`crate::refusals`, when its node
+//! is asked to: `Node::report_connected`) says this on its status with code [`CODE`], so an operator sees
+//! which drivers and daemons are up (and whether a stranger is) without a shell on the robot.
 
 use std::collections::BTreeMap;
 
-use crate::error::BusError;
-use crate::refusals::{parse_labels, read_metrics, split_sample};
+use crate::msg::diagnostic_msgs::KeyValue;
+use crate::msg::tidybot_msgs::Status;
+use crate::refusals::{parse_labels, split_sample, UNNAMED};
 
-/// What a session without a certificate name is listed as.
-const UNNAMED: &str = "(no certificate name)";
+/// The status code of a router's list of connected sessions.
+pub const CODE: &str = "router_sessions";
 
 /// The sessions connected now: per zid, the identity it authenticated as.
 #[derive(Debug, Default, Clone, PartialEq, Eq)]
@@ -73,11 +75,27 @@ impl Connected {
             false => format!("{} sessions: {}", self.sessions(), names.join(", ")),
         }
     }
-}
 
-/// Asks the router's own admin space which sessions are connected (only a router's own session can).
-pub fn read(session: &zenoh::Session) -> Result<Connected, BusError> {
-    Ok(Connected::parse(&read_metrics(session, false)?))
+    /// The status message: `sessions` (how many), then one `identity/<name>` value per identity with its
+    /// session count.
+    pub fn status(&self, node: &str) -> Status {
+        let mut values = vec![KeyValue {
+            key: "sessions".into(),
+            value: self.sessions().to_string(),
+        }];
+        values.extend(self.identities().into_iter().map(|(identity, n)| KeyValue {
+            key: format!("identity/{identity}"),
+            value: n.to_string(),
+        }));
+        Status {
+            level: Status::OK,
+            node: node.into(),
+            code: CODE.into(),
+            message: self.summary(),
+            values,
+            ..Default::default()
+        }
+    }
 }
 
 #[cfg(test)]
@@ -109,5 +127,15 @@ zenoh_rx_network_message_payload_per_transport_bytes_count{local_id="95fc",messa
             "4 sessions: (no certificate name), arm, executor (2)"
         );
         assert_eq!(Connected::parse("").summary(), "no session connected");
+        let status = c.status("router");
+        let value = |key: &str| {
+            status
+                .values
+                .iter()
+                .find(|kv| kv.key == key)
+                .map(|kv| kv.value.as_str())
+        };
+        assert_eq!((status.code.as_str(), value("sessions")), (CODE, Some("4")));
+        assert_eq!(value("identity/executor"), Some("2"));
     }
 }

@@ -9,7 +9,7 @@ use crate::keys::Keys;
 use crate::liveliness::{AliveToken, AliveWatch};
 use crate::msg::Message;
 use crate::pubsub::{Delivery, Publisher, Qos, Subscriber};
-use crate::refusals::RefusalReport;
+use crate::refusals::{RefusalReport, ReportTo};
 use crate::ros2::presence::GraphNode;
 use crate::service::Service;
 use crate::session::{SessionConfig, SessionError};
@@ -21,6 +21,8 @@ pub struct Node {
     clock: Arc<dyn Clock>,
     /// A router's report of what its access control refused, on `<robot>/status/<name>`.
     refusals: Option<RefusalReport>,
+    /// Whether (and how often at least) the router's report lists the connected sessions.
+    connected_every: Option<std::time::Duration>,
     /// In ROS 2 mode (`--ros2`): the node in ROS 2's graph, through which its topics are declared.
     graph: Option<GraphNode>,
 }
@@ -49,23 +51,37 @@ impl Node {
             keys,
             clock: Arc::new(WallClock),
             refusals: None,
+            connected_every: None,
             graph,
         };
         if enforcing {
-            node.report_refusals()?;
+            node.start_report()?;
         }
         Ok(node)
     }
 
-    fn report_refusals(&mut self) -> Result<(), BusError> {
-        self.refusals = Some(RefusalReport::start(
-            self.session.clone(),
-            &self.name,
-            &self.keys.status(&self.name)?,
-            self.clock.clone(),
-            self.graph.as_ref(),
-        )?);
+    /// (Re)starts the router's report on `<robot>/status/<name>`: its refusals, and the connected sessions
+    /// if asked for.
+    fn start_report(&mut self) -> Result<(), BusError> {
+        // The old report stops before the new one starts: two would publish the same.
+        self.refusals = None;
+        let to = ReportTo {
+            node: &self.name,
+            status_key: &self.keys.status(&self.name)?,
+            clock: self.clock.clone(),
+            graph: self.graph.as_ref(),
+            connected_every: self.connected_every,
+        };
+        self.refusals = Some(RefusalReport::start(self.session.clone(), to)?);
         Ok(())
+    }
+
+    /// For a router: says on its status which identities are connected (`bus::hub`) whenever that
+    /// changes and at least `every`, from the same read of its metrics as its refusals.
+    pub fn report_connected(mut self, every: std::time::Duration) -> Result<Self, BusError> {
+        self.connected_every = Some(every);
+        self.start_report()?;
+        Ok(self)
     }
 
     /// As [`Node::open`], retried for up to `limit` while it fails: a client whose router is a process
@@ -99,7 +115,7 @@ impl Node {
         // A router's refusal report stamps with the new clock too; where it cannot restart, the old one
         // goes on (stamped with the old clock) rather than nothing.
         if self.refusals.is_some() {
-            if let Err(err) = self.report_refusals() {
+            if let Err(err) = self.start_report() {
                 tracing::warn!("the refusal report keeps its old clock: {err}");
             }
         }

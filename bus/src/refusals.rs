@@ -3,7 +3,8 @@
 //! robot. Zenoh's own statistics (its `stats` feature) count those drops per peer, labelled with the common
 //! name of the peer's certificate and the kind of message, in the router's admin space
 //! (`@/<zid>/router/metrics`, OpenMetrics text). A router that enforces access control reads them there
-//! twice a second and reports what changed on `<robot>/status/<node>` (code [`CODE`]).
+//! twice a second and reports what changed on `<robot>/status/<node>` (code [`CODE`]). From the same read,
+//! where its node is asked to, it reports who is connected (`crate::hub`, code `router_sessions`).
 //!
 //! The admin space answers only the router's own session: the access control admits no query on `@/**`
 //! from any peer.
@@ -12,12 +13,13 @@ use std::collections::BTreeMap;
 use std::sync::mpsc::{self, RecvTimeoutError};
 use std::sync::Arc;
 use std::thread::JoinHandle;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use zenoh::Wait;
 
 use crate::clock::Clock;
 use crate::error::BusError;
+use crate::hub::Connected;
 use crate::msg::diagnostic_msgs::KeyValue;
 use crate::msg::tidybot_msgs::Status;
 use crate::msg::Header;
@@ -27,7 +29,7 @@ use crate::pubsub::{Publisher, Qos};
 pub const CODE: &str = "acl_refused";
 
 /// The identity a peer without a certificate name is counted under.
-const UNNAMED: &str = "(no certificate name)";
+pub(crate) const UNNAMED: &str = "(no certificate name)";
 
 /// Messages the access control refused: per peer session (its zid), the identity it authenticated as and
 /// the kind of message (`put`, `query`, ...), how many.
@@ -176,18 +178,15 @@ pub(crate) fn parse_labels(labels: &str) -> BTreeMap<String, String> {
 
 /// Asks the router's own admin space for its drop counts (including sessions that have ended).
 pub fn read(session: &zenoh::Session) -> Result<Refusals, BusError> {
-    Ok(Refusals::parse(&read_metrics(session, true)?))
+    Ok(Refusals::parse(&read_metrics(session)?))
 }
 
-/// The router's metrics (OpenMetrics text) from its own admin space, per transport; with `disconnected`,
-/// also those of sessions that have ended.
-pub(crate) fn read_metrics(
-    session: &zenoh::Session,
-    disconnected: bool,
-) -> Result<String, BusError> {
+/// The router's metrics (OpenMetrics text) from its own admin space, per transport, with those of
+/// sessions that have ended.
+fn read_metrics(session: &zenoh::Session) -> Result<String, BusError> {
     let key = format!("@/{}/router/metrics", session.info().zid().wait());
     let selector = format!(
-        "{key}?compression=false;descriptors=false;disconnected={disconnected};per_link=false;per_key=false"
+        "{key}?compression=false;descriptors=false;disconnected=true;per_link=false;per_key=false"
     );
     let replies = session
         .get(selector)
@@ -213,7 +212,8 @@ pub(crate) fn read_metrics(
 }
 
 /// A router's reporter: while held, publishes the refusals on `<robot>/status/<node>` whenever their
-/// count grew (at most twice a second).
+/// count grew (at most twice a second), and with `connected_every` the connected sessions whenever they
+/// change and at least that often.
 pub struct RefusalReport {
     /// Dropped to stop the reporter at once (it waits on it between reads).
     stop: Option<mpsc::Sender<()>>,
@@ -222,22 +222,42 @@ pub struct RefusalReport {
 
 const POLL: Duration = Duration::from_millis(500);
 
+/// Where and how a router's report goes.
+pub struct ReportTo<'a> {
+    pub node: &'a str,
+    pub status_key: &'a str,
+    pub clock: Arc<dyn Clock>,
+    pub graph: Option<&'a crate::ros2::presence::GraphNode>,
+    /// Report the connected sessions too, at least this often.
+    pub connected_every: Option<Duration>,
+}
+
 impl RefusalReport {
-    pub fn start(
-        session: zenoh::Session,
-        node: &str,
-        status_key: &str,
-        clock: Arc<dyn Clock>,
-        graph: Option<&crate::ros2::presence::GraphNode>,
-    ) -> Result<Self, BusError> {
-        let publisher =
-            Publisher::<Status>::declare(&session, status_key, Qos::COMMAND, clock, graph)?;
+    pub fn start(session: zenoh::Session, to: ReportTo) -> Result<Self, BusError> {
+        let publisher = Publisher::<Status>::declare(
+            &session,
+            to.status_key,
+            Qos::COMMAND,
+            to.clock,
+            to.graph,
+        )?;
         let (stop, stopped) = mpsc::channel();
-        let node = node.to_string();
+        let node = to.node.to_string();
+        let connected_every = to.connected_every;
         let thread = std::thread::Builder::new()
             .name("acl-refusals".into())
-            .spawn(move || report_until(&stopped, &session, &publisher, &node))
-            .map_err(|e| BusError::zenoh("spawn", status_key, e))?;
+            .spawn(move || {
+                let mut report = Report {
+                    publisher,
+                    node,
+                    connected_every,
+                    refusals: Refusals::default(),
+                    refusals_reported: 0,
+                    connected: None,
+                };
+                report_until(&stopped, &session, &mut report)
+            })
+            .map_err(|e| BusError::zenoh("spawn", to.status_key, e))?;
         Ok(Self {
             stop: Some(stop),
             thread: Some(thread),
@@ -245,34 +265,62 @@ impl RefusalReport {
     }
 }
 
-fn report_until(
-    stopped: &mpsc::Receiver<()>,
-    session: &zenoh::Session,
-    publisher: &Publisher<Status>,
-    node: &str,
-) {
-    let mut seen = Refusals::default();
-    let mut reported = 0;
+/// What the reporter has seen and said.
+struct Report {
+    publisher: Publisher<Status>,
+    node: String,
+    connected_every: Option<Duration>,
+    /// Every refusal seen so far (sessions that ended keep theirs).
+    refusals: Refusals,
+    refusals_reported: u64,
+    /// The connected sessions last reported, and when.
+    connected: Option<(Connected, Instant)>,
+}
+
+impl Report {
+    fn take_in(&mut self, metrics: &str) {
+        self.refusals.merge(&Refusals::parse(metrics));
+        if self.refusals.total() > self.refusals_reported {
+            self.refusals_reported = self.refusals.total();
+            self.publish(status_of(&self.refusals, &self.node));
+        }
+        let Some(every) = self.connected_every else {
+            return;
+        };
+        let now = Connected::parse(metrics);
+        let last = self.connected.as_ref();
+        let changed = last.is_none_or(|(reported, _)| *reported != now);
+        if changed {
+            tracing::info!("{}", now.summary());
+        }
+        if changed || last.is_some_and(|(_, at)| at.elapsed() >= every) {
+            self.publish(now.status(&self.node));
+            self.connected = Some((now, Instant::now()));
+        }
+    }
+
+    fn publish(&self, mut status: Status) {
+        if let Err(err) = self.publisher.publish(&mut status) {
+            tracing::warn!("cannot publish the router's {}: {err}", status.code);
+        }
+    }
+}
+
+fn report_until(stopped: &mpsc::Receiver<()>, session: &zenoh::Session, report: &mut Report) {
     let mut failing = false;
     loop {
-        match read(session) {
-            Ok(now) => {
+        // One read for both reports, with the sessions that ended (their refusals still count).
+        match read_metrics(session) {
+            Ok(metrics) => {
                 failing = false;
-                seen.merge(&now);
+                report.take_in(&metrics);
             }
             // Said once per failure spell: the router goes on routing whether or not it can count.
             Err(err) if !failing => {
                 failing = true;
-                tracing::warn!("cannot read the router's refusal counts: {err}");
+                tracing::warn!("cannot read the router's metrics: {err}");
             }
             Err(_) => {}
-        }
-        if seen.total() > reported {
-            reported = seen.total();
-            let mut status = status_of(&seen, node);
-            if let Err(err) = publisher.publish(&mut status) {
-                tracing::warn!("cannot publish the router's refusals: {err}");
-            }
         }
         match stopped.recv_timeout(POLL) {
             Err(RecvTimeoutError::Timeout) => continue,

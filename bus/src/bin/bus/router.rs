@@ -2,27 +2,19 @@
 //! robot nothing simulates, so this process is the router every daemon, driver, camera and laptop joins. It
 //! enforces the access control of the robot's PKI (mutual TLS, one role per identity: `bus::acl`), reports
 //! what that refused (`bus::refusals`), and says on `<robot>/status/router` which identities are connected
-//! (`bus::hub`), whenever that changes and every `--status-every-s`.
+//! (`bus::hub`), whenever that changes and every `--status-every-s`: both from one read of its metrics by
+//! the node's report.
 
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Result};
-use bus::hub::Connected;
-use bus::msg::diagnostic_msgs::KeyValue;
-use bus::msg::tidybot_msgs::Status;
 use bus::session::Mode;
-use bus::{Node, Qos, SessionConfig};
+use bus::{Node, SessionConfig};
 use clap::Args;
 
 /// The router's node name, and its identity in the robot's PKI.
 pub const ROUTER_NODE: &str = "router";
-
-/// The status code of the router's list of connected sessions.
-pub const SESSIONS_CODE: &str = "router_sessions";
-
-/// How often the connected sessions are read.
-const POLL: Duration = Duration::from_millis(500);
 
 #[derive(Args)]
 pub struct RouterArgs {
@@ -53,8 +45,8 @@ pub fn serve(args: RouterArgs) -> Result<()> {
         mode: Some(Mode::Router),
         ..args.session
     };
-    let node = Node::open(ROUTER_NODE, &session)?;
-    let status = node.publisher::<Status>(&node.keys().status(ROUTER_NODE)?, Qos::COMMAND)?;
+    let every = Duration::from_secs_f64(args.status_every_s);
+    let node = Node::open(ROUTER_NODE, &session)?.report_connected(every)?;
     let _alive = node.declare_alive()?;
     let stop = bus::shutdown::on_terminate()?;
     tracing::info!(
@@ -63,61 +55,11 @@ pub fn serve(args: RouterArgs) -> Result<()> {
         session.listen.join(", ")
     );
     let started = Instant::now();
-    let every = Duration::from_secs_f64(args.status_every_s);
-    let (mut reported, mut last_report) = (None::<Connected>, None::<Instant>);
-    let mut failing = false;
     while !stop.load(Ordering::Relaxed) {
         if args.max_seconds > 0.0 && started.elapsed().as_secs_f64() >= args.max_seconds {
             break;
         }
-        match bus::hub::read(node.session()) {
-            Ok(now) => {
-                failing = false;
-                let changed = reported.as_ref() != Some(&now);
-                if changed || last_report.is_none_or(|t| t.elapsed() >= every) {
-                    if changed {
-                        tracing::info!("{}", now.summary());
-                    }
-                    publish(&status, &now);
-                    (reported, last_report) = (Some(now), Some(Instant::now()));
-                }
-            }
-            // Said once per failure spell: the router goes on routing whether or not it can count.
-            Err(err) if !failing => {
-                failing = true;
-                tracing::warn!("cannot read the connected sessions: {err}");
-            }
-            Err(_) => {}
-        }
-        std::thread::sleep(POLL);
+        std::thread::sleep(Duration::from_millis(100));
     }
     Ok(())
-}
-
-/// `sessions` (how many), then one `identity/<name>` value per identity with its session count.
-fn publish(status: &bus::Publisher<Status>, connected: &Connected) {
-    let mut values = vec![KeyValue {
-        key: "sessions".into(),
-        value: connected.sessions().to_string(),
-    }];
-    values.extend(
-        connected
-            .identities()
-            .into_iter()
-            .map(|(identity, n)| KeyValue {
-                key: format!("identity/{identity}"),
-                value: n.to_string(),
-            }),
-    );
-    let mut message = Status {
-        level: Status::OK,
-        node: ROUTER_NODE.into(),
-        code: SESSIONS_CODE.into(),
-        message: connected.summary(),
-        values,
-        ..Default::default()
-    };
-    if let Err(err) = status.publish(&mut message) {
-        tracing::warn!("cannot publish the connected sessions: {err}");
-    }
 }
