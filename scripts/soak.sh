@@ -49,6 +49,7 @@ trap stop EXIT
 # cpu_s: user + system CPU time so far (from /proc/PID/stat), so a process that slows as it runs shows.
 echo "t_s,pid,process,rss_kb,threads,rss_anon_kb,cpu_s" >"$out/rss.csv"
 echo "file,bytes,finished_s" >"$out/rrd.csv"
+echo "t_s,probe_cpu_ms" >"$out/probe.csv"
 start=$(date +%s)
 # One line of rrd.csv: the file, its size and when it was finished (its mtime, s after the start).
 note_recording() {
@@ -76,6 +77,16 @@ while kill -0 "$eval_pid" 2>/dev/null; do
       rm -f "$rrd"
     fi
   done < <(find "$out/eval" -maxdepth 1 -name '*.rrd' -not -newermt "@$(($(date +%s) - 10))" -print0 | sort -z)
+  # The machine's speed: the CPU time (not wall time, so waiting for a core does not count) of one fixed
+  # piece of work. A VM's host and its other tenants change it by 15 % within an hour here, every process
+  # alike; soak_report.py corrects the period drift for it.
+  probe=$(python3 -c 'import time
+t = time.process_time()
+s = 0
+for i in range(1_000_000):
+    s += i * i
+print(round((time.process_time() - t) * 1e3, 3))' 2>/dev/null || true)
+  [ -n "$probe" ] && echo "$now,$probe" >>"$out/probe.csv"
   sleep 30
 done
 wait "$eval_pid" || { echo "stack eval failed, see $out/eval.log" >&2; exit 1; }

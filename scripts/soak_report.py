@@ -13,7 +13,9 @@ usage: python3 scripts/soak_report.py OUT
   first tenth of the episodes against the last, and the slope of bytes per step against episode length
   (zero when a file grows linearly with its episode).
 - Wall time per simulated control period: the run is lock-stepped, so this is throughput; the first tenth of
-  the run against the last tenth (a stack that slows as it runs shows here).
+  the run against the last tenth (a stack that slows as it runs shows here); and the same drift corrected
+  for the machine's own speed over the run (probe.csv: the CPU time of a fixed piece of work every 30 s),
+  which on a shared VM moves every process alike.
 - The dataset the collections appended to: `replay verify`'s result (our reader and pyarrow).
 Writes OUT/report.json and OUT/report.md and prints the markdown.
 """
@@ -113,6 +115,34 @@ def recordings(out, summary):
     return rows
 
 
+def machine_probe(out, duration_s):
+    """The probe's mean CPU time (ms) in the first and the last tenth of the run; None without probe.csv."""
+    path = out / "probe.csv"
+    if not path.exists():
+        return None
+    with open(path) as f:
+        samples = [(float(r["t_s"]), float(r["probe_cpu_ms"])) for r in csv.DictReader(f) if r["probe_cpu_ms"]]
+    first = [ms for t, ms in samples if t <= duration_s / 10]
+    last = [ms for t, ms in samples if t >= duration_s * 9 / 10]
+    if not first or not last:
+        return None
+    return {"first_tenth": round(mean(first), 3), "last_tenth": round(mean(last), 3)}
+
+
+def corrected_drift(probe, early, late):
+    """The period drift (%) with the machine's own slowing (the probe's) taken out; None without a probe."""
+    if not probe or not (early == early and early):
+        return None
+    return round((late / early / (probe["last_tenth"] / probe["first_tenth"]) - 1) * 100, 2)
+
+
+def probe_line(probe, corrected):
+    if corrected is None:
+        return "- Machine speed: no probe samples in the first and the last tenth (probe.csv)."
+    return (f"- Machine speed probe (CPU time of a fixed piece of work): {probe['first_tenth']} ms (first tenth), "
+            f"{probe['last_tenth']} ms (last tenth); period drift corrected for it: {corrected} %.")
+
+
 def main(out):
     out = Path(out)
     summary = json.loads((out / "eval.json").read_text().strip().splitlines()[-1])
@@ -133,6 +163,8 @@ def main(out):
         return span / periods if periods else float("nan")
 
     early, late = wall_per_period(first), wall_per_period(last)
+    probe = machine_probe(out, duration_s)
+    corrected = corrected_drift(probe, early, late)
     verify_text = (out / "verify.json").read_text().strip() if (out / "verify.json").exists() else ""
     verify = json.loads(verify_text.splitlines()[-1]) if verify_text else {"ok": False}
     report = {
@@ -150,7 +182,9 @@ def main(out):
             "first_tenth": round(early * 1e3, 4),
             "last_tenth": round(late * 1e3, 4),
             "drift_percent": round((late - early) / early * 100, 2) if early == early and early else None,
+            "drift_corrected_for_machine_speed_percent": corrected,
         },
+        "machine_probe_cpu_ms": probe,
         "dataset": verify,
     }
     (out / "report.json").write_text(json.dumps(report, indent=2))
@@ -178,6 +212,7 @@ def main(out):
         f"{rrd['bytes_per_step_slope_per_step']} bytes per step per step.",
         f"- Wall time per simulated control period: {wall['first_tenth']} ms (first tenth of the run), "
         f"{wall['last_tenth']} ms (last tenth): drift {wall['drift_percent']} %.",
+        probe_line(probe, corrected),
         f"- Dataset: {verify.get('episodes', '?')} episodes, {verify.get('frames', '?')} frames read by our "
         f"reader; pyarrow: {'ok' if pyarrow.get('ok') else 'FAILED'}.",
     ]
