@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # Soak (issue 27): one long-lived lock-stepped evaluation of the committed student over the distributed stack
 # (`stack eval --max-wall-s`, every episode recorded to .rrd by the recorder), beside a loop of scripted-expert
-# collections appending to one dataset. Every 30 s it samples the resident memory and the thread count of
-# each process of the stack; each finished recording's size and finishing time are noted (and the file removed, but for the first
-# few, so a long soak does not fill the disk). At the end: scripts/soak_report.py prints the table (RSS growth per process, .rrd
-# bytes per step, wall time per simulated control period first against last tenth, the dataset verified by
-# our reader and pyarrow) and writes OUT/report.md and OUT/report.json.
+# collections appending to one dataset. Every 30 s it samples each process's resident memory (and its
+# anonymous part), thread count and CPU time, and times a fixed piece of work (the machine's own speed); each
+# finished recording's size and finishing time are noted (and the file removed, but for the first few, so a
+# long soak does not fill the disk). At the end: scripts/soak_report.py prints the table (RSS growth and CPU
+# per simulated second per process, .rrd bytes per step, wall time per simulated control period first against
+# last tenth, raw and corrected for the machine's speed, the dataset verified by our reader and pyarrow) and
+# writes OUT/report.md and OUT/report.json.
 #
 # usage: scripts/soak.sh HOURS [OUT]     (HOURS may be fractional; OUT defaults to /var/tmp/tidybot-soak;
 #                                         BIN=dir for binaries copied from target/debug, so rebuilds during
