@@ -1,15 +1,15 @@
 //! Who is on the robot's bus, as its router sees it: every session connected to it, by the identity its
-//! certificate names. Read from the router's own admin-space metrics, as [`crate::refusals`] reads what it
-//! refused: each per-transport series there carries the peer's zid, the common name of the certificate it
-//! authenticated with and whether it has disconnected. A router's report (`crate::refusals`, when its node
-//! is asked to: `Node::report_connected`) says this on its status with code [`CODE`], so an operator sees
-//! which drivers and daemons are up (and whether a stranger is) without a shell on the robot.
+//! certificate names, from the router's own metrics (`crate::metrics`: each per-transport series carries the
+//! peer's zid, the common name of the certificate it authenticated with and whether it has disconnected).
+//! A router's report (`crate::router_report`, where its node asks: `Node::report_connected`) says this on
+//! its status with code [`CODE`], so an operator sees which drivers and daemons are up (and whether a
+//! stranger is) without a shell on the robot.
 
 use std::collections::BTreeMap;
 
+use crate::metrics::{parse_labels, split_sample, UNNAMED};
 use crate::msg::diagnostic_msgs::KeyValue;
 use crate::msg::tidybot_msgs::Status;
-use crate::refusals::{parse_labels, split_sample, UNNAMED};
 
 /// The status code of a router's list of connected sessions.
 pub const CODE: &str = "router_sessions";

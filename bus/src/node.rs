@@ -9,8 +9,8 @@ use crate::keys::Keys;
 use crate::liveliness::{AliveToken, AliveWatch};
 use crate::msg::Message;
 use crate::pubsub::{Delivery, Publisher, Qos, Subscriber};
-use crate::refusals::{RefusalReport, ReportTo};
 use crate::ros2::presence::GraphNode;
+use crate::router_report::{ReportTo, RouterReport};
 use crate::service::Service;
 use crate::session::{SessionConfig, SessionError};
 
@@ -20,7 +20,7 @@ pub struct Node {
     keys: Keys,
     clock: Arc<dyn Clock>,
     /// A router's report of what its access control refused, on `<robot>/status/<name>`.
-    refusals: Option<RefusalReport>,
+    refusals: Option<RouterReport>,
     /// Whether (and how often at least) the router's report lists the connected sessions.
     connected_every: Option<std::time::Duration>,
     /// In ROS 2 mode (`--ros2`): the node in ROS 2's graph, through which its topics are declared.
@@ -72,7 +72,7 @@ impl Node {
             graph: self.graph.as_ref(),
             connected_every: self.connected_every,
         };
-        self.refusals = Some(RefusalReport::start(self.session.clone(), to)?);
+        self.refusals = Some(RouterReport::start(self.session.clone(), to)?);
         Ok(())
     }
 
