@@ -19,10 +19,7 @@ impl Percentiles {
         }
         let mut sorted = samples.to_vec();
         sorted.sort_by(f64::total_cmp);
-        let rank = |p: f64| {
-            let i = ((p / 100.0) * sorted.len() as f64).ceil() as usize;
-            sorted[i.clamp(1, sorted.len()) - 1]
-        };
+        let rank = |p: f64| sorted[Self::nearest_rank(p, sorted.len()) - 1];
         Some(Self {
             n: sorted.len(),
             p50: rank(50.0),
@@ -30,6 +27,11 @@ impl Percentiles {
             p99: rank(99.0),
             max: sorted[sorted.len() - 1],
         })
+    }
+
+    /// The 1-based rank of percentile `p` among `n` sorted samples (nearest rank; `n` > 0).
+    pub fn nearest_rank(p: f64, n: usize) -> usize {
+        (((p / 100.0) * n as f64).ceil() as usize).clamp(1, n)
     }
 }
 

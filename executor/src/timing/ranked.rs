@@ -63,8 +63,7 @@ impl Tally {
         let n = self.len;
         let max = self.max()?;
         // The 1-based ranks of p50, p90 and p99, in increasing order.
-        let ranks = [50.0, 90.0, 99.0]
-            .map(|p: f64| ((p / 100.0) * n as f64).ceil().clamp(1.0, n as f64) as usize);
+        let ranks = [50.0, 90.0, 99.0].map(|p| Percentiles::nearest_rank(p, n));
         let mut found = [max; 3];
         let mut next = 0;
         let mut below = 0usize;
