@@ -19,8 +19,9 @@ pub struct Node {
     session: zenoh::Session,
     keys: Keys,
     clock: Arc<dyn Clock>,
-    /// A router's report of what its access control refused, on `<robot>/status/<name>`.
-    refusals: Option<RouterReport>,
+    /// A router's report on `<robot>/status/<name>`: what its access control refused, and who is connected
+    /// where asked for.
+    report: Option<RouterReport>,
     /// Whether (and how often at least) the router's report lists the connected sessions.
     connected_every: Option<std::time::Duration>,
     /// In ROS 2 mode (`--ros2`): the node in ROS 2's graph, through which its topics are declared.
@@ -50,7 +51,7 @@ impl Node {
             session,
             keys,
             clock: Arc::new(WallClock),
-            refusals: None,
+            report: None,
             connected_every: None,
             graph,
         };
@@ -63,8 +64,7 @@ impl Node {
     /// (Re)starts the router's report on `<robot>/status/<name>`: its refusals, and the connected sessions
     /// if asked for.
     fn start_report(&mut self) -> Result<(), BusError> {
-        // The old report stops before the new one starts: two would publish the same.
-        self.refusals = None;
+        // The new report starts before the old one stops: should it fail, the old one goes on.
         let to = ReportTo {
             node: &self.name,
             status_key: &self.keys.status(&self.name)?,
@@ -72,7 +72,7 @@ impl Node {
             graph: self.graph.as_ref(),
             connected_every: self.connected_every,
         };
-        self.refusals = Some(RouterReport::start(self.session.clone(), to)?);
+        self.report = Some(RouterReport::start(self.session.clone(), to)?);
         Ok(())
     }
 
@@ -112,11 +112,11 @@ impl Node {
     /// Stamps with `clock` instead of the wall clock (a simulated clock).
     pub fn with_clock(mut self, clock: Arc<dyn Clock>) -> Self {
         self.clock = clock;
-        // A router's refusal report stamps with the new clock too; where it cannot restart, the old one
-        // goes on (stamped with the old clock) rather than nothing.
-        if self.refusals.is_some() {
+        // A router's report stamps with the new clock too; where it cannot restart, the old one goes on
+        // (stamped with the old clock) rather than nothing.
+        if self.report.is_some() {
             if let Err(err) = self.start_report() {
-                tracing::warn!("the refusal report keeps its old clock: {err}");
+                tracing::warn!("the router's report keeps its old clock: {err}");
             }
         }
         self

@@ -50,7 +50,7 @@ impl RouterReport {
         let node = to.node.to_string();
         let connected_every = to.connected_every;
         let thread = std::thread::Builder::new()
-            .name("acl-refusals".into())
+            .name("router-report".into())
             .spawn(move || {
                 let mut report = Report {
                     publisher,
