@@ -365,31 +365,28 @@ mod tests {
 
     #[test]
     fn a_pose_is_reached_and_held_by_a_base_that_lags_its_commands() {
+        // From rest, 0.5 m at 0.5 m/s^2 takes 2 s at best. Stepping from the measured twist (before session
+        // 29) took 6.7 s with a 10 ms lag and never settled with 70 ms. Turning on the way: the twist is
+        // limited in the base frame (as the simulator's base is), which turns with the base, so the course
+        // bends and overshoots more, but it still settles.
+        let cases = [
+            ("straight", [0.5, -0.3, 0.0], 3.5, 0.04),
+            ("turning", [0.5, -0.3, 0.8], 4.5, 0.12),
+        ];
         for lag_s in [0.01, 0.07, 0.12] {
-            // From rest, 0.5 m at 0.5 m/s^2 takes 2 s at best. Stepping from the measured twist (before
-            // session 29) took 6.7 s with a 10 ms lag and never settled with 70 ms.
-            let (settled, overshoot) = settle_with_lag([0.5, -0.3, 0.0], lag_s);
-            let settled = settled.unwrap_or_else(|| panic!("never settled with a {lag_s} s lag"));
-            assert!(
-                settled < 3.5,
-                "settled after {settled} s with a {lag_s} s lag"
-            );
-            assert!(
-                overshoot < 0.04,
-                "overshot by {overshoot} m with a {lag_s} s lag"
-            );
-            // Turning on the way: the twist is limited in the base frame (as the simulator's base is), which
-            // turns with the base, so the course bends and overshoots more, but it still settles.
-            let (settled, overshoot) = settle_with_lag([0.5, -0.3, 0.8], lag_s);
-            let settled = settled.unwrap_or_else(|| panic!("never settled turning, {lag_s} s lag"));
-            assert!(
-                settled < 4.5,
-                "settled after {settled} s turning, {lag_s} s lag"
-            );
-            assert!(
-                overshoot < 0.12,
-                "overshot by {overshoot} m turning, {lag_s} s lag"
-            );
+            for (how, goal, settle_within_s, overshoot_within_m) in cases {
+                let (settled, overshoot) = settle_with_lag(goal, lag_s);
+                let settled =
+                    settled.unwrap_or_else(|| panic!("never settled {how}, {lag_s} s lag"));
+                assert!(
+                    settled < settle_within_s,
+                    "settled after {settled} s {how}, {lag_s} s lag"
+                );
+                assert!(
+                    overshoot < overshoot_within_m,
+                    "overshot by {overshoot} m {how}, {lag_s} s lag"
+                );
+            }
         }
     }
 }
