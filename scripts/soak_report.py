@@ -13,9 +13,14 @@ usage: python3 scripts/soak_report.py OUT
   first tenth of the episodes against the last, and the slope of bytes per step against episode length
   (zero when a file grows linearly with its episode).
 - Wall time per simulated control period: the run is lock-stepped, so this is throughput; the first tenth of
-  the run against the last tenth (a stack that slows as it runs shows here); and the same drift corrected
-  for the machine's own speed over the run (probe.csv: the CPU time of a fixed piece of work every 30 s),
-  which on a shared VM moves every process alike.
+  the run against the last tenth (a stack that slows as it runs shows here), every tenth, and its trend (a
+  least-squares slope over one-minute windows, in % per hour, with its standard error).
+- Each process's share of the stack's CPU time, first against last tenth: on a shared VM whose speed moves
+  (by 10 % within an hour here) every process's cost moves alike, so a share that grows is a process doing
+  more per period, whatever the machine did.
+- The machine's own speed (probe.csv: the CPU time of a fixed piece of work every 30 s), per tenth, as
+  context only: it moves with the machine but not in proportion to the stack (29 % faster over an hour in
+  which the stack's period shortened by 10 %), so nothing is divided by it.
 - The dataset the collections appended to: `replay verify`'s result (our reader and pyarrow).
 Writes OUT/report.json and OUT/report.md and prints the markdown.
 """
@@ -115,32 +120,57 @@ def recordings(out, summary):
     return rows
 
 
-def machine_probe(out, duration_s):
-    """The probe's mean CPU time (ms) in the first and the last tenth of the run; None without probe.csv."""
+def per_tenth(recs, duration_s, wall_per_period):
+    """Wall ms per control period in each tenth of the run, by when the recordings were finished."""
+    tenths = []
+    for k in range(10):
+        rs = [r for r in recs if duration_s * k / 10 < r["finished_s"] <= duration_s * (k + 1) / 10]
+        tenths.append(round(wall_per_period(rs) * 1e3, 3))
+    return tenths
+
+
+def period_trend(recs, duration_s, window_s=60.0):
+    """Least-squares trend of the wall time per control period over windows of `window_s`: (% per hour, its
+    standard error in % per hour), relative to the mean period; None with fewer than 3 windows."""
+    points = []
+    k = 0
+    while (k + 1) * window_s <= duration_s:
+        start, end = k * window_s, (k + 1) * window_s
+        steps = sum(r["steps"] for r in recs if start < r["finished_s"] <= end)
+        if steps:
+            points.append(((start + end) / 2, window_s / (steps * POLICY_PERIOD_S / CONTROL_PERIOD_S)))
+        k += 1
+    n = len(points)
+    if n < 3:
+        return None
+    mx = sum(x for x, _ in points) / n
+    my = sum(y for _, y in points) / n
+    sxx = sum((x - mx) ** 2 for x, _ in points)
+    b = slope(points)
+    residual = sum((y - my - b * (x - mx)) ** 2 for x, y in points)
+    se = (residual / (n - 2) / sxx) ** 0.5
+    return round(b * 3600 / my * 100, 2), round(se * 3600 / my * 100, 2)
+
+
+def probe_tenths(out, duration_s):
+    """The probe's mean CPU time (ms) in each tenth of the run; None without probe.csv."""
     path = out / "probe.csv"
     if not path.exists():
         return None
     with open(path) as f:
         samples = [(float(r["t_s"]), float(r["probe_cpu_ms"])) for r in csv.DictReader(f) if r["probe_cpu_ms"]]
-    first = [ms for t, ms in samples if t <= duration_s / 10]
-    last = [ms for t, ms in samples if t >= duration_s * 9 / 10]
-    if not first or not last:
-        return None
-    return {"first_tenth": round(mean(first), 3), "last_tenth": round(mean(last), 3)}
+    return [round(mean([ms for t, ms in samples if duration_s * k / 10 < t <= duration_s * (k + 1) / 10]), 1)
+            for k in range(10)]
 
 
-def corrected_drift(probe, early, late):
-    """The period drift (%) with the machine's own slowing (the probe's) taken out; None without a probe."""
-    if not probe or not (early == early and early):
-        return None
-    return round((late / early / (probe["last_tenth"] / probe["first_tenth"]) - 1) * 100, 2)
-
-
-def probe_line(probe, corrected):
-    if corrected is None:
-        return "- Machine speed: no probe samples in the first and the last tenth (probe.csv)."
-    return (f"- Machine speed probe (CPU time of a fixed piece of work): {probe['first_tenth']} ms (first tenth), "
-            f"{probe['last_tenth']} ms (last tenth); period drift corrected for it: {corrected} %.")
+def add_cpu_shares(rss):
+    """Each process's share (%) of the stack's CPU per simulated second, first and last tenth."""
+    for label in ("first", "last"):
+        key = f"cpu_ms_per_simulated_s_{label}_tenth"
+        total = sum(r[key] for r in rss if key in r)
+        for r in rss:
+            if key in r and total:
+                r[f"cpu_share_{label}_tenth_percent"] = round(r[key] / total * 100, 2)
 
 
 def main(out):
@@ -149,6 +179,7 @@ def main(out):
     duration_s = summary["seconds"]
     recs = recordings(out, summary)
     rss = rss_table(out, duration_s, recs)
+    add_cpu_shares(rss)
     tenth = max(1, len(recs) // 10)
     per_step = [r["bytes"] / r["steps"] for r in recs]
     # Throughput: wall time per simulated control period, from when each recording was finished (its mtime).
@@ -163,8 +194,7 @@ def main(out):
         return span / periods if periods else float("nan")
 
     early, late = wall_per_period(first), wall_per_period(last)
-    probe = machine_probe(out, duration_s)
-    corrected = corrected_drift(probe, early, late)
+    trend = period_trend(recs, duration_s)
     verify_text = (out / "verify.json").read_text().strip() if (out / "verify.json").exists() else ""
     verify = json.loads(verify_text.splitlines()[-1]) if verify_text else {"ok": False}
     report = {
@@ -182,9 +212,11 @@ def main(out):
             "first_tenth": round(early * 1e3, 4),
             "last_tenth": round(late * 1e3, 4),
             "drift_percent": round((late - early) / early * 100, 2) if early == early and early else None,
-            "drift_corrected_for_machine_speed_percent": corrected,
+            "tenths": per_tenth(recs, duration_s, wall_per_period),
+            "trend_percent_per_hour": trend and trend[0],
+            "trend_standard_error_percent_per_hour": trend and trend[1],
         },
-        "machine_probe_cpu_ms": probe,
+        "machine_probe_cpu_ms_tenths": probe_tenths(out, duration_s),
         "dataset": verify,
     }
     (out / "report.json").write_text(json.dumps(report, indent=2))
@@ -193,13 +225,15 @@ def main(out):
         f"({summary['successes']} succeeded), {len(recs)} recordings measured.",
         "",
         "| process | RSS after warm-up (MB) | RSS at the end (MB) | growth (MB/h) | anonymous memory's growth (MB/h) "
-        "| CPU ms per simulated s, first / last tenth | threads after warm-up / at the end |",
-        "|---|---:|---:|---:|---:|---:|---:|",
+        "| CPU ms per simulated s, first / last tenth | share of the stack's CPU (%), first / last tenth "
+        "| threads after warm-up / at the end |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     lines += [f"| {r['process']} | {r['rss_after_warmup_mb']} | {r['rss_end_mb']} | {r['growth_mb_per_h']} | "
               f"{r.get('anon_growth_mb_per_h', '?')} | "
               f"{r.get('cpu_ms_per_simulated_s_first_tenth', '?')} / "
               f"{r.get('cpu_ms_per_simulated_s_last_tenth', '?')} | "
+              f"{r.get('cpu_share_first_tenth_percent', '?')} / {r.get('cpu_share_last_tenth_percent', '?')} | "
               f"{r.get('threads_after_warmup', '?')} / {r.get('threads_end', '?')} |"
               for r in rss]
     rrd = report["rrd"]
@@ -211,8 +245,11 @@ def main(out):
         f"{rrd['bytes_per_step_last_tenth']} (last tenth); slope against episode length "
         f"{rrd['bytes_per_step_slope_per_step']} bytes per step per step.",
         f"- Wall time per simulated control period: {wall['first_tenth']} ms (first tenth of the run), "
-        f"{wall['last_tenth']} ms (last tenth): drift {wall['drift_percent']} %.",
-        probe_line(probe, corrected),
+        f"{wall['last_tenth']} ms (last tenth): drift {wall['drift_percent']} %; by tenths "
+        f"{', '.join(str(v) for v in wall['tenths'])} ms; trend {wall['trend_percent_per_hour']} % per hour "
+        f"(standard error {wall['trend_standard_error_percent_per_hour']}).",
+        f"- Machine speed probe (CPU ms of a fixed piece of work), mean by tenths: "
+        f"{', '.join(str(v) for v in report['machine_probe_cpu_ms_tenths'] or ['none'])}.",
         f"- Dataset: {verify.get('episodes', '?')} episodes, {verify.get('frames', '?')} frames read by our "
         f"reader; pyarrow: {'ok' if pyarrow.get('ok') else 'FAILED'}.",
     ]
