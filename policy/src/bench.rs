@@ -75,6 +75,9 @@ pub struct PresetReport {
     /// One new frame of every camera encoded, then CP-1 on the cached window (the server's path per chunk),
     /// per precision of the stored weights (f32, bf16, f16). Empty for a preset without cameras.
     pub cp1_end_to_end: Vec<(String, Timing)>,
+    /// The heap allocations of one such chunk once warm, per precision (None where not counted: the
+    /// `policy` binary counts them, a library user's process does not).
+    pub cp1_end_to_end_allocations: Vec<(String, Option<crate::memory::Allocations>)>,
 }
 
 pub(crate) fn time_runs(
@@ -248,11 +251,11 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
     };
     bar.set_message(format!("{} end to end", cfg.name));
     let mut cp1_end_to_end = Vec::new();
+    let mut cp1_end_to_end_allocations = Vec::new();
     for weights in WEIGHT_PRECISIONS {
         match &encoder {
-            Some(_) => cp1_end_to_end.push((
-                crate::device::dtype_name(weights),
-                end_to_end_cp1(
+            Some(_) => {
+                let (timing, allocations) = end_to_end_cp1(
                     cfg,
                     &student_vars,
                     &enc_vars,
@@ -261,8 +264,11 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
                     weights,
                     runs,
                     bar,
-                )?,
-            )),
+                )?;
+                let name = crate::device::dtype_name(weights);
+                cp1_end_to_end.push((name.clone(), timing));
+                cp1_end_to_end_allocations.push((name, allocations));
+            }
             None => bar.inc(runs as u64),
         }
     }
@@ -278,6 +284,7 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
         full_train_steps_per_s: full_train.map(|t| 1e3 / t.median_ms),
         encoder_new_frame,
         cp1_end_to_end,
+        cp1_end_to_end_allocations,
         preset: cfg.name.clone(),
         teacher_params: count(&tcfg)?,
         student_params: count(&scfg)?,
@@ -292,7 +299,8 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
 const WEIGHT_PRECISIONS: [DType; 3] = [DType::F32, DType::BF16, DType::F16];
 
 /// `policy serve`'s work per chunk with the student's and the encoder's weights: a new frame of every camera
-/// (and the state) pushed, the older frame kept from the last push, CP-1, unnormalised.
+/// (and the state) pushed, the older frame kept from the last push, CP-1, unnormalised. Its time, and the
+/// allocations of one more chunk after the timed ones.
 #[allow(clippy::too_many_arguments)]
 fn end_to_end_cp1(
     cfg: &PolicyConfig,
@@ -303,7 +311,7 @@ fn end_to_end_cp1(
     weights: DType,
     runs: usize,
     bar: &ProgressBar,
-) -> Result<Timing> {
+) -> Result<(Timing, Option<crate::memory::Allocations>)> {
     let ckpt = student_checkpoint(cfg, student_vars, encoder_vars)?;
     let state_dim = cfg.observation.state_dim;
     let mut policy = Policy::from_checkpoint(&ckpt, weights, &Device::Cpu)?;
@@ -312,12 +320,16 @@ fn end_to_end_cp1(
     let mut rng = rng::seeded(6);
     let mut stamp = 0.0;
     policy.push_frame(stamp, &images, &state)?; // the older frame of the first window
-    time_runs(runs, bar, || {
+    let mut chunk = || -> Result<()> {
         stamp += 0.1;
         policy.push_frame(stamp, &images, &state)?;
         policy.sample(SamplerKind::Cp1, sample_cfg, &mut rng)?;
         Ok(())
-    })
+    };
+    let timing = time_runs(runs, bar, &mut chunk)?;
+    let (done, allocations) = crate::memory::allocations(&mut chunk);
+    done?;
+    Ok((timing, allocations))
 }
 
 /// A consistency student's checkpoint of the bench's seeded weights, with identity normalisers.
@@ -395,6 +407,16 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
                 "| {} | cp1 end to end: new frame encoded + CP-1, {weights} weights | 1 | {:.2} | {:.2} |",
                 r.preset, t.median_ms, t.p90_ms
             );
+        }
+        for (weights, counted) in &r.cp1_end_to_end_allocations {
+            if let Some(a) = counted {
+                println!(
+                    "| {} | cp1 end to end, {weights} weights: heap allocations per chunk once warm | {} ({:.1} MB) | | |",
+                    r.preset,
+                    a.count,
+                    a.bytes as f64 / 1e6
+                );
+            }
         }
     }
     println!("\n| preset | teacher params | student params | DDIM-15 / CP-1 | CP-1 max change bf16 / f16 | teacher train steps/s (UNet only, batch 64) | teacher train steps/s (encoder included, batch {FULL_TRAIN_BATCH}) |");

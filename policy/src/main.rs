@@ -211,6 +211,11 @@ fn load_config(name: &str) -> Result<PolicyConfig> {
     }
 }
 
+/// Counts every allocation (two relaxed atomic additions each), so `policy bench` can say how many the
+/// inference path makes per chunk once warm (`policy::memory::allocations`).
+#[global_allocator]
+static ALLOCATOR: &stats_alloc::StatsAlloc<std::alloc::System> = &stats_alloc::INSTRUMENTED_SYSTEM;
+
 fn main() -> Result<()> {
     policy::memory::retain_freed_memory();
     match Cli::parse().command {

@@ -23,3 +23,40 @@ pub fn retain_freed_memory() {
         }
     }
 }
+
+/// Heap allocations made while `f` ran, by every thread, as counted by `stats_alloc::INSTRUMENTED_SYSTEM`
+/// (the `policy` binary's global allocator): `None` where that allocator is not the process's (nothing counted).
+pub fn allocations<R>(f: impl FnOnce() -> R) -> (R, Option<Allocations>) {
+    let counter = &stats_alloc::INSTRUMENTED_SYSTEM;
+    let installed = counter.stats().allocations > 0;
+    let region = stats_alloc::Region::new(counter);
+    let result = f();
+    let change = region.change();
+    let counted = installed.then_some(Allocations {
+        count: change.allocations + change.reallocations,
+        bytes: change.bytes_allocated as u64,
+    });
+    (result, counted)
+}
+
+/// What [`allocations`] counted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct Allocations {
+    /// Allocations and reallocations.
+    pub count: usize,
+    /// Bytes allocated (a reallocation's growth included).
+    pub bytes: u64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nothing_is_counted_where_the_counting_allocator_is_not_the_global_one() {
+        // The library's tests run on the system allocator: the count says so rather than reporting zero.
+        let (v, counted) = allocations(|| vec![1u8; 4096]);
+        assert_eq!(v.len(), 4096);
+        assert_eq!(counted, None);
+    }
+}

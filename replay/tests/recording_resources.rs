@@ -6,41 +6,23 @@
 //! counted by this test's allocator) within 200 bytes per recording and the resident memory within a few
 //! megabytes.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicI64, Ordering};
+use std::alloc::System;
 
 use dataset::RgbImage;
 use replay::rrd::robot::RobotConfiguration;
 use replay::rrd::EpisodeRecorder;
 
-/// Heap bytes in use, counted by the allocator below: a leak of a kilobyte per recording shows here where
-/// the resident memory (pages, arenas) cannot tell it.
-static LIVE_HEAP_BYTES: AtomicI64 = AtomicI64::new(0);
-
-struct CountingAllocator;
-
-// SAFETY: every call is passed to the system allocator unchanged; only the byte count is kept beside it.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        LIVE_HEAP_BYTES.fetch_add(layout.size() as i64, Ordering::Relaxed);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        LIVE_HEAP_BYTES.fetch_add(layout.size() as i64, Ordering::Relaxed);
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        LIVE_HEAP_BYTES.fetch_sub(layout.size() as i64, Ordering::Relaxed);
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        LIVE_HEAP_BYTES.fetch_add(new_size as i64 - layout.size() as i64, Ordering::Relaxed);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
+/// Counts the heap: a leak of a kilobyte per recording shows in the bytes in use where the resident memory
+/// (pages, arenas) cannot tell it.
 #[global_allocator]
-static ALLOCATOR: CountingAllocator = CountingAllocator;
+static ALLOCATOR: &stats_alloc::StatsAlloc<System> = &stats_alloc::INSTRUMENTED_SYSTEM;
+
+/// Heap bytes in use now, as the allocator counted them (a reallocation's growth or shrinkage is counted
+/// among the bytes allocated or deallocated).
+fn live_heap_bytes() -> i64 {
+    let s = ALLOCATOR.stats();
+    s.bytes_allocated as i64 - s.bytes_deallocated as i64
+}
 
 /// This process's (threads, resident kB) from /proc.
 fn threads_and_rss() -> (usize, u64) {
@@ -97,10 +79,10 @@ fn recordings_made_one_after_another_give_back_their_threads_and_memory() {
     let dir = tempfile::tempdir().unwrap();
     record_episodes(dir.path(), 0..10);
     let (threads, rss_kb) = threads_and_rss();
-    let heap = LIVE_HEAP_BYTES.load(Ordering::Relaxed);
+    let heap = live_heap_bytes();
     record_episodes(dir.path(), 10..70);
     let (threads_after, rss_after_kb) = threads_and_rss();
-    let heap_after = LIVE_HEAP_BYTES.load(Ordering::Relaxed);
+    let heap_after = live_heap_bytes();
     let heap_per_recording = (heap_after - heap) as f64 / 60.0;
     eprintln!("heap in use: {heap} bytes after 10 recordings, {heap_after} after 70: {heap_per_recording:.0} bytes per recording");
     eprintln!(
