@@ -211,10 +211,10 @@ fn load_config(name: &str) -> Result<PolicyConfig> {
     }
 }
 
-/// Counts every allocation (two relaxed atomic additions each), so `policy bench` can say how many the
-/// inference path makes per chunk once warm (`policy::memory::allocations`).
+/// Counts allocations while `policy bench` measures (`policy::memory::allocations`), so it can say how
+/// many the inference path makes per chunk once warm.
 #[global_allocator]
-static ALLOCATOR: &stats_alloc::StatsAlloc<std::alloc::System> = &stats_alloc::INSTRUMENTED_SYSTEM;
+static ALLOCATOR: policy::memory::CountingAllocator = policy::memory::CountingAllocator;
 
 fn main() -> Result<()> {
     policy::memory::retain_freed_memory();
