@@ -32,7 +32,7 @@ pub fn retain_freed_memory() {
 /// The `policy` binary's global allocator: the system's, counting allocations only while [`allocations`]
 /// measures. Always counting (as `stats_alloc` does, with sequentially consistent atomics) made a `lite`
 /// chunk about 8 % slower in `policy bench`, on the path `policy serve` runs; off, each allocation pays one
-/// relaxed load of a flag that nothing writes.
+/// relaxed load of a flag that only a measurement writes.
 pub struct CountingAllocator;
 
 static COUNTING: AtomicBool = AtomicBool::new(false);
