@@ -243,6 +243,21 @@ unsafe fn rows_avx2<W: WeightElem>(w: &[W], k: usize, xt: &[f32], n: usize, y: &
         let mut j0 = 0;
         while j0 < n {
             let nj = (n - j0).min(4);
+            if nj == 1 {
+                // A last single column (a FiLM layer's only one; ResNet's 9th of 9 positions): its own loop,
+                // rather than the four-column one with the column repeated (four times the multiplications).
+                let (s0, s1) = two_rows_one_column(w0, w1, xt.as_ptr().add(j0 * k), k8);
+                let xs = std::slice::from_raw_parts(xt.as_ptr().add(j0 * k), k);
+                let tail = |wr: *const W| -> f32 {
+                    (k8..k).map(|i| (*wr.add(i)).widen() * xs[i]).sum::<f32>()
+                };
+                y[o * n + j0] = s0 + tail(w0);
+                if two {
+                    y[(o + 1) * n + j0] = s1 + tail(w1);
+                }
+                j0 += 1;
+                continue;
+            }
             let x = |jj: usize| xt.as_ptr().add((j0 + jj.min(nj - 1)) * k);
             let (x0, x1, x2, x3) = (x(0), x(1), x(2), x(3));
             // Named accumulators, not an array: indexing one at run time would keep it on the stack. The loads
@@ -287,6 +302,56 @@ unsafe fn rows_avx2<W: WeightElem>(w: &[W], k: usize, xt: &[f32], n: usize, y: &
         }
         o += 2;
     }
+}
+
+/// Rows `w0` and `w1` of W against one column `x`, over the first `k8` (a multiple of 8) of the depth: four
+/// accumulators per row, so the additions of one row do not wait on each other.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,f16c")]
+unsafe fn two_rows_one_column<W: WeightElem>(
+    w0: *const W,
+    w1: *const W,
+    x: *const f32,
+    k8: usize,
+) -> (f32, f32) {
+    use std::arch::x86_64::*;
+    let z = || _mm256_setzero_ps();
+    let (mut a0, mut a1, mut a2, mut a3) = (z(), z(), z(), z());
+    let (mut b0, mut b1, mut b2, mut b3) = (z(), z(), z(), z());
+    let k32 = k8 / 32 * 32;
+    let mut c = 0;
+    while c < k32 {
+        let (u0, u1) = (
+            _mm256_loadu_ps(x.wrapping_add(c)),
+            _mm256_loadu_ps(x.wrapping_add(c + 8)),
+        );
+        let (u2, u3) = (
+            _mm256_loadu_ps(x.wrapping_add(c + 16)),
+            _mm256_loadu_ps(x.wrapping_add(c + 24)),
+        );
+        a0 = _mm256_fmadd_ps(W::load8(w0.wrapping_add(c)), u0, a0);
+        a1 = _mm256_fmadd_ps(W::load8(w0.wrapping_add(c + 8)), u1, a1);
+        a2 = _mm256_fmadd_ps(W::load8(w0.wrapping_add(c + 16)), u2, a2);
+        a3 = _mm256_fmadd_ps(W::load8(w0.wrapping_add(c + 24)), u3, a3);
+        b0 = _mm256_fmadd_ps(W::load8(w1.wrapping_add(c)), u0, b0);
+        b1 = _mm256_fmadd_ps(W::load8(w1.wrapping_add(c + 8)), u1, b1);
+        b2 = _mm256_fmadd_ps(W::load8(w1.wrapping_add(c + 16)), u2, b2);
+        b3 = _mm256_fmadd_ps(W::load8(w1.wrapping_add(c + 24)), u3, b3);
+        c += 32;
+    }
+    while c < k8 {
+        let u0 = _mm256_loadu_ps(x.wrapping_add(c));
+        a0 = _mm256_fmadd_ps(W::load8(w0.wrapping_add(c)), u0, a0);
+        b0 = _mm256_fmadd_ps(W::load8(w1.wrapping_add(c)), u0, b0);
+        c += 8;
+    }
+    let total = |p: __m256, q: __m256, r: __m256, t: __m256| {
+        let v = _mm256_add_ps(_mm256_add_ps(p, q), _mm256_add_ps(r, t));
+        let s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+        let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
+        _mm_cvtss_f32(_mm_add_ss(s, _mm_shuffle_ps(s, s, 1)))
+    };
+    (total(a0, a1, a2, a3), total(b0, b1, b2, b3))
 }
 
 #[cfg(test)]
