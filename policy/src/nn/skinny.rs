@@ -224,14 +224,6 @@ fn dot<W: WeightElem>(a: &[W], b: &[f32]) -> f32 {
 unsafe fn rows_avx2<W: WeightElem>(w: &[W], k: usize, xt: &[f32], n: usize, y: &mut [f32]) {
     use std::arch::x86_64::*;
 
-    #[inline(always)]
-    unsafe fn hsum(v: __m256) -> f32 {
-        let s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
-        let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
-        let s = _mm_add_ss(s, _mm_shuffle_ps(s, s, 1));
-        _mm_cvtss_f32(s)
-    }
-
     let z = || _mm256_setzero_ps();
     let m = w.len() / k;
     let k8 = k / 8 * 8;
@@ -345,13 +337,20 @@ unsafe fn two_rows_one_column<W: WeightElem>(
         b0 = _mm256_fmadd_ps(W::load8(w1.wrapping_add(c)), u0, b0);
         c += 8;
     }
-    let total = |p: __m256, q: __m256, r: __m256, t: __m256| {
-        let v = _mm256_add_ps(_mm256_add_ps(p, q), _mm256_add_ps(r, t));
-        let s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
-        let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
-        _mm_cvtss_f32(_mm_add_ss(s, _mm_shuffle_ps(s, s, 1)))
-    };
+    let total = |p, q, r, t| hsum(_mm256_add_ps(_mm256_add_ps(p, q), _mm256_add_ps(r, t)));
     (total(a0, a1, a2, a3), total(b0, b1, b2, b3))
+}
+
+/// The sum of a vector's eight lanes.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,f16c")]
+#[inline]
+unsafe fn hsum(v: std::arch::x86_64::__m256) -> f32 {
+    use std::arch::x86_64::*;
+    let s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+    let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
+    let s = _mm_add_ss(s, _mm_shuffle_ps(s, s, 1));
+    _mm_cvtss_f32(s)
 }
 
 #[cfg(test)]
