@@ -235,53 +235,50 @@ unsafe fn rows_avx2<W: WeightElem>(w: &[W], k: usize, xt: &[f32], n: usize, y: &
         let mut j0 = 0;
         while j0 < n {
             let nj = (n - j0).min(4);
-            if nj == 1 {
+            // Both rows' sums over the first k8 of the depth, for columns j0 .. j0 + nj.
+            let (sums0, sums1) = if nj == 1 {
                 // A last single column (a FiLM layer's only one; ResNet's 9th of 9 positions): its own loop,
                 // rather than the four-column one with the column repeated (four times the multiplications).
                 let (s0, s1) = two_rows_one_column(w0, w1, xt.as_ptr().add(j0 * k), k8);
-                let xs = std::slice::from_raw_parts(xt.as_ptr().add(j0 * k), k);
-                let tail = |wr: *const W| -> f32 {
-                    (k8..k).map(|i| (*wr.add(i)).widen() * xs[i]).sum::<f32>()
-                };
-                y[o * n + j0] = s0 + tail(w0);
-                if two {
-                    y[(o + 1) * n + j0] = s1 + tail(w1);
+                ([s0, 0.0, 0.0, 0.0], [s1, 0.0, 0.0, 0.0])
+            } else {
+                let x = |jj: usize| xt.as_ptr().add((j0 + jj.min(nj - 1)) * k);
+                let (x0, x1, x2, x3) = (x(0), x(1), x(2), x(3));
+                // Named accumulators, not an array: indexing one at run time would keep it on the stack.
+                // The loads use `wrapping_add` (in bounds: c < k8 <= k on rows that exist) because `add`
+                // carries a debug precondition check that, in the test profile, costs more than the
+                // arithmetic.
+                let (mut a0, mut a1, mut a2, mut a3) = (z(), z(), z(), z());
+                let (mut b0, mut b1, mut b2, mut b3) = (z(), z(), z(), z());
+                let mut c = 0;
+                while c < k8 {
+                    let (v0, v1) = (W::load8(w0.wrapping_add(c)), W::load8(w1.wrapping_add(c)));
+                    let (u0, u1) = (
+                        _mm256_loadu_ps(x0.wrapping_add(c)),
+                        _mm256_loadu_ps(x1.wrapping_add(c)),
+                    );
+                    let (u2, u3) = (
+                        _mm256_loadu_ps(x2.wrapping_add(c)),
+                        _mm256_loadu_ps(x3.wrapping_add(c)),
+                    );
+                    a0 = _mm256_fmadd_ps(v0, u0, a0);
+                    a1 = _mm256_fmadd_ps(v0, u1, a1);
+                    a2 = _mm256_fmadd_ps(v0, u2, a2);
+                    a3 = _mm256_fmadd_ps(v0, u3, a3);
+                    b0 = _mm256_fmadd_ps(v1, u0, b0);
+                    b1 = _mm256_fmadd_ps(v1, u1, b1);
+                    b2 = _mm256_fmadd_ps(v1, u2, b2);
+                    b3 = _mm256_fmadd_ps(v1, u3, b3);
+                    c += 8;
                 }
-                j0 += 1;
-                continue;
-            }
-            let x = |jj: usize| xt.as_ptr().add((j0 + jj.min(nj - 1)) * k);
-            let (x0, x1, x2, x3) = (x(0), x(1), x(2), x(3));
-            // Named accumulators, not an array: indexing one at run time would keep it on the stack. The loads
-            // use `wrapping_add` (in bounds: c < k8 <= k on rows that exist) because `add` carries a debug
-            // precondition check that, in the test profile, costs more than the arithmetic.
-            let (mut a0, mut a1, mut a2, mut a3) = (z(), z(), z(), z());
-            let (mut b0, mut b1, mut b2, mut b3) = (z(), z(), z(), z());
-            let mut c = 0;
-            while c < k8 {
-                let (v0, v1) = (W::load8(w0.wrapping_add(c)), W::load8(w1.wrapping_add(c)));
-                let (u0, u1) = (
-                    _mm256_loadu_ps(x0.wrapping_add(c)),
-                    _mm256_loadu_ps(x1.wrapping_add(c)),
-                );
-                let (u2, u3) = (
-                    _mm256_loadu_ps(x2.wrapping_add(c)),
-                    _mm256_loadu_ps(x3.wrapping_add(c)),
-                );
-                a0 = _mm256_fmadd_ps(v0, u0, a0);
-                a1 = _mm256_fmadd_ps(v0, u1, a1);
-                a2 = _mm256_fmadd_ps(v0, u2, a2);
-                a3 = _mm256_fmadd_ps(v0, u3, a3);
-                b0 = _mm256_fmadd_ps(v1, u0, b0);
-                b1 = _mm256_fmadd_ps(v1, u1, b1);
-                b2 = _mm256_fmadd_ps(v1, u2, b2);
-                b3 = _mm256_fmadd_ps(v1, u3, b3);
-                c += 8;
-            }
-            let sums0 = [hsum(a0), hsum(a1), hsum(a2), hsum(a3)];
-            let sums1 = [hsum(b0), hsum(b1), hsum(b2), hsum(b3)];
+                (
+                    [hsum(a0), hsum(a1), hsum(a2), hsum(a3)],
+                    [hsum(b0), hsum(b1), hsum(b2), hsum(b3)],
+                )
+            };
+            // The depth past k8, one product at a time.
             for jj in 0..nj {
-                let xs = std::slice::from_raw_parts(x(jj), k);
+                let xs = std::slice::from_raw_parts(xt.as_ptr().add((j0 + jj) * k), k);
                 let tail = |wr: *const W| -> f32 {
                     (k8..k).map(|i| (*wr.add(i)).widen() * xs[i]).sum::<f32>()
                 };
@@ -290,7 +287,7 @@ unsafe fn rows_avx2<W: WeightElem>(w: &[W], k: usize, xt: &[f32], n: usize, y: &
                     y[(o + 1) * n + j0 + jj] = sums1[jj] + tail(w1);
                 }
             }
-            j0 += 4;
+            j0 += nj;
         }
         o += 2;
     }
