@@ -34,17 +34,28 @@ CONTROL_PERIOD_S = 0.01  # the daemons' and simulator's tick
 POLICY_PERIOD_S = 0.1  # one recorded step
 
 
-def slope(points):
-    """Least-squares slope of (x, y) points; 0 for fewer than two distinct x."""
+def least_squares(points):
+    """The least-squares line through (x, y) points: (slope, mean x, mean y, sum of squared x deviations); the
+    slope is 0 for fewer than two distinct x."""
     n = len(points)
     if n < 2:
-        return 0.0
+        return 0.0, float("nan"), float("nan"), 0.0
     mx = sum(x for x, _ in points) / n
     my = sum(y for _, y in points) / n
     sxx = sum((x - mx) ** 2 for x, _ in points)
     if sxx == 0:
-        return 0.0
-    return sum((x - mx) * (y - my) for x, y in points) / sxx
+        return 0.0, mx, my, sxx
+    return sum((x - mx) * (y - my) for x, y in points) / sxx, mx, my, sxx
+
+
+def slope(points):
+    """Least-squares slope of (x, y) points; 0 for fewer than two distinct x."""
+    return least_squares(points)[0]
+
+
+def in_tenth(t, k, duration_s):
+    """Whether instant t of the run falls in its k-th tenth (0-based)."""
+    return duration_s * k / 10 < t <= duration_s * (k + 1) / 10
 
 
 def mean(values):
@@ -124,7 +135,7 @@ def per_tenth(recs, duration_s, wall_per_period):
     """Wall ms per control period in each tenth of the run, by when the recordings were finished."""
     tenths = []
     for k in range(10):
-        rs = [r for r in recs if duration_s * k / 10 < r["finished_s"] <= duration_s * (k + 1) / 10]
+        rs = [r for r in recs if in_tenth(r["finished_s"], k, duration_s)]
         tenths.append(round(wall_per_period(rs) * 1e3, 3))
     return tenths
 
@@ -143,10 +154,7 @@ def period_trend(recs, duration_s, window_s=60.0):
     n = len(points)
     if n < 3:
         return None
-    mx = sum(x for x, _ in points) / n
-    my = sum(y for _, y in points) / n
-    sxx = sum((x - mx) ** 2 for x, _ in points)
-    b = slope(points)
+    b, mx, my, sxx = least_squares(points)
     residual = sum((y - my - b * (x - mx)) ** 2 for x, y in points)
     se = (residual / (n - 2) / sxx) ** 0.5
     return round(b * 3600 / my * 100, 2), round(se * 3600 / my * 100, 2)
@@ -159,8 +167,7 @@ def probe_tenths(out, duration_s):
         return None
     with open(path) as f:
         samples = [(float(r["t_s"]), float(r["probe_cpu_ms"])) for r in csv.DictReader(f) if r["probe_cpu_ms"]]
-    return [round(mean([ms for t, ms in samples if duration_s * k / 10 < t <= duration_s * (k + 1) / 10]), 1)
-            for k in range(10)]
+    return [round(mean([ms for t, ms in samples if in_tenth(t, k, duration_s)]), 1) for k in range(10)]
 
 
 def add_cpu_shares(rss):
