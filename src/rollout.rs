@@ -72,7 +72,7 @@ impl PolicyDriver {
             .push(obs.time_s, images.iter().map(|i| i.rgb.as_slice()), &state)?;
         let now = Time::from_secs_f64(obs.time_s);
         if self.planner.due_every(self.n_action_steps) {
-            let planned = self.planner.plan(POLICY_DT, Duration::ZERO)?;
+            let planned = self.planner.plan(POLICY_DT, 0, Duration::ZERO)?;
             self.schedule
                 .accept(&planned.message, now)
                 .map_err(|r| anyhow::anyhow!("the executor refused our own chunk: {r}"))?;

@@ -163,10 +163,10 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
         Ok(())
     };
     timed("cp1", 1, runs, &mut |r| {
-        sample_consistency(&student, &edm, &obs, &sample_cfg, 1, r).map(drop)
+        sample_consistency(&student, &edm, &obs, &sample_cfg, 1, None, r).map(drop)
     })?;
     timed("cp3", 3, runs, &mut |r| {
-        sample_consistency(&student, &edm, &obs, &sample_cfg, 3, r).map(drop)
+        sample_consistency(&student, &edm, &obs, &sample_cfg, 3, None, r).map(drop)
     })?;
     timed("ddim15", 15, runs, &mut |r| {
         sample_ddim(&teacher, &sched, &obs, &sample_cfg, r).map(drop)
@@ -175,12 +175,20 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
         sample_ddpm(&teacher, &sched, &obs, &sample_cfg, r).map(drop)
     })?;
     timed("heun", 2 * (edm.bins - 1), slow_runs, &mut |r| {
-        sample_heun(&teacher, &edm, &obs, &sample_cfg, r).map(drop)
+        sample_heun(&teacher, &edm, &obs, &sample_cfg, None, r).map(drop)
     })?;
 
     // Reduced precision: the same student's weights stored in bf16 and in f16, against f32 from the same
     // initial noise.
-    let full = sample_consistency(&student, &edm, &obs, &sample_cfg, 1, &mut rng::seeded(9))?;
+    let full = sample_consistency(
+        &student,
+        &edm,
+        &obs,
+        &sample_cfg,
+        1,
+        None,
+        &mut rng::seeded(9),
+    )?;
     let mut cp1_reduced = Vec::new();
     for dtype in [DType::BF16, DType::F16] {
         bar.set_message(format!("{} cp1 {dtype:?}", cfg.name));
@@ -189,10 +197,10 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
             frozen_builder(frozen_tensors(&student_vars), dtype, &dev),
         )?;
         let timing = time_runs(runs, bar, || {
-            sample_consistency(&low, &edm, &obs, &sample_cfg, 1, &mut r)?;
+            sample_consistency(&low, &edm, &obs, &sample_cfg, 1, None, &mut r)?;
             Ok(())
         })?;
-        let half = sample_consistency(&low, &edm, &obs, &sample_cfg, 1, &mut rng::seeded(9))?;
+        let half = sample_consistency(&low, &edm, &obs, &sample_cfg, 1, None, &mut rng::seeded(9))?;
         let change = (&full - half)?.abs()?.max_all()?.to_scalar::<f32>()?;
         cp1_reduced.push(ReducedPrecision {
             dtype: crate::device::dtype_name(dtype),
@@ -217,6 +225,7 @@ pub fn bench_preset(cfg: &PolicyConfig, runs: usize, bar: &ProgressBar) -> Resul
             &obs_b,
             cfg.distill.distance,
             c,
+            cfg.prefix_rows,
             &mut r,
         )?;
         opt.set_learning_rate(ocfg.lr * crate::optim::lr_factor(1000, ocfg.warmup_steps, 10_000));

@@ -98,6 +98,15 @@ pub struct PolicyConfig {
     /// `n_action_steps` stays the value the training windows were cut with.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub deploy_n_action_steps: Option<usize>,
+    /// Training-time real-time chunking (`policy::prefix`): up to this many leading rows of each training
+    /// chunk are given to the network, which predicts the rest to continue them; on the wall clock the
+    /// running chunk's rows that play while the next is computed are given. 0: an unconditioned network.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub prefix_rows: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -198,6 +207,12 @@ impl PolicyConfig {
         if self.observation.crop_size > self.observation.image_size {
             return bad("crop_size is larger than image_size".into());
         }
+        if self.prefix_rows >= self.horizon {
+            return bad(format!(
+                "prefix_rows {} must leave rows to predict in a horizon of {}",
+                self.prefix_rows, self.horizon
+            ));
+        }
         Ok(())
     }
 
@@ -250,6 +265,7 @@ impl PolicyConfig {
             n_groups: self.unet.n_groups,
             step_embed_dim: self.unet.step_embed_dim,
             s_conditioning,
+            prefix_conditioning: self.prefix_rows > 0,
             dropout_down_up,
             dropout_mid,
         }

@@ -354,6 +354,11 @@ pub fn train_teacher(
     bar: &indicatif::ProgressBar,
 ) -> Result<FitReport> {
     options.check()?;
+    if method == Method::Ddpm && config.prefix_rows > 0 {
+        anyhow::bail!(
+            "prefix conditioning (--prefix-rows) is for the EDM teacher and its student, not the DDPM baseline"
+        );
+    }
     let data = DemoData::load(dataset, config, &indicatif::ProgressBar::hidden())?;
     let (train, val) = data.split_validation(options.validation_every_kth_episode);
     let job = Job {
@@ -389,6 +394,7 @@ pub fn train_teacher(
                 &obs,
                 config.distill.distance,
                 c,
+                config.prefix_rows,
                 r,
             ),
             Method::Ddpm => ddpm_loss(&net, &sched, &batch.actions, &obs, r),

@@ -11,6 +11,7 @@ use crate::config::PolicyConfig;
 use crate::nn::observation::ObservationEncoder;
 use crate::nn::store::frozen_builder;
 use crate::nn::ConditionalUnet1D;
+use crate::prefix::Prefix;
 use crate::sampler::{SampleConfig, SamplerKind};
 
 /// One encoded observation frame.
@@ -141,13 +142,27 @@ impl Policy {
         cfg: &SampleConfig,
         rng: &mut StdRng,
     ) -> Result<Chunk> {
-        crate::workers::on_pool(|| self.sample_here(sampler, cfg, rng))
+        self.sample_continuing(sampler, cfg, &[], rng)
+    }
+
+    /// As [`Self::sample`], the chunk's first rows given (unnormalised, as a chunk's): the rows of the
+    /// running chunk that play while this one is computed. Only for a checkpoint trained with a prefix
+    /// (`PolicyConfig::prefix_rows`); an empty prefix is none.
+    pub fn sample_continuing(
+        &self,
+        sampler: SamplerKind,
+        cfg: &SampleConfig,
+        prefix: &[Vec<f32>],
+        rng: &mut StdRng,
+    ) -> Result<Chunk> {
+        crate::workers::on_pool(|| self.sample_here(sampler, cfg, prefix, rng))
     }
 
     fn sample_here(
         &self,
         sampler: SamplerKind,
         cfg: &SampleConfig,
+        prefix: &[Vec<f32>],
         rng: &mut StdRng,
     ) -> Result<Chunk> {
         let (stamp_s, obs) = self.window()?;
@@ -158,7 +173,8 @@ impl Policy {
                 self.kind
             )
         }
-        let normalised = sampler_of_kind.sample(&self.net, &obs, cfg, rng)?;
+        let prefix = self.normalised_prefix(prefix, cfg, &obs)?;
+        let normalised = sampler_of_kind.sample(&self.net, &obs, cfg, prefix.as_ref(), rng)?;
         let actions = self
             .normalizers
             .action
@@ -166,5 +182,47 @@ impl Policy {
             .squeeze(0)?
             .to_vec2::<f32>()?;
         Ok(Chunk { stamp_s, actions })
+    }
+
+    /// Unnormalised leading rows as the sampler's prefix: normalised, clipped to the chunk's [-1, 1] and
+    /// padded to the horizon, in the dtype the network runs in; None for no rows.
+    fn normalised_prefix(
+        &self,
+        rows: &[Vec<f32>],
+        cfg: &SampleConfig,
+        like: &Tensor,
+    ) -> Result<Option<Prefix>> {
+        if rows.is_empty() {
+            return Ok(None);
+        }
+        if rows.len() > self.config.prefix_rows || rows.iter().any(|r| r.len() != cfg.action_dim) {
+            candle_core::bail!(
+                "a prefix of {} rows of {:?} values: this checkpoint takes up to {} rows of {}",
+                rows.len(),
+                rows.iter().map(Vec::len).collect::<Vec<_>>(),
+                self.config.prefix_rows,
+                cfg.action_dim
+            );
+        }
+        if rows.iter().flatten().any(|v| !v.is_finite()) {
+            candle_core::bail!("a prefix row has a non-finite value");
+        }
+        let raw = Tensor::from_vec(
+            rows.iter().flatten().copied().collect::<Vec<_>>(),
+            (1, rows.len(), cfg.action_dim),
+            &self.device,
+        )?;
+        let given = self
+            .normalizers
+            .action
+            .normalize(&raw)?
+            .clamp(-1f32, 1f32)?;
+        let padding = Tensor::zeros(
+            (1, cfg.horizon - rows.len(), cfg.action_dim),
+            DType::F32,
+            &self.device,
+        )?;
+        let chunk = Tensor::cat(&[&given, &padding], 1)?.to_dtype(like.dtype())?;
+        Prefix::leading(&chunk, &[rows.len()]).map(Some)
     }
 }

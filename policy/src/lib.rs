@@ -18,6 +18,7 @@ pub mod normalizer;
 pub mod optim;
 pub mod overrides;
 pub mod planner;
+pub mod prefix;
 pub mod rng;
 pub mod sample;
 pub mod sampler;

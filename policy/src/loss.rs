@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 use crate::ctm::{CtmIndices, Objective};
 use crate::denoiser::{per_sample, student_jump, teacher_denoise};
 use crate::nn::{ConditionalUnet1D, Mode};
+use crate::prefix::Prefix;
 use crate::rng;
 use crate::schedule::ddpm::DdpmSchedule;
 use crate::schedule::karras::{Distance, Edm};
@@ -43,7 +44,19 @@ fn weighted_mean(elementwise: &Tensor, weights: &[f64]) -> Result<Tensor> {
         .mean_all()
 }
 
-/// EDM teacher loss: mean of lambda(sigma) d(D(x0 + sigma eps, sigma) - x0).
+/// The prefix of a training batch: each chunk's first 0..=`rows` rows, drawn per sample (none where
+/// `rows` is 0, drawing nothing, so an unconditioned run's randomness is what it always was).
+fn training_prefix(rng: &mut StdRng, x0: &Tensor, rows: usize) -> Result<Option<Prefix>> {
+    if rows == 0 {
+        return Ok(None);
+    }
+    let lengths = crate::prefix::draw_lengths(rng, x0.dim(0)?, rows);
+    Prefix::leading(x0, &lengths).map(Some)
+}
+
+/// EDM teacher loss: mean of lambda(sigma) d(D(x0 + sigma eps, sigma) - x0), each chunk given its first
+/// 0..=`prefix_rows` rows (none where 0; the given rows have no error).
+#[allow(clippy::too_many_arguments)]
 pub fn teacher_loss(
     unet: &ConditionalUnet1D,
     edm: &Edm,
@@ -51,13 +64,23 @@ pub fn teacher_loss(
     obs: &Tensor,
     distance_kind: Distance,
     c: f64,
+    prefix_rows: usize,
     rng: &mut StdRng,
 ) -> Result<Tensor> {
     let b = x0.dim(0)?;
     let sigmas = lognormal_sigmas(rng, edm, b);
     let noise = rng::randn(rng, x0.shape(), x0.device())?;
     let x = (x0 + noise.broadcast_mul(&per_sample(&sigmas, x0.device())?)?)?;
-    let pred = teacher_denoise(unet, edm, &x, &sigmas, obs, &mut Mode::Train(rng))?;
+    let prefix = training_prefix(rng, x0, prefix_rows)?;
+    let pred = teacher_denoise(
+        unet,
+        edm,
+        &x,
+        &sigmas,
+        obs,
+        prefix.as_ref(),
+        &mut Mode::Train(rng),
+    )?;
     let weights: Vec<f64> = sigmas.iter().map(|&s| edm.loss_weight(s)).collect();
     weighted_mean(&distance(&(pred - x0)?, distance_kind, c)?, &weights)
 }
@@ -141,6 +164,8 @@ pub struct Distillation<'a> {
     pub target: &'a ConditionalUnet1D,
     pub teacher: &'a ConditionalUnet1D,
     pub edm: Edm,
+    /// Each chunk is given its first 0..=prefix_rows rows, the same in every network (0: none).
+    pub prefix_rows: usize,
 }
 
 /// Both terms of the distillation loss and their weighted sum.
@@ -152,9 +177,24 @@ pub struct CtmLoss {
 
 impl Distillation<'_> {
     /// One Heun step of the teacher's probability-flow ODE from t to u per sample (no clamp).
-    fn teacher_step(&self, x: &Tensor, t: &[f64], u: &[f64], obs: &Tensor) -> Result<Tensor> {
+    fn teacher_step(
+        &self,
+        x: &Tensor,
+        t: &[f64],
+        u: &[f64],
+        obs: &Tensor,
+        prefix: Option<&Prefix>,
+    ) -> Result<Tensor> {
         crate::sampler::heun_step(x, t, u, |x, sigma| {
-            teacher_denoise(self.teacher, &self.edm, x, sigma, obs, &mut Mode::Eval)
+            teacher_denoise(
+                self.teacher,
+                &self.edm,
+                x,
+                sigma,
+                obs,
+                prefix,
+                &mut Mode::Eval,
+            )
         })
     }
 
@@ -184,10 +224,26 @@ impl Distillation<'_> {
             )
         };
         let noise = rng::randn(rng, x0.shape(), dev)?;
+        let prefix = training_prefix(rng, x0, self.prefix_rows)?;
+        let p = prefix.as_ref();
+        // The given rows are clean at every noise level: the teacher's step starts from them.
         let x_t = (x0 + noise.broadcast_mul(&per_sample(&t, dev)?)?)?;
-        let x_u = self.teacher_step(&x_t, &t, &u, obs)?.detach();
+        let x_t = match p {
+            Some(p) => p.impose(&x_t)?,
+            None => x_t,
+        };
+        let x_u = self.teacher_step(&x_t, &t, &u, obs, p)?.detach();
 
-        let jumped = student_jump(self.student, edm, &x_t, &t, &s, obs, &mut Mode::Train(rng))?;
+        let jumped = student_jump(
+            self.student,
+            edm,
+            &x_t,
+            &t,
+            &s,
+            obs,
+            p,
+            &mut Mode::Train(rng),
+        )?;
         // phi's weights are constants, but the student's output flows through its input.
         let pred = student_jump(
             self.target,
@@ -196,10 +252,20 @@ impl Distillation<'_> {
             &s,
             &sigma_min,
             obs,
+            p,
             &mut Mode::Train(rng),
         )?;
         let target = {
-            let mid = student_jump(self.target, edm, &x_u, &u, &s, obs, &mut Mode::Train(rng))?;
+            let mid = student_jump(
+                self.target,
+                edm,
+                &x_u,
+                &u,
+                &s,
+                obs,
+                p,
+                &mut Mode::Train(rng),
+            )?;
             student_jump(
                 self.target,
                 edm,
@@ -207,6 +273,7 @@ impl Distillation<'_> {
                 &s,
                 &sigma_min,
                 obs,
+                p,
                 &mut Mode::Train(rng),
             )?
             .detach()
@@ -223,6 +290,7 @@ impl Distillation<'_> {
             &sigmas,
             &sigma_min,
             obs,
+            p,
             &mut Mode::Train(rng),
         )?;
         let weights: Vec<f64> = sigmas.iter().map(|&s| edm.loss_weight(s)).collect();

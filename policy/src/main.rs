@@ -85,6 +85,11 @@ enum Command {
         config: String,
         #[arg(long, value_enum, default_value = "edm")]
         method: Method,
+        /// Training-time real-time chunking: each training chunk is given its first 0 to N rows, so on
+        /// the wall clock the next chunk continues the rows that play while it is computed (EDM teacher
+        /// only; its student inherits it). Default: the config's (0, none).
+        #[arg(long)]
+        prefix_rows: Option<usize>,
         #[command(flatten)]
         fit: FitArgs,
     },
@@ -170,6 +175,10 @@ enum Command {
         /// n_action_steps); give the executor the same.
         #[arg(long)]
         n_action_steps: Option<usize>,
+        /// A prefix-conditioned checkpoint (`policy train --prefix-rows`) is given at most this many rows
+        /// of the running chunk (default: the checkpoint's prefix_rows; 0: none, plain switching).
+        #[arg(long)]
+        prefix_rows: Option<usize>,
         /// Testing only: hold every chunk this long (ms) before publishing it, as a slower network would,
         /// so the executor's handling of late chunks can be exercised.
         #[arg(long, default_value_t = 0)]
@@ -222,9 +231,14 @@ fn main() -> Result<()> {
         Command::Train {
             config,
             method,
+            prefix_rows,
             fit,
         } => {
-            let config = load_config(&config)?;
+            let mut config = load_config(&config)?;
+            if let Some(rows) = prefix_rows {
+                config.prefix_rows = rows;
+                config.validate()?;
+            }
             let device = policy::device::parse(&fit.device)?;
             let bar = policy::train::progress_bar(&format!("train {method:?}"));
             let report = policy::fit::train_teacher(
@@ -306,6 +320,7 @@ fn main() -> Result<()> {
             max_camera_skew_s,
             lockstep,
             n_action_steps,
+            prefix_rows,
             inject_delay_ms,
             session,
         } => {
@@ -321,6 +336,7 @@ fn main() -> Result<()> {
                 max_camera_skew_s,
                 lockstep,
                 n_action_steps,
+                prefix_rows,
                 inject_delay: std::time::Duration::from_millis(inject_delay_ms),
                 ..Default::default()
             };

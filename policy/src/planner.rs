@@ -59,6 +59,13 @@ pub struct ChunkPlanner {
     device: Device,
     /// Frames pushed since the last chunk was planned; None before the episode's first chunk.
     frames_since_plan: Option<usize>,
+    /// Stamp of the newest frame pushed.
+    newest_stamp_s: f64,
+    /// The episode's last chunk, whose rows a prefix-conditioned network continues; None before the
+    /// first and for a network without a prefix.
+    running: Option<crate::inference::Chunk>,
+    /// The most leading rows the network is given (the checkpoint's `prefix_rows`; 0: none).
+    prefix_rows: usize,
 }
 
 impl ChunkPlanner {
@@ -82,6 +89,9 @@ impl ChunkPlanner {
             model_id: ckpt.model_id(),
             device: device.clone(),
             frames_since_plan: None,
+            newest_stamp_s: 0.0,
+            running: None,
+            prefix_rows: config.prefix_rows,
         })
     }
 
@@ -90,6 +100,7 @@ impl ChunkPlanner {
         self.policy.reset();
         self.rng = crate::rng::seeded(seed);
         self.frames_since_plan = None;
+        self.running = None;
     }
 
     /// Whether a chunk is due on simulated time, where inference takes none: on the episode's first frame,
@@ -111,6 +122,7 @@ impl ChunkPlanner {
             .map(|rgb| image_input(rgb, self.image_size, &self.device))
             .collect::<Result<Vec<_>>>()?;
         self.policy.push_frame(stamp_s, &inputs, state)?;
+        self.newest_stamp_s = stamp_s;
         if let Some(n) = &mut self.frames_since_plan {
             *n += 1;
         }
@@ -118,21 +130,59 @@ impl ChunkPlanner {
     }
 
     /// A chunk from the frames so far, rows `dt` apart; `hold` is added to the measured latency's wait (a
-    /// test's injected delay, slept inside the measurement).
-    pub fn plan(&mut self, dt: f64, hold: Duration) -> Result<Planned> {
+    /// test's injected delay, slept inside the measurement). `played_meanwhile`: the rows from now on that
+    /// the robot plays from the running chunk before this one arrives (the measured latency in periods; 0
+    /// on simulated time); a prefix-conditioned network is given them, with the observed past before them.
+    pub fn plan(&mut self, dt: f64, played_meanwhile: usize, hold: Duration) -> Result<Planned> {
         let start = Instant::now();
-        let chunk = self
-            .policy
-            .sample(self.sampler, &self.sample, &mut self.rng)?;
+        let given = self.continued_rows(dt, self.n_obs_steps - 1 + played_meanwhile);
+        let chunk =
+            self.policy
+                .sample_continuing(self.sampler, &self.sample, &given, &mut self.rng)?;
         std::thread::sleep(hold);
         let latency_s = start.elapsed().as_secs_f64();
         let message = chunk.message(self.n_obs_steps, dt, latency_s, &self.model_id);
         self.frames_since_plan = Some(0);
+        let actions = chunk.actions.clone();
+        if self.prefix_rows > 0 {
+            self.running = Some(chunk);
+        }
         Ok(Planned {
             message,
-            actions: chunk.actions,
+            actions,
             latency_s,
         })
+    }
+
+    /// The running chunk's rows due at the instants of the next chunk's first `rows` rows (a chunk's row i
+    /// is due at its stamp + (i - (n_obs_steps - 1)) dt, so the next chunk's row i is the running one's row
+    /// i + (stamp difference) / dt), at most the network's `prefix_rows` and as many as the running chunk
+    /// has; none before an episode's first chunk.
+    pub fn continued_rows(&self, dt: f64, rows: usize) -> Vec<Vec<f32>> {
+        let Some(running) = &self.running else {
+            return Vec::new();
+        };
+        let offset = ((self.newest_stamp_s - running.stamp_s) / dt).round();
+        if !(offset.is_finite() && offset >= 0.0) {
+            return Vec::new();
+        }
+        running
+            .actions
+            .iter()
+            .skip(offset as usize)
+            .take(rows.min(self.prefix_rows))
+            .cloned()
+            .collect()
+    }
+
+    /// Gives the network at most `rows` rows of the running chunk (0: none, plain switching).
+    pub fn limit_prefix(&mut self, rows: usize) {
+        self.prefix_rows = self.prefix_rows.min(rows);
+    }
+
+    /// The most rows of the running chunk the network is given.
+    pub fn prefix_rows(&self) -> usize {
+        self.prefix_rows
     }
 
     pub fn model_id(&self) -> &str {

@@ -9,6 +9,7 @@ use crate::checkpoint::NetworkKind;
 use crate::config::PolicyConfig;
 use crate::denoiser::{per_sample_like, student_jump, teacher_denoise};
 use crate::nn::{ConditionalUnet1D, Mode};
+use crate::prefix::Prefix;
 use crate::rng;
 use crate::schedule::ddpm::DdpmSchedule;
 use crate::schedule::karras::Edm;
@@ -108,12 +109,14 @@ fn initial_scale(cfg: &SampleConfig, edm: &Edm) -> f64 {
 pub trait Sampler {
     /// The kind of checkpoint whose network it samples with.
     fn network(&self) -> NetworkKind;
-    /// A (1, horizon, action_dim) chunk for the observation features `obs`.
+    /// A (1, horizon, action_dim) chunk for the observation features `obs`, continuing `prefix` where
+    /// one is given (networks trained with one only).
     fn sample(
         &self,
         net: &ConditionalUnet1D,
         obs: &Tensor,
         cfg: &SampleConfig,
+        prefix: Option<&Prefix>,
         rng: &mut StdRng,
     ) -> Result<Tensor>;
 }
@@ -144,9 +147,10 @@ impl Sampler for Consistency {
         net: &ConditionalUnet1D,
         obs: &Tensor,
         cfg: &SampleConfig,
+        prefix: Option<&Prefix>,
         rng: &mut StdRng,
     ) -> Result<Tensor> {
-        sample_consistency(net, &self.edm, obs, cfg, self.steps, rng)
+        sample_consistency(net, &self.edm, obs, cfg, self.steps, prefix, rng)
     }
 }
 
@@ -159,9 +163,10 @@ impl Sampler for Heun {
         net: &ConditionalUnet1D,
         obs: &Tensor,
         cfg: &SampleConfig,
+        prefix: Option<&Prefix>,
         rng: &mut StdRng,
     ) -> Result<Tensor> {
-        sample_heun(net, &self.edm, obs, cfg, rng)
+        sample_heun(net, &self.edm, obs, cfg, prefix, rng)
     }
 }
 
@@ -174,8 +179,12 @@ impl Sampler for Ddpm {
         net: &ConditionalUnet1D,
         obs: &Tensor,
         cfg: &SampleConfig,
+        prefix: Option<&Prefix>,
         rng: &mut StdRng,
     ) -> Result<Tensor> {
+        if prefix.is_some() {
+            candle_core::bail!("the DDPM baseline is not conditioned on a chunk prefix");
+        }
         if self.implicit {
             sample_ddim(net, &self.schedule, obs, cfg, rng)
         } else {
@@ -223,6 +232,7 @@ pub fn sample_consistency(
     obs: &Tensor,
     cfg: &SampleConfig,
     steps: usize,
+    prefix: Option<&Prefix>,
     rng: &mut StdRng,
 ) -> Result<Tensor> {
     let b = obs.dim(0)?;
@@ -236,6 +246,7 @@ pub fn sample_consistency(
             &vec![t; b],
             &vec![edm.sigma_min; b],
             obs,
+            prefix,
             &mut Mode::Eval,
         )?
         .clamp(-1f32, 1f32)
@@ -254,12 +265,14 @@ pub fn sample_consistency(
 }
 
 /// The EDM teacher's Heun sampler: N - 1 steps down the mesh, 2 (N - 1) evaluations, each denoiser output
-/// clamped; returns x at sigma_min.
+/// clamped; returns x at sigma_min. A prefix's rows are put in the initial sample, where the ODE leaves
+/// them (the denoiser returns them as they are).
 pub fn sample_heun(
     teacher: &ConditionalUnet1D,
     edm: &Edm,
     obs: &Tensor,
     cfg: &SampleConfig,
+    prefix: Option<&Prefix>,
     rng: &mut StdRng,
 ) -> Result<Tensor> {
     let edm = Edm {
@@ -273,11 +286,15 @@ pub fn sample_heun(
         initial_scale(cfg, &edm),
         obs,
     )?;
+    if let Some(p) = prefix {
+        x = p.impose(&x)?;
+    }
     let mesh = edm.mesh();
     for w in mesh.windows(2) {
         let (t, u) = (vec![w[0]; b], vec![w[1]; b]);
         x = heun_step(&x, &t, &u, |x, sigma| {
-            teacher_denoise(teacher, &edm, x, sigma, obs, &mut Mode::Eval)?.clamp(-1f32, 1f32)
+            teacher_denoise(teacher, &edm, x, sigma, obs, prefix, &mut Mode::Eval)?
+                .clamp(-1f32, 1f32)
         })?;
     }
     Ok(x)

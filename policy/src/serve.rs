@@ -57,6 +57,9 @@ pub struct ServeOptions {
     /// Frames between chunks (the execution horizon); None: the checkpoint's deployment horizon, else its
     /// `n_action_steps`.
     pub n_action_steps: Option<usize>,
+    /// Rows of the running chunk a prefix-conditioned network is given at most; None: the checkpoint's
+    /// `prefix_rows`, 0: none.
+    pub prefix_rows: Option<usize>,
     /// Extra time every chunk takes before it is published (a deliberately slowed server, for tests of the
     /// executor's latency handling); zero in use.
     pub inject_delay: Duration,
@@ -73,6 +76,7 @@ impl Default for ServeOptions {
             max_camera_skew_s: 0.5 * bus::layout::POLICY_DT,
             lockstep: false,
             n_action_steps: None,
+            prefix_rows: None,
             inject_delay: Duration::ZERO,
         }
     }
@@ -147,15 +151,19 @@ impl PolicyServer {
                     .map(Newest::new)
             })
             .collect::<Result<Vec<_>, _>>()?;
+        let mut planner = ChunkPlanner::new(
+            ckpt,
+            options.sampler,
+            options.initial,
+            options.seed,
+            dtype,
+            device,
+        )?;
+        if let Some(rows) = options.prefix_rows {
+            planner.limit_prefix(rows);
+        }
         Ok(Self {
-            planner: ChunkPlanner::new(
-                ckpt,
-                options.sampler,
-                options.initial,
-                options.seed,
-                dtype,
-                device,
-            )?,
+            planner,
             n_action_steps: config.n_action_steps,
             dtype,
             cameras,
@@ -182,8 +190,12 @@ impl PolicyServer {
     /// What it serves and how, in one line: the model, then every sampling option as its flag spells it
     /// (the launcher's tests read it back from the log, so no option is lost on the way).
     pub fn describe(&self) -> String {
+        let prefix = match self.planner.prefix_rows() {
+            0 => String::new(),
+            n => format!(", up to {n} given rows"),
+        };
         format!(
-            "serving {}: sampler {}, initial {}, dtype {}, {} rows per chunk",
+            "serving {}: sampler {}, initial {}, dtype {}, {} rows per chunk{prefix}",
             self.planner.model_id(),
             flag_value(self.options.sampler),
             flag_value(self.options.initial),
@@ -321,9 +333,15 @@ impl PolicyServer {
         if !self.next_chunk_due(stamp) {
             return Ok(false);
         }
+        // On the wall clock the robot plays the running chunk's rows for as long as this one takes.
+        let played_meanwhile = if self.options.lockstep {
+            0
+        } else {
+            self.lead.periods(self.options.dt)
+        };
         let mut message = self
             .planner
-            .plan(self.options.dt, self.options.inject_delay)?
+            .plan(self.options.dt, played_meanwhile, self.options.inject_delay)?
             .message;
         // The frame's stamp exactly as received, not as rounded through seconds.
         message.header.stamp = stamp;

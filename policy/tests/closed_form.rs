@@ -12,6 +12,7 @@ use policy::nn::blocks::{sinusoidal_embedding, Upsample1d};
 use policy::nn::init::SeededVarMap;
 use policy::nn::store::{frozen_builder, frozen_tensors};
 use policy::nn::{ConditionalUnet1D, Mode, UnetConfig};
+use policy::prefix::Prefix;
 use policy::rng;
 use policy::schedule::karras::Edm;
 use policy::warm_start::student_from_teacher;
@@ -27,6 +28,7 @@ fn tiny(s_conditioning: bool) -> UnetConfig {
         n_groups: 8,
         step_embed_dim: 16,
         s_conditioning,
+        prefix_conditioning: false,
         dropout_down_up: 0.2,
         dropout_mid: 0.2,
     }
@@ -62,13 +64,75 @@ fn the_same_seed_builds_the_same_network() {
 }
 
 #[test]
+fn a_prefix_comes_back_as_given_and_only_a_prefix_network_takes_one() {
+    let (_, plain) = seeded_unet(&tiny(false), 1);
+    let given = UnetConfig {
+        prefix_conditioning: true,
+        ..tiny(false)
+    };
+    assert_eq!(
+        given.input_channels(),
+        4,
+        "the sample's channels and the mask"
+    );
+    let (_, conditioned) = seeded_unet(&given, 1);
+    let edm = Edm::default();
+    let (x, obs) = batch(2, 2);
+    let (running, _) = batch(3, 2);
+    let prefix = Prefix::leading(&running, &[3, 0]).unwrap();
+    let d = |net, p| teacher_denoise(net, &edm, &x, &[2.0, 2.0], &obs, p, &mut Mode::Eval);
+    let err = d(&plain, Some(&prefix)).unwrap_err().to_string();
+    assert!(err.contains("--prefix-rows"), "{err}");
+    let out = d(&conditioned, Some(&prefix)).unwrap();
+    let head = |t: &Tensor, b: usize, n: usize| t.narrow(0, b, 1).unwrap().narrow(1, 0, n).unwrap();
+    assert_eq!(max_abs_diff(&head(&out, 0, 3), &head(&running, 0, 3)), 0.0);
+    // No prefix given is the empty one; a given prefix changes the rows after it too.
+    let none = d(&conditioned, None).unwrap();
+    let empty = d(&conditioned, Some(&Prefix::empty(&x).unwrap())).unwrap();
+    assert_eq!(max_abs_diff(&none, &empty), 0.0);
+    let rest = |t: &Tensor| t.narrow(0, 0, 1).unwrap().narrow(1, 3, 5).unwrap();
+    assert!(max_abs_diff(&rest(&out), &rest(&none)) > 0.0);
+    // The sample without a prefix is untouched by the empty one.
+    assert_eq!(max_abs_diff(&head(&out, 1, 8), &head(&none, 1, 8)), 0.0);
+    // The student's jump hands the given rows back as well.
+    let (_, student) = seeded_unet(
+        &UnetConfig {
+            prefix_conditioning: true,
+            ..tiny(true)
+        },
+        1,
+    );
+    let g = student_jump(
+        &student,
+        &edm,
+        &x,
+        &[5.0, 5.0],
+        &[0.02, 0.02],
+        &obs,
+        Some(&prefix),
+        &mut Mode::Eval,
+    )
+    .unwrap();
+    assert_eq!(max_abs_diff(&head(&g, 0, 3), &head(&running, 0, 3)), 0.0);
+}
+
+#[test]
 fn teacher_is_the_identity_at_sigma_min() {
     let (_, unet) = seeded_unet(&tiny(false), 1);
     let edm = Edm::default();
     let (x, obs) = batch(2, 4);
-    let d = teacher_denoise(&unet, &edm, &x, &[edm.sigma_min; 4], &obs, &mut Mode::Eval).unwrap();
+    let d = teacher_denoise(
+        &unet,
+        &edm,
+        &x,
+        &[edm.sigma_min; 4],
+        &obs,
+        None,
+        &mut Mode::Eval,
+    )
+    .unwrap();
     assert_eq!(max_abs_diff(&d, &x), 0.0, "D(x, sigma_min) = x exactly");
-    let d = teacher_denoise(&unet, &edm, &x, &[1.0; 4], &obs, &mut Mode::Eval).unwrap();
+    let d = teacher_denoise(&unet, &edm, &x, &[1.0; 4], &obs, None, &mut Mode::Eval).unwrap();
     assert!(max_abs_diff(&d, &x) > 1e-3, "and not elsewhere");
 }
 
@@ -83,6 +147,7 @@ fn student_jump_to_itself_is_the_identity() {
         &[5.0, 0.7],
         &[5.0, 0.7],
         &obs,
+        None,
         &mut Mode::Eval,
     )
     .unwrap();
@@ -102,9 +167,9 @@ fn warm_started_student_is_one_euler_step_of_the_teacher() {
     let (x, obs) = batch(5, 3);
     let t = [80.0, 3.0, 0.5];
     let s = [12.0, 0.02, 0.3];
-    let g = student_jump(&student, &edm, &x, &t, &s, &obs, &mut Mode::Eval).unwrap();
+    let g = student_jump(&student, &edm, &x, &t, &s, &obs, None, &mut Mode::Eval).unwrap();
     // (s/t) x + (1 - s/t) D_teacher(x, t)
-    let d = teacher_denoise(&teacher, &edm, &x, &t, &obs, &mut Mode::Eval).unwrap();
+    let d = teacher_denoise(&teacher, &edm, &x, &t, &obs, None, &mut Mode::Eval).unwrap();
     let keep: Vec<f64> = t.iter().zip(&s).map(|(t, s)| s / t).collect();
     let keep_t = policy::denoiser::per_sample(&keep, &DEV).unwrap();
     let mix_t =
@@ -159,6 +224,7 @@ fn ctm_gradients_reach_the_student_only() {
         target: &target,
         teacher: &teacher,
         edm,
+        prefix_rows: 0,
     };
     let cfg = CtmLossConfig {
         dsm_weight: 0.0,

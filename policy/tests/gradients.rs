@@ -21,6 +21,7 @@ fn unet_gradients_match_finite_differences() {
         n_groups: 4,
         step_embed_dim: 8,
         s_conditioning: true,
+        prefix_conditioning: false,
         dropout_down_up: 0.0,
         dropout_mid: 0.0,
     };

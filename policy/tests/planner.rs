@@ -36,7 +36,7 @@ fn a_chunk_is_due_on_the_first_frame_then_every_n_action_steps_frames() {
     for k in 0..10 {
         frame(&mut planner, k);
         if planner.due_every(n) {
-            planner.plan(0.1, std::time::Duration::ZERO).unwrap();
+            planner.plan(0.1, 0, std::time::Duration::ZERO).unwrap();
             planned_at.push(k);
         }
     }

@@ -27,6 +27,7 @@ fn check(file: &str, s_conditioning: bool) {
         n_groups: 8,
         step_embed_dim: 16,
         s_conditioning,
+        prefix_conditioning: false,
         dropout_down_up: 0.0,
         dropout_mid: 0.0,
     };

@@ -244,3 +244,75 @@ fn the_server_publishes_stamped_chunks_answers_info_and_reports_bad_inputs() {
     assert!(skew.msg.message.contains("0.300 s apart"), "{:?}", skew.msg);
     assert_eq!(server.frames_encoded(), encoded + 1);
 }
+
+/// Training-time real-time chunking on the wall clock: a prefix-conditioned network is given the rows of
+/// its running chunk due at the instants of the new chunk's first rows (the observed past row, then the
+/// periods the measured latency says play meanwhile), and the new chunk begins with exactly those rows,
+/// so the executor's switch, at whichever of them it lands, does not jump.
+#[test]
+fn a_prefix_conditioned_server_continues_its_running_chunk_on_the_wall_clock() {
+    let mut config = PolicyConfig::preset("tiny").unwrap();
+    config.n_action_steps = 4;
+    config.prefix_rows = 3;
+    let ckpt = common::random_checkpoint(&config, NetworkKind::ConsistencyStudent);
+    let pki = ScratchPki::new(&[]).unwrap();
+    let port = free_loopback_port().unwrap();
+    let server_node =
+        Node::open("policy", &pki.session(SessionConfig::listening_on(port))).unwrap();
+    let mut server = PolicyServer::new(
+        server_node,
+        &ckpt,
+        ServeOptions::default(),
+        DType::F32,
+        &Device::Cpu,
+    )
+    .unwrap();
+    assert!(
+        server.describe().ends_with("up to 3 given rows"),
+        "{}",
+        server.describe()
+    );
+    let robot = Robot::new(&pki.session(SessionConfig::connecting_to(port)));
+    let chunks = robot
+        .node
+        .subscriber::<ActionChunk>(&robot.node.keys().policy_chunk(), Delivery::Fifo(16))
+        .unwrap();
+    // Frames stamped on this clock as they are taken, one every policy period.
+    let mut received = Vec::new();
+    for _ in 0..14 {
+        let frame_at = Instant::now();
+        robot.observe(bus::WallClock.now(), 84, 0.0);
+        while frame_at.elapsed() < Duration::from_millis(100) {
+            server.poll().unwrap();
+            received.extend(chunks.drain().into_iter().map(|c| c.msg));
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+    assert!(received.len() >= 3, "{} chunks", received.len());
+    let rows = |c: &ActionChunk| -> Vec<Vec<f32>> {
+        c.actions
+            .chunks(c.action_dim as usize)
+            .map(<[f32]>::to_vec)
+            .collect()
+    };
+    for pair in received.windows(2) {
+        let (running, next) = (rows(&pair[0]), rows(&pair[1]));
+        let offset =
+            (pair[1].header.stamp.seconds_since(pair[0].header.stamp) / 0.1).round() as usize;
+        let same = |a: &[f32], b: &[f32]| {
+            a.iter()
+                .zip(b)
+                .all(|(a, b)| (a - b).abs() < 1e-4 * (1.0 + a.abs()))
+        };
+        let given = next
+            .iter()
+            .zip(&running[offset..])
+            .take_while(|(n, r)| same(n, r))
+            .count();
+        // The observed past row and at least one period of latency; never more than the network takes.
+        assert!(
+            (2..=3).contains(&given),
+            "{given} rows continued at offset {offset}"
+        );
+    }
+}

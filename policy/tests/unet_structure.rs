@@ -12,6 +12,7 @@ fn reference_config(down_dims: Vec<usize>, s_conditioning: bool) -> UnetConfig {
         n_groups: 8,
         step_embed_dim: 128,
         s_conditioning,
+        prefix_conditioning: false,
         dropout_down_up: 0.0,
         dropout_mid: 0.2,
     }

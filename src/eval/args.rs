@@ -61,6 +61,10 @@ pub struct EvalArgs {
     /// Rows of each new chunk the executor blends with the chunk it replaces (0: plain switching).
     #[arg(long, default_value_t = 0)]
     pub blend_rows: usize,
+    /// A prefix-conditioned checkpoint (`policy train --prefix-rows`) is given at most this many rows of
+    /// the running chunk (`policy serve --prefix-rows`; default: the checkpoint's; 0: none).
+    #[arg(long)]
+    pub prefix_rows: Option<usize>,
     #[command(flatten)]
     pub security: crate::launch_security::LaunchSecurityArgs,
     /// Start no scene after this many seconds of wall time; the summary covers the scenes run (a soak runs
@@ -123,6 +127,7 @@ impl EvalArgs {
             inject_delay_ms: 0,
             hosts: Default::default(),
             blend_rows: 0,
+            prefix_rows: None,
             security: Default::default(),
             max_wall_s: None,
         }

@@ -29,18 +29,19 @@ impl InProcess {
         dtype: candle_core::DType,
         device: &candle_core::Device,
     ) -> Result<Self> {
+        let mut planner = ChunkPlanner::new(
+            ckpt,
+            args.sampler,
+            args.initial,
+            args.scenes.seed,
+            dtype,
+            device,
+        )?;
+        if let Some(rows) = args.prefix_rows {
+            planner.limit_prefix(rows);
+        }
         Ok(Self {
-            driver: PolicyDriver::new(
-                ChunkPlanner::new(
-                    ckpt,
-                    args.sampler,
-                    args.initial,
-                    args.scenes.seed,
-                    dtype,
-                    device,
-                )?,
-                ckpt.meta.config.n_action_steps,
-            ),
+            driver: PolicyDriver::new(planner, ckpt.meta.config.n_action_steps),
             latencies_ms: Vec::new(),
             counters: Counters::default(),
         })

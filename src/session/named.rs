@@ -97,6 +97,7 @@ pub fn evaluation(
             dtype: &args.dtype,
             device: &args.device,
             n_action_steps,
+            prefix_rows: args.prefix_rows,
             inject_delay_ms: args.inject_delay_ms,
         },
     );

@@ -159,35 +159,38 @@ pub struct PolicyOptions<'a> {
     pub dtype: &'a str,
     pub device: &'a str,
     pub n_action_steps: usize,
+    /// At most this many rows of the running chunk given to a prefix-conditioned network (None: the
+    /// checkpoint's).
+    pub prefix_rows: Option<usize>,
     /// Testing only: each chunk held this long before it is published.
     pub inject_delay_ms: u64,
 }
 
 /// `policy serve`.
 pub fn policy(bus: &Bus, o: &PolicyOptions) -> NodeSpec {
-    bus.client(
-        policy::serve::NODE_NAME,
-        "policy",
-        &strings(&[
-            "serve",
-            "--inject-delay-ms",
-            &o.inject_delay_ms.to_string(),
-            "--ckpt",
-            &o.ckpt.display().to_string(),
-            "--sampler",
-            &flag_value(o.sampler),
-            "--seed",
-            &o.seed.to_string(),
-            "--initial",
-            &flag_value(o.initial),
-            "--dtype",
-            o.dtype,
-            "--device",
-            o.device,
-            "--n-action-steps",
-            &o.n_action_steps.to_string(),
-        ]),
-    )
+    let mut args = strings(&[
+        "serve",
+        "--inject-delay-ms",
+        &o.inject_delay_ms.to_string(),
+        "--ckpt",
+        &o.ckpt.display().to_string(),
+        "--sampler",
+        &flag_value(o.sampler),
+        "--seed",
+        &o.seed.to_string(),
+        "--initial",
+        &flag_value(o.initial),
+        "--dtype",
+        o.dtype,
+        "--device",
+        o.device,
+        "--n-action-steps",
+        &o.n_action_steps.to_string(),
+    ]);
+    if let Some(rows) = o.prefix_rows {
+        args.extend(strings(&["--prefix-rows", &rows.to_string()]));
+    }
+    bus.client(policy::serve::NODE_NAME, "policy", &args)
 }
 
 /// `bus delay-proxy` in namespace `netns`: accepts on its loopback `port` (where the nodes there connect,

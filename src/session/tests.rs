@@ -153,6 +153,15 @@ fn the_policy_server_is_given_every_sampler_option_as_its_flags_spell_it() {
                 initial.to_possible_value().map(spelled)
             );
             assert_eq!(flag(&plan, "policy", "--dtype"), Some("f16"));
+            assert_eq!(
+                flag(&plan, "policy", "--prefix-rows"),
+                None,
+                "the checkpoint's own"
+            );
         }
     }
+    let mut args = eval_args(EvalClock::Real);
+    args.prefix_rows = Some(0);
+    let plan = evaluation(&args, &config, 7603, vec![]);
+    assert_eq!(flag(&plan, "policy", "--prefix-rows"), Some("0"));
 }

@@ -43,6 +43,7 @@ pub(super) fn full_teacher_step(
             &obs,
             cfg.distill.distance,
             c,
+            cfg.prefix_rows,
             &mut step_rng,
         )?;
         opt.backward_step(&loss)?;

@@ -126,6 +126,7 @@ pub fn distill(
             target: &target,
             teacher: &teacher,
             edm: config.edm,
+            prefix_rows: config.prefix_rows,
         };
         Ok(d.loss(&batch.actions, &obs, &cfg, r)?.total)
     };

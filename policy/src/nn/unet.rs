@@ -23,6 +23,9 @@ pub struct UnetConfig {
     pub step_embed_dim: usize,
     /// Condition on a second time s (the CTM student).
     pub s_conditioning: bool,
+    /// One more input channel, the mask of the rows given as a prefix (`crate::prefix`).
+    #[serde(default)]
+    pub prefix_conditioning: bool,
     /// Dropout in the down and up residual blocks.
     pub dropout_down_up: f64,
     /// Dropout in the two mid blocks.
@@ -30,6 +33,11 @@ pub struct UnetConfig {
 }
 
 impl UnetConfig {
+    /// Channels of the network's input: the sample's, and the prefix mask where there is one.
+    pub fn input_channels(&self) -> usize {
+        self.input_dim + usize::from(self.prefix_conditioning)
+    }
+
     /// Width of the global condition vector every FiLM layer sees.
     pub fn cond_dim(&self) -> usize {
         let times = if self.s_conditioning { 2 } else { 1 };
@@ -58,7 +66,7 @@ impl ConditionalUnet1D {
         let c = config;
         let cond = c.cond_dim();
         let (k, g) = (c.kernel_size, c.n_groups);
-        let mut dims = vec![c.input_dim];
+        let mut dims = vec![c.input_channels()];
         dims.extend(&c.down_dims);
         let in_out: Vec<(usize, usize)> = dims.windows(2).map(|w| (w[0], w[1])).collect();
         let n = in_out.len();

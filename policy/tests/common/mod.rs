@@ -5,6 +5,7 @@ use candle_core::{DType, Tensor};
 use candle_nn::VarMap;
 
 pub mod jobs;
+pub mod two_modes;
 
 /// Largest |a - b| over all elements (any float dtype).
 pub fn max_abs_diff(a: &Tensor, b: &Tensor) -> f64 {
