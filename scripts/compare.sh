@@ -32,6 +32,10 @@ student_schedule="${STUDENT_SCHEDULE:-$student_steps}" # the student's cosine sc
 # trained before session 10 does not record: it says 0.2, the paper's value, which costs the lite student
 # half its success).
 keep_every="${KEEP_EVERY:-0}" # also keep the teachers' checkpoints of every this many steps (WORK/<model>/steps/)
+# PREFIX_ROWS: train the EDM teacher (and so its student) with training-time real-time chunking
+# (policy train --prefix-rows; docs/prefix_conditioning.md); the DDPM baseline is trained without.
+prefix=()
+[ -n "${PREFIX_ROWS:-}" ] && prefix=(--prefix-rows "$PREFIX_ROWS")
 bin="$(stack_binaries)" # BIN=dir: binaries copied elsewhere, so a run of hours is not changed by rebuilds
 mkdir -p "$work"
 
@@ -44,10 +48,12 @@ teacher() { # method, output directory
   if [ ! -f "$2/report.json" ]; then
     resume=()
     [ -f "$2/train_state.json" ] && resume=(--resume)
+    given=()
+    [ "$1" = edm ] && given=("${prefix[@]}")
     RAYON_NUM_THREADS=1 "$bin/policy" train --config lite --method "$1" --dataset "$work/demos" --out "$2" \
       --steps "$teacher_schedule" --batch-size 16 --lr 3e-4 --warmup-steps 100 --seed 1 \
       --validate-every 100 --checkpoint-every 100 --keep-every "$keep_every" --stop-after "$teacher_steps" \
-      "${resume[@]}" >"$2.log" 2>&1
+      "${given[@]}" "${resume[@]}" >"$2.log" 2>&1
   fi
 }
 echo "training the DDPM baseline and the EDM teacher (logs: $work/ddpm.log, $work/teacher.log)"

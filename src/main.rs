@@ -74,6 +74,7 @@ fn run_eval(args: &eval::EvalArgs) -> Result<()> {
 
 fn main() -> Result<()> {
     policy::memory::retain_freed_memory(); // in-process evaluation runs the policy here
+    policy::workers::settle_thread_count();
     bus::logging::init();
     match Cli::parse().command {
         Command::Up(args) => up::run(&args),

@@ -387,8 +387,9 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
     bar.finish_and_clear();
     let peak = peak_memory_mib();
 
-    println!("Consistency Policy networks, batch 1, CPU ({} threads); sampler rows are UNet work with observation features given\n",
-        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    // The count the products split over (`workers::settle_thread_count`), not the machine's CPUs.
+    let threads = candle_core::utils::get_num_threads();
+    println!("Consistency Policy networks, batch 1, CPU ({threads} threads); sampler rows are UNet work with observation features given\n");
     println!("| preset | sampler | network evals | median ms | p90 ms |");
     println!("|---|---|---:|---:|---:|");
     for r in &reports {
@@ -494,7 +495,7 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
             .collect();
         println!(
             "{}",
-            serde_json::json!({"bench": keyed, "kernels": kernels, "peak_memory_mib": peak})
+            serde_json::json!({"bench": keyed, "kernels": kernels, "peak_memory_mib": peak, "threads": threads})
         );
     }
     Ok(())

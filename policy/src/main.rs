@@ -227,6 +227,7 @@ static ALLOCATOR: policy::memory::CountingAllocator = policy::memory::CountingAl
 
 fn main() -> Result<()> {
     policy::memory::retain_freed_memory();
+    policy::workers::settle_thread_count();
     match Cli::parse().command {
         Command::Train {
             config,
