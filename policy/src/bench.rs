@@ -486,12 +486,7 @@ pub fn run(presets: &[String], runs: usize, json: bool) -> Result<()> {
     if json {
         let keyed: serde_json::Map<String, serde_json::Value> = reports
             .iter()
-            .map(|r| {
-                (
-                    r.preset.clone(),
-                    serde_json::to_value(r).expect("report serialises"),
-                )
-            })
+            .map(|r| (r.preset.clone(), serde_json::json!(r)))
             .collect();
         println!(
             "{}",

@@ -155,33 +155,25 @@ impl Policy {
         prefix: &[Vec<f32>],
         rng: &mut StdRng,
     ) -> Result<Chunk> {
-        crate::workers::on_pool(|| self.sample_here(sampler, cfg, prefix, rng))
-    }
-
-    fn sample_here(
-        &self,
-        sampler: SamplerKind,
-        cfg: &SampleConfig,
-        prefix: &[Vec<f32>],
-        rng: &mut StdRng,
-    ) -> Result<Chunk> {
-        let (stamp_s, obs) = self.window()?;
-        let sampler_of_kind = sampler.sampler(&self.config);
-        if sampler_of_kind.network() != self.kind {
-            candle_core::bail!(
-                "sampler {sampler:?} does not apply to a {:?} checkpoint",
-                self.kind
-            )
-        }
-        let prefix = self.normalised_prefix(prefix, cfg, &obs)?;
-        let normalised = sampler_of_kind.sample(&self.net, &obs, cfg, prefix.as_ref(), rng)?;
-        let actions = self
-            .normalizers
-            .action
-            .unnormalize(&normalised)?
-            .squeeze(0)?
-            .to_vec2::<f32>()?;
-        Ok(Chunk { stamp_s, actions })
+        crate::workers::on_pool(|| {
+            let (stamp_s, obs) = self.window()?;
+            let sampler_of_kind = sampler.sampler(&self.config);
+            if sampler_of_kind.network() != self.kind {
+                candle_core::bail!(
+                    "sampler {sampler:?} does not apply to a {:?} checkpoint",
+                    self.kind
+                )
+            }
+            let prefix = self.normalised_prefix(prefix, cfg, &obs)?;
+            let normalised = sampler_of_kind.sample(&self.net, &obs, cfg, prefix.as_ref(), rng)?;
+            let actions = self
+                .normalizers
+                .action
+                .unnormalize(&normalised)?
+                .squeeze(0)?
+                .to_vec2::<f32>()?;
+            Ok(Chunk { stamp_s, actions })
+        })
     }
 
     /// Unnormalised leading rows as the sampler's prefix: normalised, clipped to the chunk's [-1, 1] and

@@ -81,16 +81,15 @@ fn wait_for<T>(mut poll: impl FnMut() -> Option<T>, what: &str) -> T {
     }
 }
 
-#[test]
-fn the_server_publishes_stamped_chunks_answers_info_and_reports_bad_inputs() {
-    let mut config = PolicyConfig::preset("tiny").unwrap();
-    config.n_action_steps = 2;
-    let ckpt = common::random_checkpoint(&config, NetworkKind::ConsistencyStudent);
+/// A policy server of a random student of `config` on a fresh loopback port, and a robot connected to it
+/// over mutual TLS from a scratch PKI (held by the caller as long as they run).
+fn serving(config: &PolicyConfig) -> (ScratchPki, PolicyServer, Robot) {
+    let ckpt = common::random_checkpoint(config, NetworkKind::ConsistencyStudent);
     let pki = ScratchPki::new(&[]).unwrap();
     let port = free_loopback_port().unwrap();
     let server_node =
         Node::open("policy", &pki.session(SessionConfig::listening_on(port))).unwrap();
-    let mut server = PolicyServer::new(
+    let server = PolicyServer::new(
         server_node,
         &ckpt,
         ServeOptions::default(),
@@ -99,6 +98,14 @@ fn the_server_publishes_stamped_chunks_answers_info_and_reports_bad_inputs() {
     )
     .unwrap();
     let robot = Robot::new(&pki.session(SessionConfig::connecting_to(port)));
+    (pki, server, robot)
+}
+
+#[test]
+fn the_server_publishes_stamped_chunks_answers_info_and_reports_bad_inputs() {
+    let mut config = PolicyConfig::preset("tiny").unwrap();
+    config.n_action_steps = 2;
+    let (_pki, mut server, robot) = serving(&config);
     let keys = robot.node.keys().clone();
     let chunks = robot
         .node
@@ -254,25 +261,12 @@ fn a_prefix_conditioned_server_continues_its_running_chunk_on_the_wall_clock() {
     let mut config = PolicyConfig::preset("tiny").unwrap();
     config.n_action_steps = 4;
     config.prefix_rows = 3;
-    let ckpt = common::random_checkpoint(&config, NetworkKind::ConsistencyStudent);
-    let pki = ScratchPki::new(&[]).unwrap();
-    let port = free_loopback_port().unwrap();
-    let server_node =
-        Node::open("policy", &pki.session(SessionConfig::listening_on(port))).unwrap();
-    let mut server = PolicyServer::new(
-        server_node,
-        &ckpt,
-        ServeOptions::default(),
-        DType::F32,
-        &Device::Cpu,
-    )
-    .unwrap();
+    let (_pki, mut server, robot) = serving(&config);
     assert!(
         server.describe().ends_with("up to 3 given rows"),
         "{}",
         server.describe()
     );
-    let robot = Robot::new(&pki.session(SessionConfig::connecting_to(port)));
     let chunks = robot
         .node
         .subscriber::<ActionChunk>(&robot.node.keys().policy_chunk(), Delivery::Fifo(16))
