@@ -17,6 +17,7 @@ pub mod commit;
 pub mod episode_stats;
 pub mod image;
 pub mod layout;
+mod parquet_file;
 pub mod reader;
 pub mod stats;
 mod tables;

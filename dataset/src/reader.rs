@@ -7,6 +7,7 @@ use anyhow::{bail, Context, Result};
 
 use crate::image::{RgbImage, StoredImage};
 use crate::layout::{self, image_features, Info};
+use crate::parquet_file;
 use crate::tables::{self, EpisodeRow, StoredFrame};
 use crate::tasks;
 use crate::videos;
@@ -112,7 +113,7 @@ impl Dataset {
             .map(|e| e.dataset_from_index)
             .min()
             .unwrap_or(row.dataset_from_index);
-        let rows = tables::RowRange {
+        let rows = parquet_file::RowRange {
             skip: usize::try_from(row.dataset_from_index - file_start)
                 .context("negative row offset")?,
             take: usize::try_from(row.length).context("negative episode length")?,

@@ -14,17 +14,12 @@ use arrow_array::{
     StringArray, StructArray,
 };
 use arrow_schema::{DataType, Field, Fields, Schema};
-use parquet::arrow::arrow_reader::{
-    ArrowReaderOptions, ParquetRecordBatchReaderBuilder, RowSelection, RowSelector,
-};
-use parquet::arrow::ArrowWriter;
-use parquet::file::metadata::KeyValue;
-use parquet::file::properties::WriterProperties;
 
 use crate::columns::{column, int_column};
 use crate::episode_stats::{self, EpisodeStats};
 use crate::image::{RgbImage, StoredImage};
 use crate::layout::{image_features, ACTION, STATE};
+use crate::parquet_file::{read_parquet, read_parquet_rows, RowRange};
 use crate::videos::{self, VideoSegment};
 
 /// One frame as stored: vectors, both cameras' images, and its indices.
@@ -151,65 +146,6 @@ pub fn data_batch(
     Ok(RecordBatch::try_new(schema, columns)?)
 }
 
-/// Writes `batch` as one parquet file; the schema's metadata (e.g. pandas' index description) also goes into
-/// the file's key-value metadata, where pyarrow and pandas look for it.
-pub fn write_parquet(path: &Path, batch: &RecordBatch) -> Result<()> {
-    let metadata: Vec<KeyValue> = batch
-        .schema()
-        .metadata()
-        .iter()
-        .map(|(k, v)| KeyValue::new(k.clone(), v.clone()))
-        .collect();
-    let props = WriterProperties::builder()
-        .set_key_value_metadata((!metadata.is_empty()).then_some(metadata))
-        .build();
-    let mut writer = ArrowWriter::try_new(Vec::new(), batch.schema(), Some(props))?;
-    writer.write(batch)?;
-    let bytes = writer.into_inner()?;
-    Ok(bus::files::write_atomic(path, &bytes)?)
-}
-
-/// Every row of a parquet file as record batches.
-pub(crate) fn read_parquet(path: &Path) -> Result<Vec<RecordBatch>> {
-    read_parquet_rows(path, None)
-}
-
-/// Rows `skip..skip + take` of a file (all of them with `None`): the parquet reader skips the rest without
-/// decoding what it can avoid, so one episode of a file holding many costs about that episode.
-fn read_parquet_rows(path: &Path, rows: Option<RowRange>) -> Result<Vec<RecordBatch>> {
-    let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
-    // The arrow schema a writer embeds (`ARROW:schema`, an IPC flatbuffer) is not decoded: a corrupt one
-    // panics inside arrow-ipc (found by fuzzing), and the parquet schema says all this reader needs (a
-    // fixed-size list then reads as a list, which `vector_column` takes too).
-    let options = ArrowReaderOptions::new().with_skip_arrow_metadata(true);
-    let mut builder = ParquetRecordBatchReaderBuilder::try_new_with_options(file, options)
-        .with_context(|| format!("{} is not a readable parquet file", path.display()))?;
-    if let Some(RowRange { skip, take }) = rows {
-        let in_file = builder.metadata().file_metadata().num_rows().max(0) as usize;
-        if skip + take > in_file {
-            bail!(
-                "{}: rows {skip}..{} asked of a file of {in_file}",
-                path.display(),
-                skip + take
-            );
-        }
-        builder = builder.with_row_selection(RowSelection::from(vec![
-            RowSelector::skip(skip),
-            RowSelector::select(take),
-        ]));
-    }
-    // The batches carry the file's schema metadata too (pandas' index description, for one).
-    let schema = builder.schema().clone();
-    let batches = builder
-        .build()?
-        .collect::<Result<Vec<_>, _>>()
-        .with_context(|| format!("reading {}", path.display()))?;
-    batches
-        .into_iter()
-        .map(|b| Ok(b.with_schema(schema.clone())?))
-        .collect()
-}
-
 /// A column of float32 vectors of one length: a fixed-size list, or a list whose rows all have that length
 /// (what a fixed-size list column reads as without the writer's arrow schema).
 fn vector_column(batch: &RecordBatch, name: &str) -> Result<Vec<Vec<f32>>> {
@@ -260,13 +196,6 @@ fn image_column(batch: &RecordBatch, name: &str) -> Result<Vec<Vec<u8>>> {
         .and_then(|b| b.as_binary_opt::<i32>())
         .with_context(|| format!("column `{name}` has no binary `bytes`"))?;
     Ok((0..bytes.len()).map(|i| bytes.value(i).to_vec()).collect())
-}
-
-/// Consecutive rows of a table file.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct RowRange {
-    pub skip: usize,
-    pub take: usize,
 }
 
 /// Which cameras' images are in the data file (image features); the others are video features, whose
@@ -425,41 +354,6 @@ pub fn read_episodes(path: &Path) -> Result<Vec<EpisodeRow>> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn a_row_range_reads_those_rows_across_row_groups_and_refuses_rows_past_the_end() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("t.parquet");
-        let schema = Arc::new(Schema::new(vec![Field::new(
-            "index",
-            DataType::Int64,
-            false,
-        )]));
-        let batch = RecordBatch::try_new(
-            schema.clone(),
-            vec![Arc::new(Int64Array::from_iter_values(0..100))],
-        )
-        .unwrap();
-        let props = WriterProperties::builder()
-            .set_max_row_group_row_count(Some(16))
-            .build();
-        let mut writer =
-            ArrowWriter::try_new(std::fs::File::create(&path).unwrap(), schema, Some(props))
-                .unwrap();
-        writer.write(&batch).unwrap();
-        writer.close().unwrap();
-        let read = |skip, take| -> Vec<i64> {
-            read_parquet_rows(&path, Some(RowRange { skip, take }))
-                .unwrap()
-                .iter()
-                .flat_map(|b| int_column(b, "index").unwrap())
-                .collect()
-        };
-        assert_eq!(read(37, 20), (37..57).collect::<Vec<_>>());
-        assert_eq!(read(0, 100), (0..100).collect::<Vec<_>>());
-        assert_eq!(read(99, 1), vec![99]);
-        assert!(read_parquet_rows(&path, Some(RowRange { skip: 90, take: 11 })).is_err());
-    }
 
     #[test]
     fn a_zero_width_vector_column_is_a_clear_error() {

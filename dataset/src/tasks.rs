@@ -17,7 +17,7 @@ use arrow_array::{
 use arrow_schema::{DataType, Field, Schema};
 
 use crate::columns::int_column;
-use crate::tables::read_parquet;
+use crate::parquet_file::read_parquet;
 
 /// The column pandas stores an unnamed index in.
 const INDEX_COLUMN: &str = "__index_level_0__";
@@ -131,7 +131,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("tasks.parquet");
         let tasks = vec!["lift the cube".to_string(), "put it in the bin".to_string()];
-        crate::tables::write_parquet(&path, &tasks_batch(&tasks).unwrap()).unwrap();
+        crate::parquet_file::write_parquet(&path, &tasks_batch(&tasks).unwrap()).unwrap();
         assert_eq!(read_tasks(&path).unwrap(), tasks);
         let file = std::fs::File::open(&path).unwrap();
         let reader =
@@ -154,9 +154,9 @@ mod tests {
             RecordBatch::try_from_iter(vec![("task_index", index), (OLD_TASK_COLUMN, text)])
                 .unwrap()
         };
-        crate::tables::write_parquet(&path, &old(vec![0, 1])).unwrap();
+        crate::parquet_file::write_parquet(&path, &old(vec![0, 1])).unwrap();
         assert_eq!(read_tasks(&path).unwrap(), ["task 0", "task 1"]);
-        crate::tables::write_parquet(&path, &old(vec![0, 2])).unwrap();
+        crate::parquet_file::write_parquet(&path, &old(vec![0, 2])).unwrap();
         let err = read_tasks(&path).unwrap_err().to_string();
         assert!(err.contains("task_index 2 where 1 was expected"), "{err}");
     }

@@ -8,6 +8,7 @@ use anyhow::{bail, Context, Result};
 use crate::commit;
 use crate::image::{encode_png, RgbImage, StoredImage};
 use crate::layout::{self, image_features, Info};
+use crate::parquet_file;
 use crate::reader::Dataset;
 use crate::stats::Stats;
 use crate::tables::{self, EpisodeRow, StoredFrame};
@@ -209,7 +210,7 @@ impl DatasetWriter {
             stored.push(stored_frame);
         }
         let batch = tables::data_batch(&stored, bus::layout::STATE_DIM, bus::layout::ACTION_DIM)?;
-        tables::write_parquet(&layout::data_path(&self.root, index), &batch)?;
+        parquet_file::write_parquet(&layout::data_path(&self.root, index), &batch)?;
 
         let (chunk, file) = layout::data_location(index);
         let len = episode.frames.len() as i64;
@@ -239,8 +240,8 @@ impl DatasetWriter {
             &layout::stats_path(&staging),
             &serde_json::to_vec_pretty(&all_stats.to_json())?,
         )?;
-        tables::write_parquet(&layout::tasks_path(&staging), &tasks::tasks_batch(&tasks)?)?;
-        tables::write_parquet(
+        parquet_file::write_parquet(&layout::tasks_path(&staging), &tasks::tasks_batch(&tasks)?)?;
+        parquet_file::write_parquet(
             &layout::episodes_path(&staging),
             &tables::episodes_batch(&episodes)?,
         )?;
