@@ -60,6 +60,10 @@ fn stand_off_spread(task: Task) -> (std::ops::Range<f64>, std::ops::Range<f64>) 
     }
 }
 
+/// How far off the base's heading (radians) the bin's centre may be for the base camera to see the whole bin
+/// while the arm picks (the camera sees 38 degrees either side; the bin is 30 cm wide).
+const KEEP_IN_VIEW_RAD: f64 = 0.40;
+
 pub struct Expert {
     task: Task,
     style: Style,
@@ -155,11 +159,53 @@ impl Expert {
     /// Where the base should stand to work on `target` (world x, y) seen from `from`: `reach` short of it,
     /// facing it.
     fn stand_off(&self, from: [f64; 3], target: [f64; 2]) -> [f64; 3] {
-        let heading = (target[1] - from[1]).atan2(target[0] - from[0]) + self.style.heading_offset;
+        self.stand_off_heading(from, target, self.direct_heading(from, target))
+    }
+
+    /// The heading of a base at `from` that faces `target`, with this demonstration's offset.
+    fn direct_heading(&self, from: [f64; 3], target: [f64; 2]) -> f64 {
+        (target[1] - from[1]).atan2(target[0] - from[0]) + self.style.heading_offset
+    }
+
+    /// The base pose `reach` short of `target` along `heading` (and `lateral` to its right), turned from
+    /// `from`'s heading the short way.
+    fn stand_off_heading(&self, from: [f64; 3], target: [f64; 2], heading: f64) -> [f64; 3] {
         let (s, c) = heading.sin_cos();
         let (r, l) = (self.style.reach, self.style.lateral);
         let theta = from[2] + arm::joints::wrap_angle(heading - from[2]);
         [target[0] - c * r + s * l, target[1] - s * r - c * l, theta]
+    }
+
+    /// The stand-off for picking `target` from which `keep_in_view` (the bin) is in the base camera's view, as
+    /// a teleoperator who will carry the cube there stands: the direct stand-off walked around the target
+    /// the least angle that puts `keep_in_view` within [`KEEP_IN_VIEW_RAD`] of the heading (up to a
+    /// quarter turn either way, so the straight drive there passes no nearer the target than ~0.5 m). A
+    /// policy that sees its last two frames cannot remember a bin it passed on the way.
+    fn stand_off_seeing(
+        &self,
+        from: [f64; 3],
+        target: [f64; 2],
+        keep_in_view: [f64; 2],
+    ) -> [f64; 3] {
+        let direct = self.direct_heading(from, target);
+        let off_view = |heading: f64| {
+            let p = self.stand_off_heading(from, target, heading);
+            let bearing = (keep_in_view[1] - p[1]).atan2(keep_in_view[0] - p[0]);
+            arm::joints::wrap_angle(bearing - heading).abs()
+        };
+        const STEP_RAD: f64 = 0.02;
+        let turns = (0..=(FRAC_PI_2 / STEP_RAD) as i32)
+            .flat_map(|k| [k, -k])
+            .map(|k| direct + k as f64 * STEP_RAD);
+        let heading = turns
+            .clone()
+            .find(|&h| off_view(h) <= KEEP_IN_VIEW_RAD)
+            .unwrap_or_else(|| {
+                turns
+                    .min_by(|a, b| off_view(*a).total_cmp(&off_view(*b)))
+                    .expect("at least the direct heading")
+            });
+        self.stand_off_heading(from, target, heading)
     }
 
     fn cube_xyz(world: &World) -> [f64; 3] {
@@ -183,7 +229,13 @@ impl Expert {
         let cube = Self::cube_xyz(world);
         match phase {
             Phase::Approach => Goal {
-                base: self.stand_off(state.base_pose, [cube[0], cube[1]]),
+                base: match self.task {
+                    Task::CubeToBin => {
+                        let bin = world.spec().bin;
+                        self.stand_off_seeing(state.base_pose, [cube[0], cube[1]], [bin.x, bin.y])
+                    }
+                    Task::LiftCube => self.stand_off(state.base_pose, [cube[0], cube[1]]),
+                },
                 arm: ready(0.0),
                 gripper: 0.0,
             },

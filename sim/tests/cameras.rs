@@ -90,3 +90,52 @@ fn any_image_size_renders() {
     );
     assert!(image.count(is_cube_pixel) > 4);
 }
+
+/// Bin pixels in the base camera at the expert's first grasp and at every step of its carries, for a
+/// `cube_to_bin` seed: what a policy that sees two frames has to find the bin by.
+fn bin_in_view_while_picking_and_carrying(seed: u64) -> (usize, Vec<usize>) {
+    let mut world = World::new(Task::CubeToBin, seed);
+    let mut expert = Expert::new(Task::CubeToBin, seed);
+    let mut stack = InProcessStack::new();
+    let (mut at_grasp, mut carrying) = (None, Vec::new());
+    while !world.done() && !world.success() {
+        let action = expert.act(&world);
+        let phase = expert.phase();
+        if (phase == Phase::Close && at_grasp.is_none()) || phase == Phase::Carry {
+            let bin = world.render(Camera::Base, 84, 84).count(is_bin_pixel);
+            match phase {
+                Phase::Close => at_grasp = Some(bin),
+                _ => carrying.push(bin),
+            }
+        }
+        for _ in 0..TICKS_PER_STEP {
+            let command = stack.command(world.robot(), &action);
+            world.step(&command);
+        }
+    }
+    (at_grasp.expect("the expert grasps"), carrying)
+}
+
+#[test]
+fn the_expert_keeps_the_bin_in_the_base_camera_while_it_picks_and_carries() {
+    // The policy sees its last two frames: a bin that leaves the view on the way to the cube has to be found
+    // again during the carry from nothing (92 of 100 demonstrations grasped with the bin out of view before
+    // the expert chose its stand-off to keep it there, docs/results.md).
+    let (mut grasps_seeing, mut carry_steps, mut carry_seeing) = (0, 0, 0);
+    let seeds = 0..30;
+    for seed in seeds.clone() {
+        let (at_grasp, carrying) = bin_in_view_while_picking_and_carrying(seed);
+        grasps_seeing += usize::from(at_grasp >= 4);
+        carry_steps += carrying.len();
+        carry_seeing += carrying.iter().filter(|&&n| n >= 4).count();
+    }
+    let n = seeds.count();
+    assert!(
+        grasps_seeing * 10 >= n * 9,
+        "the bin in view at {grasps_seeing} of {n} grasps"
+    );
+    assert!(
+        carry_seeing * 100 >= carry_steps * 95,
+        "the bin in view at {carry_seeing} of {carry_steps} carry steps"
+    );
+}
