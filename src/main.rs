@@ -47,16 +47,21 @@ enum Command {
     /// The execution horizon to deploy a checkpoint with, chosen on held-out scenes (and, with --write,
     /// recorded in its config.json); the last line is a JSON summary.
     ChooseHorizon(horizon::ChooseHorizonArgs),
-    /// The README demo: the committed `lite` consistency policy on 3 held-out scenes, CP-1, recorded.
+    /// The README demo: the committed `lite` consistency policy of a task on 3 held-out scenes, CP-1,
+    /// recorded.
     Demo {
         #[arg(long, default_value_t = 3)]
         episodes: u64,
         /// cp1 (one network evaluation per chunk, the more successful with the committed model) or cp3.
         #[arg(long, value_enum, default_value = "cp1")]
         sampler: policy::sampler::SamplerKind,
-        /// Rows of each chunk played before the next (the checkpoint was trained with 8).
-        #[arg(long, default_value_t = eval::DEMO_N_ACTION_STEPS)]
-        n_action_steps: usize,
+        /// lift_cube (the arm alone) or cube_to_bin (drive, pick, carry, place): each has its checkpoint.
+        #[arg(long, default_value = "lift_cube")]
+        task: sim::Task,
+        /// Rows of each chunk played before the next (default: 14 for lift_cube, whose checkpoint was
+        /// trained with 8; the checkpoint's own for cube_to_bin).
+        #[arg(long)]
+        n_action_steps: Option<usize>,
         /// Where the recordings go.
         #[arg(long, default_value = "demo")]
         out: std::path::PathBuf,
@@ -111,13 +116,19 @@ fn main() -> Result<()> {
         Command::Demo {
             episodes,
             sampler,
+            task,
             n_action_steps,
             out,
         } => {
-            let demo = eval::EvalArgs::demo();
+            let demo = eval::EvalArgs::demo(task);
+            anyhow::ensure!(
+                demo.ckpt.join("config.json").is_file(),
+                "no committed {task} checkpoint at {}",
+                demo.ckpt.display()
+            );
             let args = eval::EvalArgs {
                 sampler,
-                n_action_steps: Some(n_action_steps),
+                n_action_steps: n_action_steps.or(demo.n_action_steps),
                 scenes: eval::Scenes {
                     episodes,
                     ..demo.scenes

@@ -79,10 +79,7 @@ fn preconditioned(
         mode,
     )?;
     let out = (x.broadcast_mul(&c_skip)? + f.broadcast_mul(&c_out)?)?;
-    match &prefix {
-        Some(p) => p.impose(&out),
-        None => Ok(out),
-    }
+    Prefix::impose_if(prefix.as_deref(), out)
 }
 
 /// The EDM teacher's denoiser: D(x, sigma) = c_skip x + c_out F(c_in x, c_noise(sigma); obs), given the
@@ -118,8 +115,5 @@ pub fn student_jump(
     let keep = per_sample_like(&ratio, x)?;
     let mix = per_sample_like(&ratio.iter().map(|r| 1.0 - r).collect::<Vec<_>>(), x)?;
     let jumped = (x.broadcast_mul(&keep)? + g.broadcast_mul(&mix)?)?;
-    match prefix {
-        Some(p) => p.impose(&jumped),
-        None => Ok(jumped),
-    }
+    Prefix::impose_if(prefix, jumped)
 }

@@ -228,10 +228,7 @@ impl Distillation<'_> {
         let p = prefix.as_ref();
         // The given rows are clean at every noise level: the teacher's step starts from them.
         let x_t = (x0 + noise.broadcast_mul(&per_sample(&t, dev)?)?)?;
-        let x_t = match p {
-            Some(p) => p.impose(&x_t)?,
-            None => x_t,
-        };
+        let x_t = Prefix::impose_if(p, x_t)?;
         let x_u = self.teacher_step(&x_t, &t, &u, obs, p)?.detach();
 
         let jumped = student_jump(

@@ -57,6 +57,14 @@ impl Prefix {
         x.broadcast_mul(&self.free)? + &self.rows
     }
 
+    /// `x` with `prefix`'s rows in place of its own where there is one, `x` itself where not.
+    pub fn impose_if(prefix: Option<&Prefix>, x: Tensor) -> Result<Tensor> {
+        match prefix {
+            Some(p) => p.impose(&x),
+            None => Ok(x),
+        }
+    }
+
     /// The network's input: the preconditioned sample on the free rows, the given rows as they are, and the
     /// mask as one more channel, (B, T, D + 1).
     pub fn network_input(&self, scaled: &Tensor) -> Result<Tensor> {

@@ -280,15 +280,15 @@ pub fn sample_heun(
         ..*edm
     };
     let b = obs.dim(0)?;
-    let mut x = initial(
-        rng,
-        (b, cfg.horizon, cfg.action_dim),
-        initial_scale(cfg, &edm),
-        obs,
+    let mut x = Prefix::impose_if(
+        prefix,
+        initial(
+            rng,
+            (b, cfg.horizon, cfg.action_dim),
+            initial_scale(cfg, &edm),
+            obs,
+        )?,
     )?;
-    if let Some(p) = prefix {
-        x = p.impose(&x)?;
-    }
     let mesh = edm.mesh();
     for w in mesh.windows(2) {
         let (t, u) = (vec![w[0]; b], vec![w[1]; b]);

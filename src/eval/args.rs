@@ -1,6 +1,6 @@
 //! What `stack eval` is asked: the checkpoint, sampler, scenes and output, and how the stack runs them.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use clap::Args;
 use policy::sampler::{InitialNoise, SamplerKind};
@@ -81,26 +81,34 @@ pub enum EvalClock {
     Real,
 }
 
-/// The checkpoint the README demo runs, committed with the repository.
-pub const DEMO_CHECKPOINT: &str =
-    concat!(env!("CARGO_MANIFEST_DIR"), "/checkpoints/lite-cp-lift-cube");
+/// The checkpoints the README demo runs, committed with the repository: one per task.
+pub fn demo_checkpoint(task: Task) -> PathBuf {
+    let name = match task {
+        Task::LiftCube => "lite-cp-lift-cube",
+        Task::CubeToBin => "lite-cp-cube-to-bin",
+    };
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("checkpoints")
+        .join(name)
+}
 
-/// Rows of each chunk the demo plays: 14 of 16, not the 8 the checkpoint was trained with, because its
-/// one-step chunks reach the lift height only in their second half (README, "Playing more of each chunk":
-/// CP-1 150/150 held-out scenes at 14 rows against 132/150 at 8).
+/// Rows of each chunk the `lift_cube` demo plays: 14 of 16, not the 8 its checkpoint was trained with,
+/// because its one-step chunks reach the lift height only in their second half (README, "Playing more of
+/// each chunk": CP-1 150/150 held-out scenes at 14 rows against 132/150 at 8). The `cube_to_bin` one plays
+/// what its checkpoint's config says.
 pub const DEMO_N_ACTION_STEPS: usize = 14;
 
 impl EvalArgs {
-    /// The demo's settings: the committed checkpoint, CP-1, `lift_cube`, scene seeds 0.. (the demonstrations
-    /// it learned from used seeds 1000 and up).
-    pub fn demo() -> Self {
+    /// The demo's settings: the committed checkpoint of `task`, CP-1, scene seeds 0.. (the demonstrations it
+    /// learned from used seeds 1000 and up).
+    pub fn demo(task: Task) -> Self {
         Self {
-            n_action_steps: Some(DEMO_N_ACTION_STEPS),
+            n_action_steps: (task == Task::LiftCube).then_some(DEMO_N_ACTION_STEPS),
             ..Self::new(
-                PathBuf::from(DEMO_CHECKPOINT),
+                demo_checkpoint(task),
                 SamplerKind::Cp1,
                 Scenes {
-                    task: Task::LiftCube,
+                    task,
                     episodes: 3,
                     seed: 0,
                 },
