@@ -393,12 +393,22 @@ impl Expert {
             self.style.hand_speed * STEP_S,
             1.2 * STEP_S,
         );
-        command.base_target = step_base_target(
-            &command.base_target,
-            &goal.base,
-            self.style.base_speed * STEP_S,
-            0.9 * STEP_S,
-        );
+        let (max_step, max_turn) = (self.style.base_speed * STEP_S, 0.9 * STEP_S);
+        command.base_target = match (self.task, self.phase) {
+            // The stand-off can face the cube from the side (to see the bin, `stand_off_seeing`): turning
+            // there at once would lose the cube from the base camera for most of the drive.
+            (Task::CubeToBin, Phase::Approach) => {
+                let cube = Self::cube_xyz(world);
+                step_base_target_looking_at(
+                    &command.base_target,
+                    &goal.base,
+                    [cube[0], cube[1]],
+                    max_step,
+                    max_turn,
+                )
+            }
+            _ => step_base_target(&command.base_target, &goal.base, max_step, max_turn),
+        };
         command.gripper = goal.gripper;
         self.command = Some(command);
         self.phase_time_s += STEP_S;
@@ -417,4 +427,30 @@ fn step_base_target(from: &[f64; 3], goal: &[f64; 3], max_step: f64, max_turn: f
         return *goal;
     }
     [from[0] + t * dx, from[1] + t * dy, from[2] + turn]
+}
+
+/// As [`step_base_target`], with the heading on the way keeping `look_at` where the goal's heading will have it
+/// (the bearing to it plus the goal's offset from that bearing), so what the base drives to stays in view.
+fn step_base_target_looking_at(
+    from: &[f64; 3],
+    goal: &[f64; 3],
+    look_at: [f64; 2],
+    max_step: f64,
+    max_turn: f64,
+) -> [f64; 3] {
+    let moved = step_base_target(from, &[goal[0], goal[1], from[2]], max_step, 0.0);
+    let bearing = |p: &[f64; 3]| (look_at[1] - p[1]).atan2(look_at[0] - p[0]);
+    let offset = arm::joints::wrap_angle(goal[2] - bearing(goal));
+    let there = moved[0] == goal[0] && moved[1] == goal[1];
+    let heading = if there {
+        goal[2]
+    } else {
+        from[2] + arm::joints::wrap_angle(bearing(&moved) + offset - from[2])
+    };
+    step_base_target(
+        from,
+        &[moved[0], moved[1], heading],
+        f64::INFINITY,
+        max_turn,
+    )
 }

@@ -91,51 +91,72 @@ fn any_image_size_renders() {
     assert!(image.count(is_cube_pixel) > 4);
 }
 
-/// Bin pixels in the base camera at the expert's first grasp and at every step of its carries, for a
-/// `cube_to_bin` seed: what a policy that sees two frames has to find the bin by.
-fn bin_in_view_while_picking_and_carrying(seed: u64) -> (usize, Vec<usize>) {
+/// What the base camera shows of a `cube_to_bin` expert episode, as a policy that sees two frames must find
+/// its way by: the cube at each step of the drive to it, the bin at the first grasp and each step of a carry.
+#[derive(Default)]
+struct InView {
+    approach_steps: usize,
+    cube_seen_approaching: usize,
+    bin_seen_at_grasp: bool,
+    carry_steps: usize,
+    bin_seen_carrying: usize,
+}
+
+fn in_view_of_the_base_camera(seed: u64) -> InView {
     let mut world = World::new(Task::CubeToBin, seed);
     let mut expert = Expert::new(Task::CubeToBin, seed);
     let mut stack = InProcessStack::new();
-    let (mut at_grasp, mut carrying) = (None, Vec::new());
+    let (mut seen, mut grasped) = (InView::default(), false);
     while !world.done() && !world.success() {
         let action = expert.act(&world);
-        let phase = expert.phase();
-        if (phase == Phase::Close && at_grasp.is_none()) || phase == Phase::Carry {
-            let bin = world.render(Camera::Base, 84, 84).count(is_bin_pixel);
-            match phase {
-                Phase::Close => at_grasp = Some(bin),
-                _ => carrying.push(bin),
+        let image = || world.render(Camera::Base, 84, 84);
+        match expert.phase() {
+            Phase::Approach => {
+                seen.approach_steps += 1;
+                seen.cube_seen_approaching += usize::from(image().count(is_cube_pixel) >= 2);
             }
+            Phase::Close if !grasped => {
+                grasped = true;
+                seen.bin_seen_at_grasp = image().count(is_bin_pixel) >= 4;
+            }
+            Phase::Carry => {
+                seen.carry_steps += 1;
+                seen.bin_seen_carrying += usize::from(image().count(is_bin_pixel) >= 4);
+            }
+            _ => {}
         }
         for _ in 0..TICKS_PER_STEP {
             let command = stack.command(world.robot(), &action);
             world.step(&command);
         }
     }
-    (at_grasp.expect("the expert grasps"), carrying)
+    assert!(grasped, "seed {seed}: the expert grasps");
+    seen
 }
 
 #[test]
-fn the_expert_keeps_the_bin_in_the_base_camera_while_it_picks_and_carries() {
+fn the_expert_keeps_the_cube_in_view_on_its_way_and_the_bin_while_it_picks_and_carries() {
     // The policy sees its last two frames: a bin that leaves the view on the way to the cube has to be found
     // again during the carry from nothing (92 of 100 demonstrations grasped with the bin out of view before
-    // the expert chose its stand-off to keep it there, docs/results.md).
-    let (mut grasps_seeing, mut carry_steps, mut carry_seeing) = (0, 0, 0);
+    // the expert chose its stand-off to keep it there, docs/results.md), and a cube that leaves it while the
+    // base turns toward that stand-off is lost the same way.
     let seeds = 0..30;
-    for seed in seeds.clone() {
-        let (at_grasp, carrying) = bin_in_view_while_picking_and_carrying(seed);
-        grasps_seeing += usize::from(at_grasp >= 4);
-        carry_steps += carrying.len();
-        carry_seeing += carrying.iter().filter(|&&n| n >= 4).count();
-    }
-    let n = seeds.count();
-    assert!(
-        grasps_seeing * 10 >= n * 9,
-        "the bin in view at {grasps_seeing} of {n} grasps"
+    let n = seeds.clone().count();
+    let all: Vec<InView> = seeds.map(in_view_of_the_base_camera).collect();
+    let sum = |f: fn(&InView) -> usize| all.iter().map(f).sum::<usize>();
+    let (approach, cube_seen) = (sum(|v| v.approach_steps), sum(|v| v.cube_seen_approaching));
+    assert_eq!(
+        cube_seen, approach,
+        "the cube in view at {cube_seen} of {approach} approach steps"
     );
+    let grasps = sum(|v| usize::from(v.bin_seen_at_grasp));
     assert!(
-        carry_seeing * 100 >= carry_steps * 95,
-        "the bin in view at {carry_seeing} of {carry_steps} carry steps"
+        grasps * 10 >= n * 9,
+        "the bin in view at {grasps} of {n} grasps"
+    );
+    let (carry, bin_seen) = (sum(|v| v.carry_steps), sum(|v| v.bin_seen_carrying));
+    assert!(
+        bin_seen * 100 >= carry * 95,
+        "the bin in view at {bin_seen} of {carry} carry steps"
     );
 }
