@@ -58,10 +58,9 @@ enum Command {
         /// lift_cube (the arm alone) or cube_to_bin (drive, pick, carry, place): each has its checkpoint.
         #[arg(long, default_value = "lift_cube")]
         task: sim::Task,
-        /// Rows of each chunk played before the next (default: 14 for lift_cube, whose checkpoint was
-        /// trained with 8; the checkpoint's own for cube_to_bin).
-        #[arg(long)]
-        n_action_steps: Option<usize>,
+        /// Rows of each chunk played before the next (the checkpoints were trained with 8).
+        #[arg(long, default_value_t = eval::DEMO_N_ACTION_STEPS)]
+        n_action_steps: usize,
         /// Where the recordings go.
         #[arg(long, default_value = "demo")]
         out: std::path::PathBuf,
@@ -128,7 +127,7 @@ fn main() -> Result<()> {
             );
             let args = eval::EvalArgs {
                 sampler,
-                n_action_steps: n_action_steps.or(demo.n_action_steps),
+                n_action_steps: Some(n_action_steps),
                 scenes: eval::Scenes {
                     episodes,
                     ..demo.scenes

@@ -92,10 +92,10 @@ pub fn demo_checkpoint(task: Task) -> PathBuf {
         .join(name)
 }
 
-/// Rows of each chunk the `lift_cube` demo plays: 14 of 16, not the 8 its checkpoint was trained with,
-/// because its one-step chunks reach the lift height only in their second half (README, "Playing more of
-/// each chunk": CP-1 150/150 held-out scenes at 14 rows against 132/150 at 8). The `cube_to_bin` one plays
-/// what its checkpoint's config says.
+/// Rows of each chunk the demo plays: 14 of 16, not the 8 the checkpoints were trained with, because the
+/// `lift_cube` student's one-step chunks reach the lift height only in their second half (README, "Playing
+/// more of each chunk": CP-1 150/150 held-out scenes at 14 rows against 132/150 at 8). Decided on
+/// `lift_cube` before the `cube_to_bin` student existed, and kept for it (docs/results.md reports both).
 pub const DEMO_N_ACTION_STEPS: usize = 14;
 
 impl EvalArgs {
@@ -103,7 +103,7 @@ impl EvalArgs {
     /// learned from used seeds 1000 and up).
     pub fn demo(task: Task) -> Self {
         Self {
-            n_action_steps: (task == Task::LiftCube).then_some(DEMO_N_ACTION_STEPS),
+            n_action_steps: Some(DEMO_N_ACTION_STEPS),
             ..Self::new(
                 demo_checkpoint(task),
                 SamplerKind::Cp1,

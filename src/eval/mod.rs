@@ -13,7 +13,7 @@ use bus::percentiles::Percentiles;
 use candle_core::DType;
 use policy::checkpoint::Checkpoint;
 
-pub use args::{EvalArgs, EvalClock, Scenes};
+pub use args::{EvalArgs, EvalClock, Scenes, DEMO_N_ACTION_STEPS};
 use in_process::InProcess;
 use rollouts::Rollouts;
 pub use summary::{episode_path, EpisodeResult, EvalSummary, WallClockTiming};
