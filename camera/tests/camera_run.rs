@@ -94,12 +94,19 @@ fn check_images(got: &[(Received<Image>, Time)], span: Duration) {
             "stamped {age} s before it was read"
         );
     }
-    let last = &got.last().unwrap().0.msg.data;
-    assert!(
-        last.iter().any(|&v| v != last[0]),
-        "a picture, not a flat frame"
-    );
+    for (r, _) in got {
+        let data = &r.msg.data;
+        assert!(
+            data.iter().any(|&v| v != data[0]),
+            "a picture, not a flat frame"
+        );
+    }
 }
+
+/// GStreamer's colour bars scrolling sideways: every frame differs from the last and every centre crop of one
+/// is a picture. (The moving ball of `pattern=ball` is cropped away at the ends of its path, where a 320 x 240
+/// frame's centre square leaves it out: flat frames from a healthy camera.)
+const SCROLLING_BARS: &str = "videotestsrc is-live=true pattern=smpte horizontal-speed=4";
 
 #[test]
 fn the_test_pattern_arrives_at_the_policy_s_size_and_rate() {
@@ -111,7 +118,7 @@ fn the_test_pattern_arrives_at_the_policy_s_size_and_rate() {
             Delivery::Fifo(256),
         )
         .unwrap();
-    let _camera = camera_run(&b, "videotestsrc is-live=true pattern=ball");
+    let _camera = camera_run(&b, SCROLLING_BARS);
     let span = Duration::from_secs(3);
     check_images(&images_for(&sub, span), span);
 }

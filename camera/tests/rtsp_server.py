@@ -1,5 +1,5 @@
-"""A real RTSP server (GStreamer's gst-rtsp-server from Debian, through its Python binding) serving a moving
-test pattern as motion JPEG on rtsp://127.0.0.1:PORT/test, as a network camera (the Gen3's wrist camera is
+"""A real RTSP server (GStreamer's gst-rtsp-server from Debian, through its Python binding) serving scrolling
+colour bars as motion JPEG on rtsp://127.0.0.1:PORT/test, as a network camera (the Gen3's wrist camera is
 one) would. Stops by itself after --seconds.
 
 usage: rtsp_server.py --port PORT [--seconds S]
@@ -25,7 +25,7 @@ def main():
     server.set_service(str(args.port))
     factory = GstRtspServer.RTSPMediaFactory()
     factory.set_launch(
-        "( videotestsrc is-live=true pattern=ball ! video/x-raw,format=I420,width=320,height=240,framerate=15/1 "
+        "( videotestsrc is-live=true pattern=smpte horizontal-speed=4 ! video/x-raw,format=I420,width=320,height=240,framerate=15/1 "
         "! jpegenc ! rtpjpegpay name=pay0 pt=96 )"
     )
     factory.set_shared(True)
