@@ -88,17 +88,14 @@ fn check_images(got: &[(Received<Image>, Time)], span: Duration) {
         let m = &r.msg;
         assert_eq!((m.width, m.height, m.encoding.as_str()), (84, 84, "rgb8"));
         assert_eq!(m.data.len(), 84 * 84 * 3);
+        assert!(
+            m.data.iter().any(|&v| v != m.data[0]),
+            "a picture, not a flat frame"
+        );
         let age = read.seconds_since(m.header.stamp);
         assert!(
             (0.0..0.5).contains(&age),
             "stamped {age} s before it was read"
-        );
-    }
-    for (r, _) in got {
-        let data = &r.msg.data;
-        assert!(
-            data.iter().any(|&v| v != data[0]),
-            "a picture, not a flat frame"
         );
     }
 }
