@@ -5,6 +5,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::base_frame::BaseFrame;
 use crate::ctm::Objective;
 use crate::nn::UnetConfig;
 use crate::schedule::karras::{Distance, Edm};
@@ -103,6 +104,14 @@ pub struct PolicyConfig {
     /// running chunk's rows that play while the next is computed are given. 0: an unconditioned network.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub prefix_rows: usize,
+    /// The frame the network sees the base's poses in (`policy::base_frame`): odom as on the wire, or the
+    /// base's own at the newest observation. Checkpoints from before it was a choice are odom.
+    #[serde(default, skip_serializing_if = "is_odom")]
+    pub base_frame: BaseFrame,
+}
+
+fn is_odom(frame: &BaseFrame) -> bool {
+    *frame == BaseFrame::Odom
 }
 
 fn is_zero(n: &usize) -> bool {
@@ -212,6 +221,14 @@ impl PolicyConfig {
                 "prefix_rows {} must leave rows to predict in a horizon of {}",
                 self.prefix_rows, self.horizon
             ));
+        }
+        if self.base_frame == BaseFrame::Robot
+            && (self.observation.state_dim < 3 || self.action_dim < 3)
+        {
+            return bad(
+                "base_frame robot needs the base pose (x, y, theta) first in the state and the action"
+                    .into(),
+            );
         }
         Ok(())
     }

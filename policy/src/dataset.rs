@@ -10,6 +10,7 @@ use dataset::windows::WindowSpec;
 use rand::rngs::StdRng;
 use rand::Rng;
 
+use crate::base_frame::BaseFrame;
 use crate::checkpoint::Normalizers;
 use crate::config::PolicyConfig;
 use crate::nn::vision::images_to_input;
@@ -32,6 +33,8 @@ pub struct DemoData {
     image_size: usize,
     state_dim: usize,
     action_dim: usize,
+    /// The frame batches carry the base's poses in (the config's).
+    frame: BaseFrame,
 }
 
 /// One training batch, normalised: `images[frame][camera]` (B, 3, H, W) in [-1, 1], `states[frame]`
@@ -123,6 +126,7 @@ impl DemoData {
             image_size: obs.image_size,
             state_dim: obs.state_dim,
             action_dim: config.action_dim,
+            frame: config.base_frame,
         })
     }
 
@@ -162,31 +166,64 @@ impl DemoData {
             image_size: self.image_size,
             state_dim: self.state_dim,
             action_dim: self.action_dim,
+            frame: self.frame,
         }
     }
 
-    /// Min-max normalisers of state and action over every frame held (docs/spec/policy.md 6.3).
-    pub fn fit_normalizers(&self) -> Result<Normalizers> {
-        let rows = |dim: usize, pick: fn(&Episode) -> &Vec<f32>| -> Vec<Vec<f64>> {
-            self.episodes
-                .iter()
-                .flat_map(|e| {
-                    pick(e)
-                        .chunks(dim)
-                        .map(|r| r.iter().map(|&v| v as f64).collect())
-                })
-                .collect()
+    /// Min-max normalisers of state and action (docs/spec/policy.md 6.3): over every frame held, or, where the
+    /// network sees the base in its own frame (`base_frame`), over every window of `spec` as the network
+    /// sees it.
+    pub fn fit_normalizers(&self, spec: &WindowSpec) -> Result<Normalizers> {
+        let (mut states, mut actions) = (Vec::new(), Vec::new());
+        let as_rows = |flat: &[f32], dim: usize, out: &mut Vec<Vec<f64>>| {
+            out.extend(
+                flat.chunks(dim)
+                    .map(|r| r.iter().map(|&v| v as f64).collect()),
+            )
         };
+        match self.frame {
+            BaseFrame::Odom => {
+                for e in &self.episodes {
+                    as_rows(&e.states, self.state_dim, &mut states);
+                    as_rows(&e.actions, self.action_dim, &mut actions);
+                }
+            }
+            BaseFrame::Robot => {
+                for (e, start) in self.windows(spec) {
+                    let idx = spec.frames(start, self.episodes[e].len);
+                    let (s, a) = self.window_rows(e, &idx, spec.n_obs);
+                    as_rows(&s, self.state_dim, &mut states);
+                    as_rows(&a, self.action_dim, &mut actions);
+                }
+            }
+        }
         Ok(Normalizers {
-            state: Normalizer::fit(
-                &bus::layout::STATE_NAMES,
-                &rows(self.state_dim, |e| &e.states),
-            )?,
-            action: Normalizer::fit(
-                &bus::layout::ACTION_NAMES,
-                &rows(self.action_dim, |e| &e.actions),
-            )?,
+            state: Normalizer::fit(&bus::layout::STATE_NAMES, &states)?,
+            action: Normalizer::fit(&bus::layout::ACTION_NAMES, &actions)?,
         })
+    }
+
+    /// One window's raw rows as the network sees them: the states of its `n_obs` observation frames and the
+    /// actions of all its frames, flat, with the base's poses in the data's frame (the newest observation's
+    /// base pose the reference).
+    fn window_rows(&self, e: usize, idx: &[usize], n_obs: usize) -> (Vec<f32>, Vec<f32>) {
+        let frame = self.frame;
+        let ep = &self.episodes[e];
+        let (sd, ad) = (self.state_dim, self.action_dim);
+        let reference = frame.reference(&ep.states[idx[n_obs - 1] * sd..]);
+        let mut states = Vec::with_capacity(n_obs * sd);
+        for &k in &idx[..n_obs] {
+            states.extend_from_slice(&ep.states[k * sd..(k + 1) * sd]);
+            let at = states.len() - sd;
+            frame.to_network(reference, &mut states[at..]);
+        }
+        let mut actions = Vec::with_capacity(idx.len() * ad);
+        for &k in idx {
+            actions.extend_from_slice(&ep.actions[k * ad..(k + 1) * ad]);
+            let at = actions.len() - ad;
+            frame.to_network(reference, &mut actions[at..]);
+        }
+        (states, actions)
     }
 
     /// Every (episode, start) window of the spec.
@@ -211,6 +248,10 @@ impl DemoData {
             .iter()
             .map(|&(e, s)| (e, spec.frames(s, self.episodes[e].len)))
             .collect();
+        let rows: Vec<(Vec<f32>, Vec<f32>)> = frames
+            .iter()
+            .map(|(e, idx)| self.window_rows(*e, idx, spec.n_obs))
+            .collect();
         let px = self.image_size * self.image_size * 3;
         let mut images = Vec::with_capacity(spec.n_obs);
         let mut states = Vec::with_capacity(spec.n_obs);
@@ -228,23 +269,13 @@ impl DemoData {
             }
             images.push(cams);
             let mut s = Vec::with_capacity(b * self.state_dim);
-            for (e, idx) in &frames {
-                let k = idx[f];
-                s.extend_from_slice(
-                    &self.episodes[*e].states[k * self.state_dim..(k + 1) * self.state_dim],
-                );
+            for (window_states, _) in &rows {
+                s.extend_from_slice(&window_states[f * self.state_dim..(f + 1) * self.state_dim]);
             }
             let raw = Tensor::from_vec(s, (b, self.state_dim), device)?;
             states.push(normalizers.state.normalize(&raw)?);
         }
-        let mut a = Vec::with_capacity(b * spec.horizon * self.action_dim);
-        for (e, idx) in &frames {
-            for &k in idx {
-                a.extend_from_slice(
-                    &self.episodes[*e].actions[k * self.action_dim..(k + 1) * self.action_dim],
-                );
-            }
-        }
+        let a: Vec<f32> = rows.into_iter().flat_map(|(_, a)| a).collect();
         let raw = Tensor::from_vec(a, (b, spec.horizon, self.action_dim), device)?;
         Ok(Batch {
             images,

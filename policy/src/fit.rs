@@ -368,7 +368,7 @@ pub fn train_teacher(
             Method::Ddpm => NetworkKind::Ddpm,
         },
         options: options.clone(),
-        normalizers: train.fit_normalizers()?,
+        normalizers: train.fit_normalizers(&window_spec(config))?,
         train: &train,
         val: val.as_ref(),
         out,

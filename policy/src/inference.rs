@@ -14,10 +14,12 @@ use crate::nn::ConditionalUnet1D;
 use crate::prefix::Prefix;
 use crate::sampler::{SampleConfig, SamplerKind};
 
-/// One encoded observation frame.
+/// One observation frame: its cameras encoded once, when it arrived; its state as on the wire (where the
+/// network sees the base in its own frame, the state is re-expressed against each window's newest frame).
 struct Frame {
     stamp_s: f64,
-    features: Tensor,
+    cameras: Vec<Tensor>,
+    state: Vec<f32>,
 }
 
 /// A chunk of unnormalised actions, stamped with the newest observation used.
@@ -101,16 +103,20 @@ impl Policy {
         if state.iter().any(|v| !v.is_finite()) {
             candle_core::bail!("state has a non-finite value: {state:?}");
         }
-        let raw = Tensor::from_vec(
-            state.iter().map(|&v| v as f32).collect::<Vec<_>>(),
-            (1, state.len()),
-            &self.device,
-        )?;
-        let state = self.normalizers.state.normalize(&raw)?;
+        if state.len() != self.config.observation.state_dim {
+            candle_core::bail!(
+                "state has {} values, expected {}",
+                state.len(),
+                self.config.observation.state_dim
+            );
+        }
         let encoder = &self.encoder;
-        let cams = crate::workers::on_pool(|| encoder.encode_frame(images))?;
-        let features = self.encoder.frame(&cams, &state)?;
-        self.frames.push_back(Frame { stamp_s, features });
+        let cameras = crate::workers::on_pool(|| encoder.encode_frame(images))?;
+        self.frames.push_back(Frame {
+            stamp_s,
+            cameras,
+            state: state.iter().map(|&v| v as f32).collect(),
+        });
         while self.frames.len() > self.config.n_obs_steps {
             self.frames.pop_front();
         }
@@ -118,20 +124,29 @@ impl Policy {
         Ok(())
     }
 
-    /// The condition from the cached frames; before n_obs_steps frames exist the oldest is repeated (as the
-    /// dataset pads episode starts).
-    fn window(&self) -> Result<(f64, Tensor)> {
+    /// The condition from the cached frames, and the base pose (odom) of the newest, which the network's
+    /// base poses are relative to where it sees them in the robot's frame; before n_obs_steps frames exist
+    /// the oldest is repeated (as the dataset pads episode starts).
+    fn window(&self) -> Result<(f64, Tensor, [f64; 3])> {
         let newest = self
             .frames
             .back()
             .ok_or_else(|| candle_core::Error::Msg("no observation frame yet".into()))?;
+        let reference = self.config.base_frame.reference(&newest.state);
         let n = self.config.n_obs_steps;
         let missing = n - self.frames.len();
         let oldest = &self.frames[0];
-        let parts: Vec<&Tensor> = std::iter::repeat_n(&oldest.features, missing)
-            .chain(self.frames.iter().map(|f| &f.features))
-            .collect();
-        Ok((newest.stamp_s, Tensor::cat(&parts, 1)?))
+        let parts = std::iter::repeat_n(oldest, missing)
+            .chain(self.frames.iter())
+            .map(|f| {
+                let mut state = f.state.clone();
+                self.config.base_frame.to_network(reference, &mut state);
+                let raw = Tensor::from_vec(state, (1, f.state.len()), &self.device)?;
+                let state = self.normalizers.state.normalize(&raw)?;
+                self.encoder.frame(&f.cameras, &state)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok((newest.stamp_s, Tensor::cat(&parts, 1)?, reference))
     }
 
     /// Samples one chunk with `sampler` (which must suit the checkpoint's network kind), on a worker of the
@@ -156,7 +171,7 @@ impl Policy {
         rng: &mut StdRng,
     ) -> Result<Chunk> {
         crate::workers::on_pool(|| {
-            let (stamp_s, obs) = self.window()?;
+            let (stamp_s, obs, reference) = self.window()?;
             let sampler_of_kind = sampler.sampler(&self.config);
             if sampler_of_kind.network() != self.kind {
                 candle_core::bail!(
@@ -164,23 +179,28 @@ impl Policy {
                     self.kind
                 )
             }
-            let prefix = self.normalised_prefix(prefix, cfg, &obs)?;
+            let prefix = self.normalised_prefix(prefix, reference, cfg, &obs)?;
             let normalised = sampler_of_kind.sample(&self.net, &obs, cfg, prefix.as_ref(), rng)?;
-            let actions = self
+            let mut actions = self
                 .normalizers
                 .action
                 .unnormalize(&normalised)?
                 .squeeze(0)?
                 .to_vec2::<f32>()?;
+            for row in &mut actions {
+                self.config.base_frame.to_odom(reference, row);
+            }
             Ok(Chunk { stamp_s, actions })
         })
     }
 
-    /// Unnormalised leading rows as the sampler's prefix: normalised, clipped to the chunk's [-1, 1] and
-    /// padded to the horizon, in the dtype the network runs in; None for no rows.
+    /// Unnormalised leading rows (odom) as the sampler's prefix: in the network's base frame against
+    /// `reference`, normalised, clipped to the chunk's [-1, 1] and padded to the horizon, in the dtype the
+    /// network runs in; None for no rows.
     fn normalised_prefix(
         &self,
         rows: &[Vec<f32>],
+        reference: [f64; 3],
         cfg: &SampleConfig,
         like: &Tensor,
     ) -> Result<Option<Prefix>> {
@@ -199,8 +219,12 @@ impl Policy {
         if rows.iter().flatten().any(|v| !v.is_finite()) {
             candle_core::bail!("a prefix row has a non-finite value");
         }
+        let mut network_rows = rows.to_vec();
+        for row in &mut network_rows {
+            self.config.base_frame.to_network(reference, row);
+        }
         let raw = Tensor::from_vec(
-            rows.iter().flatten().copied().collect::<Vec<_>>(),
+            network_rows.into_iter().flatten().collect::<Vec<_>>(),
             (1, rows.len(), cfg.action_dim),
             &self.device,
         )?;

@@ -1,6 +1,7 @@
 //! Consistency Policy in candle (`docs/spec/policy.md`): the Diffusion Policy UNet, the EDM teacher and the
 //! CTM-local consistency student, with DDPM/DDIM baselines.
 
+pub mod base_frame;
 pub mod bench;
 pub mod checkpoint;
 pub mod config;

@@ -90,6 +90,11 @@ enum Command {
         /// only; its student inherits it). Default: the config's (0, none).
         #[arg(long)]
         prefix_rows: Option<usize>,
+        /// The frame the network sees the base's poses in: odom, as on the wire, or robot, the base's own
+        /// at the newest observation (chunks still leave the policy in odom; the student inherits it).
+        /// Default: the config's (odom).
+        #[arg(long, value_enum)]
+        base_frame: Option<policy::base_frame::BaseFrame>,
         #[command(flatten)]
         fit: FitArgs,
     },
@@ -233,13 +238,17 @@ fn main() -> Result<()> {
             config,
             method,
             prefix_rows,
+            base_frame,
             fit,
         } => {
             let mut config = load_config(&config)?;
             if let Some(rows) = prefix_rows {
                 config.prefix_rows = rows;
-                config.validate()?;
             }
+            if let Some(frame) = base_frame {
+                config.base_frame = frame;
+            }
+            config.validate()?;
             let device = policy::device::parse(&fit.device)?;
             let bar = policy::train::progress_bar(&format!("train {method:?}"));
             let report = policy::fit::train_teacher(

@@ -21,7 +21,7 @@ fn batches_have_the_policy_shapes_and_normalised_values() {
     let (train, val) = data.split_validation(3);
     assert_eq!(train.num_episodes(), 2);
     assert_eq!(val.as_ref().map(|v| v.num_episodes()), Some(1));
-    let normalizers = train.fit_normalizers().unwrap();
+    let normalizers = train.fit_normalizers(&window_spec(&config)).unwrap();
     let spec = window_spec(&config);
     let windows = train.windows(&spec);
     assert!(!windows.is_empty());
