@@ -125,6 +125,7 @@ fn rtsp_server(port: u16) -> Proc {
     let mut child = Command::new("/usr/bin/python3")
         .arg(script)
         .args(["--port", &port.to_string(), "--seconds", "60"])
+        .args(["--source", SCROLLING_BARS])
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();

@@ -1,8 +1,8 @@
 """A real RTSP server (GStreamer's gst-rtsp-server from Debian, through its Python binding) serving scrolling
-colour bars as motion JPEG on rtsp://127.0.0.1:PORT/test, as a network camera (the Gen3's wrist camera is
+a test picture (--source, a GStreamer source) as motion JPEG on rtsp://127.0.0.1:PORT/test, as a network camera (the Gen3's wrist camera is
 one) would. Stops by itself after --seconds.
 
-usage: rtsp_server.py --port PORT [--seconds S]
+usage: rtsp_server.py --port PORT --source "videotestsrc ..." [--seconds S]
 """
 
 import argparse
@@ -18,6 +18,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--port", type=int, required=True)
     ap.add_argument("--seconds", type=float, default=60.0)
+    # The GStreamer source of the served picture: the Rust test hands its own, so both tests show one picture.
+    ap.add_argument("--source", required=True)
     args = ap.parse_args()
     Gst.init(None)
     server = GstRtspServer.RTSPServer()
@@ -25,7 +27,7 @@ def main():
     server.set_service(str(args.port))
     factory = GstRtspServer.RTSPMediaFactory()
     factory.set_launch(
-        "( videotestsrc is-live=true pattern=smpte horizontal-speed=4 ! video/x-raw,format=I420,width=320,height=240,framerate=15/1 "
+        f"( {args.source} ! video/x-raw,format=I420,width=320,height=240,framerate=15/1 "
         "! jpegenc ! rtpjpegpay name=pay0 pt=96 )"
     )
     factory.set_shared(True)
