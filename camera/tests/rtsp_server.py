@@ -1,6 +1,6 @@
-"""A real RTSP server (GStreamer's gst-rtsp-server from Debian, through its Python binding) serving scrolling
-a test picture (--source, a GStreamer source) as motion JPEG on rtsp://127.0.0.1:PORT/test, as a network camera (the Gen3's wrist camera is
-one) would. Stops by itself after --seconds.
+"""A real RTSP server (GStreamer's gst-rtsp-server from Debian, through its Python binding) serving a test
+picture (--source, a GStreamer source) as motion JPEG on rtsp://127.0.0.1:PORT/test, as a network camera
+(the Gen3's wrist camera is one) would. Stops by itself after --seconds.
 
 usage: rtsp_server.py --port PORT --source "videotestsrc ..." [--seconds S]
 """
