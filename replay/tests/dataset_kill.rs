@@ -41,13 +41,31 @@ fn episode(index: usize) -> Episode {
     }
 }
 
-/// The child's part: appends episodes to `dir` until it is killed.
+/// What the child prints once it runs (its own line on stdout), before it opens the dataset.
+const STARTED: &str = "dataset_kill child started";
+
+/// The child's part: says it has started, then appends episodes to `dir` until it is killed.
 fn append_until_killed(dir: &Path) -> ! {
+    use std::io::Write;
+    let mut out = std::io::stdout();
+    writeln!(out, "{STARTED}").unwrap();
+    out.flush().unwrap();
     let mut writer = DatasetWriter::create_or_append(dir, FPS, SIZE).unwrap();
     loop {
         let next = writer.info().total_episodes;
         writer.append(&episode(next)).unwrap();
     }
+}
+
+/// Reads the child's stdout up to its [`STARTED`] line (the test harness prints its own lines first).
+fn wait_for_start(child: &mut std::process::Child) {
+    use std::io::BufRead;
+    let stdout = child.stdout.take().expect("the child's stdout is piped");
+    let mut lines = std::io::BufReader::new(stdout).lines();
+    let started = lines.any(|l| l.is_ok_and(|l| l.trim() == STARTED));
+    assert!(started, "the child ended before it started appending");
+    // Its further lines go nowhere: a reader keeps the pipe open, so the child never blocks on it.
+    std::thread::spawn(move || lines.for_each(drop));
 }
 
 /// A small seeded generator for the kill instants (xorshift64*).
@@ -143,15 +161,18 @@ fn every_kill_inside_an_append_leaves_a_dataset_that_opens() {
             .args([
                 "--exact",
                 "every_kill_inside_an_append_leaves_a_dataset_that_opens",
+                "--nocapture",
             ])
             .env(CHILD_DIR, &root)
-            .stdout(Stdio::null())
+            .stdout(Stdio::piped())
             .stderr(Stdio::null())
             .spawn()
             .unwrap();
-        // Start-up, the open and one or more appends of about 15 ms each (meta/episodes with its ~50
-        // statistics columns is most of one): kills fall before, inside and between appends.
-        std::thread::sleep(Duration::from_millis(5 + instants.next_ms(80)));
+        // The instants count from the child's start, not its spawn: starting a test binary takes from a few
+        // to a hundred milliseconds as the machine is loaded, the open and the appends (about 15 ms each,
+        // meta/episodes with its ~50 statistics columns most of one) are what the kills must fall among.
+        wait_for_start(&mut child);
+        std::thread::sleep(Duration::from_millis(instants.next_ms(80)));
         child.kill().unwrap(); // SIGKILL
         let status = child.wait().unwrap();
         assert!(
