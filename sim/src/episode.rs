@@ -4,6 +4,7 @@
 use std::collections::VecDeque;
 
 use crate::digest::EpisodeDigest;
+use crate::disturbance::{Disturbance, DisturbanceProcess};
 use crate::expert::Expert;
 use crate::render::Image;
 use crate::robot::RobotState;
@@ -36,6 +37,9 @@ pub struct EpisodeOptions {
     /// Control ticks a step's command waits before it takes effect (0: at once, as the stand-in always ran).
     /// Over the bus a command takes [`BUS_COMMAND_DELAY_TICKS`]; this puts the same delay into one process.
     pub command_delay_ticks: usize,
+    /// Seeded pushes of the executed commands (`disturbance`); what `on_step` sees and a dataset records is
+    /// the source's own command. None: the commands execute as given.
+    pub disturbance: Option<Disturbance>,
 }
 
 /// How many control ticks after its frame a policy action reaches the simulated robot over the lock-stepped
@@ -49,6 +53,7 @@ impl Default for EpisodeOptions {
             image_size: Some(crate::world::POLICY_IMAGE),
             after_success_s: 0.0,
             command_delay_ticks: 0,
+            disturbance: None,
         }
     }
 }
@@ -121,7 +126,8 @@ pub struct Observation<'a> {
 /// Runs an episode of `task` with `seed` driven by `source` at the policy rate (10 Hz) until success or the
 /// time limit. `source` sees the world (the scripted expert is privileged) and the observation, and returns
 /// the step's command, or None to keep the previous one (the robot starts holding its initial pose).
-/// `on_step` sees every step with the command given at it (in force from `options.command_delay_ticks` on).
+/// `on_step` sees every step with the command given at it (in force from `options.command_delay_ticks` on,
+/// pushed by `options.disturbance` when there is one).
 pub fn run_episode(
     task: Task,
     seed: u64,
@@ -138,6 +144,9 @@ pub fn run_episode(
     let mut in_flight: VecDeque<(usize, TeleopCommand)> = VecDeque::new();
     let mut in_force = stack.holding(world.robot());
     let mut tick = 0;
+    let mut disturbance = options
+        .disturbance
+        .map(|d| DisturbanceProcess::new(d, seed));
     let over = |world: &World| match world.metrics().success_time_s {
         Some(t) => world.time_s() >= t + options.after_success_s - 1e-9,
         None => world.done(),
@@ -167,7 +176,11 @@ pub fn run_episode(
             action,
             robot: world.robot(),
         });
-        in_flight.push_back((tick + options.command_delay_ticks, action));
+        let executed = match &mut disturbance {
+            Some(d) => d.apply(&action, bus::layout::POLICY_DT),
+            None => action,
+        };
+        in_flight.push_back((tick + options.command_delay_ticks, executed));
         for _ in 0..TICKS_PER_STEP {
             while let Some(&(due, arrived)) = in_flight.front() {
                 if due > tick {

@@ -6,10 +6,12 @@
 //! - [`world`]: all of it stepped together at a fixed physics step; cameras; task judging.
 //! - [`render`]: a small CPU rasteriser for the base and wrist cameras.
 //! - [`expert`]: the scripted expert that drives the robot through teleop-level commands.
+//! - [`disturbance`]: seeded pushes of the executed commands, for demonstrations that show recoveries.
 //! - [`stack`]: the in-process stand-in for the daemons that turns those commands into low-level ones.
 
 pub mod body;
 pub mod digest;
+pub mod disturbance;
 pub mod episode;
 pub mod expert;
 pub mod math;

@@ -132,3 +132,59 @@ fn cube_to_bin_demonstrations_grasp_from_a_wide_spread_of_base_stops() {
         "lift_cube: {ahead} ahead, {sideways} sideways"
     );
 }
+
+/// The base's path (x, y per step) and the recorded base targets of an expert episode.
+fn base_path_and_targets(
+    task: Task,
+    seed: u64,
+    options: EpisodeOptions,
+) -> (bool, Vec<[f64; 2]>, Vec<[f64; 2]>) {
+    let (mut path, mut targets) = (Vec::new(), Vec::new());
+    let outcome = run_expert_episode(task, seed, options, |r| {
+        path.push([r.state[0] as f64, r.state[1] as f64]);
+        targets.push([r.action.base_target[0], r.action.base_target[1]]);
+    });
+    (outcome.metrics.success, path, targets)
+}
+
+#[test]
+fn pushed_demonstrations_leave_the_expert_s_path_and_record_the_way_back() {
+    // DART's demonstrations (`teleop collect --disturb-rate`): the executed commands are pushed, the
+    // recorded ones are the expert's. The pushes take the robot off the recorded targets while they stand
+    // (by up to 5 cm, where the clean expert stays within a millimetre), and the expert still finishes
+    // nearly every scene.
+    let pushed = EpisodeOptions {
+        disturbance: Some(sim::disturbance::Disturbance::with_scale(0.4, 1.0)),
+        ..EpisodeOptions::states_only()
+    };
+    // How far the base is from its recorded target once that target has stood still for 2 s (20 steps),
+    // when the drive's lag is over: a push, where the clean expert is within millimetres.
+    let standing_error = |path: &[[f64; 2]], targets: &[[f64; 2]]| {
+        (20..path.len())
+            .filter(|&k| targets[k - 20..k].iter().all(|t| *t == targets[k]))
+            .map(|k| (path[k][0] - targets[k][0]).hypot(path[k][1] - targets[k][1]))
+            .fold(0.0, f64::max)
+    };
+    let mut succeeded = 0;
+    let mut pushed_off = 0;
+    for seed in 1000..1010 {
+        let (clean_ok, clean_path, clean_targets) =
+            base_path_and_targets(Task::CubeToBin, seed, EpisodeOptions::states_only());
+        let (ok, path, targets) = base_path_and_targets(Task::CubeToBin, seed, pushed);
+        assert!(clean_ok, "seed {seed} without pushes");
+        succeeded += ok as usize;
+        let clean_error = standing_error(&clean_path, &clean_targets);
+        assert!(
+            clean_error < 0.002,
+            "seed {seed}: {clean_error} m off without pushes"
+        );
+        if standing_error(&path, &targets) > 0.005 {
+            pushed_off += 1;
+        }
+    }
+    assert!(succeeded >= 9, "{succeeded}/10 pushed scenes succeeded");
+    assert!(
+        pushed_off >= 5,
+        "the pushes moved the robot off in {pushed_off}/10"
+    );
+}

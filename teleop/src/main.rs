@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 use dataset::{DatasetWriter, Episode, Frame, RgbImage};
 use indicatif::{ProgressBar, ProgressStyle};
 use replay::rrd::EpisodeRecorder;
+use sim::disturbance::Disturbance;
 use sim::episode::{run_expert_episode, EpisodeOptions};
 use sim::Task;
 use teleop::web::PageSecurity;
@@ -81,6 +82,14 @@ enum Command {
         /// 0 (the default) applies them at once, as every dataset before this option.
         #[arg(long, default_value_t = 0)]
         command_delay_ticks: usize,
+        /// Pushes per second of the executed base and hand targets (`sim::disturbance`, DART): the robot
+        /// is driven off the expert's path now and then, the dataset records the expert's commands, which
+        /// bring it back. 0 (the default): none.
+        #[arg(long, default_value_t = 0.0)]
+        disturb_rate: f64,
+        /// Size of the pushes: 1 is 4 cm and 0.06 rad of the base, 2 cm of the hand (standard deviations).
+        #[arg(long, default_value_t = 1.0)]
+        disturb_scale: f64,
     },
 }
 
@@ -149,6 +158,8 @@ fn main() -> Result<()> {
             out,
             after_success_s,
             command_delay_ticks,
+            disturb_rate,
+            disturb_scale,
         } => {
             if !expert {
                 bail!("only --expert collection exists so far");
@@ -156,9 +167,14 @@ fn main() -> Result<()> {
             if !(after_success_s.is_finite() && after_success_s >= 0.0) {
                 bail!("--after-success-s {after_success_s}: needs a finite number of seconds >= 0");
             }
+            let disturbance = Disturbance::with_scale(disturb_rate, disturb_scale);
+            disturbance
+                .check()
+                .map_err(|e| anyhow::anyhow!("--disturb-rate/--disturb-scale: {e}"))?;
             let options = EpisodeOptions {
                 after_success_s,
                 command_delay_ticks,
+                disturbance: (disturb_rate > 0.0).then_some(disturbance),
                 ..EpisodeOptions::default()
             };
             collect(task, episodes, seed, &out, options)
