@@ -106,6 +106,64 @@ fn expert_demonstrations_fill_and_extend_a_lerobot_dataset() {
     std::fs::remove_dir_all(&cut).ok();
 }
 
+#[test]
+fn disturbed_collection_pushes_the_robot_and_records_the_expert_s_commands() {
+    let (clean, pushed) = (scratch("collect-clean"), scratch("collect-pushed"));
+    collect(&clean, 1, 4);
+    let summary = collect_with(
+        &pushed,
+        1,
+        4,
+        &["--disturb-rate", "1.0", "--disturb-scale", "1.5"],
+    );
+    assert_eq!(summary["collected"], 1, "{summary}");
+    verify(&pushed);
+    // (state, action) of each frame.
+    let load = |root: &Path| -> Vec<(Vec<f32>, Vec<f32>)> {
+        let frames = dataset::Dataset::open(root)
+            .unwrap()
+            .load_episode(0)
+            .unwrap();
+        frames.into_iter().map(|f| (f.state, f.action)).collect()
+    };
+    let (a, b) = (load(&clean), load(&pushed));
+    // The same scene and expert: the pushes show in the observed tool path, which the clean run never
+    // leaves by more than millimetres from its recorded target once that target stands still.
+    let tool_gap = |frames: &[(Vec<f32>, Vec<f32>)]| {
+        frames
+            .windows(2)
+            .filter(|w| w[0].1[3..6] == w[1].1[3..6])
+            .map(|w| {
+                let (state, action) = &w[1];
+                (0..3)
+                    .map(|i| (state[3 + i] - action[3 + i]).powi(2))
+                    .sum::<f32>()
+                    .sqrt()
+            })
+            .fold(0.0, f32::max)
+    };
+    assert!(
+        tool_gap(&b) > tool_gap(&a) + 0.005,
+        "pushed {} against clean {}",
+        tool_gap(&b),
+        tool_gap(&a)
+    );
+    for bad in ["--disturb-rate=-1", "--disturb-scale=NaN"] {
+        let refused = Command::new(TELEOP)
+            .args(["collect", "--expert", bad, "--out"])
+            .arg(scratch("collect-refused-disturb"))
+            .output()
+            .unwrap();
+        let says = String::from_utf8_lossy(&refused.stderr);
+        assert!(
+            !refused.status.success() && says.contains("--disturb"),
+            "{bad}: {says}"
+        );
+    }
+    std::fs::remove_dir_all(&clean).ok();
+    std::fs::remove_dir_all(&pushed).ok();
+}
+
 /// The number of episodes `meta/info.json` commits to (0 before the first).
 fn committed(out: &Path) -> u64 {
     std::fs::read(out.join("meta/info.json"))
