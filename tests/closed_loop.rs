@@ -282,9 +282,12 @@ fn assert_judged(summary: &serde_json::Value) {
     }
 }
 
-#[test]
-fn the_readme_demo_runs_the_committed_checkpoint() {
-    let ckpt = Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/lite-cp-lift-cube");
+/// `stack demo --task TASK --episodes 1` as the README runs it, on the checkpoint committed for the task (a
+/// consistency student of at most 30 MB): its JSON summary.
+fn demo_of_the_committed_checkpoint(task: &str, checkpoint: &str) -> serde_json::Value {
+    let ckpt = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("checkpoints")
+        .join(checkpoint);
     let loaded = policy::checkpoint::Checkpoint::load(&ckpt, &Device::Cpu).unwrap();
     assert_eq!(
         loaded.meta.kind,
@@ -294,16 +297,45 @@ fn the_readme_demo_runs_the_committed_checkpoint() {
         .unwrap()
         .map(|e| e.unwrap().metadata().unwrap().len())
         .sum();
-    assert!(size <= 30 << 20, "the committed checkpoint is {size} bytes");
+    assert!(size <= 30 << 20, "{checkpoint} is {size} bytes");
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("demo");
-    let (ok, summary) = Proc::stack(&["demo", "--episodes", "1", "--out", out.to_str().unwrap()])
-        .finish(Duration::from_secs(300));
+    let args = [
+        "demo",
+        "--task",
+        task,
+        "--episodes",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let (ok, summary) = Proc::stack(&args).finish(Duration::from_secs(300));
     assert!(ok, "{summary}");
     assert_eq!(summary["episodes"], 1);
+    assert_eq!(summary["task"], task);
+    assert!(
+        summary["ckpt"].as_str().unwrap().ends_with(checkpoint),
+        "{summary}"
+    );
     assert_eq!(summary["sampler"], "cp1");
-    assert_eq!(summary["n_action_steps"], 14, "the demo plays 14 rows");
     assert!(Path::new(summary["recordings"][0].as_str().unwrap()).is_file());
+    summary
+}
+
+#[test]
+fn the_readme_demo_runs_the_committed_checkpoint() {
+    let summary = demo_of_the_committed_checkpoint("lift_cube", "lite-cp-lift-cube");
+    assert_eq!(summary["n_action_steps"], 14, "the demo plays 14 rows");
+}
+
+#[test]
+fn the_readme_demo_runs_the_committed_cube_to_bin_checkpoint() {
+    let summary = demo_of_the_committed_checkpoint("cube_to_bin", "lite-cp-cube-to-bin");
+    assert_eq!(summary["n_action_steps"], 14, "the demo plays 14 rows");
+    assert!(
+        summary["results"][0]["chunks"].as_u64().unwrap() > 0,
+        "{summary}"
+    );
 }
 
 #[test]
